@@ -1,0 +1,35 @@
+# One-command setup, test and demo. Every target starts from `setup`, which
+# creates or refreshes .venv with the machine's python3; a second run is a no-op.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+PKGS   := vsj_msgs_py vsj_sim_ros vsj_ppc_ros
+PKG_META := $(foreach p,$(PKGS),$(p)/setup.py $(p)/setup.cfg $(p)/package.xml)
+# --use-pep517: a PEP 660 editable install puts console scripts in .venv/bin (the legacy
+# `setup.py develop` would honour setup.cfg and put them in lib/<pkg>, which is for colcon).
+
+# Localhost-only discovery for every process started from here.
+export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
+export PYTHONDONTWRITEBYTECODE := 1
+
+.PHONY: setup test demo bench clean
+
+setup: $(STAMP)
+
+$(STAMP): requirements.txt $(PKG_META) Makefile
+	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --disable-pip-version-check -r requirements.txt
+	$(BIN)/python -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation --use-pep517 \
+		$(foreach p,$(PKGS),-e ./$(p))
+	@touch $(STAMP)
+	@echo "setup: $(VENV) ready ($$($(BIN)/python --version))"
+
+test: setup
+	$(BIN)/python -m pytest -q tests
+
+demo: setup
+	$(BIN)/vsj-sim-demo --config config/compact_vsa.yaml --out runs/sim_demo
+
+clean:
+	rm -rf $(VENV) build install log runs .pytest_cache

@@ -1,0 +1,116 @@
+"""The wire contract of ../shared/CONTRACT.md as constants and pure functions.
+
+Nothing here imports ROS: the names, orders and the stiffness map are shared by the
+nodes, the bag tools and the ROS-free numpy code alike.
+"""
+import math
+
+import numpy as np
+
+# --- namespace and topics (defaults; every node lets them be remapped) -----------------
+NAMESPACE = '/vsj'
+TOPIC_JOINT_STATES = '/vsj/joint_states'      # sensor_msgs/JointState, sim -> all
+TOPIC_STIFFNESS = '/vsj/stiffness'            # std_msgs/Float64 [Nm/rad], sim -> all
+TOPIC_VOLTAGE_COMMAND = '/vsj/voltage_command'  # std_msgs/Float64MultiArray [V], ctrl -> sim
+TOPIC_REFERENCE = '/vsj/reference'            # trajectory_msgs/JointTrajectory, any -> ctrl
+TOPIC_PPC_SIGNALS = '/vsj/ppc/signals'        # std_msgs/Float64MultiArray, ctrl -> all
+TOPIC_DIAGNOSTICS = '/diagnostics'            # diagnostic_msgs/DiagnosticArray
+TOPIC_CLOCK = '/clock'                        # rosgraph_msgs/Clock, sim (lockstep only)
+# Extension (not in CONTRACT.md): external link torque for disturbance studies.
+TOPIC_DISTURBANCE = '/vsj/disturbance_torque'  # std_msgs/Float64 [Nm], any -> sim
+
+# Message type of every contract topic, as the ROS type name (also the rosbags name).
+TOPIC_TYPES = {
+    TOPIC_JOINT_STATES: 'sensor_msgs/msg/JointState',
+    TOPIC_STIFFNESS: 'std_msgs/msg/Float64',
+    TOPIC_VOLTAGE_COMMAND: 'std_msgs/msg/Float64MultiArray',
+    TOPIC_REFERENCE: 'trajectory_msgs/msg/JointTrajectory',
+    TOPIC_PPC_SIGNALS: 'std_msgs/msg/Float64MultiArray',
+    TOPIC_DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
+    TOPIC_CLOCK: 'rosgraph_msgs/msg/Clock',
+    TOPIC_DISTURBANCE: 'std_msgs/msg/Float64',
+}
+
+# --- joints --------------------------------------------------------------------------
+JOINT_LINK = 'vsj_link'                        # q [rad], effort tau_E [Nm] (eq 9)
+JOINT_MOTOR = 'vsj_motor'                      # theta [rad], effort tau_m = k_theta u_m [Nm]
+JOINT_STIFFNESS_MOTOR = 'vsj_stiffness_motor'  # theta_k [rad], effort tau_k = k_k u_k [Nm]
+JOINT_NAMES = (JOINT_LINK, JOINT_MOTOR, JOINT_STIFFNESS_MOTOR)  # order on the wire
+# Virtual joint: "stiffness in Nm/rad" wherever a reference is given.
+JOINT_STIFFNESS = 'vsj_stiffness'
+
+# State vector x = (q, dq, theta, dtheta, theta_k, dtheta_k) [rad, rad/s]; this is the
+# order of the paper, of `initial_state` and of every numpy array in the package set.
+STATE_LABELS = ('q', 'dq', 'theta', 'dtheta', 'theta_k', 'dtheta_k')
+STATE_DIM = 6
+# Index of each joint's (position, velocity) in the state vector, in JOINT_NAMES order.
+JOINT_STATE_INDEX = ((0, 1), (2, 3), (4, 5))
+
+# Voltage command data = [u_m, u_k] [V].
+COMMAND_LABELS = ('u_m', 'u_k')
+COMMAND_DIM = 2
+
+# --- /vsj/ppc/signals layout -----------------------------------------------------------
+# Loops in cascade order of the contract (link chain first, then the stiffness chain).
+PPC_LOOPS = ('q', 'v_q', 'theta', 'v_theta', 'theta_k', 'v_k')
+PPC_LOOP_QUANTITIES = ('e', 'rho', 'ratio', 'eps')   # e_i, rho_i, e_i/rho_i, eps_i
+PPC_INTERMEDIATE = ('v_q', 'theta_r', 'v_theta', 'v_theta_k', 'u_m', 'u_k')
+
+
+def _signal_labels():
+    labels = ['t']                                   # time since activation [s]
+    for loop in PPC_LOOPS:
+        labels += [f'{quantity}_{loop}' for quantity in PPC_LOOP_QUANTITIES]
+    labels += list(PPC_INTERMEDIATE)
+    return tuple(labels)
+
+
+PPC_SIGNAL_LABELS_CONTRACT = _signal_labels()   # the labels CONTRACT.md fixes, in order
+# Extension, appended after the contract labels (consumers index by label, so appending is
+# compatible): the unsaturated voltage demand [V], a 0/1 flag per loop set at a step where
+# e_i/rho_i left its band (violation), and the running count of violations (all loops).
+PPC_SIGNAL_LABELS_EXTRA = (('u_m_demand', 'u_k_demand')
+                           + tuple(f'violated_{loop}' for loop in PPC_LOOPS)
+                           + ('violations_total',))
+PPC_SIGNAL_LABELS = PPC_SIGNAL_LABELS_CONTRACT + PPC_SIGNAL_LABELS_EXTRA
+PPC_SIGNAL_INDEX = {label: i for i, label in enumerate(PPC_SIGNAL_LABELS)}
+
+# --- stiffness map (eq 9) ----------------------------------------------------------------
+# Table I geometry; the map is part of the contract because references may be given in
+# Nm/rad on the virtual joint `vsj_stiffness`.
+K_E_DEFAULT = 1.62e-4     # [Nm^2/rad^2]
+DELTA_DEFAULT = 0.015     # [m]
+N_DEFAULT = 0.006         # [-]
+
+
+def stiffness(theta_k, K_E=K_E_DEFAULT, Delta=DELTA_DEFAULT, n=N_DEFAULT):
+    """Joint stiffness sigma(theta_k) = K_E theta_k^2 / (Delta - n theta_k)^2 [Nm/rad], eq (9).
+
+    Defined for Delta - n theta_k > 0 (eq 12); the caller keeps theta_k in range.
+    Plain arithmetic: works on Python floats (no numpy overhead) and on numpy arrays.
+    """
+    return K_E * theta_k * theta_k / ((Delta - n * theta_k) ** 2)
+
+
+def theta_k_from_stiffness(sigma, K_E=K_E_DEFAULT, Delta=DELTA_DEFAULT, n=N_DEFAULT):
+    """Exact inverse of eq (9) on the physical branch 0 < theta_k < Delta/n.
+
+    sqrt(sigma / K_E) = theta_k / (Delta - n theta_k)  =>  theta_k = s Delta / (1 + s n).
+    Raises ValueError for sigma <= 0 or non-finite sigma (no theta_k realises it).
+    """
+    sig = np.asarray(sigma, dtype=float)
+    if not np.all(np.isfinite(sig)) or np.any(sig <= 0.0):
+        raise ValueError(f'stiffness must be finite and > 0 Nm/rad, got {sigma!r}')
+    s = np.sqrt(sig / K_E)
+    theta_k = s * Delta / (1.0 + s * n)
+    return float(theta_k) if np.ndim(sigma) == 0 else theta_k
+
+
+def theta_k_upper_bound(Delta=DELTA_DEFAULT, n=N_DEFAULT):
+    """Construction limit (12): theta_k < Delta / n [rad]."""
+    return Delta / n
+
+
+def is_finite_sequence(values):
+    """True when every element of a float sequence is finite (fast for short lists)."""
+    return all(math.isfinite(v) for v in values)
