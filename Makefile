@@ -29,7 +29,7 @@ test: setup
 	$(BIN)/python -m pytest -q tests
 
 demo: setup
-	$(BIN)/vsj-sim-demo --config config/compact_vsa.yaml --out runs/sim_demo
+	$(BIN)/vsj-sim-demo --duration 5 --out runs/sim_demo
 
 clean:
 	rm -rf $(VENV) build install log runs .pytest_cache

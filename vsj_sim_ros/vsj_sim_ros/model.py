@@ -106,19 +106,25 @@ class VSAParams:
     def as_dict(self):
         return {name: getattr(self, name) for name in PARAM_SPECS}
 
-    def validate(self):
-        """Raise ValueError naming the parameter, its value and the allowed range."""
+    def validate(self, prefix=''):
+        """Raise ValueError naming the parameter, its value and the allowed range.
+
+        `prefix` is prepended to plant parameter names in messages (the node's `plant.`).
+        """
+        def label(name):
+            return name if name == 'voltage_limit' else prefix + name
+
         for name, (_, unit, _, lo, hi, lo_incl) in PARAM_SPECS.items():
-            check_param_range(name, getattr(self, name), lo, hi, lo_incl, unit)
+            check_param_range(label(name), getattr(self, name), lo, hi, lo_incl, unit)
         bound = np.asarray(self.Delta) / np.asarray(self.n)
         if np.any(np.asarray(self.theta_k_max) >= bound):
             raise ValueError(
-                f'theta_k_max = {self.theta_k_max!r} rad is not allowed: eq (12) needs '
-                f'theta_k_max < Delta/n = {_fmt(bound)} rad')
+                f'parameter {label("theta_k_max")} = {self.theta_k_max!r} rad refused: eq (12)'
+                f' needs theta_k_max < {label("Delta")}/{label("n")} = {_fmt(bound)} rad')
         if np.any(np.asarray(self.theta_k_min) >= np.asarray(self.theta_k_max)):
             raise ValueError(
-                f'theta_k_min = {self.theta_k_min!r} rad is not allowed: it must be below '
-                f'theta_k_max = {self.theta_k_max!r} rad')
+                f'parameter {label("theta_k_min")} = {self.theta_k_min!r} rad refused: it must'
+                f' be below {label("theta_k_max")} = {self.theta_k_max!r} rad')
         return self
 
 
@@ -136,7 +142,7 @@ def check_param_range(name, value, lo, hi, lo_inclusive=True, unit=''):
         right = ']' if math.isfinite(hi) else ')'
         unit_txt = f' {unit}' if unit else ''
         raise ValueError(
-            f'parameter {name} = {value!r}{unit_txt} is out of range: allowed '
+            f'parameter {name} = {value!r}{unit_txt} refused: allowed '
             f'{left}{lo:g}, {hi:g}{right}{unit_txt}')
 
 

@@ -1,0 +1,262 @@
+"""In-process tests of the `vsj-sim` node: wire format, lockstep, watchdog, rejection, params."""
+import math
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
+
+from rosutil import ros_executor, spin_future, spin_until
+from vsj_msgs_py import contract, qos
+from vsj_msgs_py.views import stamp_ns
+from vsj_sim_ros import model
+from vsj_sim_ros.driver import LockstepDriver
+from vsj_sim_ros.sim_node import PAPER_INITIAL_STATE, VsjSimNode
+
+X0 = PAPER_INITIAL_STATE
+
+
+class Listener(Node):
+    """Collects states, stiffness, clock and diagnostics; publishes raw commands."""
+
+    def __init__(self, context):
+        super().__init__('test_listener', context=context)
+        self.states, self.stiffness, self.clock, self.diag = [], [], [], []
+        self.create_subscription(JointState, contract.TOPIC_JOINT_STATES, self.states.append,
+                                 qos.STATE_QOS)
+        self.create_subscription(Float64, contract.TOPIC_STIFFNESS, self.stiffness.append,
+                                 qos.STIFFNESS_QOS)
+        self.create_subscription(Clock, contract.TOPIC_CLOCK, self.clock.append, 10)
+        self.create_subscription(DiagnosticArray, contract.TOPIC_DIAGNOSTICS, self.diag.append,
+                                 10)
+        self.cmd_pub = self.create_publisher(Float64MultiArray, contract.TOPIC_VOLTAGE_COMMAND,
+                                             qos.COMMAND_QOS)
+        self.dist_pub = self.create_publisher(Float64, contract.TOPIC_DISTURBANCE,
+                                              qos.DISTURBANCE_QOS)
+
+    def send(self, data):
+        self.cmd_pub.publish(Float64MultiArray(data=[float(v) for v in data]))
+
+    def last_diag_values(self):
+        status = self.diag[-1].status[0]
+        return {kv.key: kv.value for kv in status.values}, status
+
+
+def make_sim(context, **params):
+    overrides = [Parameter(k, value=v) for k, v in params.items()]
+    return VsjSimNode(context=context, parameter_overrides=overrides)
+
+
+def policy_sine(t, x):
+    """A non-trivial, deterministic input [V]."""
+    return 3.0 * math.sin(7.0 * t) + 3.5, 0.4 * math.cos(5.0 * t) + 0.7
+
+
+def offline(steps, rate_hz, policy, x0=X0, substeps=1, params=model.TABLE_I):
+    """The same run with the model alone (what the node must reproduce exactly)."""
+    xs = [tuple(x0)]
+    x = tuple(x0)
+    for k in range(steps):
+        u = policy(round(k * 1e9 / rate_hz) * 1e-9, x)    # the stamp the driver sees [s]
+        x = model.rk4_step_scalar(x, u[0], u[1], 1.0 / rate_hz, params, substeps)
+        xs.append(x)
+    return np.array(xs)
+
+
+def drive(steps, rate_hz=1000.0, policy=policy_sine, **sim_params):
+    with ros_executor() as (executor, context):
+        sim = make_sim(context, mode='lockstep', rate_hz=rate_hz, **sim_params)
+        driver = LockstepDriver(steps, policy, context=context)
+        executor.add_node(sim)
+        executor.add_node(driver)
+        assert spin_future(executor, driver.done, timeout_s=30.0), 'lockstep run stalled'
+        return driver.t.copy(), driver.x.copy(), driver.u.copy(), sim.stats
+
+
+def test_joint_state_names_order_units_and_stiffness():
+    with ros_executor() as (executor, context):
+        sim = make_sim(context, mode='lockstep')
+        listener = Listener(context)
+        executor.add_node(sim)
+        executor.add_node(listener)
+        # The waiting state is republished, so a late subscriber gets it.
+        assert spin_until(executor, lambda: listener.states and listener.stiffness
+                          and listener.clock, 5.0)
+        msg = listener.states[-1]
+        assert list(msg.name) == ['vsj_link', 'vsj_motor', 'vsj_stiffness_motor']
+        assert list(msg.position) == [X0[0], X0[2], X0[4]]            # q, theta, theta_k [rad]
+        assert list(msg.velocity) == [X0[1], X0[3], X0[5]]            # [rad/s]
+        sigma0 = model.TABLE_I.K_E * 2.15 ** 2 / (0.015 - 0.006 * 2.15) ** 2
+        assert sigma0 == pytest.approx(169.806, abs=1e-3)             # NOTES item 3
+        assert msg.effort[0] == pytest.approx(sigma0 * (X0[2] - X0[0]), rel=1e-12)  # tau_E [Nm]
+        assert list(msg.effort[1:]) == [0.0, 0.0]                     # no voltage applied yet
+        assert stamp_ns(msg) == 0
+        assert listener.stiffness[-1].data == pytest.approx(sigma0, rel=1e-12)
+        assert listener.clock[-1].clock.sec == 0 and listener.clock[-1].clock.nanosec == 0
+        # One command: the applied motor torques appear as efforts, the stamp advances by dt.
+        n = len(listener.states)
+        listener.send([30.0, -2.0])                                   # u_m saturates at 24 V
+        assert spin_until(executor, lambda: any(stamp_ns(m) == 1_000_000
+                                                for m in listener.states[n:]), 5.0)
+        msg = next(m for m in listener.states[n:] if stamp_ns(m) == 1_000_000)
+        assert msg.effort[1] == pytest.approx(model.TABLE_I.k_theta * 24.0, rel=1e-12)
+        assert msg.effort[2] == pytest.approx(model.TABLE_I.k_k * -2.0, rel=1e-12)
+        assert spin_until(executor, lambda: listener.clock[-1].clock.nanosec == 1_000_000, 5.0)
+
+
+def test_lockstep_is_deterministic_and_equals_the_model():
+    steps = 400
+    t1, x1, u1, _ = drive(steps, rate_hz=2000.0, substeps=2)
+    t2, x2, u2, _ = drive(steps, rate_hz=2000.0, substeps=2)
+    assert np.array_equal(x1, x2) and np.array_equal(u1, u2) and np.array_equal(t1, t2)
+    np.testing.assert_allclose(t1, np.arange(steps + 1) / 2000.0, rtol=0, atol=1e-12)
+    expected = offline(steps, 2000.0, policy_sine, substeps=2)
+    np.testing.assert_array_equal(x1, expected)          # the node runs the model, bit for bit
+    assert np.ptp(x1[:, 0]) > 1e-3                       # the joint really moved
+
+
+def test_lockstep_seeded_noise_is_reproducible_and_leaves_the_truth_alone():
+    std = [1e-3, 1e-2, 1e-3, 1e-2, 1e-3, 1e-2]
+    _, xa, _, _ = drive(100, sensor_noise_std=std, noise_seed=7)
+    _, xb, _, _ = drive(100, sensor_noise_std=std, noise_seed=7)
+    _, xc, _, _ = drive(100, sensor_noise_std=std, noise_seed=8)
+    assert np.array_equal(xa, xb) and not np.array_equal(xa, xc)
+    # The policy ignores x, so the true trajectory is the noise-free one; the measurement
+    # deviates from it by the configured standard deviations.
+    dev = (xa - offline(100, 1000.0, policy_sine)) / np.array(std)
+    assert 0.8 < dev.std() < 1.2 and np.abs(dev).max() < 6.0
+
+
+def test_rejected_commands_do_not_step_and_are_counted():
+    with ros_executor() as (executor, context):
+        sim = make_sim(context, mode='lockstep', diagnostics_period=0.1)
+        listener = Listener(context)
+        executor.add_node(sim)
+        executor.add_node(listener)
+        assert spin_until(executor, lambda: listener.states, 5.0)
+        # One at a time: command QoS is depth 1, a burst would keep only the newest.
+        for i, bad in enumerate(([1.0, 2.0, 3.0], [1.0], [math.nan, 0.0], [0.0, math.inf])):
+            listener.send(bad)
+            assert spin_until(executor,
+                              lambda: sum(sim.stats['rejected'].values()) == i + 1, 5.0)
+        assert sim.step_index == 0 and sim.state == tuple(X0)
+        assert sim.stats['rejected'] == {'wrong_length': 2, 'non_finite': 2}
+        n = len(listener.diag)
+        assert spin_until(executor, lambda: len(listener.diag) > n, 5.0)
+        values, status = listener.last_diag_values()
+        assert values['commands_rejected'] == '4' and values['rejected_non_finite'] == '2'
+        assert status.level == status.WARN
+        listener.send([1.0, 0.5])                        # a valid command steps again
+        assert spin_until(executor, lambda: sim.step_index == 1, 5.0)
+        assert all(math.isfinite(v) for v in sim.state)
+
+
+def test_realtime_watchdog_zeroes_the_voltage_and_releases_on_next_command():
+    with ros_executor() as (executor, context):
+        sim = make_sim(context, mode='realtime', rate_hz=500.0, command_timeout=0.05,
+                       diagnostics_period=0.1)
+        listener = Listener(context)
+        executor.add_node(sim)
+        executor.add_node(listener)
+        assert spin_until(executor, lambda: listener.states, 5.0)
+        listener.send([10.0, 0.0])
+        k_theta = model.TABLE_I.k_theta
+        assert spin_until(executor, lambda: listener.states[-1].effort[1] == 10.0 * k_theta,
+                          5.0)
+        # No more commands: within command_timeout (+ scheduling slack) the sim applies 0 V.
+        assert spin_until(executor, lambda: listener.states[-1].effort[1] == 0.0, 2.0)
+        assert sim.stats['watchdog_trips'] == 1
+        assert spin_until(executor, lambda: listener.diag and listener.last_diag_values()[0]
+                          ['watchdog_tripped'] == 'True', 2.0)
+        listener.send([5.0, 0.0])
+        assert spin_until(executor, lambda: listener.states[-1].effort[1] == 5.0 * k_theta,
+                          2.0)
+        # Keep commanding (as a controller does): the watchdog stays released.
+        assert spin_until(executor, lambda: listener.send([5.0, 0.0]) or
+                          listener.last_diag_values()[0]['watchdog_tripped'] == 'False', 2.0)
+        assert sim.stats['watchdog_trips'] >= 1
+        # Stamps advance by exactly 1/rate_hz per state.
+        stamps = np.array([stamp_ns(m) for m in listener.states[-20:]])
+        assert np.all(np.diff(stamps) == 2_000_000)
+
+
+def test_runtime_parameter_changes_are_validated():
+    with ros_executor() as (executor, context):
+        sim = make_sim(context, mode='lockstep')
+        executor.add_node(sim)
+        bad = [('plant.M', -1.0, 'plant.M'), ('plant.theta_k_max', 2.6, 'plant.theta_k_max'),
+               ('voltage_limit', 0.0, 'voltage_limit'), ('substeps', 0, 'substeps'),
+               ('initial_state', [1.0, 0.0, 1.0, 0.0, 2.45, 0.0], 'initial_state'),
+               ('sensor_noise_std', [0.1, 0.0], 'sensor_noise_std')]
+        for name, value, named in bad:
+            result = sim.set_parameters([Parameter(name, value=value)])[0]
+            assert not result.successful, name
+            # Ours or rclpy's descriptor-range message: both name parameter, value and range.
+            assert named in result.reason and str(value)[:3] in result.reason, result.reason
+        assert sim.get_parameter('plant.M').value == 0.162
+        result = sim.set_parameters([Parameter('mode', value='realtime')])[0]
+        assert not result.successful                      # structural: read-only
+        assert sim.set_parameters([Parameter('plant.M', value=0.2)])[0].successful
+        assert sim._plant.M == 0.2                        # the plant follows accepted values
+
+
+def test_invalid_start_parameters_are_refused_with_a_clear_message():
+    with ros_executor() as (executor, context):
+        for name, value, text in (('plant.K_E', -1e-4, 'plant.K_E = -0.0001 refused'),
+                                  ('plant.theta_k_max', 2.5, 'Delta/plant.n = 2.5'),
+                                  ('mode', 'fast', 'realtime | lockstep'),
+                                  ('rate_hz', -5.0, 'rate_hz')):
+            with pytest.raises(ValueError, match=text.replace('.', r'\.').replace('|', r'\|')):
+                make_sim(context, **{name: value})
+
+
+def test_disturbance_torque_enters_the_link_equation():
+    def zero(t, x):
+        return 0.0, 0.0
+    with ros_executor() as (executor, context):
+        sim = make_sim(context, mode='lockstep')
+        listener = Listener(context)
+        executor.add_node(sim)
+        executor.add_node(listener)
+        listener.dist_pub.publish(Float64(data=5.0))
+        listener.dist_pub.publish(Float64(data=math.nan))    # rejected, 5 Nm kept
+        assert spin_until(executor, lambda: sim.stats['disturbances_rejected'] == 1, 5.0)
+        driver = LockstepDriver(50, zero, context=context)
+        executor.add_node(driver)
+        assert spin_future(executor, driver.done, 10.0)
+    x = tuple(X0)
+    for _ in range(50):
+        x = model.rk4_step_scalar(x, 0.0, 0.0, 1e-3, model.TABLE_I, 1, 5.0)
+    np.testing.assert_array_equal(driver.x[-1], x)
+
+
+def test_hard_stop_is_reported_and_theta_k_stays_below_delta_over_n():
+    _, x, _, stats = drive(300, policy=lambda t, x: (0.0, 24.0))
+    assert x[:, 4].max() == model.TABLE_I.theta_k_max < 0.015 / 0.006
+    assert stats['hard_stop_steps'] > 0 and np.all(np.isfinite(x))
+
+
+def test_separate_process_simulator_is_driven_step_by_step(tmp_path):
+    """`vsj-sim --ros-args -p mode:=lockstep` in its own process, driven from this one."""
+    exe = os.path.join(os.path.dirname(sys.executable), 'vsj-sim')
+    proc = subprocess.Popen([exe, '--ros-args', '-p', 'mode:=lockstep', '-p',
+                             'rate_hz:=1000'], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    try:
+        with ros_executor() as (executor, context):
+            driver = LockstepDriver(300, policy_sine, context=context)
+            executor.add_node(driver)
+            assert spin_future(executor, driver.done, 30.0), 'separate simulator not driven'
+        np.testing.assert_array_equal(driver.x, offline(300, 1000.0, policy_sine))
+    finally:
+        proc.terminate()
+        out, _ = proc.communicate(timeout=10)
+    assert proc.returncode in (0, -15), out
+    assert 'mode=lockstep' in out

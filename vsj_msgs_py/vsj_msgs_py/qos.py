@@ -1,0 +1,35 @@
+"""QoS profiles of the contract topics, in one place.
+
+State and command: RELIABLE, KEEP_LAST depth 1, VOLATILE.
+  * reliable: in lockstep a lost state or command stalls the loop until the simulator's
+    0.5 s republish; reliability makes every step's exchange arrive;
+  * depth 1: a controller must act on the newest state only. In real time a deeper queue
+    would let stale states pile up behind a slow callback (latency grows without bound);
+    in lockstep there is never more than one sample in flight, so depth 1 loses nothing.
+Reference: RELIABLE, depth 10, VOLATILE -- the rclpy default, so a reference published with
+  `create_publisher(JointTrajectory, topic, 10)` from any node matches.
+Signals: RELIABLE, depth 100 so a recorder that lags briefly still gets every step.
+Clock: RELIABLE depth 1 (compatible with rclpy's best-effort /clock subscription).
+"""
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
+COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+STIFFNESS_QOS = STATE_QOS
+REFERENCE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                           reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.VOLATILE)
+SIGNALS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+DISTURBANCE_QOS = REFERENCE_QOS
+DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                             reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.VOLATILE)
+CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)

@@ -1,0 +1,182 @@
+"""Typed views of the contract messages and converters both ways.
+
+Standard message types only on the wire (sensor_msgs/JointState, std_msgs/Float64MultiArray,
+std_msgs/Float64, trajectory_msgs/JointTrajectory), so any ROS 2 tool reads them. The
+converters validate: a malformed message raises `MessageError` with a short `reason` code
+that nodes count on /diagnostics; they never return NaN.
+"""
+import math
+from dataclasses import dataclass
+
+from builtin_interfaces.msg import Time
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+from vsj_msgs_py.contract import (COMMAND_DIM, JOINT_NAMES, PPC_SIGNAL_LABELS, STATE_DIM)
+
+_JOINT_NAMES_LIST = list(JOINT_NAMES)
+
+
+class MessageError(ValueError):
+    """A message that breaks the contract. `reason` is a short code for counting."""
+
+    def __init__(self, reason, detail):
+        super().__init__(f'{reason}: {detail}')
+        self.reason = reason
+        self.detail = detail
+
+
+# --- time -------------------------------------------------------------------------------------
+def stamp_to_ns(stamp):
+    """builtin_interfaces/Time -> int nanoseconds."""
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def ns_to_stamp(ns, stamp=None):
+    """int nanoseconds -> builtin_interfaces/Time (filled in place when given)."""
+    stamp = Time() if stamp is None else stamp
+    stamp.sec, stamp.nanosec = divmod(int(ns), 1_000_000_000)
+    return stamp
+
+
+# --- JointState <-> state ------------------------------------------------------------------------
+@dataclass(frozen=True)
+class VsjState:
+    """Typed view of /vsj/joint_states.
+
+    x = (q, dq, theta, dtheta, theta_k, dtheta_k) [rad, rad/s]; effort = (tau_E, tau_m, tau_k)
+    [Nm] (elastic torque on the link, applied motor torques); stamp_ns = simulation time [ns].
+    """
+
+    stamp_ns: int
+    x: tuple
+    effort: tuple = (math.nan, math.nan, math.nan)
+
+    @classmethod
+    def from_msg(cls, msg):
+        x, effort = joint_state_to_arrays(msg)
+        return cls(stamp_ns(msg), x, effort)
+
+    def to_msg(self, msg=None):
+        return joint_state_msg(self.x, self.effort, self.stamp_ns, msg)
+
+
+def stamp_ns(msg):
+    """Header stamp of a stamped message [ns]."""
+    return stamp_to_ns(msg.header.stamp)
+
+
+def joint_state_to_arrays(msg):
+    """JointState -> (x (6-tuple), effort (3-tuple)); joints matched by name, any order.
+
+    Raises MessageError: 'missing_joint' (a contract joint absent, or a duplicate name),
+    'length_mismatch' (position/velocity shorter than name), 'non_finite' (NaN/inf in a
+    position or velocity of a contract joint). Efforts are optional (NaN when absent).
+    """
+    names = msg.name
+    pos, vel, eff = msg.position, msg.velocity, msg.effort
+    n = len(names)
+    if len(pos) != n or len(vel) != n:
+        raise MessageError('length_mismatch',
+                           f'{n} names but {len(pos)} positions and {len(vel)} velocities')
+    if names == _JOINT_NAMES_LIST:         # fast path: the simulator's own layout
+        idx = (0, 1, 2)
+    else:
+        try:
+            idx = tuple(names.index(j) for j in JOINT_NAMES)
+        except ValueError:
+            raise MessageError('missing_joint',
+                               f'expected joints {list(JOINT_NAMES)}, got {list(names)}') from None
+        if len(set(names)) != n:
+            raise MessageError('missing_joint', f'duplicate joint names in {list(names)}')
+    x = (pos[idx[0]], vel[idx[0]], pos[idx[1]], vel[idx[1]], pos[idx[2]], vel[idx[2]])
+    for value in x:
+        if not math.isfinite(value):
+            raise MessageError('non_finite', f'non-finite position/velocity in {x}')
+    if len(eff) == n:
+        effort = (eff[idx[0]], eff[idx[1]], eff[idx[2]])
+    else:
+        effort = (math.nan, math.nan, math.nan)
+    return x, effort
+
+
+def joint_state_msg(x, effort, stamp_ns_, msg=None):
+    """State (6) and effort (3) -> JointState with the contract's names and order.
+
+    Pass a preallocated `msg` to fill it in place (no allocation of a new message).
+    """
+    if msg is None:
+        msg = JointState()
+        msg.name = list(JOINT_NAMES)
+    ns_to_stamp(stamp_ns_, msg.header.stamp)
+    msg.position = [float(x[0]), float(x[2]), float(x[4])]
+    msg.velocity = [float(x[1]), float(x[3]), float(x[5])]
+    msg.effort = [float(effort[0]), float(effort[1]), float(effort[2])]
+    return msg
+
+
+# --- voltage command ----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class VoltageCommand:
+    """Typed view of /vsj/voltage_command: data = [u_m, u_k] [V]."""
+
+    u_m: float
+    u_k: float
+
+    @classmethod
+    def from_msg(cls, msg):
+        return cls(*command_from_msg(msg))
+
+    def to_msg(self, msg=None):
+        return command_msg(self.u_m, self.u_k, msg)
+
+
+def command_from_msg(msg):
+    """Float64MultiArray -> (u_m, u_k) [V]. MessageError 'wrong_length' / 'non_finite'."""
+    data = msg.data
+    if len(data) != COMMAND_DIM:
+        raise MessageError('wrong_length', f'expected [u_m, u_k], got {len(data)} values')
+    u_m, u_k = data[0], data[1]
+    if not (math.isfinite(u_m) and math.isfinite(u_k)):
+        raise MessageError('non_finite', f'non-finite voltage command [{u_m}, {u_k}]')
+    return u_m, u_k
+
+
+def command_msg(u_m, u_k, msg=None):
+    """(u_m, u_k) [V] -> Float64MultiArray (filled in place when `msg` is given)."""
+    msg = Float64MultiArray() if msg is None else msg
+    msg.data = [float(u_m), float(u_k)]
+    return msg
+
+
+# --- /vsj/ppc/signals ------------------------------------------------------------------------------
+SIGNALS_DIM_LABEL = ','.join(PPC_SIGNAL_LABELS)
+
+
+def signals_msg(values=None, msg=None, labels=PPC_SIGNAL_LABELS):
+    """Signals vector -> Float64MultiArray; labels (comma-separated) in layout.dim[0].label."""
+    if msg is None:
+        msg = Float64MultiArray()
+        msg.layout.dim = [MultiArrayDimension(label=','.join(labels), size=len(labels),
+                                              stride=len(labels))]
+    if values is not None:
+        msg.data = [float(v) for v in values]
+    return msg
+
+
+def signals_from_msg(msg):
+    """Float64MultiArray on /vsj/ppc/signals -> {label: value} using the labels it carries."""
+    if not msg.layout.dim:
+        raise MessageError('no_layout', 'signals message without layout.dim[0].label')
+    labels = msg.layout.dim[0].label.split(',')
+    if len(labels) != len(msg.data):
+        raise MessageError('wrong_length',
+                           f'{len(labels)} labels but {len(msg.data)} values')
+    return dict(zip(labels, msg.data))
+
+
+def state_dim_check(x):
+    """Raise ValueError unless x has STATE_DIM finite entries."""
+    if len(x) != STATE_DIM or not all(math.isfinite(v) for v in x):
+        raise ValueError(f'state must be {STATE_DIM} finite values, got {list(x)}')
+    return x

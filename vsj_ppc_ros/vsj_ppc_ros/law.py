@@ -1,0 +1,722 @@
+"""Prescribed performance control law of Psomopoulou, Doulgeri, Rovithakis, Tsagarakis.
+
+ROS-free and model-free: the law sees only the state x = (q, dq, theta, dtheta, theta_k,
+dtheta_k) [rad, rad/s], the reference (q_d, theta_kd) [rad] and the time [s]. It imports
+nothing from the plant model.
+
+Equations (numbers of ../../../shared/paper/psomopoulou-ppc-vsj.md):
+
+    rho_i(t)  = (rho_i0 - rho_i,inf) exp(-l_i t) + rho_i,inf                       (2)
+    x_i       = e_i / rho_i,   eps_i = T_i(x_i)                                   (3), (13)
+    T_i(x)    = a_i ln((M_i + x)/(1 - x))  on (-M_i, 1)   if e_i(t0) >= 0          (5)
+              = a_i ln((1 + x)/(M_i - x))  on (-1, M_i)   if e_i(t0) <  0
+    varthetaT_i = (1/rho_i) dT_i/dx > 0                                            (14)
+    s_i       = -kappa_i (varthetaT_i + 1/varthetaT_i) eps_i                    (15)-(20)
+
+Both branches of (5) are T(x) = a ln((x - lo)/(hi - x)) on the band (lo, hi) = (-M, 1) or
+(-1, M); hence dT/dx = a (hi - lo) / ((x - lo)(hi - x)) and
+T^-1(eps) = lo + (hi - lo) / (1 + exp(-eps/a)).
+
+Cascade (Fig. 4), loop k regulating state component k, in the order of PPC_LOOPS:
+
+    e_q      = q        - q_d       -> v_q       (18)
+    e_vq     = dq       - v_q       -> theta_r   (17)
+    e_theta  = theta    - theta_r   -> v_theta   (16)
+    e_vtheta = dtheta   - v_theta   -> u_m       (15)
+    e_thetak = theta_k  - theta_kd  -> v_thetak  (20)
+    e_vk     = dtheta_k - v_thetak  -> u_k       (19)
+
+(the paper's definition list writes e_vk = theta_k - v_thetak; eq (32) shows it is the
+velocity dtheta_k). Voltages are saturated at +-voltage_limit [V].
+
+Activation at t0 (`PPC.activate`): the sign of each e_i(t0) selects T_i; loop by loop in
+cascade order e_i(t0) must lie strictly inside its funnel (1). `funnel_init='strict'`
+refuses otherwise; `'widen'` raises rho_i0 for this activation only, to
+rho_i0 = |e_i(t0)| / (1 - widen_margin), so that e_i(t0)/rho_i0 = +-(1 - widen_margin).
+The widened loop's output feeds the next loop's error, which is why it goes in cascade
+order. M_i = 0 with e_i(t0) = 0 has no finite T_i (Section II) and is always refused.
+
+widen_margin = 0.1 (default): the start point x0 = +-0.9 keeps the initial transformed
+error and gain moderate (for M = 1: eps0 = a ln 19 = 2.94 a, dT/dx = 10.5 a, versus
+5.3 a and 100 a at x0 = 0.99), yet widens the funnel by only 11 % over the smallest
+funnel that contains e_i(t0).
+
+Runtime violations (e_i/rho_i outside the open band of (1)): T_i is evaluated on x_i
+clamped into [lo + m W, hi - m W], W = hi - lo = 1 + M, m = violation_margin (default
+1e-3). The clamp is applied at every step, so eps and varthetaT are bounded whatever the
+state: |eps_i| <= a_i ln((1 - m)/m) (6.91 a_i for m = 1e-3) and
+varthetaT_i <= a_i / (rho_i W m (1 - m)) (1001 a_i / (rho_i W)); for the paper's v_theta
+loop (a = 12, W = 2, rho >= 7) that is |eps| <= 82.9, varthetaT <= 858. Inside the band
+but within m W of its edge the clamp saturates eps without a violation flag (that sliver
+is 0.1 % of the band). A step whose unclamped ratio is outside the band is flagged
+(`violated_<loop>` = 1), counted and logged, and `on_violation` applies:
+
+    'continue'     keep controlling with the clamped value;
+    'zero_output'  output 0 V from that step on, latched until the next `activate`
+                   (signals and violation counts keep being computed);
+    'rearm'        re-activate from the current state at that step (t0 = t, funnels
+                   widened as in 'widen' whatever `funnel_init` says) and output what the
+                   re-armed law gives. If re-activation is impossible (M_i = 0 with
+                   e_i = 0 exactly) that step falls back to 'continue'.
+
+The equations are written once on components and evaluated with scalar (`math`) or array
+(`numpy`) operations, as in vsj_sim_ros.model: `PPC(params)` runs a float fast path for
+one joint, `PPC(params, n=N)` the vectorized path for N joints; both run the same code.
+"""
+import math
+from collections import deque
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from vsj_msgs_py.contract import PPC_LOOPS, PPC_SIGNAL_LABELS, STATE_DIM
+
+LOOPS = PPC_LOOPS
+LOOP_FIELDS = ('rho_0', 'rho_inf', 'l', 'M', 'a', 'kappa')
+FUNNEL_INIT_MODES = ('widen', 'strict')
+ON_VIOLATION_MODES = ('continue', 'zero_output', 'rearm')
+WIDEN_MARGIN = 0.1          # e(t0)/rho(0) = 1 - WIDEN_MARGIN after widening (see module doc)
+VIOLATION_MARGIN = 1e-3     # clamp of x inside its band, fraction of the band width
+EVENT_LOG_SIZE = 1000       # violation events kept (oldest dropped)
+# Keys of the node that share its ros__parameters section; `from_mapping` skips them.
+NODE_PARAMETERS = ('state_timeout', 'use_sim_time')
+# Index of the reference component that is the setpoint of loop k; the other loops track
+# the output of loop k - 1.
+_REFERENCE_OF_LOOP = {0: 0, 4: 1}
+_CHAINS = ((0, 1, 2, 3), (4, 5))   # link chain -> u_m, stiffness chain -> u_k
+
+# Table II (rho_0, rho_inf, l, M) and the gains (a, kappa) of Section IV.
+PAPER_LOOPS = {
+    'q': (0.1, 0.01, 4.0, 1.0, 0.018, 19.85),
+    'v_q': (10.0, 6.0, 2.0, 1.0, 0.6, 0.2),
+    'theta': (2.0, 1.7, 16.26, 0.0, 13.5, 1.1),
+    'v_theta': (9.0, 7.0, 13.4, 1.0, 12.0, 16.88),
+    'theta_k': (0.1, 0.01, 4.0, 1.0, 0.078, 16.72),
+    'v_k': (14.0, 12.0, 5.92, 1.0, 3.0, 8.66),
+}
+
+
+class FunnelInitError(ValueError):
+    """Activation refused; the message names the loop(s) and the numbers, `.loops` lists them."""
+
+    def __init__(self, message, loops=()):
+        super().__init__(message)
+        self.loops = tuple(loops)
+
+
+class ViolationEvent(NamedTuple):
+    """One funnel violation: loop name, tau = t - t0 [s], unclamped e/rho, system index."""
+
+    loop: str
+    tau: float
+    ratio: float
+    system: int
+
+
+# --- parameters ------------------------------------------------------------------------------
+def _fmt(value):
+    arr = np.asarray(value, dtype=float)
+    return f'{float(arr):.6g}' if arr.ndim == 0 else f'{arr.min():.6g}..{arr.max():.6g}'
+
+
+def _number(key, value):
+    """A parameter value as float, or float array for per-system values; rejects bools/text."""
+    if isinstance(value, (bool, np.bool_, str, bytes)) or value is None:
+        raise ValueError(f'parameter {key} = {value!r} must be a number')
+    arr = np.asarray(value, dtype=float)
+    return float(arr) if arr.ndim == 0 else arr
+
+
+@dataclass(frozen=True)
+class LoopParams:
+    """Performance function (2), transformation (5) and gain of one loop.
+
+    rho_0, rho_inf: rho(0), rho(inf) [unit of e: rad or rad/s]; l [1/s]; M [-]: overshoot
+    bound (1); a [-]: scale of T (5); kappa: gain of (15)-(20). Floats, or (N,) arrays for
+    N different systems.
+    """
+
+    rho_0: float
+    rho_inf: float
+    l: float
+    M: float
+    a: float
+    kappa: float
+
+    def validate(self, loop='loop'):
+        """Raise ValueError naming `loop.field`, its value and the allowed range."""
+        rules = (
+            ('rho_inf', lambda v: v > 0.0, 'rho_inf > 0'),
+            ('rho_0', lambda v: v > np.asarray(self.rho_inf, dtype=float),
+             f'rho_0 > rho_inf = {_fmt(self.rho_inf)}'),
+            ('l', lambda v: v > 0.0, 'l > 0'),
+            ('M', lambda v: (v >= 0.0) & (v <= 1.0), '0 <= M <= 1'),
+            ('a', lambda v: v > 0.0, 'a > 0'),
+            ('kappa', lambda v: v > 0.0, 'kappa > 0'),
+        )
+        for name, ok, allowed in rules:
+            value = getattr(self, name)
+            arr = _number(f'{loop}.{name}', value)
+            if not (np.all(np.isfinite(arr)) and np.all(ok(np.asarray(arr)))):
+                raise ValueError(f'parameter {loop}.{name} = {value!r} is out of range: '
+                                 f'allowed {allowed} (finite)')
+        return self
+
+
+@dataclass(frozen=True)
+class PPCParams:
+    """All parameters of the law: one LoopParams per loop of LOOPS and the policies.
+
+    funnel_init: 'widen' | 'strict'; on_violation: 'continue' | 'zero_output' | 'rearm';
+    voltage_limit [V]; widen_margin, violation_margin [-] (see the module docstring).
+    """
+
+    loops: Mapping
+    funnel_init: str = 'widen'
+    on_violation: str = 'continue'
+    voltage_limit: float = 24.0
+    widen_margin: float = WIDEN_MARGIN
+    violation_margin: float = VIOLATION_MARGIN
+
+    def __post_init__(self):
+        missing = [k for k in LOOPS if k not in self.loops]
+        unknown = [k for k in self.loops if k not in LOOPS]
+        if missing or unknown:
+            raise ValueError(f'loops must be exactly {LOOPS}: missing {missing}, '
+                             f'unknown {unknown}')
+        object.__setattr__(self, 'loops', {k: self.loops[k] for k in LOOPS})
+        self.validate()
+
+    def validate(self):
+        """Raise ValueError naming the offending parameter, its value and the allowed range."""
+        for name, lp in self.loops.items():
+            if not isinstance(lp, LoopParams):
+                raise ValueError(f'loop {name} must be a LoopParams, got {lp!r}')
+            lp.validate(name)
+        for name, modes in (('funnel_init', FUNNEL_INIT_MODES),
+                            ('on_violation', ON_VIOLATION_MODES)):
+            if getattr(self, name) not in modes:
+                raise ValueError(f'parameter {name} = {getattr(self, name)!r} is not allowed: '
+                                 f'one of {modes}')
+        for name, lo, hi in (('voltage_limit', 0.0, math.inf), ('widen_margin', 0.0, 1.0),
+                             ('violation_margin', 0.0, 0.5)):
+            value = getattr(self, name)
+            arr = np.asarray(_number(name, value))
+            if not (np.all(np.isfinite(arr)) and np.all(arr > lo) and np.all(arr < hi)):
+                raise ValueError(f'parameter {name} = {value!r} is out of range: allowed '
+                                 f'({lo:g}, {hi:g})')
+        return self
+
+    @classmethod
+    def paper(cls, **policies):
+        """Table II and the gains of Section IV; keyword arguments set the policies."""
+        loops = {k: LoopParams(*v) for k, v in PAPER_LOOPS.items()}
+        return cls(loops, **policies)
+
+    def to_flat_dict(self):
+        """{'q.rho_0': ..., ..., 'funnel_init': ..., ...}: the names of the ROS parameters."""
+        flat = {}
+        for name, lp in self.loops.items():
+            for f in LOOP_FIELDS:
+                value = getattr(lp, f)
+                flat[f'{name}.{f}'] = float(value) if np.ndim(value) == 0 else np.asarray(
+                    value, dtype=float).tolist()
+        for f in ('funnel_init', 'on_violation'):
+            flat[f] = getattr(self, f)
+        for f in ('voltage_limit', 'widen_margin', 'violation_margin'):
+            value = getattr(self, f)
+            flat[f] = float(value) if np.ndim(value) == 0 else np.asarray(value).tolist()
+        return flat
+
+    @classmethod
+    def from_mapping(cls, mapping, base=None, ignore=NODE_PARAMETERS):
+        """Parameters from the dict under `ros__parameters`.
+
+        Loops as nested dicts ({'q': {'rho_0': 0.1, ...}}) or flat keys ('q.rho_0'), mixed
+        freely; keys not given keep the value of `base` (default: the paper's). Keys in
+        `ignore` (the node's own parameters) are skipped; any other unknown key raises.
+        """
+        flat = (cls.paper() if base is None else base).to_flat_dict()
+        given = {}
+        for key, value in mapping.items():
+            if key in LOOPS and isinstance(value, Mapping):
+                given.update({f'{key}.{f}': v for f, v in value.items()})
+            else:
+                given[key] = value
+        for key, value in given.items():
+            if key in flat:
+                flat[key] = value
+            elif key not in ignore:
+                raise ValueError(f'unknown parameter {key!r}; known: {sorted(flat)}')
+        loops = {name: LoopParams(**{f: _number(f'{name}.{f}', flat[f'{name}.{f}'])
+                                     for f in LOOP_FIELDS}) for name in LOOPS}
+        return cls(loops, funnel_init=flat['funnel_init'], on_violation=flat['on_violation'],
+                   **{f: _number(f, flat[f])
+                      for f in ('voltage_limit', 'widen_margin', 'violation_margin')})
+
+    @classmethod
+    def from_yaml(cls, path, node_name='vsj_ppc', ignore=NODE_PARAMETERS):
+        """Parameters from a ROS 2 params file (`<node_name>:` or `/**:` -> `ros__parameters:`)."""
+        import yaml   # only needed here; the law itself runs without it
+
+        with open(path, encoding='utf-8') as fh:
+            doc = yaml.safe_load(fh) or {}
+        for key in (node_name, '/' + node_name, '/**'):
+            if isinstance(doc.get(key), Mapping) and 'ros__parameters' in doc[key]:
+                return cls.from_mapping(doc[key]['ros__parameters'], ignore=ignore)
+        raise ValueError(f'{path}: no "{node_name}: ros__parameters:" section '
+                         f'(top-level keys {list(doc)})')
+
+
+# --- the equations, written once -------------------------------------------------------------
+class _ScalarOps:
+    exp = staticmethod(math.exp)
+    log = staticmethod(math.log)
+
+    @staticmethod
+    def clip(v, lo, hi):
+        return lo if v < lo else (hi if v > hi else v)
+
+    @staticmethod
+    def outside(v, lo, hi):
+        return v <= lo or v >= hi
+
+
+class _ArrayOps:
+    exp = staticmethod(np.exp)
+    log = staticmethod(np.log)
+
+    @staticmethod
+    def clip(v, lo, hi):
+        return np.minimum(np.maximum(v, lo), hi)
+
+    @staticmethod
+    def outside(v, lo, hi):
+        return (v <= lo) | (v >= hi)
+
+
+def _rho(tau, d, rho_inf, l, ops):
+    """Performance function (2) with d = rho_0 - rho_inf, at tau = t - t0 >= 0 [s]."""
+    return d * ops.exp(-l * tau) + rho_inf
+
+
+def _transform(x, a, lo, hi, ops):
+    """T(x) = a ln((x - lo)/(hi - x)), eq (5) for both signs of e(t0)."""
+    return a * ops.log((x - lo) / (hi - x))
+
+
+def _transform_dx(x, aw, lo, hi):
+    """dT/dx = a (hi - lo) / ((x - lo)(hi - x)), with aw = a (hi - lo)."""
+    return aw / ((x - lo) * (hi - x))
+
+
+def _loop(e, tau, c, ops):
+    """One loop: (2), (13), (14) and its control signal (15)-(20).
+
+    c = (d, rho_inf, l, a, kappa, lo, hi, lo_guard, hi_guard, aw) of this activation.
+    Returns (signal, rho, ratio, eps, violated): ratio = e/rho unclamped, eps evaluated on
+    the ratio clamped into [lo_guard, hi_guard] (finite for any finite e).
+    """
+    d, rho_inf, l, a, kappa, lo, hi, lo_guard, hi_guard, aw = c
+    rho = _rho(tau, d, rho_inf, l, ops)
+    ratio = e / rho
+    x = ops.clip(ratio, lo_guard, hi_guard)
+    eps = _transform(x, a, lo, hi, ops)                          # (13)
+    vt = _transform_dx(x, aw, lo, hi) / rho                      # (14)
+    signal = -kappa * (vt + 1.0 / vt) * eps                      # (15)-(20)
+    return signal, rho, ratio, eps, ops.outside(ratio, lo, hi)
+
+
+def _cascade(x, r, tau, consts, ops, init=None):
+    """The six loops in cascade order (Fig. 4) for state x (6 components), reference r (2).
+
+    Loop k regulates x[k]; its setpoint is r[_REFERENCE_OF_LOOP[k]] or the signal of loop
+    k - 1. `init(k, e_k)`, if given, returns the constants of loop k from its error (used
+    at activation); otherwise consts[k] is used. Returns ([e, rho, ratio, eps] * 6 as one
+    list, the 6 loop signals (v_q, theta_r, v_theta, u_m, v_thetak, u_k), 6 violated flags).
+    """
+    quantities = []
+    signals = []
+    violated = []
+    signal = None
+    for k in range(6):
+        ref = _REFERENCE_OF_LOOP.get(k)
+        e = x[k] - (signal if ref is None else r[ref])
+        c = consts[k] if init is None else init(k, e)
+        signal, rho, ratio, eps, bad = _loop(e, tau, c, ops)
+        quantities += (e, rho, ratio, eps)
+        signals.append(signal)
+        violated.append(bad)
+    return quantities, signals, violated
+
+
+def _pack(tau, quantities, signals, u_m, u_k, violated, total):
+    """Values in the order of PPC_SIGNAL_LABELS (contract labels, then the extension)."""
+    return ([tau] + quantities
+            + [signals[0], signals[1], signals[2], signals[4], u_m, u_k, signals[3], signals[5]]
+            + violated + [total])
+
+
+assert len(_pack(0, [0] * 24, [0] * 6, 0, 0, [0] * 6, 0)) == len(PPC_SIGNAL_LABELS)
+
+
+# --- public helpers on the formulas (floats or arrays) ------------------------------------------
+def band(M, branch):
+    """The band (lo, hi) of x = e/rho in (1), (4): (-M, 1) if branch > 0 (e(t0) >= 0), else (-1, M)."""
+    M = np.asarray(M, dtype=float)
+    pos = np.asarray(branch) > 0
+    return np.where(pos, -M, -1.0), np.where(pos, 1.0, M)
+
+
+def transform(x, a, M, branch):
+    """T(x) of eq (5); branch = +1 for e(t0) >= 0, -1 for e(t0) < 0."""
+    lo, hi = band(M, branch)
+    return _transform(np.asarray(x, dtype=float), a, lo, hi, _ArrayOps)
+
+
+def transform_dx(x, a, M, branch):
+    """dT/dx of eq (5) (varthetaT of (14) is this divided by rho)."""
+    lo, hi = band(M, branch)
+    return _transform_dx(np.asarray(x, dtype=float), a * (hi - lo), lo, hi)
+
+
+def transform_inv(eps, a, M, branch):
+    """T^-1(eps) = lo + (hi - lo) / (1 + exp(-eps/a)), eq (21); overflow-free logistic."""
+    lo, hi = band(M, branch)
+    z = np.asarray(eps, dtype=float) / a
+    ez = np.exp(-np.abs(z))
+    sigmoid = np.where(z >= 0.0, 1.0 / (1.0 + ez), ez / (1.0 + ez))
+    return lo + (hi - lo) * sigmoid
+
+
+def performance(tau, rho_0, rho_inf, l):
+    """rho(tau) of eq (2) [unit of e]."""
+    return _rho(np.asarray(tau, dtype=float), rho_0 - rho_inf, rho_inf, l, _ArrayOps)
+
+
+def performance_rate(tau, rho_0, rho_inf, l):
+    """d rho / d tau = -l (rho_0 - rho_inf) exp(-l tau) [unit of e / s] (used in eq 44)."""
+    return -l * (rho_0 - rho_inf) * np.exp(-l * np.asarray(tau, dtype=float))
+
+
+# --- activation report --------------------------------------------------------------------------
+@dataclass(frozen=True)
+class LoopInit:
+    """Initial funnel of one loop (floats for one joint, (N,) arrays for N systems)."""
+
+    e0: object          # e_i(t0) [rad or rad/s]
+    branch: object      # +1: e_i(t0) >= 0, band (-M, 1); -1: e_i(t0) < 0, band (-1, M)
+    rho_0: object       # configured rho_i(0)
+    rho_0_used: object  # rho_i(0) of this activation (> rho_0 where widened)
+    ratio0: object      # e_i(t0) / rho_0 with the configured rho_0
+    widened: object     # bool
+
+
+@dataclass(frozen=True)
+class ActivationReport:
+    """What an activation did: t0 [s], per loop LoopInit, and for a batch re-arm the mask
+    of the systems that took it (`applied`)."""
+
+    t0: object
+    loops: dict
+    cause: str = 'activate'     # 'activate' or 'rearm'
+    applied: object = True
+
+    @property
+    def widened(self):
+        """Names of the loops whose rho(0) was raised (in at least one applied system)."""
+        return tuple(name for name, li in self.loops.items()
+                     if np.any(np.asarray(li.widened) & np.asarray(self.applied)))
+
+    def __str__(self):
+        lines = [f'PPC {self.cause} at t0 = {_fmt(self.t0)} s']
+        for name, li in self.loops.items():
+            what = (f'widened rho_0 {_fmt(li.rho_0)} -> {_fmt(li.rho_0_used)}'
+                    if np.any(li.widened) else f'rho_0 {_fmt(li.rho_0)}')
+            lines.append(f'  {name}: e(t0) = {_fmt(li.e0)}, e/rho_0 = {_fmt(li.ratio0)}, {what}')
+        return '\n'.join(lines)
+
+
+# --- the controller -----------------------------------------------------------------------------
+class PPC:
+    """The law for one joint (`PPC(params)`, float fast path) or N joints (`PPC(params, n=N)`).
+
+    One joint: state (6,), reference (2,), update() -> (2,) [V]. N joints (n > 1, or
+    vectorized=True for a batch of any size): state (N, 6), reference (N, 2) or (2,),
+    update() -> (N, 2) [V], and per-system counts/t0 as (N,) arrays. LoopParams fields may
+    then be (N,) arrays (N different controllers).
+    """
+
+    def __init__(self, params, n=1, vectorized=None):
+        params.validate()
+        self.params = params
+        self.n = int(n)
+        if self.n < 1:
+            raise ValueError(f'n = {n!r} systems: need n >= 1')
+        self.vectorized = self.n > 1 if vectorized is None else bool(vectorized)
+        if not self.vectorized and self.n != 1:
+            raise ValueError('the scalar path controls one joint: use n=1 or vectorized=True')
+        shape = (self.n,)
+        # Per loop, every field as an (N,) array (the activation works on arrays).
+        self._fields = []
+        for name, lp in params.loops.items():
+            row = {}
+            for f in LOOP_FIELDS:
+                arr = np.asarray(getattr(lp, f), dtype=float)
+                if arr.shape not in ((), shape) and arr.size != 1:
+                    raise ValueError(f'parameter {name}.{f} has shape {arr.shape}: need a '
+                                     f'float or shape {shape}')
+                row[f] = np.broadcast_to(arr.reshape(-1) if arr.size == 1 else arr,
+                                         shape).copy()
+            self._fields.append(row)
+        lim = np.asarray(params.voltage_limit, dtype=float)
+        if lim.size not in (1, self.n):
+            raise ValueError(f'voltage_limit has shape {lim.shape}: need a float or {shape}')
+        if self.vectorized:
+            self._limit = np.broadcast_to(lim.reshape(-1), shape).copy()
+            self.violations = {k: np.zeros(self.n, dtype=np.int64) for k in LOOPS}
+            self.rearms = np.zeros(self.n, dtype=np.int64)
+            self._latched = np.zeros(self.n, dtype=bool)
+        else:
+            self._limit = float(lim.reshape(-1)[0])
+            self.violations = {k: 0 for k in LOOPS}
+            self.rearms = 0
+            self._latched = False
+        self.violation_events = deque(maxlen=EVENT_LOG_SIZE)
+        self.active = False
+        self.t0 = None
+        self.report = None
+        self._consts = None
+        self._last = None       # values of the last update, packed into `signals` on demand
+        self._signals = None
+
+    # -- activation ------------------------------------------------------------------------
+    def _initial_funnels(self, X, R, t, widen):
+        """Initial funnels for states X (N, 6), references R (N, 2) at time t, in cascade order.
+
+        Returns (consts per loop of (N,) arrays, report, zero_bad (N,), strict failures):
+        nothing is raised here so that a batch re-arm can skip the systems it cannot re-arm.
+        """
+        n = X.shape[0]
+        m_w = self.params.widen_margin
+        m_v = self.params.violation_margin
+        consts = [None] * 6
+        inits = {}
+        zero_bad = {}
+        outside = {}
+
+        def init(k, e0):
+            p = self._fields[k]
+            branch = np.where(e0 >= 0.0, 1.0, -1.0)
+            lo, hi = band(p['M'], branch)
+            ratio0 = e0 / p['rho_0']
+            zero_bad[k] = (p['M'] == 0.0) & (e0 == 0.0)
+            outside[k] = ~((ratio0 > lo) & (ratio0 < hi)) & ~zero_bad[k]
+            grow = outside[k] if widen else np.zeros(n, dtype=bool)
+            rho_0 = np.where(grow, np.abs(e0) / (1.0 - m_w), p['rho_0'])
+            guard = m_v * (hi - lo)
+            consts[k] = (rho_0 - p['rho_inf'], p['rho_inf'], p['l'], p['a'], p['kappa'],
+                         lo, hi, lo + guard, hi - guard, p['a'] * (hi - lo))
+            inits[LOOPS[k]] = (e0, branch, p['rho_0'], rho_0, ratio0, grow, lo, hi)
+            return consts[k]
+
+        _cascade(X.T, R.T, np.zeros(n), None, _ArrayOps, init)
+        failures = []
+        for chain in _CHAINS:     # the first failing loop of a chain; later ones follow from it
+            for k in chain:
+                if np.any(zero_bad[k]) or (not widen and np.any(outside[k])):
+                    failures.append(k)
+                    break
+        report = ActivationReport(t0=t, loops={
+            name: LoopInit(*(self._out(v) for v in vals[:6])) for name, vals in inits.items()})
+        self._init_detail = inits
+        return consts, report, np.any([zero_bad[k] for k in range(6)], axis=0), failures
+
+    def _out(self, v):
+        """An (N,) array as the caller sees it: a float/bool for one joint."""
+        return v if self.vectorized else v[0].item()
+
+    def _failure_message(self, k, inits, zero_bad_k):
+        name = LOOPS[k]
+        e0, _, rho_0, _, ratio0, _, lo, hi = inits[name]
+        idx = np.flatnonzero(zero_bad_k) if np.any(zero_bad_k) else np.flatnonzero(
+            ~((ratio0 > lo) & (ratio0 < hi)))
+        where = f' (systems {idx[:5].tolist()})' if self.vectorized else ''
+        i = idx[0]
+        if np.any(zero_bad_k):
+            return (f'loop {name}: M = 0 and e(t0) = 0{where}: T of eq (5) is infinite there '
+                    f'(Section II requires M != 0 when e(0) = 0)')
+        return (f'loop {name}: e(t0) = {e0[i]:.6g} is not strictly inside its funnel{where}: '
+                f'e/rho_0 = {ratio0[i]:.6g} with rho_0 = {rho_0[i]:.6g}, allowed '
+                f'({lo[i]:.6g}, {hi[i]:.6g}); use funnel_init=\'widen\' or a larger rho_0')
+
+    def _arrays(self, state, reference):
+        X = np.asarray(state, dtype=float)
+        R = np.asarray(reference, dtype=float)
+        n = self.n
+        if self.vectorized:
+            if X.shape != (n, STATE_DIM):
+                raise ValueError(f'state has shape {X.shape}: need ({n}, {STATE_DIM})')
+            if R.shape not in ((2,), (n, 2)):
+                raise ValueError(f'reference has shape {R.shape}: need (2,) or ({n}, 2)')
+        elif X.shape != (STATE_DIM,) or R.shape != (2,):
+            raise ValueError(f'state {X.shape} / reference {R.shape}: need (6,) and (2,)')
+        X = X.reshape(n, STATE_DIM)
+        R = np.broadcast_to(R, (n, 2))
+        return X, R
+
+    @staticmethod
+    def _check_finite(X, R, t):
+        if not (np.all(np.isfinite(X)) and np.all(np.isfinite(R)) and math.isfinite(t)):
+            raise ValueError(f'non-finite input to the PPC law: state {X!r}, reference {R!r}, '
+                             f't = {t!r}')
+
+    def _install(self, consts):
+        self._consts = consts if self.vectorized else [
+            tuple(float(v[0]) for v in c) for c in consts]
+
+    def activate(self, state, reference, t):
+        """Activate (or re-activate) at time t [s] from the current state and reference.
+
+        Selects T_i by the sign of e_i(t0), checks/widens the funnels in cascade order
+        (see the module docstring), resets the zero_output latch and returns an
+        ActivationReport (also kept as `self.report`). Raises FunnelInitError when strict
+        and some e_i(t0) is outside, or when M_i = 0 with e_i(t0) = 0; the controller then
+        stays as it was.
+        """
+        t = float(t)
+        X, R = self._arrays(state, reference)
+        self._check_finite(X, R, t)
+        widen = self.params.funnel_init == 'widen'
+        consts, report, _, failures = self._initial_funnels(X, R, t, widen)
+        if failures:
+            inits = self._init_detail
+            msgs = []
+            for k in failures:
+                e0, _, _, _, _, _, _, _ = inits[LOOPS[k]]
+                p = self._fields[k]
+                msgs.append(self._failure_message(k, inits, (p['M'] == 0.0) & (e0 == 0.0)))
+            raise FunnelInitError('PPC activation refused: ' + '; '.join(msgs),
+                                  [LOOPS[k] for k in failures])
+        self._install(consts)
+        self.t0 = np.full(self.n, t) if self.vectorized else t
+        self._latched = np.zeros(self.n, dtype=bool) if self.vectorized else False
+        self.active = True
+        self.report = report
+        self._last = None
+        self._signals = None
+        return report
+
+    def deactivate(self):
+        """Stop: update() refuses until the next activate()."""
+        self.active = False
+
+    # -- the step ----------------------------------------------------------------------------
+    def update(self, state, reference, t):
+        """Voltages (u_m, u_k) [V], saturated at +-voltage_limit, for time t [s] (tau = t - t0).
+
+        A t before t0 is evaluated at tau = 0. Raises ValueError for a non-finite input and
+        RuntimeError when not active.
+        """
+        if not self.active:
+            raise RuntimeError('PPC.update() before activate() (or after deactivate())')
+        if self.vectorized:
+            return self._update_array(state, reference, float(t))
+        return self._update_scalar(state, reference, t)
+
+    def _update_scalar(self, state, reference, t):
+        x = state.tolist() if isinstance(state, np.ndarray) else list(state)
+        r = reference.tolist() if isinstance(reference, np.ndarray) else list(reference)
+        if len(x) != STATE_DIM or len(r) != 2:
+            raise ValueError(f'state of length {len(x)} / reference of length {len(r)}: '
+                             f'need 6 and 2')
+        if not (all(map(math.isfinite, x)) and all(map(math.isfinite, r))
+                and math.isfinite(t)):
+            raise ValueError(f'non-finite input to the PPC law: state {x!r}, reference {r!r}, '
+                             f't = {t!r}')
+        tau = t - self.t0
+        if tau < 0.0:
+            tau = 0.0
+        quantities, signals, violated = _cascade(x, r, tau, self._consts, _ScalarOps)
+        if True in violated:
+            for k in range(6):
+                if violated[k]:
+                    self.violations[LOOPS[k]] += 1
+                    self.violation_events.append(
+                        ViolationEvent(LOOPS[k], tau, quantities[4 * k + 2], 0))
+            mode = self.params.on_violation
+            if mode == 'zero_output':
+                self._latched = True
+            elif mode == 'rearm':
+                X = np.array([x])
+                consts, report, zero_bad, _ = self._initial_funnels(
+                    X, np.array([r]), float(t), widen=True)
+                if not zero_bad[0]:
+                    self._install(consts)
+                    self.t0 = float(t)
+                    self.report = ActivationReport(report.t0, report.loops, 'rearm')
+                    self.rearms += 1
+                    tau = 0.0
+                    quantities, signals, _ = _cascade(x, r, tau, self._consts, _ScalarOps)
+        lim = self._limit
+        if self._latched:
+            u_m = u_k = 0.0
+        else:
+            u_m = _ScalarOps.clip(signals[3], -lim, lim)
+            u_k = _ScalarOps.clip(signals[5], -lim, lim)
+        self._last = (tau, quantities, signals, u_m, u_k, [float(v) for v in violated],
+                      float(sum(self.violations.values())))
+        self._signals = None
+        return np.array((u_m, u_k))
+
+    def _update_array(self, state, reference, t):
+        X, R = self._arrays(state, reference)
+        self._check_finite(X, R, t)
+        tau = np.maximum(t - self.t0, 0.0)
+        quantities, signals, violated = _cascade(X.T, R.T, tau, self._consts, _ArrayOps)
+        flags = np.array(violated)                                  # (6, N)
+        if flags.any():
+            for k in range(6):
+                self.violations[LOOPS[k]] += flags[k]
+                for i in np.flatnonzero(flags[k])[-EVENT_LOG_SIZE:]:
+                    self.violation_events.append(ViolationEvent(
+                        LOOPS[k], float(tau[i]), float(quantities[4 * k + 2][i]), int(i)))
+            hit = flags.any(axis=0)
+            mode = self.params.on_violation
+            if mode == 'zero_output':
+                self._latched = self._latched | hit
+            elif mode == 'rearm':
+                consts, report, zero_bad, _ = self._initial_funnels(X, R, t, widen=True)
+                take = hit & ~zero_bad
+                if take.any():
+                    self._consts = [tuple(np.where(take, new, old) for new, old in zip(cn, co))
+                                    for cn, co in zip(consts, self._consts)]
+                    self.t0 = np.where(take, t, self.t0)
+                    self.report = ActivationReport(report.t0, report.loops, 'rearm', take)
+                    self.rearms += take
+                    tau = np.maximum(t - self.t0, 0.0)
+                    quantities, signals, _ = _cascade(X.T, R.T, tau, self._consts, _ArrayOps)
+        lim = self._limit
+        keep = ~self._latched
+        u_m = np.clip(signals[3], -lim, lim) * keep
+        u_k = np.clip(signals[5], -lim, lim) * keep
+        total = sum(self.violations.values()).astype(float)
+        self._last = (tau, quantities, signals, u_m, u_k, list(flags.astype(float)), total)
+        self._signals = None
+        return np.column_stack((u_m, u_k))
+
+    @property
+    def signals(self):
+        """Values of the last update in PPC_SIGNAL_LABELS order: (L,) or (N, L); None before."""
+        if self._signals is None and self._last is not None:
+            values = _pack(*self._last)
+            self._signals = (np.column_stack(values) if self.vectorized
+                             else np.array(values, dtype=float))
+        return self._signals
+
+    @property
+    def latched(self):
+        """True (per system) while on_violation='zero_output' holds the output at 0 V."""
+        return self._latched

@@ -1,0 +1,335 @@
+"""`vsj-sim`: the CompAct-VSA simulator as a ROS 2 node.
+
+The node only converts messages to arrays and back; the physics is `vsj_sim_ros.model`.
+
+Modes (parameter `mode`, read-only):
+  realtime  a steady-clock timer at `rate_hz` integrates one period with the latest valid
+            command held (zero-order hold) and publishes the state. Watchdog: no valid
+            command for `command_timeout` -> 0 V (throttled warning), until the next one.
+  lockstep  the protocol of CONTRACT.md: publish the state of step k (stamp k dt) and
+            /clock, wait; the first valid command after that publication is applied over
+            [k dt, (k+1) dt), the plant is integrated, step k+1 is published. While waiting,
+            the current state is republished (same stamp) every `republish_period` of wall
+            time so late joiners can start. Same inputs give bit-identical outputs.
+
+Published every step: /vsj/joint_states (q, theta, theta_k with velocities; efforts
+tau_E, tau_m = k_theta u_m, tau_k = k_k u_k with the voltages applied over the step that
+ended at this state), /vsj/stiffness (sigma at the published theta_k), /clock (lockstep).
+Subscribed: /vsj/voltage_command ([u_m, u_k] V), /vsj/disturbance_torque (link torque, Nm,
+held until changed). Services: ~/reset (std_srvs/Trigger) back to `initial_state`, step 0.
+/diagnostics at 1/diagnostics_period Hz: mode, step, sim time, commands (accepted, rejected
+by reason), watchdog, hard-stop contacts, errors.
+"""
+import math
+import sys
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, Float64MultiArray
+from std_srvs.srv import Trigger
+
+from vsj_msgs_py import contract, qos
+from vsj_msgs_py.env import use_localhost_discovery
+from vsj_msgs_py.params import ParamSet, ParamSpec
+from vsj_msgs_py.views import (MessageError, command_from_msg, joint_state_msg,
+                               ns_to_stamp)
+from vsj_sim_ros import model
+
+PAPER_INITIAL_STATE = [1.0, 0.0, 1.0248, 0.0, 2.15, 0.0]   # x(0) of Section IV
+
+
+def _plant_specs():
+    specs = []
+    for name, (default, unit, desc, lo, hi, lo_incl) in model.PARAM_SPECS.items():
+        if name == 'voltage_limit':
+            continue                      # a top-level parameter of the contract
+        specs.append(ParamSpec(f'plant.{name}', float(default), desc, unit, lo=lo, hi=hi,
+                               lo_open=not lo_incl))
+    return specs
+
+
+SIM_PARAM_SPECS = [
+    ParamSpec('mode', 'realtime', 'realtime: wall-clock timer; lockstep: one step per command',
+              choices=('realtime', 'lockstep'), read_only=True),
+    ParamSpec('rate_hz', 1000.0, 'simulation / control rate', 'Hz', lo=0.0, hi=100000.0,
+              lo_open=True, read_only=True),
+    ParamSpec('substeps', 1, 'RK4 substeps per period', lo=1, hi=1000),
+    ParamSpec('voltage_limit', 24.0, 'motor supply: |u_m|, |u_k| saturate here', 'V',
+              lo=0.0, hi=1000.0, lo_open=True),
+    ParamSpec('command_timeout', 0.05, 'realtime watchdog: 0 V after this long without a '
+              'valid command', 's', lo=0.0, hi=10.0, lo_open=True),
+    ParamSpec('initial_state', list(PAPER_INITIAL_STATE),
+              'x(0) = q, dq, theta, dtheta, theta_k, dtheta_k (used at start and on ~/reset)',
+              'rad, rad/s', length=6),
+    ParamSpec('sensor_noise_std', [0.0] * 6, 'std of Gaussian noise added to the published '
+              'state (q, dq, theta, dtheta, theta_k, dtheta_k)', 'rad, rad/s', lo=0.0,
+              length=6),
+    ParamSpec('noise_seed', 0, 'seed of the sensor noise generator', lo=0, hi=2**31 - 1,
+              read_only=True),
+    ParamSpec('republish_period', 0.5, 'lockstep: republish the waiting state this often',
+              's', lo=0.01, hi=10.0),
+    ParamSpec('diagnostics_period', 0.5, 'period of /diagnostics', 's', lo=0.1, hi=1.0),
+] + _plant_specs()
+
+
+def _params_from_values(values):
+    """VSAParams from the node's parameter values (not validated)."""
+    plant = {name: values[f'plant.{name}'] for name in model.PARAM_SPECS
+             if name != 'voltage_limit'}
+    return model.VSAParams(voltage_limit=values['voltage_limit'], **plant)
+
+
+def _cross_check(values):
+    """Constraints between parameters: eq (12) limits and an initial state inside them."""
+    try:
+        params = _params_from_values(values).validate(prefix='plant.')
+    except ValueError as exc:
+        return str(exc)
+    tk0 = values['initial_state'][4]
+    if not params.theta_k_min <= tk0 <= params.theta_k_max:
+        return (f'parameter initial_state = {values["initial_state"]!r} refused: theta_k(0) '
+                f'= {tk0} rad must lie in [plant.theta_k_min, plant.theta_k_max] = '
+                f'[{params.theta_k_min}, {params.theta_k_max}] rad')
+    return None
+
+
+class VsjSimNode(Node):
+    """CompAct-VSA simulator node (see the module docstring for the protocol)."""
+
+    def __init__(self, node_name='vsj_sim', **kwargs):
+        super().__init__(node_name, **kwargs)
+        self._params = ParamSet(self, SIM_PARAM_SPECS, _cross_check, self._on_params_changed)
+        self._plant = _params_from_values(self._params.values)
+        self._lockstep = self._params['mode'] == 'lockstep'
+        self._rate_hz = self._params['rate_hz']
+        self._dt = 1.0 / self._rate_hz                              # [s]
+        self._rng = np.random.default_rng(self._params['noise_seed'])
+        self._noise_std = np.asarray(self._params['sensor_noise_std'], dtype=float)
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+
+        # Run state.
+        self._x = tuple(float(v) for v in self._params['initial_state'])
+        self._k = 0                         # step index; stamp = t_origin + k dt
+        self._t_origin_ns = 0 if self._lockstep else self.get_clock().now().nanoseconds
+        self._u = (0.0, 0.0)                # latest valid command [V]
+        self._u_applied = (0.0, 0.0)        # saturated voltage applied over the last step [V]
+        self._tau_ext = 0.0                 # external link torque [Nm]
+        self._last_cmd_ns = None            # steady time of the latest valid command
+        self._watchdog_tripped = False
+        self._halted_reason = None          # set when integration failed (non-finite)
+        self._last_pub_ns = 0
+        self._stats = {'commands_accepted': 0, 'watchdog_trips': 0, 'hard_stop_steps': 0,
+                       'republished': 0, 'disturbances_rejected': 0}
+        self._rejected = {}                 # reason -> count
+
+        # Preallocated messages (filled in place every step).
+        self._js_msg = JointState()
+        self._js_msg.name = list(contract.JOINT_NAMES)
+        self._stiff_msg = Float64()
+        self._clock_msg = ClockMsg()
+
+        self._pub_state = self.create_publisher(JointState, contract.TOPIC_JOINT_STATES,
+                                                qos.STATE_QOS)
+        self._pub_stiffness = self.create_publisher(Float64, contract.TOPIC_STIFFNESS,
+                                                    qos.STIFFNESS_QOS)
+        self._pub_diag = self.create_publisher(DiagnosticArray, contract.TOPIC_DIAGNOSTICS,
+                                               qos.DIAGNOSTICS_QOS)
+        self._pub_clock = (self.create_publisher(ClockMsg, contract.TOPIC_CLOCK, qos.CLOCK_QOS)
+                           if self._lockstep else None)
+        self.create_subscription(Float64MultiArray, contract.TOPIC_VOLTAGE_COMMAND,
+                                 self._on_command, qos.COMMAND_QOS)
+        self.create_subscription(Float64, contract.TOPIC_DISTURBANCE, self._on_disturbance,
+                                 qos.DISTURBANCE_QOS)
+        self.create_service(Trigger, '~/reset', self._on_reset)
+        self._diag_timer = self.create_timer(self._params['diagnostics_period'],
+                                             self._publish_diagnostics, clock=self._steady)
+        if self._lockstep:
+            self._republish_timer = self.create_timer(self._params['republish_period'] / 2.0,
+                                                      self._on_republish_timer,
+                                                      clock=self._steady)
+        else:
+            self._step_timer = self.create_timer(self._dt, self._on_tick, clock=self._steady)
+        self._publish_state()
+        self.get_logger().info(
+            f'CompAct-VSA simulator: mode={self._params["mode"]} rate={self._rate_hz:g} Hz '
+            f'substeps={self._params["substeps"]} voltage_limit={self._plant.voltage_limit:g} V'
+            f' x0={list(self._x)}')
+
+    # --- properties for tests and tools -------------------------------------------------
+    @property
+    def state(self):
+        """True (noise-free) state tuple (q, dq, theta, dtheta, theta_k, dtheta_k)."""
+        return self._x
+
+    @property
+    def step_index(self):
+        return self._k
+
+    @property
+    def stats(self):
+        return dict(self._stats, rejected=dict(self._rejected))
+
+    # --- parameters ------------------------------------------------------------------
+    def _on_params_changed(self, changed):
+        self._plant = _params_from_values(self._params.values)
+        if 'sensor_noise_std' in changed:
+            self._noise_std = np.asarray(changed['sensor_noise_std'], dtype=float)
+        if 'diagnostics_period' in changed:
+            self._diag_timer.timer_period_ns = int(changed['diagnostics_period'] * 1e9)
+
+    # --- inputs ------------------------------------------------------------------------
+    def _reject(self, reason, detail):
+        self._rejected[reason] = self._rejected.get(reason, 0) + 1
+        self.get_logger().warning(f'rejected voltage command ({reason}): {detail}',
+                                  throttle_duration_sec=1.0)
+
+    def _on_command(self, msg):
+        try:
+            u = command_from_msg(msg)
+        except MessageError as exc:
+            self._reject(exc.reason, exc.detail)
+            return
+        self._stats['commands_accepted'] += 1
+        self._u = u
+        self._last_cmd_ns = self._steady.now().nanoseconds
+        if self._watchdog_tripped:
+            self._watchdog_tripped = False
+            self.get_logger().info('valid voltage command received: watchdog released')
+        if self._lockstep:
+            self._step(u)
+
+    def _on_disturbance(self, msg):
+        if not math.isfinite(msg.data):
+            self._stats['disturbances_rejected'] += 1
+            self.get_logger().warning(f'rejected non-finite disturbance torque {msg.data}',
+                                      throttle_duration_sec=1.0)
+            return
+        self._tau_ext = msg.data
+
+    def _on_reset(self, request, response):
+        self._x = tuple(float(v) for v in self._params['initial_state'])
+        self._k = 0
+        self._t_origin_ns = 0 if self._lockstep else self.get_clock().now().nanoseconds
+        self._u = self._u_applied = (0.0, 0.0)
+        self._halted_reason = None
+        self._publish_state()
+        response.success = True
+        response.message = f'reset to initial_state {list(self._x)} at step 0'
+        self.get_logger().info(response.message)
+        return response
+
+    # --- stepping ------------------------------------------------------------------------
+    def _on_tick(self):
+        """Realtime: one period with the latest command, or 0 V if the watchdog tripped."""
+        u = self._u
+        if self._last_cmd_ns is not None:
+            age_s = (self._steady.now().nanoseconds - self._last_cmd_ns) * 1e-9
+            if age_s > self._params['command_timeout']:
+                if not self._watchdog_tripped:
+                    self._watchdog_tripped = True
+                    self._stats['watchdog_trips'] += 1
+                self.get_logger().warning(
+                    f'no valid voltage command for {age_s:.3f} s (> command_timeout = '
+                    f'{self._params["command_timeout"]} s): applying 0 V',
+                    throttle_duration_sec=1.0)
+                u = (0.0, 0.0)
+        self._step(u)
+
+    def _step(self, u):
+        if self._halted_reason is not None:
+            return
+        try:
+            x = model.rk4_step_scalar(self._x, u[0], u[1], self._dt, self._plant,
+                                      self._params['substeps'], self._tau_ext)
+        except model.NonFiniteStateError as exc:
+            self._halted_reason = f'{exc} at step {self._k}; call ~/reset'
+            self.get_logger().error(f'simulation halted: {self._halted_reason}')
+            return
+        lim = self._plant.voltage_limit
+        self._u_applied = (min(max(u[0], -lim), lim), min(max(u[1], -lim), lim))
+        if x[4] <= self._plant.theta_k_min or x[4] >= self._plant.theta_k_max:
+            self._stats['hard_stop_steps'] += 1
+        self._x = x
+        self._k += 1
+        self._publish_state()
+
+    def _on_republish_timer(self):
+        """Lockstep: republish the waiting state (same stamp) so late joiners can start."""
+        now = self._steady.now().nanoseconds
+        if now - self._last_pub_ns >= self._params['republish_period'] * 1e9:
+            self._stats['republished'] += 1
+            self._publish_state()
+
+    def _publish_state(self):
+        x = self._x
+        if self._noise_std.any():
+            x = tuple((np.asarray(x) + self._noise_std * self._rng.standard_normal(6)).tolist())
+        stamp_ns = self._t_origin_ns + round(self._k * 1e9 / self._rate_hz)
+        p = self._plant
+        tau_E = model.elastic_torque_scalar(x[0], x[2], x[4], p)
+        effort = (tau_E, p.k_theta * self._u_applied[0], p.k_k * self._u_applied[1])
+        joint_state_msg(x, effort, stamp_ns, self._js_msg)
+        self._stiff_msg.data = contract.stiffness(min(max(x[4], p.theta_k_min), p.theta_k_max),
+                                                  p.K_E, p.Delta, p.n)
+        if self._pub_clock is not None:
+            ns_to_stamp(stamp_ns, self._clock_msg.clock)
+            self._pub_clock.publish(self._clock_msg)
+        self._pub_state.publish(self._js_msg)
+        self._pub_stiffness.publish(self._stiff_msg)
+        self._last_pub_ns = self._steady.now().nanoseconds
+
+    # --- diagnostics -----------------------------------------------------------------------
+    def _publish_diagnostics(self):
+        status = DiagnosticStatus(name=f'{self.get_name()}: CompAct-VSA simulator',
+                                  hardware_id='compact_vsa_sim')
+        if self._halted_reason is not None:
+            status.level, status.message = DiagnosticStatus.ERROR, 'halted: ' + \
+                self._halted_reason
+        elif self._watchdog_tripped:
+            status.level, status.message = DiagnosticStatus.WARN, \
+                'watchdog: no valid command, applying 0 V'
+        elif self._rejected:
+            status.level, status.message = DiagnosticStatus.WARN, 'rejected commands'
+        else:
+            status.level, status.message = DiagnosticStatus.OK, 'running'
+        sim_time = self._k / self._rate_hz
+        values = {'mode': self._params['mode'], 'step': self._k, 'sim_time_s': sim_time,
+                  'rate_hz': self._rate_hz, 'u_m_applied_V': self._u_applied[0],
+                  'u_k_applied_V': self._u_applied[1], 'disturbance_torque_Nm': self._tau_ext,
+                  'watchdog_tripped': self._watchdog_tripped,
+                  'commands_rejected': sum(self._rejected.values())}
+        values.update(self._stats)
+        values.update({f'rejected_{k}': v for k, v in self._rejected.items()})
+        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._pub_diag.publish(msg)
+
+
+def main(args=None):
+    use_localhost_discovery()
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = VsjSimNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as exc:              # a refused parameter value
+        print(f'vsj-sim: {exc}', file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
