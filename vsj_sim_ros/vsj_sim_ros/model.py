@@ -265,9 +265,10 @@ def rk4_step(x, u, dt, params=TABLE_I, substeps=1, tau_ext=0.0):
         raise NonFiniteStateError('non-finite state given to rk4_step')
     u = saturate(u, params.voltage_limit)
     u_m, u_k = u[..., 0], u[..., 1]
-    comps = _rk4_substeps(*(x[..., i] for i in range(STATE_DIM)),
-                          params.k_theta * u_m, params.k_k * u_k, tau_ext,
-                          dt / substeps, int(substeps), params, _ArrayOps)
+    with np.errstate(over='ignore', invalid='ignore'):    # a blow-up raises below instead
+        comps = _rk4_substeps(*(x[..., i] for i in range(STATE_DIM)),
+                              params.k_theta * u_m, params.k_k * u_k, tau_ext,
+                              dt / substeps, int(substeps), params, _ArrayOps)
     out = np.stack(np.broadcast_arrays(*comps), axis=-1)
     if not np.all(np.isfinite(out)):
         bad = np.argwhere(~np.all(np.isfinite(out.reshape(-1, STATE_DIM)), axis=-1)).ravel()
@@ -283,11 +284,17 @@ def rk4_step_scalar(x, u_m, u_k, dt, params=TABLE_I, substeps=1, tau_ext=0.0):
     """
     if not (math.isfinite(u_m) and math.isfinite(u_k)):
         raise ValueError(f'non-finite voltage input ({u_m!r}, {u_k!r})')
+    x = [float(v) for v in x]           # plain floats (np.float64 would warn, not raise)
+    if not all(math.isfinite(v) for v in x):
+        raise NonFiniteStateError(f'non-finite state given to rk4_step_scalar: {tuple(x)!r}')
     lim = params.voltage_limit
     u_m = _ScalarOps.clip(u_m, -lim, lim)
     u_k = _ScalarOps.clip(u_k, -lim, lim)
-    out = _rk4_substeps(*x, params.k_theta * u_m, params.k_k * u_k, tau_ext,
-                        dt / substeps, int(substeps), params, _ScalarOps)
+    try:
+        out = _rk4_substeps(*x, params.k_theta * u_m, params.k_k * u_k, tau_ext,
+                            dt / substeps, int(substeps), params, _ScalarOps)
+    except (OverflowError, ValueError) as exc:          # math.sin(inf), float overflow
+        raise NonFiniteStateError(f'integration blew up: {exc}') from None
     if not all(math.isfinite(v) for v in out):
         raise NonFiniteStateError(f'integration produced a non-finite state {out!r}')
     return out
