@@ -16,5 +16,10 @@ setup(
     maintainer_email='vsj-ppc@example.org',
     description='Prescribed performance controller (eqs 13-20) for a variable stiffness joint.',
     license='Apache-2.0',
-    entry_points={'console_scripts': []},
+    entry_points={
+        'console_scripts': [
+            'vsj-ppc = vsj_ppc_ros.ppc_node:main',
+            'vsj-reference = vsj_ppc_ros.reference_node:main',
+        ],
+    },
 )

@@ -8,11 +8,14 @@ that nodes count on /diagnostics; they never return NaN.
 import math
 from dataclasses import dataclass
 
-from builtin_interfaces.msg import Time
+import numpy as np
+from builtin_interfaces.msg import Duration, Time
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from vsj_msgs_py.contract import (COMMAND_DIM, JOINT_NAMES, PPC_SIGNAL_LABELS, STATE_DIM)
+from vsj_msgs_py import contract
+from vsj_msgs_py.contract import COMMAND_DIM, JOINT_NAMES, PPC_SIGNAL_LABELS
 
 _JOINT_NAMES_LIST = list(JOINT_NAMES)
 
@@ -175,8 +178,70 @@ def signals_from_msg(msg):
     return dict(zip(labels, msg.data))
 
 
-def state_dim_check(x):
-    """Raise ValueError unless x has STATE_DIM finite entries."""
-    if len(x) != STATE_DIM or not all(math.isfinite(v) for v in x):
-        raise ValueError(f'state must be {STATE_DIM} finite values, got {list(x)}')
-    return x
+# --- /vsj/reference (trajectory_msgs/JointTrajectory) -----------------------------------------
+REFERENCE_JOINTS = (contract.JOINT_LINK, contract.JOINT_STIFFNESS_MOTOR,
+                    contract.JOINT_STIFFNESS)
+
+
+def duration_to_s(d):
+    """builtin_interfaces/Duration -> float seconds."""
+    return d.sec + d.nanosec * 1e-9
+
+
+def trajectory_from_msg(msg):
+    """JointTrajectory -> (stamp_ns, joint_names, times (K,), positions (K, J), velocities).
+
+    `velocities` is (K, J) when every point carries them, else None. Checks the contract:
+    joints among vsj_link, vsj_stiffness_motor [rad], vsj_stiffness [Nm/rad] (not both of the
+    last two), vsj_link and one stiffness joint present, at least one point, per-point lengths,
+    finite values. Raises MessageError ('unknown_joint', 'missing_joint', 'empty',
+    'length_mismatch', 'non_finite'). Time ordering is checked by the trajectory itself.
+    """
+    names = list(msg.joint_names)
+    unknown = [n for n in names if n not in REFERENCE_JOINTS]
+    if unknown or len(set(names)) != len(names):
+        raise MessageError('unknown_joint', f'joints {names}: allowed {list(REFERENCE_JOINTS)}'
+                           ' (each once)')
+    has_stiffness = [n for n in names if n != contract.JOINT_LINK]
+    if contract.JOINT_LINK not in names or len(has_stiffness) != 1:
+        raise MessageError('missing_joint', f'joints {names}: need {contract.JOINT_LINK} and '
+                           f'one of {contract.JOINT_STIFFNESS_MOTOR} (rad) or '
+                           f'{contract.JOINT_STIFFNESS} (Nm/rad)')
+    points = msg.points
+    if not points:
+        raise MessageError('empty', 'trajectory without points')
+    n = len(names)
+    times = np.empty(len(points))
+    positions = np.empty((len(points), n))
+    with_vel = all(len(p.velocities) == n for p in points)
+    velocities = np.empty((len(points), n)) if with_vel else None
+    for k, p in enumerate(points):
+        if len(p.positions) != n or (len(p.velocities) not in (0, n)):
+            raise MessageError('length_mismatch', f'point {k}: {len(p.positions)} positions, '
+                               f'{len(p.velocities)} velocities for {n} joints')
+        times[k] = duration_to_s(p.time_from_start)
+        positions[k] = p.positions
+        if with_vel:
+            velocities[k] = p.velocities
+    if not (np.all(np.isfinite(positions)) and
+            (velocities is None or np.all(np.isfinite(velocities)))):
+        raise MessageError('non_finite', 'non-finite position or velocity in trajectory')
+    return stamp_ns(msg), names, times, positions, velocities
+
+
+def trajectory_msg(times, q_d, theta_k_d, dq_d=None, dtheta_k_d=None, stamp_ns_=0,
+                   stiffness_joint=contract.JOINT_STIFFNESS_MOTOR):
+    """Arrays -> JointTrajectory on the contract joints (stamp 0: start on receipt)."""
+    msg = JointTrajectory()
+    ns_to_stamp(stamp_ns_, msg.header.stamp)
+    msg.joint_names = [contract.JOINT_LINK, stiffness_joint]
+    points = []
+    for k, t in enumerate(np.asarray(times, dtype=float)):
+        sec, nsec = divmod(int(round(t * 1e9)), 1_000_000_000)
+        p = JointTrajectoryPoint(positions=[float(q_d[k]), float(theta_k_d[k])],
+                                 time_from_start=Duration(sec=sec, nanosec=nsec))
+        if dq_d is not None:
+            p.velocities = [float(dq_d[k]), float(dtheta_k_d[k])]
+        points.append(p)
+    msg.points = points
+    return msg

@@ -1,0 +1,423 @@
+"""`vsj-ppc`: the prescribed performance controller (eqs 13-20) as a ROS 2 node.
+
+The node converts messages to arrays and back; the law is `vsj_ppc_ros.law` (model-free:
+nothing here imports the plant).
+
+* Subscribes /vsj/joint_states and /vsj/reference (JointTrajectory, contract semantics:
+  stamp 0 = start on receipt; a new trajectory replaces the current one from its start time;
+  C1 cubic Hermite interpolation between points, see `reference.py`; a single point is a
+  setpoint). Reference joints: vsj_link and vsj_stiffness_motor [rad] or vsj_stiffness
+  [Nm/rad] (converted with the exact inverse of eq 9, `stiffness_map.*`).
+* One update per distinct state stamp (works in lockstep and in real time); publishes
+  /vsj/voltage_command, /vsj/ppc/signals at every step and /diagnostics.
+* Time: the controller's clock is the state stamp. The law runs on tau = stamp - t0 from
+  activation; "start on receipt" means the stamp of the latest state (or the node clock
+  before any state). This makes lockstep work with or without use_sim_time.
+* Activation: automatic when a state and a reference are both present (`auto_activate`),
+  and by ~/activate (std_srvs/Trigger, from the latest state: bumpless re-activation);
+  ~/deactivate. Before the first activation no command is published (a lockstep simulator
+  holds its initial state, so scenario time 0 is activation); deactivated after that, 0 V.
+* Staleness: a state whose stamp is older than `state_timeout` on the node clock (when the
+  stamps are on that clock: use_sim_time, or a real-time simulator) or whose stamp goes
+  backwards gets 0 V and a report; after a backwards stamp the law re-arms from the next
+  valid state. A malformed state or reference is rejected, counted and reported.
+"""
+import math
+import sys
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
+
+from vsj_msgs_py import contract, qos
+from vsj_msgs_py.env import use_localhost_discovery
+from vsj_msgs_py.params import ParamSet, ParamSpec
+from vsj_msgs_py.views import (MessageError, command_msg, joint_state_to_arrays,
+                               signals_msg, stamp_ns, trajectory_from_msg)
+from vsj_ppc_ros import law
+from vsj_ppc_ros.reference import Trajectory, TrajectoryError
+
+_LOOP_RULES = {   # field -> (unit of the loop's error or '-', lo, lo_open, hi)
+    'rho_0': (True, 0.0, True, math.inf), 'rho_inf': (True, 0.0, True, math.inf),
+    'l': ('1/s', 0.0, True, math.inf), 'M': ('-', 0.0, False, 1.0),
+    'a': ('-', 0.0, True, math.inf), 'kappa': ('-', 0.0, True, math.inf),
+}
+_LOOP_UNITS = {'q': 'rad', 'v_q': 'rad/s', 'theta': 'rad', 'v_theta': 'rad/s',
+               'theta_k': 'rad', 'v_k': 'rad/s'}
+_FIELD_DOC = {'rho_0': 'performance function rho(0), eq (2)',
+              'rho_inf': 'performance function rho(inf), eq (2)',
+              'l': 'performance function decay rate, eq (2)',
+              'M': 'overshoot bound of the funnel, eq (1)',
+              'a': 'scale of the transformation T, eq (5)',
+              'kappa': 'gain of the loop, eqs (15)-(20)'}
+
+
+def _ppc_specs():
+    paper = law.PPCParams.paper().to_flat_dict()
+    specs = []
+    for loop in law.LOOPS:
+        for field in law.LOOP_FIELDS:
+            unit, lo, lo_open, hi = _LOOP_RULES[field]
+            unit = _LOOP_UNITS[loop] if unit is True else unit
+            specs.append(ParamSpec(f'{loop}.{field}', float(paper[f'{loop}.{field}']),
+                                   f'loop {loop}: {_FIELD_DOC[field]}', unit, lo=lo, hi=hi,
+                                   lo_open=lo_open))
+    specs += [
+        ParamSpec('funnel_init', 'widen', 'activation with e_i(t0) outside its funnel: widen '
+                  'rho_i(0) just enough, or refuse', choices=law.FUNNEL_INIT_MODES),
+        ParamSpec('on_violation', 'continue', 'runtime funnel violation: keep going (clamped),'
+                  ' latch 0 V, or re-arm from the current state',
+                  choices=law.ON_VIOLATION_MODES),
+        ParamSpec('voltage_limit', 24.0, 'output saturation', 'V', lo=0.0, hi=1000.0,
+                  lo_open=True),
+        ParamSpec('widen_margin', law.WIDEN_MARGIN, 'widened funnels start at |e/rho| = 1 - '
+                  'margin', lo=0.0, hi=1.0, lo_open=True, hi_open=True),
+        ParamSpec('violation_margin', law.VIOLATION_MARGIN, 'clamp of e/rho inside its band, '
+                  'fraction of the band width', lo=0.0, hi=0.5, lo_open=True, hi_open=True),
+        ParamSpec('state_timeout', 0.1, 'a state older than this gets 0 V', 's', lo=0.0,
+                  hi=10.0, lo_open=True),
+        ParamSpec('auto_activate', True, 'activate when a state and a reference are present'),
+        ParamSpec('diagnostics_period', 0.5, 'period of /diagnostics', 's', lo=0.1, hi=1.0),
+        ParamSpec('stiffness_map.K_E', contract.K_E_DEFAULT, 'K_E of eq (9) for references '
+                  'in Nm/rad', 'Nm^2/rad^2', lo=0.0, lo_open=True),
+        ParamSpec('stiffness_map.Delta', contract.DELTA_DEFAULT, 'Delta of eq (9) for '
+                  'references in Nm/rad', 'm', lo=0.0, lo_open=True),
+        ParamSpec('stiffness_map.n', contract.N_DEFAULT, 'n of eq (9) for references in '
+                  'Nm/rad', '-', lo=0.0, lo_open=True),
+        ParamSpec('reference_theta_k_limits', [0.3, 2.4], 'theta_k_d must lie in [min, max] '
+                  '(the actuator hard stops; limits 11-12)', 'rad', lo=0.0, length=2),
+    ]
+    return specs
+
+
+PPC_PARAM_SPECS = _ppc_specs()
+_LAW_KEYS = tuple(law.PPCParams.paper().to_flat_dict())
+
+
+def _law_params(values):
+    return law.PPCParams.from_mapping({k: values[k] for k in _LAW_KEYS})
+
+
+def _cross_check(values):
+    try:
+        _law_params(values)
+    except ValueError as exc:
+        return str(exc)
+    lo, hi = values['reference_theta_k_limits']
+    bound = values['stiffness_map.Delta'] / values['stiffness_map.n']
+    if not 0.0 < lo < hi < bound:
+        return (f'parameter reference_theta_k_limits = {[lo, hi]!r} refused: need 0 < min < '
+                f'max < stiffness_map.Delta/stiffness_map.n = {bound:.6g} rad (eq 12)')
+    return None
+
+
+class VsjPpcNode(Node):
+    """PPC controller node (see the module docstring)."""
+
+    def __init__(self, node_name='vsj_ppc', **kwargs):
+        super().__init__(node_name, **kwargs)
+        self._params = ParamSet(self, PPC_PARAM_SPECS, _cross_check, self._on_params_changed)
+        self._ctl = law.PPC(_law_params(self._params.values))
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._trajectory = None
+        self._x = None                       # latest valid state (6-tuple)
+        self._t = None                       # its stamp [s]
+        self._last_stamp_ns = None
+        self._ever_active = False
+        self._activation_failed = None       # message of the last refused activation
+        self._rearm_pending = False
+        self._pending_ctl = None             # law with changed parameters, for next activation
+        self._clock_mismatch_logged = False
+        self._last_state_steady_ns = None
+        self._violations_logged = 0
+        self._stats = {'states': 0, 'commands': 0, 'activations': 0, 'stale_states': 0,
+                       'stamp_backwards': 0, 'repeated_stamps': 0, 'references': 0}
+        self._rejected_states = {}
+        self._rejected_refs = {}
+
+        self._cmd_msg = Float64MultiArray()
+        self._sig_msg = signals_msg()
+        self._pub_cmd = self.create_publisher(Float64MultiArray, contract.TOPIC_VOLTAGE_COMMAND,
+                                              qos.COMMAND_QOS)
+        self._pub_sig = self.create_publisher(Float64MultiArray, contract.TOPIC_PPC_SIGNALS,
+                                              qos.SIGNALS_QOS)
+        self._pub_diag = self.create_publisher(DiagnosticArray, contract.TOPIC_DIAGNOSTICS,
+                                               qos.DIAGNOSTICS_QOS)
+        self.create_subscription(JointState, contract.TOPIC_JOINT_STATES, self._on_state,
+                                 qos.STATE_QOS)
+        self.create_subscription(JointTrajectory, contract.TOPIC_REFERENCE, self._on_reference,
+                                 qos.REFERENCE_QOS)
+        self.create_service(Trigger, '~/activate', self._srv_activate)
+        self.create_service(Trigger, '~/deactivate', self._srv_deactivate)
+        self._diag_timer = self.create_timer(self._params['diagnostics_period'],
+                                             self._publish_diagnostics, clock=self._steady)
+        self.get_logger().info(
+            f'PPC controller ready: funnel_init={self._params["funnel_init"]} '
+            f'on_violation={self._params["on_violation"]} '
+            f'voltage_limit={self._params["voltage_limit"]:g} V; waiting for state and '
+            f'reference')
+
+    # --- read-only views for tests and tools ---------------------------------------------
+    @property
+    def controller(self):
+        return self._ctl
+
+    @property
+    def stats(self):
+        return dict(self._stats, rejected_states=dict(self._rejected_states),
+                    rejected_references=dict(self._rejected_refs),
+                    violations=dict(self._ctl.violations))
+
+    # --- parameters -----------------------------------------------------------------------
+    def _on_params_changed(self, changed):
+        if any(k in _LAW_KEYS for k in changed):
+            new = law.PPC(_law_params(self._params.values))
+            if self._ctl.active:
+                self.get_logger().info('PPC parameters changed: they take effect at the next '
+                                       'activation (call ~/activate to re-arm now)')
+                self._pending_ctl = new
+            else:
+                self._ctl = new
+        if 'diagnostics_period' in changed:
+            self._diag_timer.timer_period_ns = int(changed['diagnostics_period'] * 1e9)
+
+    # --- reference ----------------------------------------------------------------------
+    def _now_s(self):
+        """The controller's clock: the latest state stamp, else the node clock [s]."""
+        if self._t is not None:
+            return self._t
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _on_reference(self, msg):
+        try:
+            traj = self._trajectory_from(msg)
+        except (MessageError, TrajectoryError) as exc:
+            self._rejected_refs[exc.reason] = self._rejected_refs.get(exc.reason, 0) + 1
+            self.get_logger().warning(f'rejected reference ({exc.reason}): {exc.detail}',
+                                      throttle_duration_sec=1.0)
+            return
+        self._trajectory = traj
+        self._stats['references'] += 1
+        self.get_logger().info(f'reference accepted: {len(traj.times)} points, '
+                               f'{traj.times[-1]:.3f} s, start at {traj.start_s:.4f} s')
+        self._activation_failed = None      # a new reference may make activation possible
+        self._maybe_auto_activate()
+
+    def _trajectory_from(self, msg):
+        stamp, names, times, pos, vel = trajectory_from_msg(msg)
+        i_link = names.index(contract.JOINT_LINK)
+        i_k = 1 - i_link
+        q_d, tk_d = pos[:, i_link], pos[:, i_k]
+        dq_d = None if vel is None else vel[:, i_link]
+        dtk_d = None if vel is None else vel[:, i_k]
+        if names[i_k] == contract.JOINT_STIFFNESS:      # Nm/rad -> rad, exact inverse of (9)
+            K_E, Delta, n = (self._params[f'stiffness_map.{k}'] for k in ('K_E', 'Delta', 'n'))
+            if tk_d.min() <= 0.0:
+                raise MessageError('out_of_range', f'stiffness {tk_d.min()} Nm/rad <= 0')
+            sigma = tk_d
+            tk_d = contract.theta_k_from_stiffness(sigma, K_E, Delta, n)
+            if dtk_d is not None:
+                s = (sigma / K_E) ** 0.5
+                dtk_d = dtk_d * Delta / ((1.0 + s * n) ** 2 * 2.0 * (sigma * K_E) ** 0.5)
+        lo, hi = self._params['reference_theta_k_limits']
+        if tk_d.min() < lo or tk_d.max() > hi:
+            raise MessageError('out_of_range', f'theta_k_d spans [{tk_d.min():.4f}, '
+                               f'{tk_d.max():.4f}] rad; the actuator allows [{lo}, {hi}] rad '
+                               f'(stiffness {contract.stiffness(lo):.3g} .. '
+                               f'{contract.stiffness(hi):.4g} Nm/rad)')
+        start = self._now_s() if stamp == 0 else stamp * 1e-9
+        vel2 = None if vel is None else list(zip(dq_d, dtk_d))
+        return Trajectory(start, times, list(zip(q_d, tk_d)), vel2)
+
+    # --- activation ---------------------------------------------------------------------
+    def _activate(self, reason):
+        """Activate from the latest state; returns (ok, message)."""
+        if self._x is None or self._trajectory is None:
+            return False, 'cannot activate: need a state and a reference first'
+        if self._pending_ctl is not None:
+            self._ctl, self._pending_ctl = self._pending_ctl, None
+        r = self._trajectory.sample(self._t)
+        try:
+            report = self._ctl.activate(self._x, r, self._t)
+        except law.FunnelInitError as exc:
+            self._activation_failed = str(exc)
+            self.get_logger().error(f'activation ({reason}) refused: {exc}')
+            return False, str(exc)
+        self._activation_failed = None
+        self._ever_active = True
+        self._rearm_pending = False
+        self._stats['activations'] += 1
+        self._violations_logged = self._total_violations()
+        msg = f'activated ({reason}) at t0 = {self._t:.4f} s; {report}'
+        self.get_logger().info(msg)
+        return True, msg
+
+    def _maybe_auto_activate(self):
+        if (self._params['auto_activate'] and not self._ever_active and not self._ctl.active
+                and self._activation_failed is None and self._x is not None
+                and self._trajectory is not None):
+            self._activate('auto')
+
+    def _srv_activate(self, request, response):
+        response.success, response.message = self._activate('service')
+        return response
+
+    def _srv_deactivate(self, request, response):
+        self._ctl.deactivate()
+        response.success = True
+        response.message = 'deactivated: 0 V at every state until ~/activate'
+        self.get_logger().info(response.message)
+        return response
+
+    # --- the step ---------------------------------------------------------------------------
+    def _reject_state(self, reason, detail):
+        self._rejected_states[reason] = self._rejected_states.get(reason, 0) + 1
+        self.get_logger().warning(f'rejected state ({reason}): {detail}',
+                                  throttle_duration_sec=1.0)
+
+    def _on_state(self, msg):
+        stamp = stamp_ns(msg)
+        if stamp == self._last_stamp_ns:
+            self._stats['repeated_stamps'] += 1        # lockstep republish: answered already
+            return
+        try:
+            x, _ = joint_state_to_arrays(msg)
+        except MessageError as exc:
+            self._reject_state(exc.reason, exc.detail)
+            return
+        self._stats['states'] += 1
+        self._last_state_steady_ns = self._steady.now().nanoseconds
+        backwards = self._last_stamp_ns is not None and stamp < self._last_stamp_ns
+        self._last_stamp_ns = stamp
+        self._x, self._t = x, stamp * 1e-9
+        if backwards:
+            self._stats['stamp_backwards'] += 1
+            self.get_logger().warning('state stamp went backwards (simulator restarted or '
+                                      'time jumped): 0 V, re-arming from the next state',
+                                      throttle_duration_sec=1.0)
+            if self._ctl.active:
+                self._ctl.deactivate()
+                self._rearm_pending = True
+            if self._ever_active:
+                self._send(0.0, 0.0)
+            return
+        if self._rearm_pending and self._trajectory is not None:
+            self._activate('re-arm after stamp discontinuity')
+        self._maybe_auto_activate()
+        if not self._ctl.active:
+            if self._ever_active:
+                self._send(0.0, 0.0)                    # deactivated after activation: 0 V
+            return
+        if self._is_stale(stamp):
+            self._stats['stale_states'] += 1
+            self._send(0.0, 0.0)
+            return
+        r = self._trajectory.sample(self._t)
+        u = self._ctl.update(x, r, self._t)
+        self._send(u[0], u[1])
+        self._sig_msg.data = self._ctl.signals.tolist()
+        self._pub_sig.publish(self._sig_msg)
+        total = self._total_violations()
+        if total > self._violations_logged:
+            self._violations_logged = total
+            ev = self._ctl.violation_events[-1] if self._ctl.violation_events else None
+            detail = (f'loop {ev.loop} at tau = {ev.tau:.4f} s, e/rho = {ev.ratio:.4g}'
+                      if ev else '')
+            self.get_logger().warning(f'funnel violation #{total}: {detail} '
+                                      f'(on_violation={self._params["on_violation"]})',
+                                      throttle_duration_sec=1.0)
+
+    def _total_violations(self):
+        return int(sum(self._ctl.violations.values()))
+
+    def _is_stale(self, stamp):
+        """Stamp older than state_timeout on the node clock (when stamps are on it)."""
+        now = self.get_clock().now().nanoseconds
+        age_s = (now - stamp) * 1e-9
+        on_clock = self.get_clock().ros_time_is_active or abs(age_s) < 3600.0
+        if not on_clock:
+            if not self._clock_mismatch_logged:
+                self._clock_mismatch_logged = True
+                self.get_logger().info(
+                    'state stamps are not on this node\'s clock (a lockstep simulator '
+                    'without use_sim_time:=true?): the stamp-age check is off, stamps are '
+                    'still checked for going backwards')
+            return False
+        if age_s > self._params['state_timeout']:
+            self.get_logger().warning(f'state is {age_s:.3f} s old (> state_timeout = '
+                                      f'{self._params["state_timeout"]} s): 0 V',
+                                      throttle_duration_sec=1.0)
+            return True
+        return False
+
+    def _send(self, u_m, u_k):
+        self._pub_cmd.publish(command_msg(u_m, u_k, self._cmd_msg))
+        self._stats['commands'] += 1
+
+    # --- diagnostics ------------------------------------------------------------------------
+    def _publish_diagnostics(self):
+        ctl = self._ctl
+        status = DiagnosticStatus(name=f'{self.get_name()}: PPC controller',
+                                  hardware_id='vsj_ppc')
+        total = self._total_violations()
+        if self._activation_failed:
+            status.level, status.message = DiagnosticStatus.ERROR, \
+                'activation refused: ' + self._activation_failed
+        elif total:
+            status.level, status.message = DiagnosticStatus.WARN, f'{total} funnel violations'
+        elif self._rejected_states or self._rejected_refs or self._stats['stale_states']:
+            status.level, status.message = DiagnosticStatus.WARN, 'rejected or stale input'
+        else:
+            status.level = DiagnosticStatus.OK
+            status.message = 'active' if ctl.active else (
+                'deactivated' if self._ever_active else 'waiting for state and reference')
+        values = {'active': ctl.active, 'ever_active': self._ever_active,
+                  't0_s': ctl.t0, 'funnel_init': self._params['funnel_init'],
+                  'on_violation': self._params['on_violation'],
+                  'violations_total': total,
+                  'widened': str(ctl.report.widened) if ctl.report else '',
+                  'have_reference': self._trajectory is not None,
+                  'have_state': self._x is not None}
+        values.update({f'violations_{k}': v for k, v in ctl.violations.items()})
+        if ctl.violation_events:
+            ev = ctl.violation_events[-1]
+            values['last_violation'] = f'{ev.loop} tau={ev.tau:.4f} s ratio={ev.ratio:.4g}'
+        values.update(self._stats)
+        values.update({f'rejected_state_{k}': v for k, v in self._rejected_states.items()})
+        values.update({f'rejected_reference_{k}': v for k, v in self._rejected_refs.items()})
+        if self._last_state_steady_ns is not None:
+            values['wall_s_since_last_state'] = \
+                (self._steady.now().nanoseconds - self._last_state_steady_ns) * 1e-9
+        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._pub_diag.publish(msg)
+
+
+def main(args=None):
+    use_localhost_discovery()
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = VsjPpcNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as exc:              # a refused parameter value
+        print(f'vsj-ppc: {exc}', file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

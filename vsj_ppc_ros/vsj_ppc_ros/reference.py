@@ -1,0 +1,148 @@
+"""Desired trajectories (q_d, theta_kd) for the controller: ROS-free, model-free.
+
+A `Trajectory` is what a trajectory_msgs/JointTrajectory on /vsj/reference means under the
+contract (joint_trajectory_controller semantics): points with times from a start time,
+positions and optional velocities for the two outputs (q, theta_k) [rad].
+
+Interpolation: piecewise cubic Hermite between points, C1 (continuous value and slope).
+Velocities given in the message are used as the slopes (exact for a sampled smooth
+trajectory up to O(h^4)); where they are absent the slopes are the monotone PCHIP slopes
+(Fritsch-Carlson) of the points, which never overshoot between points -- a reference that
+overshoots would ask the funnel to follow a wiggle the user never asked for. Cubic Hermite
+rather than a global spline: a point only influences its two neighbouring segments, so a
+long sampled trajectory costs O(1) per sample with a moving cursor. Before the first point
+the first point is held; after the last point the last is held (zero slope), as a setpoint.
+A single point (time_from_start 0 or not) is a setpoint.
+"""
+import bisect
+import math
+
+import numpy as np
+
+
+class TrajectoryError(ValueError):
+    """A trajectory that cannot be followed. `reason` is a short code for counting."""
+
+    def __init__(self, reason, detail):
+        super().__init__(f'{reason}: {detail}')
+        self.reason = reason
+        self.detail = detail
+
+
+def pchip_slopes(t, y):
+    """Monotone (Fritsch-Carlson) slopes of points (t (K,), y (K, D)); shape (K, D)."""
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    if len(t) < 2:
+        return np.zeros_like(y)
+    h = np.diff(t)[:, None]
+    delta = np.diff(y, axis=0) / h
+    m = np.zeros_like(y)
+    if len(t) == 2:
+        m[:] = delta[0]
+        return m
+    w1 = 2.0 * h[1:] + h[:-1]
+    w2 = h[1:] + 2.0 * h[:-1]
+    same_sign = delta[:-1] * delta[1:] > 0.0
+    with np.errstate(divide='ignore', invalid='ignore'):
+        harmonic = (w1 + w2) / (w1 / delta[:-1] + w2 / delta[1:])
+    m[1:-1] = np.where(same_sign, harmonic, 0.0)
+    # One-sided three-point ends, limited so as not to overshoot (as scipy's PCHIP).
+    for end, (d0, d1, h0, h1) in ((0, (delta[0], delta[1], h[0], h[1])),
+                                  (-1, (delta[-1], delta[-2], h[-1], h[-2]))):
+        s = ((2.0 * h0 + h1) * d0 - h0 * d1) / (h0 + h1)
+        s = np.where(np.sign(s) != np.sign(d0), 0.0, s)
+        s = np.where((np.sign(d0) != np.sign(d1)) & (np.abs(s) > 3.0 * np.abs(d0)), 3.0 * d0, s)
+        m[end] = s
+    return m
+
+
+class Trajectory:
+    """(q_d, theta_kd) [rad] as a C1 function of time.
+
+    times: (K,) strictly increasing [s] from `start_s` (the trajectory's start time on the
+    controller's clock); positions: (K, 2); velocities: (K, 2) [rad/s] or None (PCHIP).
+    """
+
+    def __init__(self, start_s, times, positions, velocities=None):
+        times = np.asarray(times, dtype=float).reshape(-1)
+        positions = np.asarray(positions, dtype=float).reshape(len(times), 2)
+        if len(times) == 0:
+            raise TrajectoryError('empty', 'a trajectory needs at least one point')
+        if not (np.all(np.isfinite(times)) and np.all(np.isfinite(positions))
+                and math.isfinite(start_s)):
+            raise TrajectoryError('non_finite', 'non-finite time or position in trajectory')
+        if len(times) > 1 and np.any(np.diff(times) <= 0.0):
+            k = int(np.argmax(np.diff(times) <= 0.0))
+            raise TrajectoryError('non_increasing_time',
+                                  f'time_from_start must increase: point {k + 1} at '
+                                  f'{times[k + 1]} s after point {k} at {times[k]} s')
+        if velocities is None:
+            velocities = pchip_slopes(times, positions)
+        else:
+            velocities = np.asarray(velocities, dtype=float).reshape(len(times), 2)
+            if not np.all(np.isfinite(velocities)):
+                raise TrajectoryError('non_finite', 'non-finite velocity in trajectory')
+        self.start_s = float(start_s)
+        self.times = times
+        self.positions = positions
+        self.velocities = velocities
+        self._t = times.tolist()                # plain floats for the per-step path
+        self._p = positions.tolist()
+        self._v = velocities.tolist()
+        self._cursor = 0
+
+    @classmethod
+    def setpoint(cls, start_s, q_d, theta_kd):
+        return cls(start_s, [0.0], [[q_d, theta_kd]])
+
+    @property
+    def end_s(self):
+        return self.start_s + self._t[-1]
+
+    def sample(self, t_s):
+        """(q_d, theta_kd) at controller time t_s [s]; O(1) amortized for increasing t."""
+        tau = t_s - self.start_s
+        ts = self._t
+        if tau <= ts[0]:
+            return self._p[0][0], self._p[0][1]
+        if tau >= ts[-1]:
+            return self._p[-1][0], self._p[-1][1]
+        k = self._cursor
+        if not ts[k] <= tau < ts[k + 1]:
+            if k + 2 < len(ts) and ts[k + 1] <= tau < ts[k + 2]:
+                k += 1                            # the usual case: the next segment
+            else:
+                k = bisect.bisect_right(ts, tau) - 1
+            self._cursor = k
+        h = ts[k + 1] - ts[k]
+        s = (tau - ts[k]) / h
+        s2 = s * s
+        s3 = s2 * s
+        h00 = 2.0 * s3 - 3.0 * s2 + 1.0           # cubic Hermite basis
+        h10 = s3 - 2.0 * s2 + s
+        h01 = -2.0 * s3 + 3.0 * s2
+        h11 = s3 - s2
+        p0, p1, v0, v1 = self._p[k], self._p[k + 1], self._v[k], self._v[k + 1]
+        return (h00 * p0[0] + h10 * h * v0[0] + h01 * p1[0] + h11 * h * v1[0],
+                h00 * p0[1] + h10 * h * v0[1] + h01 * p1[1] + h11 * h * v1[1])
+
+    def sample_array(self, t_s):
+        """Vectorized `sample` over times t_s (M,) -> (M, 2)."""
+        return np.array([self.sample(float(t)) for t in np.asarray(t_s).reshape(-1)])
+
+
+def sampled(profile, duration_s, dt_s, start_s=0.0):
+    """Sample a vectorized profile(t) -> (q_d, theta_kd) into a Trajectory with velocities.
+
+    Velocities are central differences of the profile (one-sided at the ends) with a step
+    much smaller than dt_s, so the Hermite interpolant reproduces the profile to O(dt^4).
+    """
+    t = np.arange(int(round(duration_s / dt_s)) + 1) * dt_s
+    q, tk = profile(t)
+    eps = 1e-6
+    qp, tkp = profile(t + eps)
+    qm, tkm = profile(np.maximum(t - eps, 0.0))
+    span = (t + eps) - np.maximum(t - eps, 0.0)
+    vel = np.column_stack([(qp - qm) / span, (tkp - tkm) / span])
+    return Trajectory(start_s, t, np.column_stack([q, tk]), vel)
