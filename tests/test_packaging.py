@@ -18,7 +18,7 @@ import xml.etree.ElementTree as ET
 import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-PKGS = ('vsj_msgs_py', 'vsj_sim_ros', 'vsj_ppc_ros')
+PKGS = ('vsj_msgs_py', 'vsj_sim_ros', 'vsj_ppc_ros', 'vsj_bringup')
 BIN = pathlib.Path(sys.executable).parent
 COLCON = BIN / 'colcon'
 PYVER = f'python{sys.version_info.major}.{sys.version_info.minor}'

@@ -56,8 +56,13 @@ is 0.1 % of the band). A step whose unclamped ratio is outside the band is flagg
                    (signals and violation counts keep being computed);
     'rearm'        re-activate from the current state at that step (t0 = t, funnels
                    widened as in 'widen' whatever `funnel_init` says) and output what the
-                   re-armed law gives. If re-activation is impossible (M_i = 0 with
-                   e_i = 0 exactly) that step falls back to 'continue'.
+                   re-armed law gives; the signals of that step are the re-armed ones
+                   with the violated flags of the violation. If re-activation is
+                   impossible (M_i = 0 with e_i = 0 exactly) that step falls back to
+                   'continue'.
+
+Violation counts (`violations`, `violations_total`) and the event log run over the life of
+the PPC object: neither activation nor re-arming resets them.
 
 The equations are written once on components and evaluated with scalar (`math`) or array
 (`numpy`) operations, as in vsj_sim_ros.model: `PPC(params)` runs a float fast path for
@@ -71,7 +76,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from vsj_msgs_py.contract import PPC_LOOPS, PPC_SIGNAL_LABELS, STATE_DIM
+from vsj_msgs_py.contract import PPC_LOOPS, STATE_DIM
 
 LOOPS = PPC_LOOPS
 LOOP_FIELDS = ('rho_0', 'rho_inf', 'l', 'M', 'a', 'kappa')
@@ -359,12 +364,9 @@ def _pack(tau, quantities, signals, u_m, u_k, violated, total):
             + violated + [total])
 
 
-assert len(_pack(0, [0] * 24, [0] * 6, 0, 0, [0] * 6, 0)) == len(PPC_SIGNAL_LABELS)
-
-
 # --- public helpers on the formulas (floats or arrays) ------------------------------------------
 def band(M, branch):
-    """The band (lo, hi) of x = e/rho in (1), (4): (-M, 1) if branch > 0 (e(t0) >= 0), else (-1, M)."""
+    """Band (lo, hi) of x = e/rho in (1), (4): (-M, 1) if branch > 0 (e(t0) >= 0), else (-1, M)."""
     M = np.asarray(M, dtype=float)
     pos = np.asarray(branch) > 0
     return np.where(pos, -M, -1.0), np.where(pos, 1.0, M)
@@ -447,6 +449,10 @@ class PPC:
     vectorized=True for a batch of any size): state (N, 6), reference (N, 2) or (2,),
     update() -> (N, 2) [V], and per-system counts/t0 as (N,) arrays. LoopParams fields may
     then be (N,) arrays (N different controllers).
+
+    Attributes: active, t0 [s] (None before activation), report (ActivationReport of the
+    last activation or re-arm), violations {loop: count}, rearms, violation_events (deque
+    of the last EVENT_LOG_SIZE ViolationEvent(loop, tau, ratio, system)), signals, latched.
     """
 
     def __init__(self, params, n=1, vectorized=None):
@@ -496,61 +502,62 @@ class PPC:
     def _initial_funnels(self, X, R, t, widen):
         """Initial funnels for states X (N, 6), references R (N, 2) at time t, in cascade order.
 
-        Returns (consts per loop of (N,) arrays, report, zero_bad (N,), strict failures):
-        nothing is raised here so that a batch re-arm can skip the systems it cannot re-arm.
+        Returns (consts per loop of (N,) arrays, report, zero_bad (N,) bool, failure
+        messages). Nothing is raised here, so that a batch re-arm can skip the systems it
+        cannot re-arm; a failure is the first loop of a chain that is refused (the loops
+        after it in that chain are computed from a clamped signal, so they are not judged).
         """
         n = X.shape[0]
         m_w = self.params.widen_margin
         m_v = self.params.violation_margin
         consts = [None] * 6
-        inits = {}
-        zero_bad = {}
-        outside = {}
+        inits = [None] * 6
 
         def init(k, e0):
             p = self._fields[k]
             branch = np.where(e0 >= 0.0, 1.0, -1.0)
             lo, hi = band(p['M'], branch)
             ratio0 = e0 / p['rho_0']
-            zero_bad[k] = (p['M'] == 0.0) & (e0 == 0.0)
-            outside[k] = ~((ratio0 > lo) & (ratio0 < hi)) & ~zero_bad[k]
-            grow = outside[k] if widen else np.zeros(n, dtype=bool)
+            zero_bad = (p['M'] == 0.0) & (e0 == 0.0)
+            outside = ~((ratio0 > lo) & (ratio0 < hi)) & ~zero_bad
+            grow = outside if widen else np.zeros(n, dtype=bool)
             rho_0 = np.where(grow, np.abs(e0) / (1.0 - m_w), p['rho_0'])
             guard = m_v * (hi - lo)
             consts[k] = (rho_0 - p['rho_inf'], p['rho_inf'], p['l'], p['a'], p['kappa'],
                          lo, hi, lo + guard, hi - guard, p['a'] * (hi - lo))
-            inits[LOOPS[k]] = (e0, branch, p['rho_0'], rho_0, ratio0, grow, lo, hi)
+            inits[k] = (e0, branch, p['rho_0'], rho_0, ratio0, grow, lo, hi, zero_bad, outside)
             return consts[k]
 
         _cascade(X.T, R.T, np.zeros(n), None, _ArrayOps, init)
         failures = []
-        for chain in _CHAINS:     # the first failing loop of a chain; later ones follow from it
+        for chain in _CHAINS:
             for k in chain:
-                if np.any(zero_bad[k]) or (not widen and np.any(outside[k])):
-                    failures.append(k)
-                    break
+                e0, _, rho_0, _, ratio0, _, lo, hi, zero_bad, outside = inits[k]
+                refused = zero_bad | outside if not widen else zero_bad
+                if not refused.any():
+                    continue
+                idx = np.flatnonzero(refused)
+                i = idx[0]
+                where = f' (systems {idx[:5].tolist()})' if self.vectorized else ''
+                if zero_bad[i]:
+                    failures.append((LOOPS[k], f'loop {LOOPS[k]}: M = 0 and e(t0) = 0{where}: '
+                                     f'T of eq (5) is infinite there (Section II requires '
+                                     f'M != 0 when e(0) = 0)'))
+                else:
+                    failures.append((LOOPS[k], (
+                        f'loop {LOOPS[k]}: e(t0) = {e0[i]:.6g} is not strictly inside its '
+                        f'funnel{where}: e/rho_0 = {ratio0[i]:.6g} with rho_0 = '
+                        f'{rho_0[i]:.6g}, allowed ({lo[i]:.6g}, {hi[i]:.6g}); use '
+                        f"funnel_init='widen' or a larger rho_0")))
+                break
         report = ActivationReport(t0=t, loops={
-            name: LoopInit(*(self._out(v) for v in vals[:6])) for name, vals in inits.items()})
-        self._init_detail = inits
-        return consts, report, np.any([zero_bad[k] for k in range(6)], axis=0), failures
+            LOOPS[k]: LoopInit(*(self._out(v) for v in inits[k][:6])) for k in range(6)})
+        zero_bad_any = np.any([inits[k][8] for k in range(6)], axis=0)
+        return consts, report, zero_bad_any, failures
 
     def _out(self, v):
         """An (N,) array as the caller sees it: a float/bool for one joint."""
         return v if self.vectorized else v[0].item()
-
-    def _failure_message(self, k, inits, zero_bad_k):
-        name = LOOPS[k]
-        e0, _, rho_0, _, ratio0, _, lo, hi = inits[name]
-        idx = np.flatnonzero(zero_bad_k) if np.any(zero_bad_k) else np.flatnonzero(
-            ~((ratio0 > lo) & (ratio0 < hi)))
-        where = f' (systems {idx[:5].tolist()})' if self.vectorized else ''
-        i = idx[0]
-        if np.any(zero_bad_k):
-            return (f'loop {name}: M = 0 and e(t0) = 0{where}: T of eq (5) is infinite there '
-                    f'(Section II requires M != 0 when e(0) = 0)')
-        return (f'loop {name}: e(t0) = {e0[i]:.6g} is not strictly inside its funnel{where}: '
-                f'e/rho_0 = {ratio0[i]:.6g} with rho_0 = {rho_0[i]:.6g}, allowed '
-                f'({lo[i]:.6g}, {hi[i]:.6g}); use funnel_init=\'widen\' or a larger rho_0')
 
     def _arrays(self, state, reference):
         X = np.asarray(state, dtype=float)
@@ -569,9 +576,11 @@ class PPC:
 
     @staticmethod
     def _check_finite(X, R, t):
-        if not (np.all(np.isfinite(X)) and np.all(np.isfinite(R)) and math.isfinite(t)):
-            raise ValueError(f'non-finite input to the PPC law: state {X!r}, reference {R!r}, '
-                             f't = {t!r}')
+        bad = ~(np.isfinite(X).all(axis=1) & np.isfinite(R).all(axis=1))
+        if bad.any() or not math.isfinite(t):
+            i = np.flatnonzero(bad)[:5]
+            raise ValueError(f'non-finite input to the PPC law: t = {t!r}, systems {i.tolist()}'
+                             f' state {X[i].tolist()} reference {R[i].tolist()}')
 
     def _install(self, consts):
         self._consts = consts if self.vectorized else [
@@ -592,14 +601,8 @@ class PPC:
         widen = self.params.funnel_init == 'widen'
         consts, report, _, failures = self._initial_funnels(X, R, t, widen)
         if failures:
-            inits = self._init_detail
-            msgs = []
-            for k in failures:
-                e0, _, _, _, _, _, _, _ = inits[LOOPS[k]]
-                p = self._fields[k]
-                msgs.append(self._failure_message(k, inits, (p['M'] == 0.0) & (e0 == 0.0)))
-            raise FunnelInitError('PPC activation refused: ' + '; '.join(msgs),
-                                  [LOOPS[k] for k in failures])
+            raise FunnelInitError('PPC activation refused: ' + '; '.join(m for _, m in failures),
+                                  [name for name, _ in failures])
         self._install(consts)
         self.t0 = np.full(self.n, t) if self.vectorized else t
         self._latched = np.zeros(self.n, dtype=bool) if self.vectorized else False
@@ -680,9 +683,10 @@ class PPC:
         if flags.any():
             for k in range(6):
                 self.violations[LOOPS[k]] += flags[k]
-                for i in np.flatnonzero(flags[k])[-EVENT_LOG_SIZE:]:
-                    self.violation_events.append(ViolationEvent(
-                        LOOPS[k], float(tau[i]), float(quantities[4 * k + 2][i]), int(i)))
+            ks, ids = np.nonzero(flags)
+            for k, i in zip(ks[-EVENT_LOG_SIZE:].tolist(), ids[-EVENT_LOG_SIZE:].tolist()):
+                self.violation_events.append(ViolationEvent(
+                    LOOPS[k], float(tau[i]), float(quantities[4 * k + 2][i]), i))
             hit = flags.any(axis=0)
             mode = self.params.on_violation
             if mode == 'zero_output':
@@ -699,9 +703,8 @@ class PPC:
                     tau = np.maximum(t - self.t0, 0.0)
                     quantities, signals, _ = _cascade(X.T, R.T, tau, self._consts, _ArrayOps)
         lim = self._limit
-        keep = ~self._latched
-        u_m = np.clip(signals[3], -lim, lim) * keep
-        u_k = np.clip(signals[5], -lim, lim) * keep
+        u_m = np.where(self._latched, 0.0, np.clip(signals[3], -lim, lim))
+        u_k = np.where(self._latched, 0.0, np.clip(signals[5], -lim, lim))
         total = sum(self.violations.values()).astype(float)
         self._last = (tau, quantities, signals, u_m, u_k, list(flags.astype(float)), total)
         self._signals = None

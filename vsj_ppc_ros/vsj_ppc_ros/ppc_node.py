@@ -129,6 +129,7 @@ class VsjPpcNode(Node):
         self._x = None                       # latest valid state (6-tuple)
         self._t = None                       # its stamp [s]
         self._last_stamp_ns = None
+        self._answered = False               # a command went out for the latest state
         self._ever_active = False
         self._activation_failed = None       # message of the last refused activation
         self._rearm_pending = False
@@ -207,7 +208,8 @@ class VsjPpcNode(Node):
         self.get_logger().info(f'reference accepted: {len(traj.times)} points, '
                                f'{traj.times[-1]:.3f} s, start at {traj.start_s:.4f} s')
         self._activation_failed = None      # a new reference may make activation possible
-        self._maybe_auto_activate()
+        if self._x is not None and not self._answered:
+            self._control_step()            # lockstep: the waiting state gets its command
 
     def _trajectory_from(self, msg):
         stamp, names, times, pos, vel = trajectory_from_msg(msg)
@@ -266,6 +268,8 @@ class VsjPpcNode(Node):
 
     def _srv_activate(self, request, response):
         response.success, response.message = self._activate('service')
+        if response.success and not self._answered:
+            self._control_step()
         return response
 
     def _srv_deactivate(self, request, response):
@@ -283,7 +287,7 @@ class VsjPpcNode(Node):
 
     def _on_state(self, msg):
         stamp = stamp_ns(msg)
-        if stamp == self._last_stamp_ns:
+        if stamp == self._last_stamp_ns and self._answered:
             self._stats['repeated_stamps'] += 1        # lockstep republish: answered already
             return
         try:
@@ -291,22 +295,31 @@ class VsjPpcNode(Node):
         except MessageError as exc:
             self._reject_state(exc.reason, exc.detail)
             return
-        self._stats['states'] += 1
-        self._last_state_steady_ns = self._steady.now().nanoseconds
-        backwards = self._last_stamp_ns is not None and stamp < self._last_stamp_ns
-        self._last_stamp_ns = stamp
-        self._x, self._t = x, stamp * 1e-9
-        if backwards:
-            self._stats['stamp_backwards'] += 1
-            self.get_logger().warning('state stamp went backwards (simulator restarted or '
-                                      'time jumped): 0 V, re-arming from the next state',
-                                      throttle_duration_sec=1.0)
-            if self._ctl.active:
-                self._ctl.deactivate()
-                self._rearm_pending = True
-            if self._ever_active:
-                self._send(0.0, 0.0)
-            return
+        if stamp != self._last_stamp_ns:
+            self._stats['states'] += 1
+            self._last_state_steady_ns = self._steady.now().nanoseconds
+            backwards = self._last_stamp_ns is not None and stamp < self._last_stamp_ns
+            self._last_stamp_ns = stamp
+            self._x, self._t = x, stamp * 1e-9
+            self._answered = False
+            if backwards:
+                self._on_stamp_backwards()
+                return
+        self._control_step()
+
+    def _on_stamp_backwards(self):
+        self._stats['stamp_backwards'] += 1
+        self.get_logger().warning('state stamp went backwards (simulator restarted or time '
+                                  'jumped): 0 V, re-arming from the next state',
+                                  throttle_duration_sec=1.0)
+        if self._ctl.active:
+            self._ctl.deactivate()
+            self._rearm_pending = True
+        if self._ever_active:
+            self._send(0.0, 0.0)
+
+    def _control_step(self):
+        """Answer the latest state (once): the law's voltages, 0 V, or nothing."""
         if self._rearm_pending and self._trajectory is not None:
             self._activate('re-arm after stamp discontinuity')
         self._maybe_auto_activate()
@@ -314,12 +327,12 @@ class VsjPpcNode(Node):
             if self._ever_active:
                 self._send(0.0, 0.0)                    # deactivated after activation: 0 V
             return
-        if self._is_stale(stamp):
+        if self._is_stale(self._last_stamp_ns):
             self._stats['stale_states'] += 1
             self._send(0.0, 0.0)
             return
         r = self._trajectory.sample(self._t)
-        u = self._ctl.update(x, r, self._t)
+        u = self._ctl.update(self._x, r, self._t)
         self._send(u[0], u[1])
         self._sig_msg.data = self._ctl.signals.tolist()
         self._pub_sig.publish(self._sig_msg)
@@ -359,6 +372,7 @@ class VsjPpcNode(Node):
     def _send(self, u_m, u_k):
         self._pub_cmd.publish(command_msg(u_m, u_k, self._cmd_msg))
         self._stats['commands'] += 1
+        self._answered = True
 
     # --- diagnostics ------------------------------------------------------------------------
     def _publish_diagnostics(self):

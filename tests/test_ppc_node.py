@@ -1,0 +1,302 @@
+"""The `vsj-ppc` node in-process: the paper scenario closed loop, activation, inputs, params."""
+import math
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
+
+from rosutil import ros_executor, spin_future, spin_until
+from vsj_bringup.harness import closed_loop, paper_trajectory_msg
+from vsj_msgs_py import contract, qos
+from vsj_msgs_py.views import command_from_msg, joint_state_msg, trajectory_msg
+from vsj_ppc_ros.ppc_node import VsjPpcNode
+from vsj_ppc_ros.profiles import paper_reference
+
+X0 = (1.0, 0.0, 1.0248, 0.0, 2.15, 0.0)
+UNLIMITED = 1000.0      # [V] the paper's claim needs > 24 V during the first ~10 ms
+
+
+def table2_rho(t, rho_0=0.1, rho_inf=0.01, l=4.0):
+    return (rho_0 - rho_inf) * np.exp(-l * t) + rho_inf
+
+
+def test_paper_scenario_10khz_holds_both_output_funnels():
+    """Section IV at 10 kHz for 10 s, paper gains, no voltage limit (NOTES item 4)."""
+    with closed_loop(sim={'rate_hz': 10000.0, 'voltage_limit': UNLIMITED},
+                     ppc={'voltage_limit': UNLIMITED}) as loop:
+        run = loop.run(seconds=10.0, timeout_s=600.0)
+    s = run.signals
+    assert len(run.t) == 100001 and len(run.u) == 100000 == len(s['t'])
+    t = s['t']
+    q_d, tk_d = paper_reference(run.t[:-1])
+    e_q = run.x[:-1, 0] - q_d                          # independent of the law's signals
+    e_tk = run.x[:-1, 4] - tk_d
+    np.testing.assert_allclose(s['e_q'], e_q, atol=1e-9)   # reference interpolation O(dt^4)
+    # Both output funnels of Table II hold; the v_theta funnel was widened at t0 only.
+    assert np.max(np.abs(e_q) / table2_rho(t)) < 1.0
+    assert np.max(np.abs(e_tk) / table2_rho(t)) < 1.0
+    assert np.max(np.abs(s['ratio_q'])) < 1.0 and np.max(np.abs(s['ratio_theta_k'])) < 1.0
+    after2 = t >= 2.0
+    assert np.max(np.abs(e_q[after2])) <= 0.01 and np.max(np.abs(e_tk[after2])) <= 0.01
+    after01 = t >= 0.1
+    assert np.max(np.abs(run.u[after01])) <= 24.0
+    assert np.max(np.abs(run.u[~after01])) > 24.0      # the early demand the paper omits
+    assert s['violations_total'][-1] == 0 and run.ppc_stats['activations'] == 1
+    # NOTES item 4 figures, as measured here (pinned loosely: they are the finding).
+    assert 0.6 < np.max(np.abs(s['ratio_q'])) < 0.7
+    assert 0.04 < np.max(np.abs(s['ratio_theta_k'])) < 0.08
+
+
+def test_paper_gains_at_1khz_with_24v_report_the_violation_and_stay_finite():
+    with closed_loop(sim={'rate_hz': 1000.0}, ppc={}, reference_duration=2.0) as loop:
+        run = loop.run(seconds=2.0)
+        diag = loop.ppc.stats
+    s = run.signals
+    assert np.all(np.isfinite(run.signal_array)) and np.all(np.isfinite(run.x))
+    assert np.max(np.abs(run.u)) <= 24.0
+    assert s['violations_total'][-1] > 0 and diag['violations']['v_theta'] > 0
+    first = int(np.argmax(s['violations_total'] > 0))
+    assert s['t'][first] < 0.1 and s['violated_v_theta'][first] == 1.0
+
+
+class FakePlant(Node):
+    """Publishes chosen JointStates, records commands; for tests without a simulator."""
+
+    def __init__(self, context):
+        super().__init__('fake_plant', context=context)
+        self.commands = []
+        self.diag = []
+        self.pub = self.create_publisher(JointState, contract.TOPIC_JOINT_STATES, qos.STATE_QOS)
+        self.ref_pub = self.create_publisher(JointTrajectory, contract.TOPIC_REFERENCE,
+                                             qos.REFERENCE_QOS)
+        self.create_subscription(Float64MultiArray, contract.TOPIC_VOLTAGE_COMMAND,
+                                 lambda m: self.commands.append(command_from_msg(m)),
+                                 qos.COMMAND_QOS)
+        self.create_subscription(DiagnosticArray, contract.TOPIC_DIAGNOSTICS, self.diag.append,
+                                 10)
+
+    def state(self, stamp_s, x=X0):
+        self.pub.publish(joint_state_msg(x, (0.0, 0.0, 0.0), int(round(stamp_s * 1e9))))
+
+    def ppc_diag(self):
+        for arr in reversed(self.diag):
+            for st in arr.status:
+                if 'PPC' in st.name:
+                    return st, {kv.key: kv.value for kv in st.values}
+        return None, {}
+
+
+def setpoint(q_d=1.0, tk_d=2.15050, joint=contract.JOINT_STIFFNESS_MOTOR):
+    return trajectory_msg([0.0], [q_d], [tk_d], stiffness_joint=joint)
+
+
+def _ppc(context, **params):
+    return VsjPpcNode(context=context, parameter_overrides=[
+        Parameter(k, value=v) for k, v in {'diagnostics_period': 0.1, **params}.items()])
+
+
+def _connected(executor, plant, ppc):
+    return spin_until(executor, lambda: plant.pub.get_subscription_count() > 0 and
+                      plant.ref_pub.get_subscription_count() > 0 and
+                      ppc._pub_cmd.get_subscription_count() > 0, 5.0)
+
+
+def _call(executor, node, name):
+    client = node.create_client(Trigger, name)
+    assert client.wait_for_service(timeout_sec=5.0)
+    future = client.call_async(Trigger.Request())
+    assert spin_future(executor, future, 5.0)
+    return future.result()
+
+
+def test_no_command_before_activation_then_one_command_per_distinct_state():
+    with ros_executor() as (executor, context):
+        ppc = _ppc(context)
+        plant = FakePlant(context)
+        executor.add_node(ppc)
+        executor.add_node(plant)
+        assert _connected(executor, plant, ppc)
+        plant.state(0.0)
+        assert spin_until(executor, lambda: ppc.stats['states'] == 1, 5.0)
+        assert not spin_until(executor, lambda: plant.commands, 0.5)   # no reference: silent
+        plant.ref_pub.publish(setpoint())
+        assert spin_until(executor, lambda: ppc.controller.active, 5.0)  # auto-activation
+        for k in range(1, 4):
+            plant.state(k * 1e-3)
+            assert spin_until(executor, lambda: len(plant.commands) == k, 5.0)
+        plant.state(3e-3)                                # repeated stamp: no second answer
+        assert spin_until(executor, lambda: ppc.stats['repeated_stamps'] == 1, 5.0)
+        assert len(plant.commands) == 3
+        # Deactivated after activation: 0 V at every state; ~/activate re-arms from it.
+        assert _call(executor, ppc, '/vsj_ppc/deactivate').success
+        plant.state(4e-3)
+        assert spin_until(executor, lambda: len(plant.commands) == 4, 5.0)
+        assert plant.commands[-1] == (0.0, 0.0)
+        res = _call(executor, ppc, '/vsj_ppc/activate')
+        assert res.success and 'activated' in res.message
+        assert ppc.stats['activations'] == 2 and ppc.controller.t0 == pytest.approx(4e-3)
+
+
+def test_strict_funnel_init_refuses_the_paper_start_naming_v_theta():
+    with ros_executor() as (executor, context):
+        ppc = _ppc(context, funnel_init='strict')
+        plant = FakePlant(context)
+        executor.add_node(ppc)
+        executor.add_node(plant)
+        assert _connected(executor, plant, ppc)
+        plant.ref_pub.publish(paper_trajectory_msg(1.0))
+        plant.state(0.0)
+        assert spin_until(executor, lambda: ppc.stats['states'] == 1 and
+                          ppc.stats['references'] == 1, 5.0)
+        assert not ppc.controller.active
+        res = _call(executor, ppc, '/vsj_ppc/activate')
+        assert not res.success and 'v_theta' in res.message
+        assert spin_until(executor, lambda: plant.ppc_diag()[0] is not None and
+                          plant.ppc_diag()[0].level == DiagnosticStatus.ERROR, 5.0)
+        assert 'v_theta' in plant.ppc_diag()[0].message
+        assert plant.commands == []                        # a refused start publishes nothing
+
+
+@pytest.mark.parametrize('make, reason', [
+    (lambda: trajectory_msg([0.0], [1.0], [2.2], stiffness_joint='elbow'), 'unknown_joint'),
+    (lambda: trajectory_msg([0.0], [math.nan], [2.2]), 'non_finite'),
+    (lambda: trajectory_msg([0.0, 1.0, 1.0], [1.0] * 3, [2.2] * 3), 'non_increasing_time'),
+    (lambda: trajectory_msg([0.0], [1.0], [2.45]), 'out_of_range'),
+    (lambda: trajectory_msg([0.0], [1.0], [5000.0], stiffness_joint='vsj_stiffness'),
+     'out_of_range'),
+    (lambda: JointTrajectory(joint_names=['vsj_link', 'vsj_stiffness_motor']), 'empty'),
+])
+def test_bad_references_are_rejected_counted_and_the_last_valid_one_kept(make, reason):
+    with ros_executor() as (executor, context):
+        ppc = _ppc(context)
+        plant = FakePlant(context)
+        executor.add_node(ppc)
+        executor.add_node(plant)
+        assert _connected(executor, plant, ppc)
+        plant.ref_pub.publish(setpoint())
+        assert spin_until(executor, lambda: ppc.stats['references'] == 1, 5.0)
+        good = ppc._trajectory
+        plant.ref_pub.publish(make())
+        assert spin_until(executor, lambda: ppc.stats['rejected_references'], 5.0)
+        assert ppc.stats['rejected_references'] == {reason: 1}
+        assert ppc._trajectory is good
+        assert spin_until(executor, lambda: plant.ppc_diag()[1].get(
+            f'rejected_reference_{reason}') == '1', 5.0)
+
+
+def test_stiffness_reference_in_nm_per_rad_is_converted_exactly():
+    with ros_executor() as (executor, context):
+        ppc = _ppc(context)
+        plant = FakePlant(context)
+        executor.add_node(ppc)
+        executor.add_node(plant)
+        assert _connected(executor, plant, ppc)
+        plant.ref_pub.publish(setpoint(1.0, 300.0, contract.JOINT_STIFFNESS))
+        assert spin_until(executor, lambda: ppc.stats['references'] == 1, 5.0)
+        q_d, tk_d = ppc._trajectory.sample(0.0)
+        assert contract.stiffness(tk_d) == pytest.approx(300.0, rel=1e-12)
+        assert q_d == 1.0
+
+
+def test_malformed_state_is_rejected_and_stamp_going_back_gives_zero_volts_then_rearms():
+    with ros_executor() as (executor, context):
+        ppc = _ppc(context)
+        plant = FakePlant(context)
+        executor.add_node(ppc)
+        executor.add_node(plant)
+        assert _connected(executor, plant, ppc)
+        plant.ref_pub.publish(setpoint())
+        plant.state(1.0)
+        assert spin_until(executor, lambda: ppc.controller.active and plant.commands, 5.0)
+        bad = joint_state_msg(X0, (0, 0, 0), int(1.001e9))
+        bad.position = [math.nan, 1.0, 2.0]
+        plant.pub.publish(bad)
+        assert spin_until(executor, lambda: ppc.stats['rejected_states'], 5.0)
+        assert ppc.stats['rejected_states'] == {'non_finite': 1} and len(plant.commands) == 1
+        plant.state(0.5)                                    # simulator restarted
+        assert spin_until(executor, lambda: len(plant.commands) == 2, 5.0)
+        assert plant.commands[-1] == (0.0, 0.0) and ppc.stats['stamp_backwards'] == 1
+        assert not ppc.controller.active
+        plant.state(0.501)                                  # valid again: re-armed, bumpless
+        assert spin_until(executor, lambda: len(plant.commands) == 3, 5.0)
+        assert ppc.controller.active and ppc.stats['activations'] == 2
+        assert ppc.controller.t0 == pytest.approx(0.501)
+
+
+def test_state_older_than_state_timeout_gets_zero_volts():
+    with ros_executor() as (executor, context):
+        ppc = _ppc(context, state_timeout=0.05)
+        plant = FakePlant(context)
+        executor.add_node(ppc)
+        executor.add_node(plant)
+        assert _connected(executor, plant, ppc)
+        now = ppc.get_clock().now().nanoseconds * 1e-9      # real-time stamps (wall clock)
+        plant.ref_pub.publish(setpoint())
+        plant.state(now)
+        assert spin_until(executor, lambda: len(plant.commands) == 1, 5.0)
+        assert plant.commands[-1] != (0.0, 0.0)
+        # The next stamp is newer but the state arrives 0.2 s late (a stalled sensor path).
+        spin_until(executor, lambda: ppc.get_clock().now().nanoseconds * 1e-9 > now + 0.2, 5.0)
+        plant.state(now + 0.001)
+        assert spin_until(executor, lambda: len(plant.commands) == 2, 5.0)
+        assert plant.commands[-1] == (0.0, 0.0) and ppc.stats['stale_states'] == 1
+
+
+def test_controller_parameters_are_validated_at_start_and_at_runtime():
+    with ros_executor() as (executor, context):
+        for name, value, text in (('q.rho_0', 0.005, 'q.rho_0'), ('theta.M', 1.5, 'theta.M'),
+                                  ('v_k.kappa', -1.0, 'v_k.kappa'),
+                                  ('on_violation', 'explode', 'on_violation'),
+                                  ('reference_theta_k_limits', [0.3, 2.6],
+                                   'reference_theta_k_limits')):
+            with pytest.raises(ValueError, match=text.replace('.', r'\.')):
+                _ppc(context, **{name: value})
+        ppc = _ppc(context)
+        executor.add_node(ppc)
+        for name, value in (('q.rho_inf', 0.2), ('v_theta.l', 0.0), ('q.a', -1.0)):
+            res = ppc.set_parameters([Parameter(name, value=value)])[0]
+            loop, field = name.split('.')
+            assert not res.successful and loop in res.reason and field in res.reason, res.reason
+        assert ppc.set_parameters([Parameter('q.kappa', value=10.0)])[0].successful
+        assert ppc.controller.params.loops['q'].kappa == 10.0   # inactive: applied at once
+
+
+def test_three_processes_sim_ppc_reference(tmp_path):
+    """vsj-sim (lockstep 10 kHz), vsj-ppc (params file) and vsj-reference as processes."""
+    bindir = os.path.dirname(sys.executable)
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    cmds = [[f'{bindir}/vsj-sim', '--ros-args', '-p', 'mode:=lockstep', '-p',
+             'rate_hz:=10000', '-p', f'voltage_limit:={UNLIMITED}'],
+            [f'{bindir}/vsj-ppc', '--ros-args', '--params-file',
+             f'{root}/config/ppc_paper.yaml', '-p', f'voltage_limit:={UNLIMITED}', '-p',
+             'use_sim_time:=true'],
+            [f'{bindir}/vsj-reference', '--ros-args', '-p', 'duration:=2.0']]
+    procs = [subprocess.Popen(c, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+             for c in cmds]
+    try:
+        with ros_executor() as (executor, context):
+            sig = []
+            listener = Node('listener', context=context)
+            listener.create_subscription(Float64MultiArray, contract.TOPIC_PPC_SIGNALS,
+                                         sig.append, qos.SIGNALS_QOS)
+            executor.add_node(listener)
+            idx = contract.PPC_SIGNAL_INDEX
+            assert spin_until(executor, lambda: sig and sig[-1].data[idx['t']] >= 0.5, 120.0)
+            rows = np.array([m.data for m in sig])
+    finally:
+        for p in procs:
+            p.terminate()
+        for p in procs:
+            p.wait(timeout=10)
+    assert np.all(np.abs(rows[:, idx['ratio_q']]) < 1.0)
+    assert np.all(np.abs(rows[:, idx['ratio_theta_k']]) < 1.0)
+    assert rows[-1, idx['violations_total']] == 0

@@ -1,0 +1,20 @@
+from setuptools import find_packages, setup
+
+package_name = 'vsj_bringup'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='VSJ PPC maintainers',
+    maintainer_email='vsj-ppc@example.org',
+    description='Closed-loop harness, demos, studies and benchmarks of the VSJ PPC package set.',
+    license='Apache-2.0',
+    entry_points={'console_scripts': []},
+)

@@ -1,0 +1,1 @@
+"""Closed loop of plant and controller: harness, demos, studies (imports both)."""
