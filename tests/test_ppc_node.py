@@ -9,6 +9,7 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
@@ -17,7 +18,7 @@ from trajectory_msgs.msg import JointTrajectory
 from rosutil import ros_executor, spin_future, spin_until
 from vsj_bringup.harness import closed_loop, paper_trajectory_msg
 from vsj_msgs_py import contract, qos
-from vsj_msgs_py.views import command_from_msg, joint_state_msg, trajectory_msg
+from vsj_msgs_py.views import command_from_msg, joint_state_msg, stamp_ns, trajectory_msg
 from vsj_ppc_ros.ppc_node import VsjPpcNode
 from vsj_ppc_ros.profiles import paper_reference
 
@@ -200,6 +201,8 @@ def test_stiffness_reference_in_nm_per_rad_is_converted_exactly():
         executor.add_node(ppc)
         executor.add_node(plant)
         assert _connected(executor, plant, ppc)
+        plant.state(0.0)
+        assert spin_until(executor, lambda: ppc.stats['states'] == 1, 5.0)
         plant.ref_pub.publish(setpoint(1.0, 300.0, contract.JOINT_STIFFNESS))
         assert spin_until(executor, lambda: ppc.stats['references'] == 1, 5.0)
         q_d, tk_d = ppc._trajectory.sample(0.0)
@@ -282,12 +285,16 @@ def test_three_processes_sim_ppc_reference(tmp_path):
             [f'{bindir}/vsj-reference', '--ros-args', '-p', 'duration:=2.0']]
     procs = [subprocess.Popen(c, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
              for c in cmds]
+    deep = QoSProfile(depth=100000, reliability=ReliabilityPolicy.RELIABLE)
     try:
         with ros_executor() as (executor, context):
-            sig = []
+            sig, states = [], {}
             listener = Node('listener', context=context)
             listener.create_subscription(Float64MultiArray, contract.TOPIC_PPC_SIGNALS,
-                                         sig.append, qos.SIGNALS_QOS)
+                                         sig.append, deep)
+            listener.create_subscription(
+                JointState, contract.TOPIC_JOINT_STATES,
+                lambda m: states.setdefault(round(stamp_ns(m) * 1e-5), m.position[0]), deep)
             executor.add_node(listener)
             idx = contract.PPC_SIGNAL_INDEX
             assert spin_until(executor, lambda: sig and sig[-1].data[idx['t']] >= 0.5, 120.0)
@@ -296,7 +303,58 @@ def test_three_processes_sim_ppc_reference(tmp_path):
         for p in procs:
             p.terminate()
         for p in procs:
-            p.wait(timeout=10)
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:      # a stuck process must not hang the run
+                p.kill()
+                p.wait()
     assert np.all(np.abs(rows[:, idx['ratio_q']]) < 1.0)
     assert np.all(np.abs(rows[:, idx['ratio_theta_k']]) < 1.0)
     assert rows[-1, idx['violations_total']] == 0
+    # The controller tracks the paper's moving reference from t = 0 (e_q = q - q_d(t)).
+    t = rows[:, idx['t']]
+    q = np.array([states[round(tt * 1e4)] for tt in t])
+    np.testing.assert_allclose(rows[:, idx['e_q']], q - paper_reference(t)[0], atol=1e-9)
+
+
+def test_reference_received_before_any_state_starts_at_the_first_state():
+    """Lockstep without use_sim_time: 'on receipt' is the first state's stamp, not wall time."""
+    with ros_executor() as (executor, context):
+        ppc = _ppc(context)
+        plant = FakePlant(context)
+        executor.add_node(ppc)
+        executor.add_node(plant)
+        assert _connected(executor, plant, ppc)
+        plant.ref_pub.publish(paper_trajectory_msg(1.0))
+        assert spin_until(executor, lambda: ppc.stats['references'] == 1, 5.0)
+        plant.state(5.0)
+        assert spin_until(executor, lambda: plant.commands, 5.0)
+        assert ppc._trajectory.start_s == 5.0 and ppc.controller.t0 == 5.0
+        plant.state(5.5)
+        assert spin_until(executor, lambda: len(plant.commands) == 2, 5.0)
+        i = contract.PPC_SIGNAL_INDEX
+        assert ppc.controller.signals[i['e_q']] == pytest.approx(X0[0] - paper_reference(0.5)[0])
+
+
+def test_a_reference_jump_outside_the_funnel_is_blended_in():
+    with ros_executor() as (executor, context):
+        ppc = _ppc(context)
+        plant = FakePlant(context)
+        executor.add_node(ppc)
+        executor.add_node(plant)
+        assert _connected(executor, plant, ppc)
+        plant.ref_pub.publish(setpoint(1.0, 2.15))
+        plant.state(0.0)
+        assert spin_until(executor, lambda: plant.commands, 5.0)
+        plant.ref_pub.publish(setpoint(1.01, 2.15))          # inside the funnel: taken as is
+        assert spin_until(executor, lambda: ppc.stats['references'] == 2, 5.0)
+        assert ppc._trajectory.sample(0.0) == (1.01, 2.15)
+        plant.ref_pub.publish(setpoint(1.3, 2.2))            # 0.3 rad step: blended
+        assert spin_until(executor, lambda: ppc.stats['references'] == 3, 5.0)
+        assert ppc.stats['references_blended'] == 1
+        traj = ppc._trajectory
+        assert traj.sample(0.0) == pytest.approx((1.01, 2.15))   # no jump of the reference
+        assert traj.duration_s == pytest.approx(15 / 8 * 0.29 / 0.5)
+        assert traj.sample(traj.duration_s) == pytest.approx((1.3, 2.2))
+        mid = np.array(traj.sample(traj.duration_s / 2))
+        assert np.all(mid > (1.01, 2.15)) and np.all(mid < (1.3, 2.2))

@@ -41,7 +41,7 @@ from vsj_msgs_py.params import ParamSet, ParamSpec
 from vsj_msgs_py.views import (MessageError, command_msg, joint_state_to_arrays,
                                signals_msg, stamp_ns, trajectory_from_msg)
 from vsj_ppc_ros import law
-from vsj_ppc_ros.reference import Trajectory, TrajectoryError
+from vsj_ppc_ros.reference import Blended, Trajectory, TrajectoryError, blend_duration
 
 _LOOP_RULES = {   # field -> (unit of the loop's error or '-', lo, lo_open, hi)
     'rho_0': (True, 0.0, True, math.inf), 'rho_inf': (True, 0.0, True, math.inf),
@@ -90,6 +90,10 @@ def _ppc_specs():
                   'references in Nm/rad', 'm', lo=0.0, lo_open=True),
         ParamSpec('stiffness_map.n', contract.N_DEFAULT, 'n of eq (9) for references in '
                   'Nm/rad', '-', lo=0.0, lo_open=True),
+        ParamSpec('reference_blend_rate', [0.5, 0.5], 'a new reference that would put an '
+                  'output error outside its funnel is entered by a C2 blend from the current '
+                  'desired value, at most this fast (q, theta_k)', 'rad/s', lo=0.0, lo_open=True,
+                  length=2),
         ParamSpec('reference_theta_k_limits', [0.3, 2.4], 'theta_k_d must lie in [min, max] '
                   '(the actuator hard stops; limits 11-12)', 'rad', lo=0.0, length=2),
     ]
@@ -138,7 +142,8 @@ class VsjPpcNode(Node):
         self._last_state_steady_ns = None
         self._violations_logged = 0
         self._stats = {'states': 0, 'commands': 0, 'activations': 0, 'stale_states': 0,
-                       'stamp_backwards': 0, 'repeated_stamps': 0, 'references': 0}
+                       'stamp_backwards': 0, 'repeated_stamps': 0, 'references': 0,
+                       'references_blended': 0}
         self._rejected_states = {}
         self._rejected_refs = {}
 
@@ -189,12 +194,6 @@ class VsjPpcNode(Node):
             self._diag_timer.timer_period_ns = int(changed['diagnostics_period'] * 1e9)
 
     # --- reference ----------------------------------------------------------------------
-    def _now_s(self):
-        """The controller's clock: the latest state stamp, else the node clock [s]."""
-        if self._t is not None:
-            return self._t
-        return self.get_clock().now().nanoseconds * 1e-9
-
     def _on_reference(self, msg):
         try:
             traj = self._trajectory_from(msg)
@@ -203,10 +202,14 @@ class VsjPpcNode(Node):
             self.get_logger().warning(f'rejected reference ({exc.reason}): {exc.detail}',
                                       throttle_duration_sec=1.0)
             return
+        blend = ''
+        if self._ctl.active and self._trajectory is not None:
+            traj, blend = self._bumpless(traj)
         self._trajectory = traj
         self._stats['references'] += 1
-        self.get_logger().info(f'reference accepted: {len(traj.times)} points, '
-                               f'{traj.times[-1]:.3f} s, start at {traj.start_s:.4f} s')
+        new = traj.new if blend else traj
+        self.get_logger().info(f'reference accepted: {len(new.times)} points, '
+                               f'{new.times[-1]:.3f} s, start at {new.start_s:.4f} s{blend}')
         self._activation_failed = None      # a new reference may make activation possible
         if self._x is not None and not self._answered:
             self._control_step()            # lockstep: the waiting state gets its command
@@ -233,9 +236,41 @@ class VsjPpcNode(Node):
                                f'{tk_d.max():.4f}] rad; the actuator allows [{lo}, {hi}] rad '
                                f'(stiffness {contract.stiffness(lo):.3g} .. '
                                f'{contract.stiffness(hi):.4g} Nm/rad)')
-        start = self._now_s() if stamp == 0 else stamp * 1e-9
+        # "Start on receipt": now on the controller's clock, i.e. the latest state stamp. Before
+        # any state that time is unknown (the node clock need not be the stamps' clock), so the
+        # start is fixed by the first state (`_on_state`).
+        start = (self._t if self._t is not None else math.nan) if stamp == 0 else stamp * 1e-9
         vel2 = None if vel is None else list(zip(dq_d, dtk_d))
         return Trajectory(start, times, list(zip(q_d, tk_d)), vel2)
+
+    def _bumpless(self, traj):
+        """Blend into `traj` if switching now would put an output error outside its funnel.
+
+        The check uses the funnel of the last update with the margin of widening: the error
+        must satisfy lo (1 - m) < e/rho < hi (1 - m) on the loop's band (lo, hi), m =
+        widen_margin. Returns (trajectory, log text).
+        """
+        t = self._t
+        old = self._trajectory.sample(t)
+        new = traj.sample(t)
+        sig = self._ctl.signals
+        m = self._params['widen_margin']
+        outside = []
+        for loop, i_x, r in (('q', 0, new[0]), ('theta_k', 4, new[1])):
+            rho = sig[contract.PPC_SIGNAL_INDEX[f'rho_{loop}']]
+            branch = self._ctl.report.loops[loop].branch
+            lo, hi = (float(v) for v in law.band(self._ctl.params.loops[loop].M, branch))
+            ratio = (self._x[i_x] - r) / rho
+            if not lo * (1.0 - m) < ratio < hi * (1.0 - m):
+                outside.append(f'{loop}: e/rho would be {ratio:.3g}')
+        if not outside:
+            return traj, ''
+        self._stats['references_blended'] += 1
+        offset = (old[0] - new[0], old[1] - new[1])
+        duration = blend_duration(offset, self._params['reference_blend_rate'])
+        return Blended(traj, t, offset, duration), (
+            f'; switching at once would leave the funnel ({", ".join(outside)}): blending '
+            f'from the current desired value over {duration:.3f} s')
 
     # --- activation ---------------------------------------------------------------------
     def _activate(self, reason):
@@ -302,6 +337,8 @@ class VsjPpcNode(Node):
             self._last_stamp_ns = stamp
             self._x, self._t = x, stamp * 1e-9
             self._answered = False
+            if self._trajectory is not None and math.isnan(self._trajectory.start_s):
+                self._trajectory.start_s = self._t      # received before any state
             if backwards:
                 self._on_stamp_backwards()
                 return

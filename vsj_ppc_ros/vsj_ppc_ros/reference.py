@@ -61,7 +61,8 @@ class Trajectory:
     """(q_d, theta_kd) [rad] as a C1 function of time.
 
     times: (K,) strictly increasing [s] from `start_s` (the trajectory's start time on the
-    controller's clock); positions: (K, 2); velocities: (K, 2) [rad/s] or None (PCHIP).
+    controller's clock; NaN until known, to be set before sampling); positions: (K, 2);
+    velocities: (K, 2) [rad/s] or None (PCHIP).
     """
 
     def __init__(self, start_s, times, positions, velocities=None):
@@ -69,8 +70,8 @@ class Trajectory:
         positions = np.asarray(positions, dtype=float).reshape(len(times), 2)
         if len(times) == 0:
             raise TrajectoryError('empty', 'a trajectory needs at least one point')
-        if not (np.all(np.isfinite(times)) and np.all(np.isfinite(positions))
-                and math.isfinite(start_s)):
+        # start_s may be NaN: "start on receipt" before the controller knows its time.
+        if not (np.all(np.isfinite(times)) and np.all(np.isfinite(positions))):
             raise TrajectoryError('non_finite', 'non-finite time or position in trajectory')
         if len(times) > 1 and np.any(np.diff(times) <= 0.0):
             k = int(np.argmax(np.diff(times) <= 0.0))
@@ -146,3 +147,45 @@ def sampled(profile, duration_s, dt_s, start_s=0.0):
     span = (t + eps) - np.maximum(t - eps, 0.0)
     vel = np.column_stack([(qp - qm) / span, (tkp - tkm) / span])
     return Trajectory(start_s, t, np.column_stack([q, tk]), vel)
+
+
+def smoothstep5(s):
+    """Quintic smoothstep 0 -> 1 on s in [0, 1] (C2: zero slope and curvature at both ends).
+
+    Its largest slope is 15/8 (at s = 1/2).
+    """
+    s = 0.0 if s <= 0.0 else (1.0 if s >= 1.0 else s)
+    return s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
+
+
+SMOOTHSTEP5_MAX_SLOPE = 15.0 / 8.0
+
+
+class Blended:
+    """A trajectory entered smoothly from another desired value.
+
+    r(t) = new(t) + offset (1 - smoothstep5((t - t_blend) / duration)): at t_blend it equals
+    new(t_blend) + offset (the old desired value, so the output errors do not jump), after
+    t_blend + duration it is exactly `new`. C2 in the blend, C1 overall.
+    """
+
+    def __init__(self, new, t_blend_s, offset, duration_s):
+        self.new = new
+        self.t_blend_s = float(t_blend_s)
+        self.offset = (float(offset[0]), float(offset[1]))
+        self.duration_s = float(duration_s)
+        self.start_s = new.start_s
+
+    @property
+    def end_s(self):
+        return max(self.new.end_s, self.t_blend_s + self.duration_s)
+
+    def sample(self, t_s):
+        q, tk = self.new.sample(t_s)
+        w = 1.0 - smoothstep5((t_s - self.t_blend_s) / self.duration_s)
+        return q + self.offset[0] * w, tk + self.offset[1] * w
+
+
+def blend_duration(offset, max_rate, minimum_s=0.05):
+    """Blend time [s] so the blend's added slope stays below max_rate (2,) [rad/s]."""
+    return max(minimum_s, *(SMOOTHSTEP5_MAX_SLOPE * abs(o) / r for o, r in zip(offset, max_rate)))
