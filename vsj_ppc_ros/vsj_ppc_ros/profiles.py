@@ -44,3 +44,22 @@ def paper_reference(t):
         return _paper(float(t), math.sin, math.tanh)
     t = np.asarray(t, dtype=float)
     return _paper(t, np.sin, np.tanh)
+
+
+# --- generic profiles (vectorized over t; used by vsj-reference and the studies) -----------
+def constant(t, value):
+    """value for every t."""
+    return np.full_like(np.asarray(t, dtype=float), float(value))
+
+
+def sine(t, offset, amplitude, frequency_hz, phase=0.0):
+    """offset + amplitude sin(2 pi f t + phase)."""
+    t = np.asarray(t, dtype=float)
+    return offset + amplitude * np.sin(2.0 * np.pi * frequency_hz * t + phase)
+
+
+def smoothed_step(t, offset, amplitude, step_time, step_duration):
+    """offset -> offset + amplitude, by a quintic smoothstep (C2) over [step_time,
+    step_time + step_duration]."""
+    s = np.clip((np.asarray(t, dtype=float) - step_time) / step_duration, 0.0, 1.0)
+    return offset + amplitude * s ** 3 * (10.0 + s * (-15.0 + 6.0 * s))

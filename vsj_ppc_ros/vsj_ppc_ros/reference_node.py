@@ -1,11 +1,21 @@
 """`vsj-reference`: publishes a desired trajectory on /vsj/reference as one JointTrajectory.
 
-Profiles (parameter `profile`): `paper` (Section IV: q_d = 1 + 0.1745 sin t, theta_kd the
-seven smoothed steps), `constant` (setpoint `q_d`, `theta_k_d`). The trajectory is sampled
-every `sample_dt` for `duration` with velocities (so the controller's cubic Hermite
-interpolation reproduces the profile to O(dt^4)) and stamped 0 ("start on receipt").
-It is published once, as soon as a subscriber (the controller) is matched, then the node
-stays up (publishing again would restart the trajectory on receipt).
+Profiles (`profile`), each for both outputs with the parameters `q.*` and `theta_k.*`:
+  paper     Section IV: q_d = 1 + 0.1745 sin t, theta_kd the seven smoothed steps (rad);
+  constant  `offset`;
+  sine      `offset + amplitude sin(2 pi frequency_hz t)`;
+  step      `offset` -> `offset + amplitude` by a quintic smoothstep over
+            [`step_time`, `step_time + step_duration`].
+`units`: `rad` (the theta_k values are stiffness motor angles, joint vsj_stiffness_motor) or
+`stiffness` (the theta_k values are joint stiffness in Nm/rad, joint vsj_stiffness; the
+controller converts with the exact inverse of eq 9). A profile whose theta_k (after that
+conversion) leaves `theta_k_limits` (the actuator's hard stops, limits 11-12) is refused at
+start with the achievable range in the chosen unit.
+
+The trajectory is sampled every `sample_dt` for `duration` with velocities (so the
+controller's cubic Hermite interpolation reproduces it to O(dt^4)) and stamped 0: it starts
+on receipt, i.e. at the controller's activation. It is published once, as soon as a
+subscriber is matched; the node then stays up (publishing again would restart it).
 """
 import sys
 
@@ -19,39 +29,98 @@ from vsj_msgs_py import contract, qos
 from vsj_msgs_py.env import use_localhost_discovery
 from vsj_msgs_py.params import ParamSet, ParamSpec
 from vsj_msgs_py.views import trajectory_msg
-from vsj_ppc_ros.profiles import paper_reference
+from vsj_ppc_ros import profiles
 from vsj_ppc_ros.reference import sampled
 
+PROFILES = ('paper', 'constant', 'sine', 'step')
+
+
+def _output_specs(name, unit_doc, offset):
+    return [
+        ParamSpec(f'{name}.offset', offset, f'{name}: offset / constant value', unit_doc,
+                  read_only=True),
+        ParamSpec(f'{name}.amplitude', 0.0, f'{name}: sine amplitude or step height',
+                  unit_doc, read_only=True),
+        ParamSpec(f'{name}.frequency_hz', 0.0, f'{name}: sine frequency', 'Hz', lo=0.0,
+                  hi=1000.0, read_only=True),
+    ]
+
+
 REFERENCE_PARAM_SPECS = [
-    ParamSpec('profile', 'paper', 'reference profile', choices=('paper', 'constant'),
-              read_only=True),
+    ParamSpec('profile', 'paper', 'reference profile', choices=PROFILES, read_only=True),
+    ParamSpec('units', 'rad', 'theta_k values in rad (stiffness motor angle) or as joint '
+              'stiffness in Nm/rad', choices=('rad', 'stiffness'), read_only=True),
     ParamSpec('duration', 10.0, 'length of the published trajectory', 's', lo=0.0, hi=3600.0,
               lo_open=True, read_only=True),
     ParamSpec('sample_dt', 0.001, 'spacing of the trajectory points', 's', lo=1e-4, hi=1.0,
               read_only=True),
-    ParamSpec('q_d', 1.0, 'constant profile: link angle', 'rad', lo=-10.0, hi=10.0,
+    ParamSpec('step_time', 1.0, 'step profile: start of the step', 's', lo=0.0,
               read_only=True),
-    ParamSpec('theta_k_d', 2.15, 'constant profile: stiffness motor angle', 'rad', lo=0.0,
-              hi=2.5, lo_open=True, hi_open=True, read_only=True),
-]
+    ParamSpec('step_duration', 0.5, 'step profile: length of the smoothstep', 's', lo=0.0,
+              lo_open=True, read_only=True),
+    ParamSpec('theta_k_limits', [0.3, 2.4], 'achievable theta_k (the actuator hard stops)',
+              'rad', lo=0.0, hi=2.5, lo_open=True, hi_open=True, length=2, read_only=True),
+    ParamSpec('stiffness_map.K_E', contract.K_E_DEFAULT, 'K_E of eq (9)', 'Nm^2/rad^2',
+              lo=0.0, lo_open=True, read_only=True),
+    ParamSpec('stiffness_map.Delta', contract.DELTA_DEFAULT, 'Delta of eq (9)', 'm', lo=0.0,
+              lo_open=True, read_only=True),
+    ParamSpec('stiffness_map.n', contract.N_DEFAULT, 'n of eq (9)', '-', lo=0.0,
+              lo_open=True, read_only=True),
+] + _output_specs('q', 'rad', 1.0) + _output_specs('theta_k', 'rad or Nm/rad', 2.15)
 
 
-def profile_trajectory(values):
-    """The Trajectory a parameter set describes (times from 0)."""
-    if values['profile'] == 'paper':
-        return sampled(paper_reference, values['duration'], values['sample_dt'])
-    return sampled(lambda t: (np.full_like(t, values['q_d']),
-                              np.full_like(t, values['theta_k_d'])),
-                   values['duration'], values['duration'])
+def profile_function(values):
+    """t (array) -> (q_d, theta_k channel) for a parameter set (theta_k in `units`)."""
+    kind = values['profile']
+    if kind == 'paper':
+        return profiles.paper_reference
+
+    def channel(name):
+        off, amp, f = (values[f'{name}.{k}'] for k in ('offset', 'amplitude', 'frequency_hz'))
+        if kind == 'constant':
+            return lambda t: profiles.constant(t, off)
+        if kind == 'sine':
+            return lambda t: profiles.sine(t, off, amp, f)
+        return lambda t: profiles.smoothed_step(t, off, amp, values['step_time'],
+                                                values['step_duration'])
+    q, tk = channel('q'), channel('theta_k')
+    return lambda t: (q(t), tk(t))
+
+
+def check_limits(values, theta_k_channel):
+    """Refuse a theta_k channel (rad or Nm/rad) outside what the hard stops allow."""
+    geometry = tuple(values[f'stiffness_map.{k}'] for k in ('K_E', 'Delta', 'n'))
+    lo, hi = values['theta_k_limits']
+    stiff = values['units'] == 'stiffness' and values['profile'] != 'paper'
+    if stiff:
+        lo_v, hi_v = (contract.stiffness(v, *geometry) for v in (lo, hi))
+        unit = 'Nm/rad'
+    else:
+        lo_v, hi_v, unit = lo, hi, 'rad'
+    vmin, vmax = float(np.min(theta_k_channel)), float(np.max(theta_k_channel))
+    if vmin < lo_v or vmax > hi_v:
+        raise ValueError(f'parameters theta_k.* refused: the {values["profile"]} profile spans '
+                         f'[{vmin:.6g}, {vmax:.6g}] {unit}; the actuator allows '
+                         f'[{lo_v:.6g}, {hi_v:.6g}] {unit} (theta_k_limits = {[lo, hi]} rad)')
+
+
+def build_message(values):
+    """The JointTrajectory a parameter set describes (stamp 0: start on receipt)."""
+    fn = profile_function(values)
+    dt = values['sample_dt'] if values['profile'] != 'constant' else values['duration']
+    traj = sampled(fn, values['duration'], dt)
+    check_limits(values, traj.positions[:, 1])
+    joint = (contract.JOINT_STIFFNESS if values['units'] == 'stiffness'
+             and values['profile'] != 'paper' else contract.JOINT_STIFFNESS_MOTOR)
+    return trajectory_msg(traj.times, traj.positions[:, 0], traj.positions[:, 1],
+                          traj.velocities[:, 0], traj.velocities[:, 1], stiffness_joint=joint)
 
 
 class VsjReferenceNode(Node):
     def __init__(self, node_name='vsj_reference', **kwargs):
         super().__init__(node_name, **kwargs)
         self._params = ParamSet(self, REFERENCE_PARAM_SPECS)
-        traj = profile_trajectory(self._params.values)
-        self._msg = trajectory_msg(traj.times, traj.positions[:, 0], traj.positions[:, 1],
-                                   traj.velocities[:, 0], traj.velocities[:, 1])
+        self._msg = build_message(self._params.values)
         self._pub = self.create_publisher(JointTrajectory, contract.TOPIC_REFERENCE,
                                           qos.REFERENCE_QOS)
         self.published = False
