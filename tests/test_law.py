@@ -529,3 +529,16 @@ def test_law_imports_neither_ros_nor_the_plant():
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                          check=True).stdout.strip()
     assert out == '[]'
+
+
+def test_signals_carry_the_reference_of_the_step():
+    from vsj_msgs_py.contract import PPC_SIGNAL_INDEX as I
+    for n in (1, 3):
+        ctl = PPC(PPCParams.paper(), n=n)
+        x = np.tile([1.0, 0.0, 1.0248, 0.0, 2.15, 0.0], (n, 1)) if n > 1 else \
+            np.array([1.0, 0.0, 1.0248, 0.0, 2.15, 0.0])
+        ctl.activate(x, (1.0, 2.15), 0.0)
+        ctl.update(x, (1.01, 2.16), 1e-3)
+        sig = np.atleast_2d(ctl.signals)
+        assert np.all(sig[:, I['q_d']] == 1.01) and np.all(sig[:, I['theta_k_d']] == 2.16)
+        np.testing.assert_allclose(sig[:, I['e_q']], 1.0 - 1.01)

@@ -16,5 +16,16 @@ setup(
     maintainer_email='vsj-ppc@example.org',
     description='Closed-loop harness, demos, studies and benchmarks of the VSJ PPC package set.',
     license='Apache-2.0',
-    entry_points={'console_scripts': []},
+    entry_points={
+        'console_scripts': [
+            'vsj-demo = vsj_bringup.demo:main',
+            'vsj-record = vsj_bringup.record:main',
+            'vsj-analyze = vsj_bringup.analyze:main',
+            'vsj-rate-study = vsj_bringup.rate_study:main',
+            'vsj-tune = vsj_bringup.tune:main',
+            'vsj-montecarlo = vsj_bringup.montecarlo:main',
+            'vsj-bench = vsj_bringup.bench:main',
+        ],
+        'pytest11': ['vsj_loop = vsj_bringup.pytest_plugin'],
+    },
 )

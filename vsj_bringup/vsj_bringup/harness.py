@@ -53,6 +53,12 @@ class LoopRun:
         """{label: column (S,)} of /vsj/ppc/signals."""
         return {lab: self.signal_array[:, i] for i, lab in enumerate(self.labels)}
 
+    @property
+    def reference(self):
+        """(S, 2) reference (q_d, theta_k_d) [rad] the controller used at each signals row."""
+        s = self.signals
+        return np.column_stack([s['q_d'], s['theta_k_d']])
+
 
 class _Recorder(Node):
     def __init__(self, context):
@@ -124,6 +130,11 @@ class LoopHarness:
             self.reference = _ReferencePublisher(context, reference)
             self.executor.add_node(self.reference)
 
+    def add_node(self, node):
+        """Run a node of yours (created with context=loop.context) in the loop's executor."""
+        self.executor.add_node(node)
+        return node
+
     def spin_until(self, condition, timeout_s):
         deadline = time.monotonic() + timeout_s
         while not condition():
@@ -181,7 +192,8 @@ def closed_loop(sim=None, ppc=None, reference='paper', reference_duration=None,
     """Context manager yielding a LoopHarness on a fresh Context (see the module docstring).
 
     sim / ppc: parameter overrides of the simulator (mode is lockstep) and the controller;
-    reference: 'paper', a trajectory_msgs/JointTrajectory, or None (publish your own).
+    reference: 'paper', a trajectory_msgs/JointTrajectory, or None (publish your own from a
+    node created with `context=loop.context` and added with `loop.add_node(node)`).
     """
     context = rclpy.Context()
     kwargs = {} if domain_id is None else {'domain_id': int(domain_id)}

@@ -68,10 +68,11 @@ def _signal_labels():
 PPC_SIGNAL_LABELS_CONTRACT = _signal_labels()   # the labels CONTRACT.md fixes, in order
 # Extension, appended after the contract labels (consumers index by label, so appending is
 # compatible): the unsaturated voltage demand [V], a 0/1 flag per loop set at a step where
-# e_i/rho_i left its band (violation), and the running count of violations (all loops).
+# e_i/rho_i left its band (violation), the running count of violations (all loops), and the
+# reference the step used (q_d, theta_k_d) [rad].
 PPC_SIGNAL_LABELS_EXTRA = (('u_m_demand', 'u_k_demand')
                            + tuple(f'violated_{loop}' for loop in PPC_LOOPS)
-                           + ('violations_total',))
+                           + ('violations_total', 'q_d', 'theta_k_d'))
 PPC_SIGNAL_LABELS = PPC_SIGNAL_LABELS_CONTRACT + PPC_SIGNAL_LABELS_EXTRA
 PPC_SIGNAL_INDEX = {label: i for i, label in enumerate(PPC_SIGNAL_LABELS)}
 

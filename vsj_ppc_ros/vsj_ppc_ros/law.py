@@ -357,11 +357,11 @@ def _cascade(x, r, tau, consts, ops, init=None):
     return quantities, signals, violated
 
 
-def _pack(tau, quantities, signals, u_m, u_k, violated, total):
+def _pack(tau, quantities, signals, u_m, u_k, violated, total, q_d, theta_kd):
     """Values in the order of PPC_SIGNAL_LABELS (contract labels, then the extension)."""
     return ([tau] + quantities
             + [signals[0], signals[1], signals[2], signals[4], u_m, u_k, signals[3], signals[5]]
-            + violated + [total])
+            + violated + [total, q_d, theta_kd])
 
 
 # --- public helpers on the formulas (floats or arrays) ------------------------------------------
@@ -670,7 +670,7 @@ class PPC:
             u_m = _ScalarOps.clip(signals[3], -lim, lim)
             u_k = _ScalarOps.clip(signals[5], -lim, lim)
         self._last = (tau, quantities, signals, u_m, u_k, [float(v) for v in violated],
-                      float(sum(self.violations.values())))
+                      float(sum(self.violations.values())), r[0], r[1])
         self._signals = None
         return np.array((u_m, u_k))
 
@@ -706,7 +706,8 @@ class PPC:
         u_m = np.where(self._latched, 0.0, np.clip(signals[3], -lim, lim))
         u_k = np.where(self._latched, 0.0, np.clip(signals[5], -lim, lim))
         total = sum(self.violations.values()).astype(float)
-        self._last = (tau, quantities, signals, u_m, u_k, list(flags.astype(float)), total)
+        self._last = (tau, quantities, signals, u_m, u_k, list(flags.astype(float)), total,
+                      R[:, 0], R[:, 1])
         self._signals = None
         return np.column_stack((u_m, u_k))
 

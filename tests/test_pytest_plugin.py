@@ -1,0 +1,39 @@
+"""The public pytest helper, used as a user would: their own reference node against our loop."""
+import numpy as np
+from rclpy.node import Node
+from trajectory_msgs.msg import JointTrajectory
+
+from vsj_msgs_py import contract, qos
+from vsj_msgs_py.views import trajectory_msg
+
+
+class MyReference(Node):
+    """A user's node: a slow sine on the link, constant stiffness motor angle."""
+
+    def __init__(self, **kwargs):
+        super().__init__('my_reference', **kwargs)
+        self.pub = self.create_publisher(JointTrajectory, contract.TOPIC_REFERENCE,
+                                         qos.REFERENCE_QOS)
+        t = np.arange(0.0, 2.0, 0.01)
+        self.msg = trajectory_msg(t, 1.0 + 0.05 * np.sin(2 * t), np.full_like(t, 2.2),
+                                  0.1 * np.cos(2 * t), np.zeros_like(t))
+        self.create_timer(0.01, self.send_once)
+        self.sent = False
+
+    def send_once(self):
+        if not self.sent and self.pub.get_subscription_count():
+            self.pub.publish(self.msg)
+            self.sent = True
+
+
+def test_my_reference_keeps_the_funnels(vsj_loop):
+    with vsj_loop(sim={'rate_hz': 10000.0, 'voltage_limit': 1000.0},
+                  ppc={'voltage_limit': 1000.0}, reference=None) as loop:
+        loop.add_node(MyReference(context=loop.context))
+        run = loop.run(seconds=0.5)
+    s = run.signals
+    assert s['violations_total'][-1] == 0
+    assert np.abs(s['ratio_q']).max() < 1.0 and np.abs(s['ratio_theta_k']).max() < 1.0
+    # The recorded reference is the user's sine (cubic Hermite of the 10 ms samples).
+    np.testing.assert_allclose(run.reference[:, 0], 1.0 + 0.05 * np.sin(2 * s['t']), atol=1e-7)
+    assert run.x.shape == (5001, 6) and run.u.shape == (5000, 2)
