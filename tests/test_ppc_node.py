@@ -312,9 +312,13 @@ def test_three_processes_sim_ppc_reference(tmp_path):
     assert np.all(np.abs(rows[:, idx['ratio_theta_k']]) < 1.0)
     assert rows[-1, idx['violations_total']] == 0
     # The controller tracks the paper's moving reference from t = 0 (e_q = q - q_d(t)).
+    # (The listener may join after the first states: compare where it has them.)
     t = rows[:, idx['t']]
-    q = np.array([states[round(tt * 1e4)] for tt in t])
-    np.testing.assert_allclose(rows[:, idx['e_q']], q - paper_reference(t)[0], atol=1e-9)
+    have = np.array([round(tt * 1e4) in states for tt in t])
+    assert have.mean() > 0.9
+    q = np.array([states[round(tt * 1e4)] for tt in t[have]])
+    np.testing.assert_allclose(rows[have, idx['e_q']], q - paper_reference(t[have])[0],
+                               atol=1e-9)
 
 
 def test_reference_received_before_any_state_starts_at_the_first_state():

@@ -7,8 +7,10 @@
     run.t, run.x, run.u, run.signals['ratio_q'], run.reference
 
 Each `closed_loop` gets its own rclpy Context (and, unless given, the process's
-ROS_DOMAIN_ID), one SingleThreadedExecutor and a recorder node that subscribes to the
-contract topics with deep queues, so what it returns is what went over the wire.
+ROS_DOMAIN_ID), one executor and a recorder node that subscribes to the
+contract topics with deep queues, so what it returns is what went over the wire. The
+executor is rclpy.experimental.EventsExecutor by default (about 4x the lockstep throughput
+of SingleThreadedExecutor here); pass executor='single' for the Python one.
 """
 import contextlib
 import time
@@ -16,7 +18,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -25,6 +26,7 @@ from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
 from vsj_msgs_py import contract, qos
+from vsj_msgs_py.env import make_executor
 from vsj_msgs_py.views import (command_from_msg, joint_state_to_arrays, stamp_ns,
                                trajectory_msg)
 from vsj_ppc_ros.ppc_node import VsjPpcNode
@@ -112,7 +114,8 @@ def paper_trajectory_msg(duration_s=10.0, dt_s=1e-3):
 class LoopHarness:
     """Simulator (lockstep) + controller + recorder in one executor; see `closed_loop`."""
 
-    def __init__(self, context, sim=None, ppc=None, reference='paper', reference_duration=None):
+    def __init__(self, context, sim=None, ppc=None, reference='paper', reference_duration=None,
+                 executor='events'):
         self.context = context
         sim_params = {'mode': 'lockstep', **(sim or {})}
         ppc_params = {'use_sim_time': True, **(ppc or {})}
@@ -120,7 +123,7 @@ class LoopHarness:
         self.sim = VsjSimNode(context=context, parameter_overrides=_overrides(sim_params))
         self.ppc = VsjPpcNode(context=context, parameter_overrides=_overrides(ppc_params))
         self.recorder = _Recorder(context)
-        self.executor = SingleThreadedExecutor(context=context)
+        self.executor = make_executor(executor, context)
         for node in (self.sim, self.ppc, self.recorder):
             self.executor.add_node(node)
         self.reference = None
@@ -188,19 +191,20 @@ def _overrides(params):
 
 @contextlib.contextmanager
 def closed_loop(sim=None, ppc=None, reference='paper', reference_duration=None,
-                domain_id=None):
+                domain_id=None, executor='events'):
     """Context manager yielding a LoopHarness on a fresh Context (see the module docstring).
 
     sim / ppc: parameter overrides of the simulator (mode is lockstep) and the controller;
     reference: 'paper', a trajectory_msgs/JointTrajectory, or None (publish your own from a
-    node created with `context=loop.context` and added with `loop.add_node(node)`).
+    node created with `context=loop.context` and added with `loop.add_node(node)`);
+    executor: 'events' (rclpy.experimental.EventsExecutor) or 'single'.
     """
     context = rclpy.Context()
     kwargs = {} if domain_id is None else {'domain_id': int(domain_id)}
     rclpy.init(context=context, **kwargs)
     harness = None
     try:
-        harness = LoopHarness(context, sim, ppc, reference, reference_duration)
+        harness = LoopHarness(context, sim, ppc, reference, reference_duration, executor)
         yield harness
     finally:
         if harness is not None:

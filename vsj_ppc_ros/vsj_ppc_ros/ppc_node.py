@@ -25,10 +25,8 @@ nothing here imports the plant).
 import math
 import sys
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -36,7 +34,7 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from vsj_msgs_py import contract, qos
-from vsj_msgs_py.env import use_localhost_discovery
+from vsj_msgs_py.env import spin_node
 from vsj_msgs_py.params import ParamSet, ParamSpec
 from vsj_msgs_py.views import (MessageError, command_msg, joint_state_to_arrays,
                                signals_msg, stamp_ns, trajectory_from_msg)
@@ -452,22 +450,8 @@ class VsjPpcNode(Node):
 
 
 def main(args=None):
-    use_localhost_discovery()
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = VsjPpcNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ValueError as exc:              # a refused parameter value
-        print(f'vsj-ppc: {exc}', file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    """Console script `vsj-ppc` (accepts --ros-args ... and --executor events|single)."""
+    return spin_node(VsjPpcNode, args, 'vsj-ppc')
 
 
 if __name__ == '__main__':

@@ -15,7 +15,6 @@ the first point is held; after the last point the last is held (zero slope), as 
 A single point (time_from_start 0 or not) is a setpoint.
 """
 import bisect
-import math
 
 import numpy as np
 

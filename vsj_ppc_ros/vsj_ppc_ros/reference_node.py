@@ -20,13 +20,11 @@ subscriber is matched; the node then stays up (publishing again would restart it
 import sys
 
 import numpy as np
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from trajectory_msgs.msg import JointTrajectory
 
 from vsj_msgs_py import contract, qos
-from vsj_msgs_py.env import use_localhost_discovery
+from vsj_msgs_py.env import spin_node
 from vsj_msgs_py.params import ParamSet, ParamSpec
 from vsj_msgs_py.views import trajectory_msg
 from vsj_ppc_ros import profiles
@@ -138,22 +136,8 @@ class VsjReferenceNode(Node):
 
 
 def main(args=None):
-    use_localhost_discovery()
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = VsjReferenceNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ValueError as exc:
-        print(f'vsj-reference: {exc}', file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    """Console script `vsj-reference` (accepts --ros-args ... and --executor events|single)."""
+    return spin_node(VsjReferenceNode, args, 'vsj-reference')
 
 
 if __name__ == '__main__':

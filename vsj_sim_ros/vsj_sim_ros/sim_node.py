@@ -24,10 +24,8 @@ import math
 import sys
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
@@ -35,7 +33,7 @@ from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
 from vsj_msgs_py import contract, qos
-from vsj_msgs_py.env import use_localhost_discovery
+from vsj_msgs_py.env import spin_node
 from vsj_msgs_py.params import ParamSet, ParamSpec
 from vsj_msgs_py.views import (MessageError, command_from_msg, joint_state_msg,
                                ns_to_stamp)
@@ -313,22 +311,8 @@ class VsjSimNode(Node):
 
 
 def main(args=None):
-    use_localhost_discovery()
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = VsjSimNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ValueError as exc:              # a refused parameter value
-        print(f'vsj-sim: {exc}', file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    """Console script `vsj-sim` (accepts --ros-args ... and --executor events|single)."""
+    return spin_node(VsjSimNode, args, 'vsj-sim')
 
 
 if __name__ == '__main__':
