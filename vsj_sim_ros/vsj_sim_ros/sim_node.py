@@ -20,8 +20,10 @@ held until changed). Services: ~/reset (std_srvs/Trigger) back to `initial_state
 /diagnostics at 1/diagnostics_period Hz: mode, step, sim time, commands (accepted, rejected
 by reason), watchdog, hard-stop contacts, errors.
 """
+import json
 import math
 import sys
+import time
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -73,6 +75,8 @@ SIM_PARAM_SPECS = [
     ParamSpec('republish_period', 0.5, 'lockstep: republish the waiting state this often',
               's', lo=0.01, hi=10.0),
     ParamSpec('diagnostics_period', 0.5, 'period of /diagnostics', 's', lo=0.1, hi=1.0),
+    ParamSpec('timing_log', '', 'realtime: write loop timing statistics (JSON) to this path '
+              'when the node is destroyed; empty = off', read_only=True),
 ] + _plant_specs()
 
 
@@ -95,6 +99,59 @@ def _cross_check(values):
                 f'= {tk0} rad must lie in [plant.theta_k_min, plant.theta_k_max] = '
                 f'[{params.theta_k_min}, {params.theta_k_max}] rad')
     return None
+
+
+class LoopTiming:
+    """Real-time loop timing on the monotonic clock, in preallocated arrays (no per-step
+    allocation): tick periods, and per published state the delay until the first command
+    after it (state-to-command latency as the simulator sees it)."""
+
+    SIZE = 1 << 20                     # ~17 min at 1 kHz; later samples are not recorded
+
+    def __init__(self):
+        self.periods_ns = np.zeros(self.SIZE, dtype=np.int64)
+        self.latency_ns = np.zeros(self.SIZE, dtype=np.int64)
+        self.n_ticks = self.n_lat = self.n_states = 0
+        self._last_tick = self._pub = None
+        self._answered = True
+
+    def tick(self):
+        now = time.monotonic_ns()
+        if self._last_tick is not None and self.n_ticks < self.SIZE:
+            self.periods_ns[self.n_ticks] = now - self._last_tick
+            self.n_ticks += 1
+        self._last_tick = now
+
+    def published(self):
+        self._pub = time.monotonic_ns()
+        self.n_states += 1
+        self._answered = False
+
+    def command(self):
+        if self._answered or self._pub is None:
+            return
+        self._answered = True
+        if self.n_lat < self.SIZE:
+            self.latency_ns[self.n_lat] = time.monotonic_ns() - self._pub
+            self.n_lat += 1
+
+    def summary(self, dt_s):
+        def pct(a):
+            if len(a) == 0:
+                return {}
+            p50, p99 = np.percentile(a, [50, 99])
+            return {'p50_us': p50 / 1e3, 'p99_us': p99 / 1e3, 'max_us': a.max() / 1e3}
+        periods = self.periods_ns[:self.n_ticks]
+        lat = self.latency_ns[:self.n_lat]
+        return {
+            'ticks': int(self.n_ticks), 'states': int(self.n_states),
+            'achieved_rate_hz': float(1e9 / periods.mean()) if len(periods) else None,
+            'period': pct(periods), 'jitter': pct(np.abs(periods - dt_s * 1e9)),
+            'latency': pct(lat),
+            # A command counts as in time when it arrives before the next tick applies one.
+            'commands_in_time_fraction': float(np.mean(lat < dt_s * 1e9)) * len(lat) /
+            max(self.n_states, 1) if len(lat) else 0.0,
+        }
 
 
 class VsjSimNode(Node):
@@ -122,6 +179,7 @@ class VsjSimNode(Node):
         self._watchdog_tripped = False
         self._halted_reason = None          # set when integration failed (non-finite)
         self._last_pub_ns = 0
+        self._timing = LoopTiming() if self._params['timing_log'] else None
         self._stats = {'commands_accepted': 0, 'watchdog_trips': 0, 'hard_stop_steps': 0,
                        'republished': 0, 'disturbances_rejected': 0}
         self._rejected = {}                 # reason -> count
@@ -194,6 +252,8 @@ class VsjSimNode(Node):
             self._reject(exc.reason, exc.detail)
             return
         self._stats['commands_accepted'] += 1
+        if self._timing is not None:
+            self._timing.command()
         self._u = u
         self._last_cmd_ns = self._steady.now().nanoseconds
         if self._watchdog_tripped:
@@ -225,6 +285,8 @@ class VsjSimNode(Node):
     # --- stepping ------------------------------------------------------------------------
     def _on_tick(self):
         """Realtime: one period with the latest command, or 0 V if the watchdog tripped."""
+        if self._timing is not None:
+            self._timing.tick()
         u = self._u
         if self._last_cmd_ns is not None:
             age_s = (self._steady.now().nanoseconds - self._last_cmd_ns) * 1e-9
@@ -281,6 +343,14 @@ class VsjSimNode(Node):
         self._pub_state.publish(self._js_msg)
         self._pub_stiffness.publish(self._stiff_msg)
         self._last_pub_ns = self._steady.now().nanoseconds
+        if self._timing is not None:
+            self._timing.published()
+
+    def destroy_node(self):
+        if self._timing is not None:
+            with open(self._params['timing_log'], 'w', encoding='utf-8') as fh:
+                json.dump(self._timing.summary(self._dt), fh, indent=2)
+        super().destroy_node()
 
     # --- diagnostics -----------------------------------------------------------------------
     def _publish_diagnostics(self):

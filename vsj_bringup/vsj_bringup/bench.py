@@ -1,0 +1,296 @@
+"""`vsj-bench`: performance of the ROS loop on the real nodes, with a plain rclpy baseline.
+
+Measured in one run (JSON to stdout or --out, and a human table on stderr):
+  * ping-pong baseline: JointState out, Float64MultiArray back, two processes, reliable
+    depth 1 (the contract's QoS), for each executor: round trips/s, latency p50/p99;
+  * lockstep closed loop (vsj-sim + vsj-ppc on the paper reference at 1 kHz sim time):
+    one process (one executor) and two processes (simulator in its own process):
+    steps/s, real-time factor at 1 kHz, ratio to the ping-pong baseline;
+  * real time at 1 kHz, simulator and controller in two processes, for --realtime-seconds:
+    achieved rate, period jitter, state-to-command latency (as the simulator sees it), the
+    share of states whose command arrived before the next period, CPU per process;
+  * machine info.
+`--quick` shortens every part so the whole run takes under a minute.
+"""
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+CONFIG_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(
+    os.path.abspath(__file__)))), 'config')
+
+
+def _ppc_config():
+    """The 1 kHz tuned gains when shipped, else the paper's."""
+    tuned = os.path.join(CONFIG_DIR, 'ppc_1khz.yaml')
+    return tuned if os.path.exists(tuned) else os.path.join(CONFIG_DIR, 'ppc_paper.yaml')
+
+
+def _bin(name):
+    return os.path.join(os.path.dirname(sys.executable), name)
+
+
+def _cpu_s(pid):
+    """utime + stime of a process [s] from /proc."""
+    with open(f'/proc/{pid}/stat') as fh:
+        fields = fh.read().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def _stop(procs):
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(2)                     # SIGINT: nodes shut down cleanly
+    for p in procs:
+        try:
+            p.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
+# --- ping-pong baseline ------------------------------------------------------------------------
+def _pong(executor_kind):
+    """Subprocess side: answer each JointState with a Float64MultiArray."""
+    import rclpy
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    from vsj_msgs_py import qos
+    from vsj_msgs_py.env import make_executor, use_localhost_discovery
+
+    use_localhost_discovery()
+    rclpy.init()
+    node = Node('bench_pong')
+    reply = Float64MultiArray(data=[0.0, 0.0])
+    pub = node.create_publisher(Float64MultiArray, '/bench/pong', qos.COMMAND_QOS)
+    node.create_subscription(JointState, '/bench/ping', lambda m: pub.publish(reply),
+                             qos.STATE_QOS)
+    ex = make_executor(executor_kind)
+    ex.add_node(node)
+    try:
+        while rclpy.ok():
+            ex.spin_once(timeout_sec=0.1)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def pingpong(executor_kind, n):
+    """Round trips/s and latency of the plain rclpy baseline, two processes."""
+    import rclpy
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    from vsj_msgs_py import qos
+    from vsj_msgs_py.env import make_executor
+    from vsj_msgs_py.views import joint_state_msg
+
+    proc = subprocess.Popen([sys.executable, '-m', 'vsj_bringup.bench', '--pong',
+                             '--executor', executor_kind])
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = Node('bench_ping', context=context)
+    ex = make_executor(executor_kind, context)
+    try:
+        got = [0]
+        msg = joint_state_msg((1.0, 0.0, 1.0, 0.0, 2.0, 0.0), (0.0, 0.0, 0.0), 0)
+        pub = node.create_publisher(JointState, '/bench/ping', qos.STATE_QOS)
+        node.create_subscription(Float64MultiArray, '/bench/pong',
+                                 lambda m: got.__setitem__(0, got[0] + 1), qos.COMMAND_QOS)
+        ex.add_node(node)
+        deadline = time.monotonic() + 30.0
+        while (pub.get_subscription_count() == 0 or got[0] == 0) and \
+                time.monotonic() < deadline:
+            pub.publish(msg)                       # until the pong answers
+            ex.spin_once(timeout_sec=0.05)
+        lat = np.empty(n)
+        for i in range(n):
+            want = got[0] + 1
+            t0 = time.perf_counter()
+            pub.publish(msg)
+            while got[0] < want:
+                ex.spin_once(timeout_sec=1.0)
+            lat[i] = time.perf_counter() - t0
+        return {'executor': executor_kind, 'round_trips': n,
+                'round_trips_per_s': float(n / lat.sum()),
+                'latency_p50_us': float(np.percentile(lat, 50) * 1e6),
+                'latency_p99_us': float(np.percentile(lat, 99) * 1e6)}
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+        _stop([proc])
+
+
+# --- lockstep ------------------------------------------------------------------------------------
+def _lockstep_nodes(context, steps, with_sim=True):
+    from rclpy.parameter import Parameter
+
+    from vsj_bringup.harness import _ReferencePublisher, paper_trajectory_msg
+    from vsj_ppc_ros.law import PPCParams
+    from vsj_ppc_ros.ppc_node import VsjPpcNode
+    from vsj_sim_ros.sim_node import VsjSimNode
+
+    ppc_values = PPCParams.from_yaml(_ppc_config()).to_flat_dict()
+    ppc = VsjPpcNode(context=context, parameter_overrides=[
+        Parameter(k, value=v) for k, v in ppc_values.items()])
+    nodes = [ppc, _ReferencePublisher(context, paper_trajectory_msg(steps / 1000.0 + 1.0))]
+    if with_sim:
+        nodes.append(VsjSimNode(context=context, parameter_overrides=[
+            Parameter('mode', value='lockstep'), Parameter('rate_hz', value=1000.0)]))
+    return nodes
+
+
+def lockstep(executor_kind, steps, processes):
+    """Closed-loop lockstep throughput [steps/s] at 1 kHz sim time, 1 or 2 processes."""
+    import rclpy
+
+    from vsj_msgs_py.env import make_executor
+
+    procs = []
+    if processes == 2:
+        procs.append(subprocess.Popen([_bin('vsj-sim'), '--executor', executor_kind,
+                                       '--ros-args', '-p', 'mode:=lockstep', '-p',
+                                       'rate_hz:=1000.0'], stdout=subprocess.DEVNULL,
+                                      stderr=subprocess.DEVNULL))
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    ex = make_executor(executor_kind, context)
+    nodes = _lockstep_nodes(context, steps, with_sim=processes == 1)
+    try:
+        for node in nodes:
+            ex.add_node(node)
+        ppc, ref = nodes[0], nodes[1]
+        deadline = time.monotonic() + 60.0
+        while ppc.stats['states'] < 100 and time.monotonic() < deadline:
+            ref.try_send()
+            ex.spin_once(timeout_sec=0.05)
+        k0, t0 = ppc.stats['states'], time.perf_counter()
+        while ppc.stats['states'] < k0 + steps and time.monotonic() < deadline + 600:
+            ex.spin_once(timeout_sec=1.0)
+        sps = (ppc.stats['states'] - k0) / (time.perf_counter() - t0)
+        return {'executor': executor_kind, 'processes': processes, 'steps': steps,
+                'steps_per_s': float(sps), 'real_time_factor_at_1khz': float(sps / 1000.0)}
+    finally:
+        ex.shutdown()
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)
+        _stop(procs)
+
+
+# --- real time -----------------------------------------------------------------------------------
+def realtime(executor_kind, seconds):
+    """1 kHz real time, simulator and controller in two processes (reference as a third)."""
+    log = tempfile.NamedTemporaryFile(suffix='.json', delete=False).name
+    cmds = [[_bin('vsj-sim'), '--executor', executor_kind, '--ros-args', '-p',
+             'mode:=realtime', '-p', 'rate_hz:=1000.0', '-p', f'timing_log:={log}'],
+            [_bin('vsj-ppc'), '--executor', executor_kind, '--ros-args', '--params-file',
+             _ppc_config()],
+            [_bin('vsj-reference'), '--ros-args', '-p', f'duration:={seconds + 5.0}']]
+    procs = [subprocess.Popen(c, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+             for c in cmds]
+    try:
+        time.sleep(2.0)                          # discovery and activation (wall-clock run)
+        cpu0 = [_cpu_s(p.pid) for p in procs[:2]]
+        t0 = time.monotonic()
+        time.sleep(seconds)
+        cpu1 = [_cpu_s(p.pid) for p in procs[:2]]
+        wall = time.monotonic() - t0
+    finally:
+        _stop(procs)
+    with open(log, encoding='utf-8') as fh:
+        timing = json.load(fh)
+    os.unlink(log)
+    timing.update({'executor': executor_kind, 'seconds': seconds,
+                   'cpu_sim_percent': 100.0 * (cpu1[0] - cpu0[0]) / wall,
+                   'cpu_ppc_percent': 100.0 * (cpu1[1] - cpu0[1]) / wall,
+                   'ppc_config': os.path.basename(_ppc_config())})
+    return timing
+
+
+def machine_info():
+    import importlib.metadata as md
+    return {'cpus': os.cpu_count(), 'python': platform.python_version(),
+            'platform': platform.platform(), 'processor': platform.processor(),
+            'rclpy': md.version('ros-jazzy-rclpy'),
+            'rmw': os.environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp (default)')}
+
+
+def run(quick=False, executors=('events', 'single'), realtime_seconds=None):
+    n_ping = 2000 if quick else 20000
+    n_lock = 3000 if quick else 30000
+    rt_s = realtime_seconds or (5.0 if quick else 60.0)
+    out = {'machine': machine_info(), 'quick': quick, 'pingpong': [], 'lockstep': [],
+           'realtime': []}
+    for kind in executors:
+        out['pingpong'].append(pingpong(kind, n_ping))
+        base = out['pingpong'][-1]['round_trips_per_s']
+        for processes in (1, 2):
+            res = lockstep(kind, n_lock, processes)
+            res['ratio_to_pingpong'] = res['steps_per_s'] / base
+            out['lockstep'].append(res)
+    out['realtime'].append(realtime(executors[0], rt_s))
+    return out
+
+
+def table(res):
+    lines = [f"machine: {res['machine']['cpus']} cores, Python {res['machine']['python']}, "
+             f"rclpy {res['machine']['rclpy']}"]
+    for p in res['pingpong']:
+        lines.append(f"ping-pong  {p['executor']:>6}: {p['round_trips_per_s']:8.0f} round "
+                     f"trips/s  p50 {p['latency_p50_us']:.0f} us  p99 "
+                     f"{p['latency_p99_us']:.0f} us")
+    for r in res['lockstep']:
+        lines.append(f"lockstep   {r['executor']:>6}, {r['processes']} proc: "
+                     f"{r['steps_per_s']:8.0f} steps/s  RTF@1kHz {r['real_time_factor_at_1khz']:.2f}"
+                     f"  x{r['ratio_to_pingpong']:.2f} ping-pong")
+    for r in res['realtime']:
+        lines.append(
+            f"real time  {r['executor']:>6} 1 kHz, {r['seconds']:g} s: rate "
+            f"{r['achieved_rate_hz']:.1f} Hz, jitter p50/p99/max {r['jitter']['p50_us']:.0f}/"
+            f"{r['jitter']['p99_us']:.0f}/{r['jitter']['max_us']:.0f} us, latency "
+            f"p50/p99/max {r['latency']['p50_us']:.0f}/{r['latency']['p99_us']:.0f}/"
+            f"{r['latency']['max_us']:.0f} us, in time {100 * r['commands_in_time_fraction']:.2f}"
+            f" %, CPU sim {r['cpu_sim_percent']:.0f} % ppc {r['cpu_ppc_percent']:.0f} %")
+    return '\n'.join(lines)
+
+
+def main(args=None):
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--quick', action='store_true', help='whole run under a minute')
+    parser.add_argument('--out', help='write the JSON here (default: stdout)')
+    parser.add_argument('--executor', choices=('events', 'single', 'both'), default='both')
+    parser.add_argument('--realtime-seconds', type=float, help='default 60 (5 with --quick)')
+    parser.add_argument('--pong', action='store_true', help=argparse.SUPPRESS)
+    opts = parser.parse_args(args)
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    if opts.pong:
+        _pong(opts.executor)
+        return 0
+    executors = ('events', 'single') if opts.executor == 'both' else (opts.executor,)
+    res = run(opts.quick, executors, opts.realtime_seconds)
+    print(table(res), file=sys.stderr)
+    text = json.dumps(res, indent=2)
+    if opts.out:
+        with open(opts.out, 'w', encoding='utf-8') as fh:
+            fh.write(text)
+    else:
+        print(text)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
