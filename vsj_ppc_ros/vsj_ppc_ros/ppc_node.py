@@ -36,6 +36,7 @@ from trajectory_msgs.msg import JointTrajectory
 from vsj_msgs_py import contract, qos
 from vsj_msgs_py.env import spin_node
 from vsj_msgs_py.params import ParamSet, ParamSpec
+from vsj_msgs_py.throttle import Throttle
 from vsj_msgs_py.views import (MessageError, command_msg, joint_state_to_arrays,
                                signals_msg, stamp_ns, trajectory_from_msg)
 from vsj_ppc_ros import law
@@ -124,6 +125,7 @@ class VsjPpcNode(Node):
 
     def __init__(self, node_name='vsj_ppc', **kwargs):
         super().__init__(node_name, **kwargs)
+        self._throttle = Throttle(1.0)     # per-step warnings: at most 1/s per kind
         self._params = ParamSet(self, PPC_PARAM_SPECS, _cross_check, self._on_params_changed)
         self._ctl = law.PPC(_law_params(self._params.values))
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -197,8 +199,8 @@ class VsjPpcNode(Node):
             traj = self._trajectory_from(msg)
         except (MessageError, TrajectoryError) as exc:
             self._rejected_refs[exc.reason] = self._rejected_refs.get(exc.reason, 0) + 1
-            self.get_logger().warning(f'rejected reference ({exc.reason}): {exc.detail}',
-                                      throttle_duration_sec=1.0)
+            if self._throttle('reference_rejected'):
+                self.get_logger().warning(f'rejected reference ({exc.reason}): {exc.detail}')
             return
         blend = ''
         if self._ctl.active and self._trajectory is not None:
@@ -315,8 +317,8 @@ class VsjPpcNode(Node):
     # --- the step ---------------------------------------------------------------------------
     def _reject_state(self, reason, detail):
         self._rejected_states[reason] = self._rejected_states.get(reason, 0) + 1
-        self.get_logger().warning(f'rejected state ({reason}): {detail}',
-                                  throttle_duration_sec=1.0)
+        if self._throttle('state_rejected'):
+            self.get_logger().warning(f'rejected state ({reason}): {detail}')
 
     def _on_state(self, msg):
         stamp = stamp_ns(msg)
@@ -344,9 +346,9 @@ class VsjPpcNode(Node):
 
     def _on_stamp_backwards(self):
         self._stats['stamp_backwards'] += 1
-        self.get_logger().warning('state stamp went backwards (simulator restarted or time '
-                                  'jumped): 0 V, re-arming from the next state',
-                                  throttle_duration_sec=1.0)
+        if self._throttle('stamp_backwards'):
+            self.get_logger().warning('state stamp went backwards (simulator restarted or time '
+                                      'jumped): 0 V, re-arming from the next state')
         if self._ctl.active:
             self._ctl.deactivate()
             self._rearm_pending = True
@@ -377,9 +379,9 @@ class VsjPpcNode(Node):
             ev = self._ctl.violation_events[-1] if self._ctl.violation_events else None
             detail = (f'loop {ev.loop} at tau = {ev.tau:.4f} s, e/rho = {ev.ratio:.4g}'
                       if ev else '')
-            self.get_logger().warning(f'funnel violation #{total}: {detail} '
-                                      f'(on_violation={self._params["on_violation"]})',
-                                      throttle_duration_sec=1.0)
+            if self._throttle('violation'):
+                self.get_logger().warning(f'funnel violation #{total}: {detail} '
+                                          f'(on_violation={self._params["on_violation"]})')
 
     def _total_violations(self):
         return int(sum(self._ctl.violations.values()))
@@ -398,9 +400,9 @@ class VsjPpcNode(Node):
                     'still checked for going backwards')
             return False
         if age_s > self._params['state_timeout']:
-            self.get_logger().warning(f'state is {age_s:.3f} s old (> state_timeout = '
-                                      f'{self._params["state_timeout"]} s): 0 V',
-                                      throttle_duration_sec=1.0)
+            if self._throttle('stale'):
+                self.get_logger().warning(f'state is {age_s:.3f} s old (> state_timeout = '
+                                          f'{self._params["state_timeout"]} s): 0 V')
             return True
         return False
 

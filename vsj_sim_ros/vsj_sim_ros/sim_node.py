@@ -37,6 +37,7 @@ from std_srvs.srv import Trigger
 from vsj_msgs_py import contract, qos
 from vsj_msgs_py.env import spin_node
 from vsj_msgs_py.params import ParamSet, ParamSpec
+from vsj_msgs_py.throttle import Throttle
 from vsj_msgs_py.views import (MessageError, command_from_msg, joint_state_msg,
                                ns_to_stamp)
 from vsj_sim_ros import model
@@ -159,6 +160,7 @@ class VsjSimNode(Node):
 
     def __init__(self, node_name='vsj_sim', **kwargs):
         super().__init__(node_name, **kwargs)
+        self._throttle = Throttle(1.0)     # per-step warnings: at most 1/s per kind
         self._params = ParamSet(self, SIM_PARAM_SPECS, _cross_check, self._on_params_changed)
         self._plant = _params_from_values(self._params.values)
         self._lockstep = self._params['mode'] == 'lockstep'
@@ -242,8 +244,8 @@ class VsjSimNode(Node):
     # --- inputs ------------------------------------------------------------------------
     def _reject(self, reason, detail):
         self._rejected[reason] = self._rejected.get(reason, 0) + 1
-        self.get_logger().warning(f'rejected voltage command ({reason}): {detail}',
-                                  throttle_duration_sec=1.0)
+        if self._throttle('command_rejected'):
+            self.get_logger().warning(f'rejected voltage command ({reason}): {detail}')
 
     def _on_command(self, msg):
         try:
@@ -265,8 +267,8 @@ class VsjSimNode(Node):
     def _on_disturbance(self, msg):
         if not math.isfinite(msg.data):
             self._stats['disturbances_rejected'] += 1
-            self.get_logger().warning(f'rejected non-finite disturbance torque {msg.data}',
-                                      throttle_duration_sec=1.0)
+            if self._throttle('disturbance_rejected'):
+                self.get_logger().warning(f'rejected non-finite disturbance torque {msg.data}')
             return
         self._tau_ext = msg.data
 
@@ -294,10 +296,10 @@ class VsjSimNode(Node):
                 if not self._watchdog_tripped:
                     self._watchdog_tripped = True
                     self._stats['watchdog_trips'] += 1
-                self.get_logger().warning(
-                    f'no valid voltage command for {age_s:.3f} s (> command_timeout = '
-                    f'{self._params["command_timeout"]} s): applying 0 V',
-                    throttle_duration_sec=1.0)
+                if self._throttle('watchdog'):
+                    self.get_logger().warning(
+                        f'no valid voltage command for {age_s:.3f} s (> command_timeout = '
+                        f'{self._params["command_timeout"]} s): applying 0 V')
                 u = (0.0, 0.0)
         self._step(u)
 
