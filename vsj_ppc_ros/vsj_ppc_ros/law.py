@@ -720,6 +720,13 @@ class PPC:
                              else np.array(values, dtype=float))
         return self._signals
 
+    def signal_values(self):
+        """`signals` of the last update as a list of floats (one joint: no numpy, for the
+        node's per-step message), or a list of rows for N systems."""
+        if not self.vectorized and self._last is not None:
+            return _pack(*self._last)
+        return self.signals.tolist()
+
     @property
     def latched(self):
         """True (per system) while on_violation='zero_output' holds the output at 0 V."""

@@ -24,6 +24,7 @@ nothing here imports the plant).
 """
 import math
 import sys
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
@@ -332,7 +333,7 @@ class VsjPpcNode(Node):
             return
         if stamp != self._last_stamp_ns:
             self._stats['states'] += 1
-            self._last_state_steady_ns = self._steady.now().nanoseconds
+            self._last_state_steady_ns = time.monotonic_ns()
             backwards = self._last_stamp_ns is not None and stamp < self._last_stamp_ns
             self._last_stamp_ns = stamp
             self._x, self._t = x, stamp * 1e-9
@@ -371,7 +372,7 @@ class VsjPpcNode(Node):
         r = self._trajectory.sample(self._t)
         u = self._ctl.update(self._x, r, self._t)
         self._send(u[0], u[1])
-        self._sig_msg.data = self._ctl.signals.tolist()
+        self._sig_msg.data = self._ctl.signal_values()
         self._pub_sig.publish(self._sig_msg)
         total = self._total_violations()
         if total > self._violations_logged:
@@ -444,7 +445,7 @@ class VsjPpcNode(Node):
         values.update({f'rejected_reference_{k}': v for k, v in self._rejected_refs.items()})
         if self._last_state_steady_ns is not None:
             values['wall_s_since_last_state'] = \
-                (self._steady.now().nanoseconds - self._last_state_steady_ns) * 1e-9
+                (time.monotonic_ns() - self._last_state_steady_ns) * 1e-9
         status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()

@@ -168,6 +168,7 @@ class VsjSimNode(Node):
         self._dt = 1.0 / self._rate_hz                              # [s]
         self._rng = np.random.default_rng(self._params['noise_seed'])
         self._noise_std = np.asarray(self._params['sensor_noise_std'], dtype=float)
+        self._noisy = bool(self._noise_std.any())
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
 
         # Run state.
@@ -238,6 +239,7 @@ class VsjSimNode(Node):
         self._plant = _params_from_values(self._params.values)
         if 'sensor_noise_std' in changed:
             self._noise_std = np.asarray(changed['sensor_noise_std'], dtype=float)
+            self._noisy = bool(self._noise_std.any())
         if 'diagnostics_period' in changed:
             self._diag_timer.timer_period_ns = int(changed['diagnostics_period'] * 1e9)
 
@@ -257,7 +259,7 @@ class VsjSimNode(Node):
         if self._timing is not None:
             self._timing.command()
         self._u = u
-        self._last_cmd_ns = self._steady.now().nanoseconds
+        self._last_cmd_ns = time.monotonic_ns()
         if self._watchdog_tripped:
             self._watchdog_tripped = False
             self.get_logger().info('valid voltage command received: watchdog released')
@@ -291,7 +293,7 @@ class VsjSimNode(Node):
             self._timing.tick()
         u = self._u
         if self._last_cmd_ns is not None:
-            age_s = (self._steady.now().nanoseconds - self._last_cmd_ns) * 1e-9
+            age_s = (time.monotonic_ns() - self._last_cmd_ns) * 1e-9
             if age_s > self._params['command_timeout']:
                 if not self._watchdog_tripped:
                     self._watchdog_tripped = True
@@ -323,14 +325,14 @@ class VsjSimNode(Node):
 
     def _on_republish_timer(self):
         """Lockstep: republish the waiting state (same stamp) so late joiners can start."""
-        now = self._steady.now().nanoseconds
+        now = time.monotonic_ns()
         if now - self._last_pub_ns >= self._params['republish_period'] * 1e9:
             self._stats['republished'] += 1
             self._publish_state()
 
     def _publish_state(self):
         x = self._x
-        if self._noise_std.any():
+        if self._noisy:
             x = tuple((np.asarray(x) + self._noise_std * self._rng.standard_normal(6)).tolist())
         stamp_ns = self._t_origin_ns + round(self._k * 1e9 / self._rate_hz)
         p = self._plant
@@ -344,7 +346,7 @@ class VsjSimNode(Node):
             self._pub_clock.publish(self._clock_msg)
         self._pub_state.publish(self._js_msg)
         self._pub_stiffness.publish(self._stiff_msg)
-        self._last_pub_ns = self._steady.now().nanoseconds
+        self._last_pub_ns = time.monotonic_ns()
         if self._timing is not None:
             self._timing.published()
 
