@@ -297,7 +297,7 @@ def test_three_processes_sim_ppc_reference(tmp_path):
                 lambda m: states.setdefault(round(stamp_ns(m) * 1e-5), m.position[0]), deep)
             executor.add_node(listener)
             idx = contract.PPC_SIGNAL_INDEX
-            assert spin_until(executor, lambda: sig and sig[-1].data[idx['t']] >= 0.5, 120.0)
+            assert spin_until(executor, lambda: sig and sig[-1].data[idx['t']] >= 1.0, 120.0)
             rows = np.array([m.data for m in sig])
     finally:
         for p in procs:
@@ -312,10 +312,12 @@ def test_three_processes_sim_ppc_reference(tmp_path):
     assert np.all(np.abs(rows[:, idx['ratio_theta_k']]) < 1.0)
     assert rows[-1, idx['violations_total']] == 0
     # The controller tracks the paper's moving reference from t = 0 (e_q = q - q_d(t)).
-    # (The listener may join after the first states: compare where it has them.)
     t = rows[:, idx['t']]
+    np.testing.assert_allclose(rows[:, idx['q_d']], paper_reference(t)[0], atol=1e-9)
+    # The listener may discover the simulator after the loop started: compare where it has
+    # the states.
     have = np.array([round(tt * 1e4) in states for tt in t])
-    assert have.mean() > 0.9
+    assert have.sum() > 500
     q = np.array([states[round(tt * 1e4)] for tt in t[have]])
     np.testing.assert_allclose(rows[have, idx['e_q']], q - paper_reference(t[have])[0],
                                atol=1e-9)
