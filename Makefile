@@ -29,7 +29,10 @@ test: setup
 	$(BIN)/python -m pytest -q tests
 
 demo: setup
-	$(BIN)/vsj-sim-demo --duration 5 --out runs/sim_demo
+	$(BIN)/vsj-demo --config config/scenario_paper.yaml --out runs/paper --overwrite
+
+bench: setup
+	$(BIN)/vsj-bench --out runs/bench.json
 
 clean:
 	rm -rf $(VENV) build install log runs .pytest_cache

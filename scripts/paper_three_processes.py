@@ -28,6 +28,7 @@ from rclpy.node import Node  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 
+from vsj_bringup.procs import stop  # noqa: E402
 from vsj_msgs_py import contract  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -67,14 +68,7 @@ def main():
         ex.shutdown()
     finally:
         rclpy.try_shutdown(context=context)
-        for p in procs:
-            p.terminate()
-        for p in procs:
-            try:
-                p.wait(timeout=20)
-            except subprocess.TimeoutExpired:      # a stuck process must not hang the run
-                p.kill()
-                p.wait()
+        stop(procs)
     wall = time.perf_counter() - t_wall
     s = np.array(rows)
     col = {lab: s[:, i] for i, lab in enumerate(contract.PPC_SIGNAL_LABELS)}

@@ -1,4 +1,5 @@
 """The `vsj-ppc` node in-process: the paper scenario closed loop, activation, inputs, params."""
+import contextlib
 import math
 import os
 import subprocess
@@ -17,6 +18,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from rosutil import ros_executor, spin_future, spin_until
 from vsj_bringup.harness import closed_loop, paper_trajectory_msg
+from vsj_bringup.procs import stop
 from vsj_msgs_py import contract, qos
 from vsj_msgs_py.views import command_from_msg, joint_state_msg, stamp_ns, trajectory_msg
 from vsj_ppc_ros.ppc_node import VsjPpcNode
@@ -111,6 +113,18 @@ def _connected(executor, plant, ppc):
                       ppc._pub_cmd.get_subscription_count() > 0, 5.0)
 
 
+@contextlib.contextmanager
+def ppc_and_plant(**params):
+    """A controller node and a FakePlant on a fresh context, connected both ways."""
+    with ros_executor() as (executor, context):
+        ppc = _ppc(context, **params)
+        plant = FakePlant(context)
+        executor.add_node(ppc)
+        executor.add_node(plant)
+        assert _connected(executor, plant, ppc)
+        yield executor, ppc, plant
+
+
 def _call(executor, node, name):
     client = node.create_client(Trigger, name)
     assert client.wait_for_service(timeout_sec=5.0)
@@ -120,12 +134,7 @@ def _call(executor, node, name):
 
 
 def test_no_command_before_activation_then_one_command_per_distinct_state():
-    with ros_executor() as (executor, context):
-        ppc = _ppc(context)
-        plant = FakePlant(context)
-        executor.add_node(ppc)
-        executor.add_node(plant)
-        assert _connected(executor, plant, ppc)
+    with ppc_and_plant() as (executor, ppc, plant):
         plant.state(0.0)
         assert spin_until(executor, lambda: ppc.stats['states'] == 1, 5.0)
         assert not spin_until(executor, lambda: plant.commands, 0.5)   # no reference: silent
@@ -148,12 +157,7 @@ def test_no_command_before_activation_then_one_command_per_distinct_state():
 
 
 def test_strict_funnel_init_refuses_the_paper_start_naming_v_theta():
-    with ros_executor() as (executor, context):
-        ppc = _ppc(context, funnel_init='strict')
-        plant = FakePlant(context)
-        executor.add_node(ppc)
-        executor.add_node(plant)
-        assert _connected(executor, plant, ppc)
+    with ppc_and_plant(funnel_init='strict') as (executor, ppc, plant):
         plant.ref_pub.publish(paper_trajectory_msg(1.0))
         plant.state(0.0)
         assert spin_until(executor, lambda: ppc.stats['states'] == 1 and
@@ -177,12 +181,7 @@ def test_strict_funnel_init_refuses_the_paper_start_naming_v_theta():
     (lambda: JointTrajectory(joint_names=['vsj_link', 'vsj_stiffness_motor']), 'empty'),
 ])
 def test_bad_references_are_rejected_counted_and_the_last_valid_one_kept(make, reason):
-    with ros_executor() as (executor, context):
-        ppc = _ppc(context)
-        plant = FakePlant(context)
-        executor.add_node(ppc)
-        executor.add_node(plant)
-        assert _connected(executor, plant, ppc)
+    with ppc_and_plant() as (executor, ppc, plant):
         plant.ref_pub.publish(setpoint())
         assert spin_until(executor, lambda: ppc.stats['references'] == 1, 5.0)
         good = ppc._trajectory
@@ -195,12 +194,7 @@ def test_bad_references_are_rejected_counted_and_the_last_valid_one_kept(make, r
 
 
 def test_stiffness_reference_in_nm_per_rad_is_converted_exactly():
-    with ros_executor() as (executor, context):
-        ppc = _ppc(context)
-        plant = FakePlant(context)
-        executor.add_node(ppc)
-        executor.add_node(plant)
-        assert _connected(executor, plant, ppc)
+    with ppc_and_plant() as (executor, ppc, plant):
         plant.state(0.0)
         assert spin_until(executor, lambda: ppc.stats['states'] == 1, 5.0)
         plant.ref_pub.publish(setpoint(1.0, 300.0, contract.JOINT_STIFFNESS))
@@ -211,12 +205,7 @@ def test_stiffness_reference_in_nm_per_rad_is_converted_exactly():
 
 
 def test_malformed_state_is_rejected_and_stamp_going_back_gives_zero_volts_then_rearms():
-    with ros_executor() as (executor, context):
-        ppc = _ppc(context)
-        plant = FakePlant(context)
-        executor.add_node(ppc)
-        executor.add_node(plant)
-        assert _connected(executor, plant, ppc)
+    with ppc_and_plant() as (executor, ppc, plant):
         plant.ref_pub.publish(setpoint())
         plant.state(1.0)
         assert spin_until(executor, lambda: ppc.controller.active and plant.commands, 5.0)
@@ -236,12 +225,7 @@ def test_malformed_state_is_rejected_and_stamp_going_back_gives_zero_volts_then_
 
 
 def test_state_older_than_state_timeout_gets_zero_volts():
-    with ros_executor() as (executor, context):
-        ppc = _ppc(context, state_timeout=0.05)
-        plant = FakePlant(context)
-        executor.add_node(ppc)
-        executor.add_node(plant)
-        assert _connected(executor, plant, ppc)
+    with ppc_and_plant(state_timeout=0.05) as (executor, ppc, plant):
         now = ppc.get_clock().now().nanoseconds * 1e-9      # real-time stamps (wall clock)
         plant.ref_pub.publish(setpoint())
         plant.state(now)
@@ -300,14 +284,7 @@ def test_three_processes_sim_ppc_reference(tmp_path):
             assert spin_until(executor, lambda: sig and sig[-1].data[idx['t']] >= 1.0, 120.0)
             rows = np.array([m.data for m in sig])
     finally:
-        for p in procs:
-            p.terminate()
-        for p in procs:
-            try:
-                p.wait(timeout=20)
-            except subprocess.TimeoutExpired:      # a stuck process must not hang the run
-                p.kill()
-                p.wait()
+        stop(procs)
     assert np.all(np.abs(rows[:, idx['ratio_q']]) < 1.0)
     assert np.all(np.abs(rows[:, idx['ratio_theta_k']]) < 1.0)
     assert rows[-1, idx['violations_total']] == 0
@@ -325,12 +302,7 @@ def test_three_processes_sim_ppc_reference(tmp_path):
 
 def test_reference_received_before_any_state_starts_at_the_first_state():
     """Lockstep without use_sim_time: 'on receipt' is the first state's stamp, not wall time."""
-    with ros_executor() as (executor, context):
-        ppc = _ppc(context)
-        plant = FakePlant(context)
-        executor.add_node(ppc)
-        executor.add_node(plant)
-        assert _connected(executor, plant, ppc)
+    with ppc_and_plant() as (executor, ppc, plant):
         plant.ref_pub.publish(paper_trajectory_msg(1.0))
         assert spin_until(executor, lambda: ppc.stats['references'] == 1, 5.0)
         plant.state(5.0)
@@ -343,12 +315,7 @@ def test_reference_received_before_any_state_starts_at_the_first_state():
 
 
 def test_a_reference_jump_outside_the_funnel_is_blended_in():
-    with ros_executor() as (executor, context):
-        ppc = _ppc(context)
-        plant = FakePlant(context)
-        executor.add_node(ppc)
-        executor.add_node(plant)
-        assert _connected(executor, plant, ppc)
+    with ppc_and_plant() as (executor, ppc, plant):
         plant.ref_pub.publish(setpoint(1.0, 2.15))
         plant.state(0.0)
         assert spin_until(executor, lambda: plant.commands, 5.0)

@@ -20,7 +20,6 @@ setup(
         'console_scripts': [
             'vsj-sim = vsj_sim_ros.sim_node:main',
             'vsj-sim-drive = vsj_sim_ros.driver:main',
-            'vsj-sim-demo = vsj_sim_ros.demo:main',
         ],
     },
 )

@@ -3,6 +3,8 @@
 Measured in one run (JSON to stdout or --out, and a human table on stderr):
   * ping-pong baseline: JointState out, Float64MultiArray back, two processes, reliable
     depth 1 (the contract's QoS), for each executor: round trips/s, latency p50/p99;
+  * simulator-only lockstep (vsj-sim driven by a constant-voltage LockstepDriver), one
+    and two processes;
   * lockstep closed loop (vsj-sim + vsj-ppc on the paper reference at 1 kHz sim time):
     one process (one executor) and two processes (simulator in its own process):
     steps/s, real-time factor at 1 kHz, ratio to the ping-pong baseline;
@@ -23,6 +25,8 @@ import time
 
 import numpy as np
 
+from vsj_bringup.procs import bin_path, stop
+
 CONFIG_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(
     os.path.abspath(__file__)))), 'config')
 
@@ -33,27 +37,11 @@ def _ppc_config():
     return tuned if os.path.exists(tuned) else os.path.join(CONFIG_DIR, 'ppc_paper.yaml')
 
 
-def _bin(name):
-    return os.path.join(os.path.dirname(sys.executable), name)
-
-
 def _cpu_s(pid):
     """utime + stime of a process [s] from /proc."""
     with open(f'/proc/{pid}/stat') as fh:
         fields = fh.read().rsplit(')', 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
-
-
-def _stop(procs):
-    for p in procs:
-        if p.poll() is None:
-            p.send_signal(2)                     # SIGINT: nodes shut down cleanly
-    for p in procs:
-        try:
-            p.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
 
 
 # --- ping-pong baseline ------------------------------------------------------------------------
@@ -131,7 +119,7 @@ def pingpong(executor_kind, n):
         ex.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=context)
-        _stop([proc])
+        stop([proc])
 
 
 # --- lockstep ------------------------------------------------------------------------------------
@@ -161,7 +149,7 @@ def lockstep(executor_kind, steps, processes):
 
     procs = []
     if processes == 2:
-        procs.append(subprocess.Popen([_bin('vsj-sim'), '--executor', executor_kind,
+        procs.append(subprocess.Popen([bin_path('vsj-sim'), '--executor', executor_kind,
                                        '--ros-args', '-p', 'mode:=lockstep', '-p',
                                        'rate_hz:=1000.0'], stdout=subprocess.DEVNULL,
                                       stderr=subprocess.DEVNULL))
@@ -188,18 +176,57 @@ def lockstep(executor_kind, steps, processes):
         for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown(context=context)
-        _stop(procs)
+        stop(procs)
+
+
+def sim_only(executor_kind, steps, processes):
+    """Simulator-only lockstep throughput: vsj-sim driven by a LockstepDriver (constant
+    voltage), in one process or with the simulator in its own process [steps/s]."""
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from vsj_msgs_py.env import make_executor
+    from vsj_sim_ros.driver import LockstepDriver, constant_policy
+    from vsj_sim_ros.sim_node import VsjSimNode
+
+    procs = []
+    if processes == 2:
+        procs.append(subprocess.Popen([bin_path('vsj-sim'), '--executor', executor_kind,
+                                       '--ros-args', '-p', 'mode:=lockstep'],
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    ex = make_executor(executor_kind, context)
+    nodes = [LockstepDriver(steps, constant_policy(3.503, 0.788), context=context)]
+    if processes == 1:
+        nodes.append(VsjSimNode(context=context, parameter_overrides=[
+            Parameter('mode', value='lockstep')]))
+    try:
+        for node in nodes:
+            ex.add_node(node)
+        deadline = time.monotonic() + 60.0 + steps / 100.0
+        while not nodes[0].done.done() and time.monotonic() < deadline:
+            ex.spin_once(timeout_sec=0.1)
+        sps = nodes[0].steps_per_second()
+        return {'executor': executor_kind, 'processes': processes, 'steps': steps,
+                'steps_per_s': float(sps), 'real_time_factor_at_1khz': float(sps / 1000.0)}
+    finally:
+        ex.shutdown()
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)
+        stop(procs)
 
 
 # --- real time -----------------------------------------------------------------------------------
 def realtime(executor_kind, seconds):
     """1 kHz real time, simulator and controller in two processes (reference as a third)."""
     log = tempfile.NamedTemporaryFile(suffix='.json', delete=False).name
-    cmds = [[_bin('vsj-sim'), '--executor', executor_kind, '--ros-args', '-p',
+    cmds = [[bin_path('vsj-sim'), '--executor', executor_kind, '--ros-args', '-p',
              'mode:=realtime', '-p', 'rate_hz:=1000.0', '-p', f'timing_log:={log}'],
-            [_bin('vsj-ppc'), '--executor', executor_kind, '--ros-args', '--params-file',
+            [bin_path('vsj-ppc'), '--executor', executor_kind, '--ros-args', '--params-file',
              _ppc_config()],
-            [_bin('vsj-reference'), '--ros-args', '-p', f'duration:={seconds + 5.0}']]
+            [bin_path('vsj-reference'), '--ros-args', '-p', f'duration:={seconds + 5.0}']]
     procs = [subprocess.Popen(c, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
              for c in cmds]
     try:
@@ -210,7 +237,7 @@ def realtime(executor_kind, seconds):
         cpu1 = [_cpu_s(p.pid) for p in procs[:2]]
         wall = time.monotonic() - t0
     finally:
-        _stop(procs)
+        stop(procs)
     with open(log, encoding='utf-8') as fh:
         timing = json.load(fh)
     os.unlink(log)
@@ -233,15 +260,16 @@ def run(quick=False, executors=('events', 'single'), realtime_seconds=None):
     n_ping = 2000 if quick else 20000
     n_lock = 3000 if quick else 30000
     rt_s = realtime_seconds or (5.0 if quick else 60.0)
-    out = {'machine': machine_info(), 'quick': quick, 'pingpong': [], 'lockstep': [],
-           'realtime': []}
+    out = {'machine': machine_info(), 'quick': quick, 'pingpong': [], 'sim_only': [],
+           'lockstep': [], 'realtime': []}
     for kind in executors:
         out['pingpong'].append(pingpong(kind, n_ping))
         base = out['pingpong'][-1]['round_trips_per_s']
         for processes in (1, 2):
-            res = lockstep(kind, n_lock, processes)
-            res['ratio_to_pingpong'] = res['steps_per_s'] / base
-            out['lockstep'].append(res)
+            for key, fn in (('sim_only', sim_only), ('lockstep', lockstep)):
+                res = fn(kind, n_lock, processes)
+                res['ratio_to_pingpong'] = res['steps_per_s'] / base
+                out[key].append(res)
     out['realtime'].append(realtime(executors[0], rt_s))
     return out
 
@@ -253,10 +281,12 @@ def table(res):
         lines.append(f"ping-pong  {p['executor']:>6}: {p['round_trips_per_s']:8.0f} round "
                      f"trips/s  p50 {p['latency_p50_us']:.0f} us  p99 "
                      f"{p['latency_p99_us']:.0f} us")
-    for r in res['lockstep']:
-        lines.append(f"lockstep   {r['executor']:>6}, {r['processes']} proc: "
-                     f"{r['steps_per_s']:8.0f} steps/s  RTF@1kHz {r['real_time_factor_at_1khz']:.2f}"
-                     f"  x{r['ratio_to_pingpong']:.2f} ping-pong")
+    for key, label in (('sim_only', 'sim only'), ('lockstep', 'lockstep')):
+        for r in res[key]:
+            lines.append(f"{label:<10} {r['executor']:>6}, {r['processes']} proc: "
+                         f"{r['steps_per_s']:8.0f} steps/s  RTF@1kHz "
+                         f"{r['real_time_factor_at_1khz']:.2f}  x{r['ratio_to_pingpong']:.2f} "
+                         "ping-pong")
     for r in res['realtime']:
         lines.append(
             f"real time  {r['executor']:>6} 1 kHz, {r['seconds']:g} s: rate "

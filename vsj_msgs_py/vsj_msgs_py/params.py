@@ -159,3 +159,28 @@ def _coerce_integer_overrides(node, specs):
               and param.type_ == Parameter.Type.INTEGER_ARRAY):
             overrides[name] = Parameter(name, Parameter.Type.DOUBLE_ARRAY,
                                         [float(v) for v in param.value])
+
+
+def load_params_file(path, node_name):
+    """The `ros__parameters` of `node_name` in a ROS 2 params file, flattened to dotted names.
+
+    Accepts `<node_name>:`, `/<node_name>:` and `/**:` sections (later ones override).
+    """
+    import yaml
+
+    with open(path, encoding='utf-8') as fh:
+        doc = yaml.safe_load(fh) or {}
+    flat = {}
+    for key in ('/**', node_name, '/' + node_name):
+        section = doc.get(key)
+        if isinstance(section, dict) and isinstance(section.get('ros__parameters'), dict):
+            _flatten(section['ros__parameters'], '', flat)
+    return flat
+
+
+def _flatten(mapping, prefix, out):
+    for key, value in mapping.items():
+        if isinstance(value, dict):
+            _flatten(value, f'{prefix}{key}.', out)
+        else:
+            out[f'{prefix}{key}'] = value

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -244,4 +245,15 @@ def trajectory_msg(times, q_d, theta_k_d, dq_d=None, dtheta_k_d=None, stamp_ns_=
             p.velocities = [float(dq_d[k]), float(dtheta_k_d[k])]
         points.append(p)
     msg.points = points
+    return msg
+
+
+# --- /diagnostics -------------------------------------------------------------------------------
+def diagnostic_array(name, hardware_id, level, message, values, stamp):
+    """One DiagnosticStatus in a DiagnosticArray; `values` {key: value} become KeyValues."""
+    status = DiagnosticStatus(name=name, hardware_id=hardware_id, level=level,
+                              message=message,
+                              values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
+    msg = DiagnosticArray(status=[status])
+    msg.header.stamp = stamp
     return msg

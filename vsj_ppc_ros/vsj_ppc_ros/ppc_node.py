@@ -26,7 +26,7 @@ import math
 import sys
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -38,8 +38,9 @@ from vsj_msgs_py import contract, qos
 from vsj_msgs_py.env import spin_node
 from vsj_msgs_py.params import ParamSet, ParamSpec
 from vsj_msgs_py.throttle import Throttle
-from vsj_msgs_py.views import (MessageError, command_msg, joint_state_to_arrays,
-                               signals_msg, stamp_ns, trajectory_from_msg)
+from vsj_msgs_py.views import (MessageError, command_msg, diagnostic_array,
+                               joint_state_to_arrays, signals_msg, stamp_ns,
+                               trajectory_from_msg)
 from vsj_ppc_ros import law
 from vsj_ppc_ros.reference import Blended, Trajectory, TrajectoryError, blend_duration
 
@@ -415,19 +416,16 @@ class VsjPpcNode(Node):
     # --- diagnostics ------------------------------------------------------------------------
     def _publish_diagnostics(self):
         ctl = self._ctl
-        status = DiagnosticStatus(name=f'{self.get_name()}: PPC controller',
-                                  hardware_id='vsj_ppc')
         total = self._total_violations()
         if self._activation_failed:
-            status.level, status.message = DiagnosticStatus.ERROR, \
-                'activation refused: ' + self._activation_failed
+            level, text = DiagnosticStatus.ERROR, 'activation refused: ' + self._activation_failed
         elif total:
-            status.level, status.message = DiagnosticStatus.WARN, f'{total} funnel violations'
+            level, text = DiagnosticStatus.WARN, f'{total} funnel violations'
         elif self._rejected_states or self._rejected_refs or self._stats['stale_states']:
-            status.level, status.message = DiagnosticStatus.WARN, 'rejected or stale input'
+            level, text = DiagnosticStatus.WARN, 'rejected or stale input'
         else:
-            status.level = DiagnosticStatus.OK
-            status.message = 'active' if ctl.active else (
+            level = DiagnosticStatus.OK
+            text = 'active' if ctl.active else (
                 'deactivated' if self._ever_active else 'waiting for state and reference')
         values = {'active': ctl.active, 'ever_active': self._ever_active,
                   't0_s': ctl.t0, 'funnel_init': self._params['funnel_init'],
@@ -446,10 +444,9 @@ class VsjPpcNode(Node):
         if self._last_state_steady_ns is not None:
             values['wall_s_since_last_state'] = \
                 (time.monotonic_ns() - self._last_state_steady_ns) * 1e-9
-        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self._pub_diag.publish(msg)
+        self._pub_diag.publish(diagnostic_array(
+            f'{self.get_name()}: PPC controller', 'vsj_ppc', level, text, values,
+            self.get_clock().now().to_msg()))
 
 
 def main(args=None):

@@ -26,7 +26,7 @@ import sys
 import time
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -38,8 +38,8 @@ from vsj_msgs_py import contract, qos
 from vsj_msgs_py.env import spin_node
 from vsj_msgs_py.params import ParamSet, ParamSpec
 from vsj_msgs_py.throttle import Throttle
-from vsj_msgs_py.views import (MessageError, command_from_msg, joint_state_msg,
-                               ns_to_stamp)
+from vsj_msgs_py.views import (MessageError, command_from_msg, diagnostic_array,
+                               joint_state_msg, ns_to_stamp)
 from vsj_sim_ros import model
 
 PAPER_INITIAL_STATE = [1.0, 0.0, 1.0248, 0.0, 2.15, 0.0]   # x(0) of Section IV
@@ -358,18 +358,14 @@ class VsjSimNode(Node):
 
     # --- diagnostics -----------------------------------------------------------------------
     def _publish_diagnostics(self):
-        status = DiagnosticStatus(name=f'{self.get_name()}: CompAct-VSA simulator',
-                                  hardware_id='compact_vsa_sim')
         if self._halted_reason is not None:
-            status.level, status.message = DiagnosticStatus.ERROR, 'halted: ' + \
-                self._halted_reason
+            level, text = DiagnosticStatus.ERROR, 'halted: ' + self._halted_reason
         elif self._watchdog_tripped:
-            status.level, status.message = DiagnosticStatus.WARN, \
-                'watchdog: no valid command, applying 0 V'
+            level, text = DiagnosticStatus.WARN, 'watchdog: no valid command, applying 0 V'
         elif self._rejected:
-            status.level, status.message = DiagnosticStatus.WARN, 'rejected commands'
+            level, text = DiagnosticStatus.WARN, 'rejected commands'
         else:
-            status.level, status.message = DiagnosticStatus.OK, 'running'
+            level, text = DiagnosticStatus.OK, 'running'
         sim_time = self._k / self._rate_hz
         values = {'mode': self._params['mode'], 'step': self._k, 'sim_time_s': sim_time,
                   'rate_hz': self._rate_hz, 'u_m_applied_V': self._u_applied[0],
@@ -378,10 +374,9 @@ class VsjSimNode(Node):
                   'commands_rejected': sum(self._rejected.values())}
         values.update(self._stats)
         values.update({f'rejected_{k}': v for k, v in self._rejected.items()})
-        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self._pub_diag.publish(msg)
+        self._pub_diag.publish(diagnostic_array(
+            f'{self.get_name()}: CompAct-VSA simulator', 'compact_vsa_sim', level, text, values,
+            self.get_clock().now().to_msg()))
 
 
 def main(args=None):
