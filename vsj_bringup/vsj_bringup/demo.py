@@ -18,6 +18,7 @@ import time
 
 import yaml
 
+from vsj_bringup.analyze import analyze, format_table
 from vsj_msgs_py.env import EXECUTORS, make_executor, use_localhost_discovery
 from vsj_msgs_py.params import load_params_file
 
@@ -48,7 +49,6 @@ def run_scenario(sc, out_dir, realtime=False, executor_kind='events', progress=T
     """Run scenario `sc` (see load_scenario); returns the metrics dict."""
     import rclpy
 
-    from vsj_bringup.analyze import analyze
     from vsj_bringup.record import BagRecorder
     from vsj_ppc_ros.ppc_node import VsjPpcNode
     from vsj_ppc_ros.reference_node import VsjReferenceNode
@@ -96,6 +96,11 @@ def run_scenario(sc, out_dir, realtime=False, executor_kind='events', progress=T
         if bar is not None:
             bar.update(steps - shown)
             bar.close()
+        # Stop the loop at the requested step (a lockstep loop would run on while the
+        # recorder drains), then let the recorder take what is still in flight.
+        executor.remove_node(sim)
+        nodes.remove(sim)
+        sim.destroy_node()
         recorder.drain(executor)
     finally:
         for node in nodes:
@@ -104,18 +109,6 @@ def run_scenario(sc, out_dir, realtime=False, executor_kind='events', progress=T
         executor.shutdown()
         rclpy.try_shutdown(context=context)
     return analyze(os.path.join(out_dir, 'bag'), out_dir, wall_time_s=wall)
-
-
-def print_table(metrics, file=sys.stdout):
-    width = max(len(k) for k in metrics)
-    for key, value in metrics.items():
-        if isinstance(value, float):
-            text = f'{value:.6g}'
-        elif isinstance(value, (dict, list)):
-            continue
-        else:
-            text = str(value)
-        print(f'  {key:<{width}}  {text}', file=file)
 
 
 def main(args=None):
@@ -152,7 +145,7 @@ def main(args=None):
           f'({mode}), voltage limit {sc.get("voltage_limit", "from the parameter files")} V')
     metrics = run_scenario(sc, opts.out, opts.realtime, opts.executor)
     print(f'vsj-demo: wrote {bag_dir}, {opts.out}/metrics.json, {opts.out}/figures/')
-    print_table(metrics)
+    print(format_table(metrics))
     return 0
 
 
