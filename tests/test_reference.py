@@ -120,17 +120,24 @@ def test_reference_messages_for_each_profile_and_unit():
             build_message(bad)
 
 
-def test_reference_node_publishes_once_a_subscriber_is_matched():
+def test_reference_node_publishes_once_its_controller_is_matched():
     with ros_executor() as (executor, context):
-        got = []
+        got, early = [], []
         listener = Node('ref_listener', context=context)
+        other = Node('some_recorder', context=context)
+        other.create_subscription(JointTrajectory, contract.TOPIC_REFERENCE, early.append,
+                                  qos.REFERENCE_QOS)
         ref = VsjReferenceNode(context=context, parameter_overrides=[
-            Parameter('profile', value='constant'), Parameter('q.offset', value=0.8)])
+            Parameter('profile', value='constant'), Parameter('q.offset', value=0.8),
+            Parameter('wait_for_node', value='ref_listener')])
         executor.add_node(ref)
-        assert not spin_until(executor, lambda: ref.published, 0.3)   # nobody listening yet
+        executor.add_node(other)
+        # Another subscriber (a recorder, say) does not get the only copy.
+        assert not spin_until(executor, lambda: ref.published, 0.5)
         listener.create_subscription(JointTrajectory, contract.TOPIC_REFERENCE, got.append,
                                      qos.REFERENCE_QOS)
         executor.add_node(listener)
         assert spin_until(executor, lambda: got, 5.0)
         _, _, _, pos, _ = trajectory_from_msg(got[0])
         assert pos[0].tolist() == [0.8, 2.15] and got[0].header.stamp.sec == 0
+        assert spin_until(executor, lambda: len(early) == 1, 5.0)   # it got that one copy

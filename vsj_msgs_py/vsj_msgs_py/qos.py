@@ -13,6 +13,8 @@ Clock: RELIABLE depth 1 (compatible with rclpy's best-effort /clock subscription
 """
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from vsj_msgs_py import contract
+
 
 def _reliable(depth):
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
@@ -28,3 +30,15 @@ SIGNALS_QOS = _reliable(100)
 DISTURBANCE_QOS = REFERENCE_QOS
 DIAGNOSTICS_QOS = _reliable(10)
 CLOCK_QOS = _reliable(1)
+
+# The profile each contract topic is published with (what a recorder reports as offered).
+TOPIC_QOS = {
+    contract.TOPIC_JOINT_STATES: STATE_QOS,
+    contract.TOPIC_STIFFNESS: STIFFNESS_QOS,
+    contract.TOPIC_VOLTAGE_COMMAND: COMMAND_QOS,
+    contract.TOPIC_REFERENCE: REFERENCE_QOS,
+    contract.TOPIC_PPC_SIGNALS: SIGNALS_QOS,
+    contract.TOPIC_DIAGNOSTICS: DIAGNOSTICS_QOS,
+    contract.TOPIC_CLOCK: CLOCK_QOS,
+    contract.TOPIC_DISTURBANCE: DISTURBANCE_QOS,
+}

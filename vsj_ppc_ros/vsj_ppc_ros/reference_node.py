@@ -14,8 +14,9 @@ start with the achievable range in the chosen unit.
 
 The trajectory is sampled every `sample_dt` for `duration` with velocities (so the
 controller's cubic Hermite interpolation reproduces it to O(dt^4)) and stamped 0: it starts
-on receipt, i.e. at the controller's activation. It is published once, as soon as a
-subscriber is matched; the node then stays up (publishing again would restart it).
+on receipt, i.e. at the controller's activation. It is published once, as soon as the
+controller (`wait_for_node`, default vsj_ppc) subscribes; the node then stays up
+(publishing again would restart it).
 """
 import sys
 
@@ -56,6 +57,9 @@ REFERENCE_PARAM_SPECS = [
               read_only=True),
     ParamSpec('step_duration', 0.5, 'step profile: length of the smoothstep', 's', lo=0.0,
               lo_open=True, read_only=True),
+    ParamSpec('wait_for_node', 'vsj_ppc', 'publish once a subscriber of this node name is '
+              'matched (a recorder subscribing first must not get the only copy); empty: '
+              'the first subscriber', read_only=True),
     ParamSpec('theta_k_limits', [0.3, 2.4], 'achievable theta_k (the actuator hard stops)',
               'rad', lo=0.0, hi=2.5, lo_open=True, hi_open=True, length=2, read_only=True),
     ParamSpec('stiffness_map.K_E', contract.K_E_DEFAULT, 'K_E of eq (9)', 'Nm^2/rad^2',
@@ -115,6 +119,8 @@ def build_message(values):
 
 
 class VsjReferenceNode(Node):
+    """Publishes one trajectory once its consumer is matched (see the module docstring)."""
+
     def __init__(self, node_name='vsj_reference', **kwargs):
         super().__init__(node_name, **kwargs)
         self._params = ParamSet(self, REFERENCE_PARAM_SPECS)
@@ -124,8 +130,15 @@ class VsjReferenceNode(Node):
         self.published = False
         self._timer = self.create_timer(0.01, self._publish_when_matched)
 
+    def _controller_matched(self):
+        wanted = self._params['wait_for_node']
+        if not wanted:
+            return self._pub.get_subscription_count() > 0
+        infos = self.get_subscriptions_info_by_topic(self._pub.topic_name)
+        return any(info.node_name == wanted for info in infos)
+
     def _publish_when_matched(self):
-        if self.published or self._pub.get_subscription_count() == 0:
+        if self.published or not self._controller_matched():
             return
         self._pub.publish(self._msg)
         self.published = True
