@@ -182,9 +182,12 @@ def test_realtime_watchdog_zeroes_the_voltage_and_releases_on_next_command():
         assert spin_until(executor, lambda: listener.send([5.0, 0.0]) or
                           listener.last_diag_values()[0]['watchdog_tripped'] == 'False', 2.0)
         assert sim.stats['watchdog_trips'] >= 1
-        # Stamps advance by exactly 1/rate_hz per state.
+        # Stamps advance by whole periods of 1/rate_hz (more than one when timer ticks were
+        # missed and the simulator caught up), and keep up with the wall clock.
         stamps = np.array([stamp_ns(m) for m in listener.states[-20:]])
-        assert np.all(np.diff(stamps) == 2_000_000)
+        assert np.all(np.diff(stamps) % 2_000_000 == 0) and np.all(np.diff(stamps) > 0)
+        lag_s = (sim.get_clock().now().nanoseconds - stamp_ns(listener.states[-1])) * 1e-9
+        assert lag_s < 0.1, f'realtime stamps {lag_s:.3f} s behind the wall clock'
 
 
 def test_runtime_parameter_changes_are_validated():

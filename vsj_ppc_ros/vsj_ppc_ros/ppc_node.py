@@ -18,9 +18,11 @@ nothing here imports the plant).
   ~/deactivate. Before the first activation no command is published (a lockstep simulator
   holds its initial state, so scenario time 0 is activation); deactivated after that, 0 V.
 * Staleness: a state whose stamp is older than `state_timeout` on the node clock (when the
-  stamps are on that clock: use_sim_time, or a real-time simulator) or whose stamp goes
-  backwards gets 0 V and a report; after a backwards stamp the law re-arms from the next
-  valid state. A malformed state or reference is rejected, counted and reported.
+  stamps are on that clock: use_sim_time, or a real-time simulator), whose stamp goes
+  backwards, or whose stamp jumps forward by more than `state_timeout` over the previous
+  state (the state stream was interrupted: a restarted real-time simulator) gets 0 V and a
+  report; the law then re-arms (bumpless, funnels re-initialized) from the next valid state.
+  A malformed state or reference is rejected, counted and reported.
 """
 import math
 import sys
@@ -110,15 +112,22 @@ def _law_params(values):
 
 
 def _cross_check(values):
+    for loop in law.LOOPS:      # named here: the law's message would name rho_0 only
+        r0, ri = values[f'{loop}.rho_0'], values[f'{loop}.rho_inf']
+        if not ri < r0:
+            return (f'parameters {loop}.rho_inf = {ri!r}, {loop}.rho_0 = {r0!r} refused: '
+                    f'allowed 0 < {loop}.rho_inf < {loop}.rho_0 (eq 2)')
     try:
         _law_params(values)
     except ValueError as exc:
         return str(exc)
     lo, hi = values['reference_theta_k_limits']
-    bound = values['stiffness_map.Delta'] / values['stiffness_map.n']
+    delta, n = values['stiffness_map.Delta'], values['stiffness_map.n']
+    bound = delta / n
     if not 0.0 < lo < hi < bound:
         return (f'parameter reference_theta_k_limits = {[lo, hi]!r} refused: need 0 < min < '
-                f'max < stiffness_map.Delta/stiffness_map.n = {bound:.6g} rad (eq 12)')
+                f'max < stiffness_map.Delta/stiffness_map.n = {delta!r}/{n!r} = {bound:.6g} '
+                f'rad (eq 12)')
     return None
 
 
@@ -135,6 +144,7 @@ class VsjPpcNode(Node):
         self._x = None                       # latest valid state (6-tuple)
         self._t = None                       # its stamp [s]
         self._last_stamp_ns = None
+        self._state_period_s = 0.0             # stamp spacing of the last two states [s]
         self._answered = False               # a command went out for the latest state
         self._ever_active = False
         self._activation_failed = None       # message of the last refused activation
@@ -144,7 +154,8 @@ class VsjPpcNode(Node):
         self._last_state_steady_ns = None
         self._violations_logged = 0
         self._stats = {'states': 0, 'commands': 0, 'activations': 0, 'stale_states': 0,
-                       'stamp_backwards': 0, 'repeated_stamps': 0, 'references': 0,
+                       'stamp_backwards': 0, 'stamp_jumps': 0, 'repeated_stamps': 0,
+                       'references': 0,
                        'references_blended': 0}
         self._rejected_states = {}
         self._rejected_refs = {}
@@ -311,6 +322,7 @@ class VsjPpcNode(Node):
 
     def _srv_deactivate(self, request, response):
         self._ctl.deactivate()
+        self._rearm_pending = False         # deactivated by request: no automatic re-arm
         response.success = True
         response.message = 'deactivated: 0 V at every state until ~/activate'
         self.get_logger().info(response.message)
@@ -335,40 +347,60 @@ class VsjPpcNode(Node):
         if stamp != self._last_stamp_ns:
             self._stats['states'] += 1
             self._last_state_steady_ns = time.monotonic_ns()
-            backwards = self._last_stamp_ns is not None and stamp < self._last_stamp_ns
+            last = self._last_stamp_ns
+            backwards = last is not None and stamp < last
+            gap_s = 0.0 if last is None else (stamp - last) * 1e-9
+            # Forward jump: a gap longer than state_timeout and than 10 regular state periods
+            # (known from the two states before; a slow simulator's stamps are not a jump).
+            jump_s = gap_s if 0.0 < 10.0 * self._state_period_s < gap_s else 0.0
+            if gap_s > 0.0:
+                self._state_period_s = gap_s
             self._last_stamp_ns = stamp
             self._x, self._t = x, stamp * 1e-9
             self._answered = False
             if self._trajectory is not None and math.isnan(self._trajectory.start_s):
                 self._trajectory.start_s = self._t      # received before any state
-            if backwards:
-                self._on_stamp_backwards()
+            # A discontinuity matters once the law has run (before that there is nothing to
+            # re-arm: the state is simply the first one).
+            if backwards and self._ever_active:
+                self._on_stamp_discontinuity('stamp_backwards', 'state stamp went backwards '
+                                             '(simulator restarted or time jumped)')
+                return
+            if jump_s > self._params['state_timeout'] and self._ever_active:
+                self._on_stamp_discontinuity(
+                    'stamp_jumps', f'state stamp jumped forward by {jump_s:.3f} s (> '
+                    f'state_timeout = {self._params["state_timeout"]} s: the state stream was '
+                    f'interrupted, simulator restarted?)')
                 return
         self._control_step()
 
-    def _on_stamp_backwards(self):
-        self._stats['stamp_backwards'] += 1
-        if self._throttle('stamp_backwards'):
-            self.get_logger().warning('state stamp went backwards (simulator restarted or time '
-                                      'jumped): 0 V, re-arming from the next state')
+    def _on_stamp_discontinuity(self, kind, text):
+        self._stats[kind] += 1
+        if self._throttle(kind):
+            self.get_logger().warning(f'{text}: 0 V, re-arming from the next state')
         if self._ctl.active:
             self._ctl.deactivate()
             self._rearm_pending = True
-        if self._ever_active:
-            self._send(0.0, 0.0)
+        self._send(0.0, 0.0)
 
     def _control_step(self):
         """Answer the latest state (once): the law's voltages, 0 V, or nothing."""
+        if self._is_stale(self._last_stamp_ns):
+            # 0 V; an active law stops and re-arms from the next valid state (its funnels
+            # assumed control since t0, which a stale state interrupts).
+            self._stats['stale_states'] += 1
+            if self._ctl.active:
+                self._ctl.deactivate()
+                self._rearm_pending = True
+            if self._ever_active:
+                self._send(0.0, 0.0)
+            return
         if self._rearm_pending and self._trajectory is not None:
-            self._activate('re-arm after stamp discontinuity')
+            self._activate('re-arm after a stale or discontinuous state')
         self._maybe_auto_activate()
         if not self._ctl.active:
             if self._ever_active:
                 self._send(0.0, 0.0)                    # deactivated after activation: 0 V
-            return
-        if self._is_stale(self._last_stamp_ns):
-            self._stats['stale_states'] += 1
-            self._send(0.0, 0.0)
             return
         r = self._trajectory.sample(self._t)
         u = self._ctl.update(self._x, r, self._t)
@@ -421,8 +453,9 @@ class VsjPpcNode(Node):
             level, text = DiagnosticStatus.ERROR, 'activation refused: ' + self._activation_failed
         elif total:
             level, text = DiagnosticStatus.WARN, f'{total} funnel violations'
-        elif self._rejected_states or self._rejected_refs or self._stats['stale_states']:
-            level, text = DiagnosticStatus.WARN, 'rejected or stale input'
+        elif (self._rejected_states or self._rejected_refs or self._stats['stale_states']
+              or self._stats['stamp_backwards'] or self._stats['stamp_jumps']):
+            level, text = DiagnosticStatus.WARN, 'rejected, stale or discontinuous input'
         else:
             level = DiagnosticStatus.OK
             text = 'active' if ctl.active else (

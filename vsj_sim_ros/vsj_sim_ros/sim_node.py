@@ -175,6 +175,9 @@ class VsjSimNode(Node):
         self._x = tuple(float(v) for v in self._params['initial_state'])
         self._k = 0                         # step index; stamp = t_origin + k dt
         self._t_origin_ns = 0 if self._lockstep else self.get_clock().now().nanoseconds
+        self._steady_origin_ns = time.monotonic_ns()   # realtime: wall time of step 0
+        # Realtime catch-up: at most this many steps per tick (0.1 s of simulated time).
+        self._max_catchup = max(1, int(self._rate_hz * 0.1))
         self._u = (0.0, 0.0)                # latest valid command [V]
         self._u_applied = (0.0, 0.0)        # saturated voltage applied over the last step [V]
         self._tau_ext = 0.0                 # external link torque [Nm]
@@ -184,7 +187,7 @@ class VsjSimNode(Node):
         self._last_pub_ns = 0
         self._timing = LoopTiming() if self._params['timing_log'] else None
         self._stats = {'commands_accepted': 0, 'watchdog_trips': 0, 'hard_stop_steps': 0,
-                       'republished': 0, 'disturbances_rejected': 0}
+                       'republished': 0, 'disturbances_rejected': 0, 'caught_up_steps': 0}
         self._rejected = {}                 # reason -> count
 
         # Preallocated messages (filled in place every step).
@@ -278,6 +281,7 @@ class VsjSimNode(Node):
         self._x = tuple(float(v) for v in self._params['initial_state'])
         self._k = 0
         self._t_origin_ns = 0 if self._lockstep else self.get_clock().now().nanoseconds
+        self._steady_origin_ns = time.monotonic_ns()
         self._u = self._u_applied = (0.0, 0.0)
         self._halted_reason = None
         self._publish_state()
@@ -288,24 +292,42 @@ class VsjSimNode(Node):
 
     # --- stepping ------------------------------------------------------------------------
     def _on_tick(self):
-        """Realtime: one period with the latest command, or 0 V if the watchdog tripped."""
+        """Realtime: the periods due by the wall clock with the latest command (0 V for the
+        part of them after the watchdog tripped).
+
+        Normally one period per tick. When ticks were missed (rcl skips the missed periods
+        of a late timer: a loaded machine, a slow callback), the missing periods are
+        integrated here too, at most `_max_catchup` per tick, and only the last state is
+        published, so that simulated time keeps up with the wall clock: the stamps stay
+        origin + k dt and a controller that checks their age (state_timeout) does not see
+        states fall behind.
+        """
         if self._timing is not None:
             self._timing.tick()
-        u = self._u
-        if self._last_cmd_ns is not None:
-            age_s = (time.monotonic_ns() - self._last_cmd_ns) * 1e-9
-            if age_s > self._params['command_timeout']:
-                if not self._watchdog_tripped:
-                    self._watchdog_tripped = True
-                    self._stats['watchdog_trips'] += 1
-                if self._throttle('watchdog'):
-                    self.get_logger().warning(
-                        f'no valid voltage command for {age_s:.3f} s (> command_timeout = '
-                        f'{self._params["command_timeout"]} s): applying 0 V')
-                u = (0.0, 0.0)
-        self._step(u)
+        now = time.monotonic_ns()
+        due = int((now - self._steady_origin_ns) * 1e-9 * self._rate_hz)
+        n = min(max(due - self._k, 1), self._max_catchup)
+        self._stats['caught_up_steps'] += n - 1
+        timeout_ns = self._params['command_timeout'] * 1e9
+        dt_ns = 1e9 / self._rate_hz
+        for j in range(n):
+            u = self._u
+            if self._last_cmd_ns is not None:
+                # Wall time of this period's end, relative to the latest valid command.
+                age_ns = now - (n - 1 - j) * dt_ns - self._last_cmd_ns
+                if age_ns > timeout_ns:
+                    if not self._watchdog_tripped:
+                        self._watchdog_tripped = True
+                        self._stats['watchdog_trips'] += 1
+                    if self._throttle('watchdog'):
+                        self.get_logger().warning(
+                            f'no valid voltage command for {age_ns * 1e-9:.3f} s (> '
+                            f'command_timeout = {self._params["command_timeout"]} s): '
+                            f'applying 0 V')
+                    u = (0.0, 0.0)
+            self._step(u, publish=j == n - 1)
 
-    def _step(self, u):
+    def _step(self, u, publish=True):
         if self._halted_reason is not None:
             return
         try:
@@ -321,7 +343,8 @@ class VsjSimNode(Node):
             self._stats['hard_stop_steps'] += 1
         self._x = x
         self._k += 1
-        self._publish_state()
+        if publish:
+            self._publish_state()
 
     def _on_republish_timer(self):
         """Lockstep: republish the waiting state (same stamp) so late joiners can start."""

@@ -1,0 +1,430 @@
+"""Fault injection across processes: a controller or a simulator process dies (SIGKILL) and
+is restarted; invalid start-up parameters through the console scripts (--params-file);
+runtime set_parameters over the ROS services of running nodes.
+
+The nodes run as `.venv/bin/vsj-sim`, `vsj-ppc`, `vsj-reference` (the EventsExecutor, their
+default); this process watches the wire (faultutil.Monitor) and serves the reference to
+every controller that appears (faultutil.ReferencePublisher).
+"""
+import concurrent.futures
+import math
+import subprocess
+import time
+
+import numpy as np
+import pytest
+import rclpy
+import yaml
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+
+from faultutil import (CONFIG, IDX, PAPER_10KHZ, TUNED_1KHZ, Monitor, ReferencePublisher,
+                       max_abs_ratio, realtime_config, watchdog_delay)
+from rosutil import ros_executor, spin_future
+from vsj_bringup.harness import paper_trajectory_msg
+from vsj_bringup.procs import bin_path, stop
+from vsj_msgs_py import contract
+from vsj_msgs_py.env import make_executor
+
+RT_RATE, RT_VLIM, RT_PPC, RT_TUNED = realtime_config()
+X0 = (1.0, 0.0, 1.0248, 0.0, 2.15, 0.0)
+
+
+def _start(tmp_path, name, args):
+    log = open(tmp_path / f'{name}.log', 'w')
+    return subprocess.Popen([bin_path(args[0])] + args[1:], stdout=log,
+                            stderr=subprocess.STDOUT)
+
+
+def _sim_cmd(mode, rate, vlim, extra=()):
+    return ['vsj-sim', '--ros-args', '--params-file', f'{CONFIG}/compact_vsa.yaml',
+            '-p', f'mode:={mode}', '-p', f'rate_hz:={rate}', '-p', f'voltage_limit:={vlim}',
+            '-p', 'diagnostics_period:=0.1', *extra]
+
+
+def _ppc_cmd(params_file, vlim, sim_time, extra=()):
+    return ['vsj-ppc', '--ros-args', '--params-file', params_file,
+            '-p', f'voltage_limit:={vlim}', '-p', f'use_sim_time:={str(sim_time).lower()}',
+            '-p', 'diagnostics_period:=0.1', *extra]
+
+
+class Watcher:
+    """This process's side: a monitor and a reference publisher in one executor."""
+
+    def __init__(self, reference_s=30.0):
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.executor = make_executor('events', self.context)
+        self.monitor = Monitor(self.context)
+        self.reference = ReferencePublisher(self.context, paper_trajectory_msg(reference_s))
+        for node in (self.monitor, self.reference):
+            self.executor.add_node(node)
+
+    def spin_until(self, condition, timeout_s):
+        deadline = time.monotonic() + timeout_s
+        while True:
+            self.reference.poll()
+            if condition():
+                return True
+            if time.monotonic() > deadline:
+                return False
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def close(self):
+        for node in list(self.executor.get_nodes()):
+            self.executor.remove_node(node)
+            node.destroy_node()
+        self.executor.shutdown()
+        rclpy.try_shutdown(context=self.context)
+
+
+@pytest.fixture
+def watcher():
+    w = Watcher()
+    try:
+        yield w
+    finally:
+        w.close()
+
+
+def _rows_of_runs(rows):
+    """Split signals rows into the runs of successive activations (t restarts at 0)."""
+    starts = list(np.flatnonzero(rows[:, IDX['t']] == 0.0)) + [len(rows)]
+    return [rows[a:b] for a, b in zip(starts[:-1], starts[1:])]
+
+
+def _ppc_params_file(tmp_path, params):
+    """A params file: the tuned one if given, else the paper's with overrides."""
+    doc = yaml.safe_load(open(f'{CONFIG}/ppc_paper.yaml'))
+    for key, value in params.items():
+        node = doc['vsj_ppc']['ros__parameters']
+        *path, last = key.split('.')
+        for k in path:
+            node = node.setdefault(k, {})
+        node[last] = value
+    out = tmp_path / 'ppc.yaml'
+    yaml.safe_dump(doc, open(out, 'w'))
+    return str(out)
+
+
+# --- 2. the controller dies and a new one starts -------------------------------------------------
+def test_controller_killed_lockstep_simulator_holds_new_controller_activates_bumpless(
+        tmp_path, watcher):
+    """Lockstep, the paper's gains at 10 kHz / 1000 V. SIGKILL of vsj-ppc mid-run: the
+    simulator holds its state (no command, no step: nothing is integrated with a stale
+    voltage) and republishes it; a new vsj-ppc activates from that state with funnels
+    re-initialized around the current errors; its output errors stay inside them and meet
+    the Table II spec; no command beyond the voltage limit."""
+    rate, vlim, _, _ = PAPER_10KHZ
+    ppc_file = _ppc_params_file(tmp_path, {})
+    mon = watcher.monitor
+    procs = [_start(tmp_path, 'sim', _sim_cmd('lockstep', rate, vlim)),
+             _start(tmp_path, 'ppc1', _ppc_cmd(ppc_file, vlim, True))]
+    try:
+        assert watcher.spin_until(lambda: mon.signals and mon.signals[-1][IDX['t']] >= 0.3,
+                                  120.0), 'first controller did not run'
+        procs[1].kill()
+        procs[1].wait()
+        n_sig = len(mon.signals)
+        watcher.spin_until(lambda: False, 0.3)
+        k_kill = len(mon.states)
+        stamp_kill = mon.states[-1][0]
+        # Safe: 1.2 s without a controller, no step taken (republished state only).
+        watcher.spin_until(lambda: False, 1.2)
+        assert len(mon.states) == k_kill and mon.states[-1][0] == stamp_kill
+        assert watcher.spin_until(lambda: mon.diag_of('simulator').get('republished', '0')
+                                  != '0', 5.0)
+        x_wait = mon.states[-1][1]
+        procs.append(_start(tmp_path, 'ppc2', _ppc_cmd(ppc_file, vlim, True)))
+        assert watcher.spin_until(lambda: len(mon.signals) > n_sig and
+                                  mon.signals[-1][IDX['t']] >= 1.5, 120.0), \
+            'second controller did not take over'
+        rows = mon.signal_array()
+        u = np.array([c[1:] for c in mon.commands])
+    finally:
+        stop(procs)
+    runs = _rows_of_runs(rows)
+    assert len(runs) == 2
+    first, second = runs
+    late = second[second[:, IDX['t']] >= 1.0]
+    print(f'\ncontroller restart (lockstep): held at stamp {stamp_kill:.4f} s for 1.2 s wall; '
+          f'new run from e_q = {second[0, IDX["e_q"]]:.4f} rad, max |e/rho| '
+          f'{max_abs_ratio(second)}, max |e_q| after 1 s {np.max(np.abs(late[:, IDX["e_q"]])):.5f}'
+          f' rad, max |u| {np.max(np.abs(u)):.1f} V')
+    assert first[-1, IDX['violations_total']] == 0
+    # Bumpless: activated at the waiting state, every e_i/rho_i strictly inside its funnel
+    # (a funnel that would not contain e_i(t0) is widened to |e/rho| = 1 - widen_margin).
+    row0 = second[0]
+    assert row0[IDX['e_q']] + row0[IDX['q_d']] == pytest.approx(x_wait[0], abs=1e-12)
+    assert all(abs(row0[IDX[f'ratio_{lp}']]) < 1.0 for lp in contract.PPC_LOOPS)
+    assert second[-1, IDX['violations_total']] == 0
+    assert max_abs_ratio(second)['q'] < 1.0 and max_abs_ratio(second)['theta_k'] < 1.0
+    assert np.max(np.abs(late[:, IDX['e_q']])) <= 0.01
+    assert np.max(np.abs(late[:, IDX['e_theta_k']])) <= 0.01
+    assert np.all(np.isfinite(u)) and np.max(np.abs(u)) <= vlim
+    # The new run continues from the held stamp: no state was integrated in between.
+    assert stamp_kill == pytest.approx(round(stamp_kill * rate) / rate, abs=1e-9)
+
+
+def test_controller_killed_realtime_watchdog_keeps_the_plant_safe_and_a_new_one_takes_over(
+        tmp_path, watcher):
+    """Real time 1 kHz. SIGKILL of vsj-ppc: within command_timeout the simulator applies 0 V
+    (watchdog; it keeps stepping and publishing, finite), the link falls under gravity; a new
+    vsj-ppc activates from the current state (bumpless: funnels re-initialized), the
+    watchdog is released by its first command, no voltage beyond the limit."""
+    timeout = 0.05
+    ppc_file = TUNED_1KHZ if RT_TUNED else _ppc_params_file(tmp_path, {})
+    mon = watcher.monitor
+    procs = [_start(tmp_path, 'sim', _sim_cmd('realtime', RT_RATE, RT_VLIM,
+                                              ['-p', f'command_timeout:={timeout}'])),
+             _start(tmp_path, 'ppc1', _ppc_cmd(ppc_file, RT_VLIM, False,
+                                               ['-p', 'on_violation:=rearm']))]
+    try:
+        # The monitor discovers the simulator on its own: wait for its states too.
+        assert watcher.spin_until(lambda: len(mon.signals) >= RT_RATE and
+                                  len(mon.states) >= 0.5 * RT_RATE, 60.0), \
+            'first controller did not run'
+        t_kill, t_kill_ros = time.monotonic(), time.time()   # the stamps' clock (ROS time)
+        procs[1].kill()
+        procs[1].wait()
+        assert watcher.spin_until(lambda: mon.diag_of('simulator').get('watchdog_tripped')
+                                  == 'True', 5.0)
+        assert watcher.spin_until(lambda: any(s[2][1:] == (0.0, 0.0) for s in
+                                              mon.states[-100:]), 5.0)
+        _, t_zero, delay = watchdog_delay(mon.states, t_kill)
+        # 0 V after command_timeout of silence, not before: `delay` runs from the first state
+        # carrying the last command (it can only overestimate: a saturated controller sends
+        # identical commands); and not late: the last command left before the kill.
+        assert delay >= timeout - 0.01, delay
+        assert t_zero - t_kill_ros <= timeout + 0.05, t_zero - t_kill_ros
+        delay = t_zero - t_kill_ros
+        n_sig = len(mon.signals)
+        i_dead = len(mon.states)
+        watcher.spin_until(lambda: False, 0.5)
+        # The simulator keeps stepping on its own (real time), at 0 V, finite.
+        dead = mon.states[i_dead:]
+        assert len(dead) > 0.2 * RT_RATE * 0.5
+        assert all(s[2][1:] == (0.0, 0.0) and all(map(math.isfinite, s[1])) for s in dead)
+        q_fall = max(s[1][0] for s in dead) - min(s[1][0] for s in dead)
+        procs.append(_start(tmp_path, 'ppc2', _ppc_cmd(ppc_file, RT_VLIM, False,
+                                                       ['-p', 'on_violation:=rearm'])))
+        assert watcher.spin_until(lambda: len(mon.signals) > n_sig + 500, 60.0), \
+            'second controller did not take over'
+        assert watcher.spin_until(lambda: mon.diag_of('simulator').get('watchdog_tripped')
+                                  == 'False', 5.0)
+        watcher.spin_until(lambda: False, 2.0)
+        rows = mon.signal_array()
+        u = np.array([c[1:] for c in mon.commands])
+        states_q = {s[1][0] for s in mon.states}
+    finally:
+        stop(procs)
+    if RT_TUNED:
+        assert q_fall > 0.01, q_fall                               # gravity, at 0 V
+    second = rows[n_sig:]
+    assert second[0, IDX['t']] == 0.0
+    row0 = second[0]
+    q0 = row0[IDX['e_q']] + row0[IDX['q_d']]                       # a state it received
+    assert min(abs(q - q0) for q in states_q) < 1e-12
+    assert all(abs(row0[IDX[f'ratio_{lp}']]) < 1.0 for lp in contract.PPC_LOOPS)
+    if abs(row0[IDX['e_q']]) > 0.1:          # fallen beyond rho_q(0): that funnel widened
+        assert abs(row0[IDX['ratio_q']]) == pytest.approx(0.9)
+    assert np.all(np.isfinite(rows)) and np.all(np.isfinite(u))
+    assert np.max(np.abs(u)) <= RT_VLIM
+    print(f'controller restart (real time): fall {q_fall:.3f} rad, zero-volt delay '
+          f'{delay * 1e3:.0f} ms, new run max |e_q| over its last 0.5 s '
+          f'{np.max(np.abs(second[-500:, IDX["e_q"]])):.4f} rad, violations '
+          f'{second[-1, IDX["violations_total"]]:.0f}')
+
+
+# --- 3. the simulator dies and a new one starts ---------------------------------------------------
+def test_simulator_killed_lockstep_restart_stamp_back_zero_volts_then_rearm(tmp_path, watcher):
+    """Lockstep 10 kHz. A new vsj-sim starts at time 0: the controller answers its first
+    state with 0 V (the new run's first step carries zero torques), reports the stamp going
+    backwards, re-arms from the next state and keeps the funnels."""
+    rate, vlim, _, _ = PAPER_10KHZ
+    ppc_file = _ppc_params_file(tmp_path, {})
+    mon = watcher.monitor
+    procs = [_start(tmp_path, 'sim1', _sim_cmd('lockstep', rate, vlim)),
+             _start(tmp_path, 'ppc', _ppc_cmd(ppc_file, vlim, True))]
+    try:
+        assert watcher.spin_until(lambda: mon.signals and mon.signals[-1][IDX['t']] >= 0.3,
+                                  120.0)
+        procs[0].kill()
+        procs[0].wait()
+        watcher.spin_until(lambda: False, 0.3)
+        n_states, n_cmd = len(mon.states), len(mon.commands)
+        procs.append(_start(tmp_path, 'sim2', _sim_cmd('lockstep', rate, vlim)))
+        assert watcher.spin_until(lambda: len(mon.states) > n_states + 10 and
+                                  mon.states[-1][0] >= 1.0, 120.0), 'no restart'
+        assert watcher.spin_until(lambda: mon.diag_of('PPC').get('stamp_backwards') == '1' and
+                                  mon.diag_of('PPC').get('activations') == '2', 10.0)
+        diag = dict(mon.diag_of('PPC'))
+        rows = mon.signal_array()
+        new = mon.states[n_states:]
+        cmds = [c[1:] for c in mon.commands[n_cmd:]]
+    finally:
+        stop(procs)
+    print(f'\nsimulator restart (lockstep): {diag["stamp_backwards"]} stamp back, '
+          f'{diag["activations"]} activations; re-armed run max |e/rho| '
+          f'{max_abs_ratio(_rows_of_runs(rows)[-1])}')
+    # (This process may discover the new simulator late -- 0.3 s of its time under load --
+    # so its first states are checked through the controller's commands and counters; the
+    # in-process test sees them directly.)
+    assert new and diag['stamp_backwards'] == '1'
+    k = next(i for i, c in enumerate(cmds) if c != (0.0, 0.0))         # re-armed here
+    assert 1 <= k <= 20 and all(c != (0.0, 0.0) for c in cmds[k:]), k  # 0 V answer(s) first
+    assert diag['_level'] >= 1
+    runs = _rows_of_runs(rows)
+    assert len(runs) == 2
+    assert all(r[-1, IDX['violations_total']] == 0 for r in runs)
+    assert max_abs_ratio(runs[1])['q'] < 1.0 and max_abs_ratio(runs[1])['theta_k'] < 1.0
+
+
+def test_simulator_killed_realtime_restart_stamp_jump_zero_volts_then_rearm(tmp_path, watcher):
+    """Real time. A new vsj-sim's stamps start at the new wall time (a forward jump of
+    the downtime): the controller answers 0 V, reports the jump, re-arms from the next."""
+    ppc_file = TUNED_1KHZ if RT_TUNED else _ppc_params_file(tmp_path, {})
+    mon = watcher.monitor
+    procs = [_start(tmp_path, 'sim1', _sim_cmd('realtime', RT_RATE, RT_VLIM)),
+             _start(tmp_path, 'ppc', _ppc_cmd(ppc_file, RT_VLIM, False))]
+    try:
+        assert watcher.spin_until(lambda: len(mon.signals) >= 0.5 * RT_RATE, 60.0)
+        procs[0].kill()
+        procs[0].wait()
+        procs.append(_start(tmp_path, 'sim2', _sim_cmd('realtime', RT_RATE, RT_VLIM)))
+        assert watcher.spin_until(lambda: mon.diag_of('PPC').get('stamp_jumps') == '1' and
+                                  mon.diag_of('PPC').get('activations') == '2', 60.0)
+        watcher.spin_until(lambda: False, 0.5)
+        diag = dict(mon.diag_of('PPC'))
+        rows = mon.signal_array()
+    finally:
+        stop(procs)
+    print(f'\nsimulator restart (real time): stamp jumps {diag["stamp_jumps"]}, activations '
+          f'{diag["activations"]}, stale states {diag["stale_states"]}')
+    assert diag['stamp_backwards'] == '0' and diag['_level'] >= 1
+    assert mon.warnings('vsj_ppc', 'jumped forward')
+    assert _rows_of_runs(rows)[-1][0, IDX['t']] == 0.0 and np.all(np.isfinite(rows))
+
+
+# --- 5. invalid parameters at start, through the console scripts ----------------------------------
+PPC_FILE = f'{CONFIG}/ppc_paper.yaml'
+SIM_FILE = f'{CONFIG}/compact_vsa.yaml'
+# (script, base params file, node, parameter, bad value, text the refusal must contain)
+START_CASES = [
+    ('vsj-ppc', PPC_FILE, 'vsj_ppc', 'q.kappa', -1.0, 'allowed (0, inf)'),        # gains < 0
+    ('vsj-ppc', PPC_FILE, 'vsj_ppc', 'v_theta.a', -12.0, 'allowed (0, inf)'),
+    ('vsj-ppc', PPC_FILE, 'vsj_ppc', 'theta_k.l', -4.0, 'allowed (0, inf)'),
+    ('vsj-ppc', PPC_FILE, 'vsj_ppc', 'q.kappa', math.nan, 'allowed (0, inf)'),
+    ('vsj-ppc', PPC_FILE, 'vsj_ppc', 'q.rho_inf', 0.2, '0 < q.rho_inf < q.rho_0'),  # > rho_0
+    ('vsj-ppc', PPC_FILE, 'vsj_ppc', 'v_k.rho_inf', 14.0, '0 < v_k.rho_inf < v_k.rho_0'),
+    ('vsj-ppc', PPC_FILE, 'vsj_ppc', 'v_q.M', 1.5, 'allowed [0, 1]'),              # M
+    ('vsj-ppc', PPC_FILE, 'vsj_ppc', 'theta.M', -0.1, 'allowed [0, 1]'),
+    ('vsj-ppc', PPC_FILE, 'vsj_ppc', 'reference_theta_k_limits', [0.3, 2.6],
+     '0.015/0.006 = 2.5 rad'),                                                     # > Delta/n
+    ('vsj-ppc', PPC_FILE, 'vsj_ppc', 'stiffness_map.n', 0.007, '0.015/0.007 = 2.14286 rad'),
+    ('vsj-ppc', PPC_FILE, 'vsj_ppc', 'funnel_init', 'loose', 'one of widen | strict'),
+    ('vsj-ppc', PPC_FILE, 'vsj_ppc', 'on_violation', 'explode',
+     'one of continue | zero_output | rearm'),
+    ('vsj-ppc', PPC_FILE, 'vsj_ppc', 'voltage_limit', -24.0, 'allowed (0, 1000]'),
+    ('vsj-ppc', PPC_FILE, 'vsj_ppc', 'state_timeout', 0.0, 'allowed (0, 10]'),
+    ('vsj-ppc', PPC_FILE, 'vsj_ppc', 'q.kappa', 'high', 'allowed (0, inf)'),       # a string
+    ('vsj-sim', SIM_FILE, 'vsj_sim', 'mode', 'fast', 'one of realtime | lockstep'),
+    ('vsj-sim', SIM_FILE, 'vsj_sim', 'plant.theta_k_max', 2.6, 'plant.Delta/plant.n = 2.5'),
+    ('vsj-sim', SIM_FILE, 'vsj_sim', 'initial_state', [1.0, 0.0, 1.0248, 0.0, 2.55, 0.0],
+     '[0.3, 2.4] rad'),
+    ('vsj-sim', SIM_FILE, 'vsj_sim', 'plant.K_E', -1.62e-4, 'allowed (0, inf)'),
+    ('vsj-sim', SIM_FILE, 'vsj_sim', 'plant.B_theta', -7.7781, 'allowed'),
+    ('vsj-sim', SIM_FILE, 'vsj_sim', 'rate_hz', -1000.0, 'allowed (0, 100000] Hz'),
+    ('vsj-sim', SIM_FILE, 'vsj_sim', 'voltage_limit', 0.0, 'allowed (0, 1000] V'),
+    ('vsj-sim', SIM_FILE, 'vsj_sim', 'command_timeout', -0.05, 'allowed (0, 10] s'),
+    ('vsj-sim', SIM_FILE, 'vsj_sim', 'substeps', 0, 'allowed [1, 1000]'),
+    ('vsj-sim', SIM_FILE, 'vsj_sim', 'sensor_noise_std', [-1.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+     'allowed 6 values'),
+    ('vsj-reference', None, 'vsj_reference', 'profile', 'zigzag',
+     'one of paper | constant | sine | step'),
+    ('vsj-reference', None, 'vsj_reference', 'theta_k_limits', [0.3, 2.6], '(0, 2.5) rad'),
+    ('vsj-reference', None, 'vsj_reference', 'theta_k.offset', 2.6,
+     'the actuator allows [0.3, 2.4] rad'),
+]
+
+
+def _value_texts(value):
+    if isinstance(value, float):
+        return {repr(value), f'{value:g}'}
+    return {str(value)}
+
+
+def _run_start_case(tmp_path, i, case):
+    script, base, node, name, value, text = case
+    doc = yaml.safe_load(open(base)) if base else {node: {'ros__parameters': {}}}
+    params = doc[node]['ros__parameters']
+    if name == 'theta_k.offset':
+        params['profile'] = 'constant'
+    *path, last = name.split('.')
+    for k in path:
+        params = params.setdefault(k, {})
+    params[last] = value
+    path = tmp_path / f'bad_{i}.yaml'
+    yaml.safe_dump(doc, open(path, 'w'))
+    proc = subprocess.run([bin_path(script), '--ros-args', '--params-file', str(path)],
+                          capture_output=True, text=True, timeout=120)
+    return case, proc.returncode, proc.stderr
+
+
+def test_invalid_start_parameters_in_a_params_file_are_refused_naming_parameter_value_range(
+        tmp_path):
+    """Every invalid YAML value at start: the console script exits with code 2 and one line
+    naming the parameter, the value and the allowed range (processes run 4 at a time)."""
+    with concurrent.futures.ThreadPoolExecutor(4) as pool:
+        results = list(pool.map(lambda a: _run_start_case(tmp_path, *a),
+                                enumerate(START_CASES)))
+    problems = []
+    for (script, _, _, name, value, text), rc, err in results:
+        line = err.strip().splitlines()[-1] if err.strip() else ''
+        # (vsj-reference names its profile parameters together as theta_k.*)
+        ok = (rc == 2 and line.startswith(f'{script}: ')
+              and (name in line or (name.startswith('theta_k.') and 'theta_k.*' in line))
+              and any(v in line for v in _value_texts(value)) and text in line)
+        if not ok:
+            problems.append(f'{script} {name}={value!r}: rc={rc} {line!r}')
+    assert not problems, '\n'.join(problems)
+
+
+# --- 5. bad set_parameters at runtime over the parameter services ---------------------------------
+def test_runtime_set_parameters_over_the_service_refused_and_the_running_nodes_keep_theirs(
+        tmp_path):
+    procs = [_start(tmp_path, 'sim', _sim_cmd('lockstep', 1000, 24.0)),
+             _start(tmp_path, 'ppc', _ppc_cmd(PPC_FILE, 24.0, True))]
+    try:
+        with ros_executor() as (executor, context):
+            node = rclpy.create_node('fault_param_client', context=context)
+            executor.add_node(node)
+            cases = {'vsj_ppc': [('q.kappa', -1.0), ('q.rho_inf', 0.2), ('theta.M', 1.5),
+                                 ('on_violation', 'explode'),
+                                 ('reference_theta_k_limits', [0.3, 2.6])],
+                     'vsj_sim': [('plant.M', -1.0), ('plant.theta_k_max', 2.6),
+                                 ('voltage_limit', 0.0), ('mode', 'realtime')]}
+            for target, bad in cases.items():
+                client = AsyncParameterClient(node, target)
+                assert client.wait_for_services(timeout_sec=30.0), target
+                names = [n for n, _ in bad]
+                fut = client.get_parameters(names)
+                assert spin_future(executor, fut, 10.0)
+                before = [v for v in fut.result().values]
+                for name, value in bad:
+                    fut = client.set_parameters([Parameter(name, value=value)])
+                    assert spin_future(executor, fut, 10.0)
+                    res = fut.result().results[0]
+                    assert not res.successful, (target, name)
+                    assert name in res.reason or 'read-only' in res.reason, res.reason
+                fut = client.get_parameters(names)
+                assert spin_future(executor, fut, 10.0)
+                assert list(fut.result().values) == before        # configuration kept
+            # A valid change is still accepted afterwards.
+            client = AsyncParameterClient(node, 'vsj_ppc')
+            fut = client.set_parameters([Parameter('q.kappa', value=10.0)])
+            assert spin_future(executor, fut, 10.0)
+            assert fut.result().results[0].successful
+        assert all(p.poll() is None for p in procs)                # both still running
+    finally:
+        stop(procs)
