@@ -1,0 +1,236 @@
+"""The batch simulator (vsj_bringup.batch) against the single loops it must reproduce.
+
+Single loop 1: the scalar law path PPC(params) + model.rk4_step_scalar, stepped here.
+Single loop 2: the in-process ROS lockstep loop (vsj_bringup.harness.closed_loop).
+The batch runs the vectorized law PPC(params, n=N) and model.rk4_step; the equations are the
+same code, so the trajectories agree to rounding (math vs numpy transcendental functions)
+as long as the closed loop does not amplify rounding (an unstable discrete loop does, by
+its spectral radius per step: the paper's gains at 1 kHz without the voltage limit grow
+an ulp to O(1) in ~20 steps, so those cases are compared only where they are defined).
+"""
+import numpy as np
+import pytest
+
+from vsj_bringup import batch
+from vsj_msgs_py.contract import PPC_LOOPS, PPC_SIGNAL_INDEX, STATE_LABELS
+from vsj_ppc_ros.law import LoopParams, PPC, PPCParams
+from vsj_ppc_ros.profiles import paper_reference
+from vsj_sim_ros import model
+
+X0 = batch.X0_PAPER
+TRACE = list(STATE_LABELS) + ['u_m', 'u_k', 'q_d', 'theta_kd'] + [f'ratio_{k}' for k in PPC_LOOPS]
+
+
+def scalar_run(ppc, plant, rate_hz, duration, x0=X0, reference=paper_reference):
+    """The scalar law + rk4_step_scalar, at the simulator's stamps; returns arrays and law."""
+    dt = 1.0 / rate_hz
+    steps = int(round(duration * rate_hz))
+    ctl = PPC(ppc)
+    x = tuple(float(v) for v in x0)
+    ctl.activate(x, reference(0.0), 0.0)
+    rec = {name: np.empty(steps) for name in TRACE}
+    for k in range(steps):
+        t = batch.stamp_s(k, rate_hz)
+        r = reference(t)
+        u = ctl.update(x, r, t)
+        s = ctl.signals
+        for j, name in enumerate(STATE_LABELS):
+            rec[name][k] = x[j]
+        rec['u_m'][k], rec['u_k'][k] = u
+        rec['q_d'][k], rec['theta_kd'][k] = r
+        for loop in PPC_LOOPS:
+            rec[f'ratio_{loop}'][k] = s[PPC_SIGNAL_INDEX[f'ratio_{loop}']]
+        x = model.rk4_step_scalar(x, u[0], u[1], dt, plant)
+    return rec, ctl, x
+
+
+def first_violation(ctl):
+    firsts = {}
+    for ev in ctl.violation_events:
+        firsts.setdefault(ev.loop, ev.tau)
+    return firsts
+
+
+def assert_same(rec, res, col=0, atol=1e-9):
+    for name in TRACE:
+        np.testing.assert_allclose(res.trace[name][:, col], rec[name], rtol=1e-9, atol=atol,
+                                   err_msg=name)
+
+
+@pytest.mark.parametrize('rate_hz, limit, duration', [(1000.0, 24.0, 0.3),
+                                                      (10000.0, 1000.0, 0.2)])
+def test_one_run_equals_the_scalar_law_and_scalar_model(rate_hz, limit, duration):
+    ppc = PPCParams.paper(voltage_limit=limit)
+    plant = model.TABLE_I.replace(voltage_limit=limit)
+    rec, ctl, x_end = scalar_run(ppc, plant, rate_hz, duration)
+    res = batch.simulate(ppc, plant, 'paper', rate_hz=rate_hz, duration=duration, trace=TRACE)
+    assert res.n == 1 and res.steps == len(rec['q'])
+    assert_same(rec, res)
+    np.testing.assert_allclose(res.x_final[0], x_end, rtol=1e-9, atol=1e-9)
+    for loop in PPC_LOOPS:
+        assert res.violations[loop][0] == ctl.violations[loop], loop
+    firsts = first_violation(ctl)
+    for loop in PPC_LOOPS:
+        if loop in firsts:
+            assert res.first_violation[loop][0] == pytest.approx(firsts[loop], abs=1e-12)
+        else:
+            assert np.isnan(res.first_violation[loop][0])
+    # Max ratios and voltages are those of the trace.
+    for loop in PPC_LOOPS:
+        assert res.max_ratio[loop][0] == pytest.approx(np.max(np.abs(rec[f'ratio_{loop}'])),
+                                                       rel=1e-9)
+    assert res.max_abs_u[0, 0] == pytest.approx(np.max(np.abs(rec['u_m'])), rel=1e-9)
+    if limit == 24.0:          # the paper's gains break v_theta at 13 ms (NOTES item 4)
+        assert res.first(0) == ('v_theta', pytest.approx(0.013, abs=1e-9))
+        assert not res.ok[0]
+    else:
+        assert res.ok[0]
+
+
+def _mixed_batch():
+    """Four different runs: two controllers x two plants, different references and x(0)."""
+    paper = PPCParams.paper()
+    loops = dict(paper.loops)
+    loops['v_theta'] = LoopParams(20.0, 15.0, 13.4, 1.0, 12.0, 8.0)
+    loops['theta'] = LoopParams(2.3, 2.06, 16.26, 0.0, 13.5, 0.4)
+    loops['theta_k'] = LoopParams(0.1, 0.01, 4.0, 1.0, 0.02, 15.0)
+    other = PPCParams(loops)
+    ppcs = [paper, other, paper, other]
+    plants = [model.TABLE_I, model.TABLE_I, model.TABLE_I.replace(M=0.2, B_theta=6.5, K_E=1.8e-4),
+              model.TABLE_I.replace(J_k=0.007, k_theta=1.3)]
+    refs = [batch.References.paper(), batch.References(q_off=0.9, q_amp=0.2, q_freq=1.5),
+            batch.References(tk_off=2.0, tk_amp=0.2, tk_freq=1.0, tk_step=0.0),
+            batch.References.paper()]
+    return ppcs, plants, refs
+
+
+def test_heterogeneous_batch_equals_each_run_alone():
+    ppcs, plants, refs = _mixed_batch()
+    fam = batch.References.concat(refs)
+    x0 = batch.scenario_states(fam)
+    assert np.array_equal(x0[0], X0) and not np.array_equal(x0[1], X0)
+    stacked_plants = model.VSAParams(**{f: np.array([getattr(p, f) for p in plants])
+                                        for f in model.PARAM_SPECS})
+    # 0.12 s: after its violation at 12 ms, run 2 (the paper's gains, saturated, clamped
+    # transformation) is chaotic enough to grow an ulp to 1e-6 by 0.16 s.
+    res = batch.simulate(batch.stack_ppc(ppcs), stacked_plants, fam, rate_hz=1000.0,
+                         duration=0.12, x0=x0, trace=TRACE)
+    assert res.n == 4
+    for i in range(4):
+        ref = refs[i]
+        rec, ctl, _ = scalar_run(ppcs[i], plants[i], 1000.0, 0.12, x0[i],
+                                 reference=lambda t, r=ref: tuple(float(v) for v in r(t)))
+        assert_same(rec, res, col=i)
+        for loop in PPC_LOOPS:
+            assert res.violations[loop][i] == ctl.violations[loop], (i, loop)
+    # The paper's gains break at 12-13 ms at 24 V (both plants); the other set later.
+    assert not res.ok[0] and not res.ok[2] and res.first(1)[1] > 0.05
+    assert res.first(0) == ('v_theta', pytest.approx(0.013, abs=1e-9))
+
+
+def test_references_match_the_profiles():
+    t = np.linspace(0.0, 10.0, 1001)
+    q, tk = batch.References.paper().sample(t)
+    q_p, tk_p = paper_reference(t)
+    np.testing.assert_allclose(q[:, 0], q_p, atol=1e-14)
+    np.testing.assert_allclose(tk[:, 0], tk_p, atol=1e-14)
+    fam = batch.reference_family('standard')
+    assert fam.n == 48 and batch.is_paper_member(fam).tolist().count(True) == 1
+    _, tk_all = fam.sample(t)
+    assert tk_all.min() >= 1.6 - 1e-9 and tk_all.max() <= 2.35 + 1e-9   # inside the stops
+    lo, hi = batch.feasible_theta_k_range()
+    assert 1.3 < lo < 1.5 and hi == pytest.approx(2.35)
+
+
+def test_early_stop_and_workers_do_not_change_the_surviving_runs():
+    # 12 runs at 10 kHz: the paper's gains hold without the voltage limit and break v_theta
+    # at 13 ms with it; mixed plants and references.
+    _, plants, refs = _mixed_batch()
+    fam = batch.References.concat(refs * 3)
+    limits = np.array([24.0, 1000.0, 1000.0] * 4)
+    ppc = PPCParams.paper(voltage_limit=limits)
+    stacked = model.VSAParams(**{**{f: np.array([getattr(p, f) for p in plants * 3])
+                                    for f in model.PARAM_SPECS}, 'voltage_limit': limits})
+    kw = dict(rate_hz=10000.0, duration=0.05, x0=batch.scenario_states(fam), t_converged=0.02)
+    full = batch.simulate(ppc, stacked, fam, **kw)
+    early = batch.simulate(ppc, stacked, fam, early_stop=True, **kw)
+    par = batch.simulate(ppc, stacked, fam, workers=2, **kw)
+    alive = full.ok
+    assert 0 < alive.sum() < len(alive)          # some violate (paper gains), some hold
+    for name in ('max_abs_e_after', 'max_abs_u_demand', 'x_final'):
+        np.testing.assert_array_equal(getattr(early, name)[alive], getattr(full, name)[alive])
+        np.testing.assert_array_equal(getattr(par, name), getattr(full, name))
+    for loop in PPC_LOOPS:
+        np.testing.assert_array_equal(early.max_ratio[loop][alive], full.max_ratio[loop][alive])
+        np.testing.assert_array_equal(par.max_ratio[loop], full.max_ratio[loop])
+        np.testing.assert_array_equal(early.first_violation[loop], full.first_violation[loop])
+    # A stopped run stops at its first violation and reports exactly one violating step.
+    dead = ~alive
+    t_first = np.array([full.first(i)[1] for i in np.flatnonzero(dead)])
+    np.testing.assert_array_equal(early.stopped_at[dead], t_first)
+    assert np.all(np.isnan(early.stopped_at[alive]))
+    assert np.all(early.violations_total[dead] >= 1)
+    assert np.all(full.violations_total[dead] >= early.violations_total[dead])
+
+
+def test_noise_is_seeded_and_independent_of_batching():
+    fam = batch.References.concat([batch.References.paper()] * 4)
+    plants, _ = batch.perturbed_plants(4, 0.2, seed=3)
+    kw = dict(rate_hz=1000.0, duration=0.3, noise_std=[1e-4, 1e-3, 1e-4, 1e-3, 1e-4, 1e-3])
+    ppc = PPCParams.paper(voltage_limit=1000.0)
+    a = batch.simulate(ppc, plants, fam, noise_seed=1, **kw)
+    b = batch.simulate(ppc, plants, fam, noise_seed=1, workers=2, **kw)
+    c = batch.simulate(ppc, plants, fam, noise_seed=2, **kw)
+    clean = batch.simulate(ppc, plants, fam, **{k: v for k, v in kw.items() if k != 'noise_std'})
+    np.testing.assert_array_equal(a.x_final, b.x_final)
+    assert not np.array_equal(a.x_final, c.x_final)
+    assert not np.array_equal(a.x_final, clean.x_final)
+    # With noise the law's view (max_ratio) and the true error differ, by about the noise.
+    assert np.all(np.abs(a.max_true_ratio[:, 0] - a.max_ratio['q']) < 0.05)
+
+
+def test_perturbed_plants_leave_geometry_and_are_seeded():
+    p, factors = batch.perturbed_plants(500, 0.3, seed=0)
+    q, _ = batch.perturbed_plants(500, 0.3, seed=0)
+    assert 'Delta' not in factors and 'n' not in factors and len(factors) == 11
+    assert np.all(p.Delta == model.TABLE_I.Delta) and np.all(p.n == model.TABLE_I.n)
+    for name, f in factors.items():
+        assert 0.7 <= f.min() < 0.75 and 1.25 < f.max() <= 1.3, name
+        np.testing.assert_array_equal(getattr(p, name), getattr(q, name))
+    np.testing.assert_allclose(p.g_l, p.m * p.g * p.l_c)
+
+
+def test_benchmark_function_prints_a_table(capsys):
+    rows = batch.benchmark([10, 20], duration=0.05)
+    out = capsys.readouterr().out
+    assert len(rows) == 2 and 'ns/loop-step' in out
+    assert all(r['wall_s'] > 0 for r in rows)
+
+
+def test_matches_the_ros_lockstep_loop():
+    """One run of the in-process ROS loop (simulator + controller nodes, lockstep) equals the
+    batch with the node's own reference (the JointTrajectory the harness publishes)."""
+    pytest.importorskip('rclpy')
+    from vsj_bringup.harness import closed_loop, paper_trajectory_msg
+    from vsj_msgs_py.views import trajectory_from_msg
+    from vsj_ppc_ros.reference import Trajectory
+
+    msg = paper_trajectory_msg(2.0)
+    _, _, times, pos, vel = trajectory_from_msg(msg)
+    traj = Trajectory(0.0, times, pos, vel)
+    seconds = 0.4
+    with closed_loop(sim={'rate_hz': 1000.0}, ppc={}, reference=msg) as loop:
+        run = loop.run(seconds=seconds)
+    res = batch.simulate(PPCParams.paper(), model.TABLE_I, traj.sample, rate_hz=1000.0,
+                         duration=seconds, trace=TRACE)
+    k = res.steps
+    for j, name in enumerate(STATE_LABELS):
+        np.testing.assert_allclose(run.x[:k, j], res.trace[name][:, 0], rtol=1e-9, atol=1e-9,
+                                   err_msg=name)
+    np.testing.assert_allclose(run.u[:k], np.column_stack((res.trace['u_m'][:, 0],
+                                                           res.trace['u_k'][:, 0])),
+                               rtol=1e-9, atol=1e-8)
+    s = run.signals
+    assert res.violations['v_theta'][0] == int(np.sum(s['violated_v_theta'][:k])) > 0
+    assert res.first(0)[0] == 'v_theta'
+    assert res.first(0)[1] == pytest.approx(s['t'][int(np.argmax(s['violations_total'] > 0))])

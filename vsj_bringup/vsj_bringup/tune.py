@@ -1,0 +1,527 @@
+"""`vsj-tune`: gains and intermediate funnels of the PPC for a control rate under +-24 V.
+
+    vsj-tune --rate 1000 --voltage-limit 24 --out config/ppc_1khz.yaml
+
+What is searched (24 numbers, log-scaled): kappa and a of all six loops, and rho_0, rho_inf,
+l of the four intermediate loops (v_q, theta, v_theta, v_k). The output funnels q and
+theta_k stay exactly Table II (rho_0 0.1, rho_inf 0.01, l 4, M 1): they are the
+specification. M of every loop stays as in Table II (theta: M = 0) unless `--search-M`
+names loops whose M is then searched in [0, 1] too.
+
+Specification a candidate must meet, at the given rate under the voltage limit, in the
+batch simulator (vsj_bringup.batch: the node's law and model code), for 10 s:
+  * no funnel violation in any of the six loops;
+  * max |e|/rho <= 0.8 for both outputs (margin);
+  * for every (reference, plant) pair of the training set, then of a verification set:
+    the reference family of NOTES item 6 (`batch.reference_family`) times plants with
+    every Table I parameter except Delta, n perturbed uniformly by +-spread (>= 0.2).
+
+Search: scipy.optimize.differential_evolution (best1bin, deferred updating) with a
+vectorized objective: one generation = one batch simulation of (population x scenarios)
+closed loops with early stop (a run stops at its first violation, so bad candidates cost
+little). The paper's gains are in the initial population. Score of a run: 2 + (1 - t_v/T)
+if a loop is violated at t_v, else max(out/0.8, inter/0.95) (out: worst output |e|/rho,
+inter: worst intermediate |e|/rho), so <= 1 meets the spec with margin (survival times are
+compared on a log scale from 1 ms, since most bad candidates break in the first 100 ms); a
+candidate's score is the max over its scenarios if all pass, else 1 + their mean. After a search, the best candidate is
+verified on the full family x fresh plants; failing pairs are added to the training set and
+the search continues from its last population (at most --rounds rounds).
+"""
+import argparse
+import json
+import math
+import sys
+import time
+
+import numpy as np
+from scipy.optimize import differential_evolution
+
+from vsj_bringup import batch
+from vsj_msgs_py.contract import stiffness as _stiffness
+from vsj_msgs_py.contract import PPC_LOOPS
+from vsj_ppc_ros.law import PAPER_LOOPS, LoopParams, PPCParams
+
+OUTPUT_LOOPS = ('q', 'theta_k')
+INTERMEDIATE = ('v_q', 'theta', 'v_theta', 'v_k')
+# (loop, quantity, lo, hi): quantities kappa, a, rho_inf, ratio = rho_0/rho_inf, l, M.
+def space_bounds(rate_hz, plant=None):
+    """Search box per (loop, quantity), scaled to the control rate.
+
+    Each loop is searched through its small-signal gain K and the slope g of its
+    transformation at the centre of its funnel, at rho_inf (a bijection with kappa, a):
+    near the centre the loop outputs -K e with K = kappa (1 + g^2), g = dT/de =
+    4 a / ((1 + M) rho_inf) (2a/rho for M = 1, 4a/rho for M = 0). The boxes encode what a
+    discrete loop at this rate can do at all:
+      * motor velocity loops (v_theta, v_k): first order J w' = -B w + k u under
+        zero-order hold has the pole p = alpha - (k K / B)(1 - alpha), alpha = exp(-B dt/J),
+        stable for K < K_stab = B (1 + alpha) / (k (1 - alpha)) (nominal plant): the box
+        stops there (the search may still find designs that live off saturation);
+      * position loops (theta, theta_k): K <= 2 rate [1/s];
+      * q: K <= 2 rate; v_q: K <= 3 rad/(rad/s).
+    Funnel sizes: rho_inf and rho_0/rho_inf, decay l, of the intermediate loops.
+    """
+    p = batch.model.TABLE_I if plant is None else plant
+    dt = 1.0 / rate_hz
+
+    def k_stab(J, B, k):
+        alpha = math.exp(-B * dt / J)
+        return B * (1.0 + alpha) / (k * (1.0 - alpha))
+
+    kv = k_stab(p.J_theta, p.B_theta, p.k_theta)
+    kk = k_stab(p.J_k, p.B_k, p.k_k)
+    return (
+        ('q', 'K', 2.0, 2.0 * rate_hz), ('q', 'g', 0.05, 50.0),
+        ('theta_k', 'K', 1.0, 2.0 * rate_hz), ('theta_k', 'g', 0.05, 50.0),
+        ('v_q', 'K', 0.003, 3.0), ('v_q', 'g', 0.05, 50.0), ('v_q', 'rho_inf', 0.5, 40.0),
+        ('v_q', 'ratio', 1.02, 4.0), ('v_q', 'l', 0.5, 40.0),
+        ('theta', 'K', 1.0, 2.0 * rate_hz), ('theta', 'g', 0.05, 50.0),
+        ('theta', 'rho_inf', 0.5, 5.0), ('theta', 'ratio', 1.02, 3.0), ('theta', 'l', 0.5, 40.0),
+        ('v_theta', 'K', kv / 100.0, kv), ('v_theta', 'g', 0.05, 50.0),
+        ('v_theta', 'rho_inf', 1.0, 40.0), ('v_theta', 'ratio', 1.02, 4.0),
+        ('v_theta', 'l', 0.5, 40.0),
+        ('v_k', 'K', kk / 100.0, kk), ('v_k', 'g', 0.05, 50.0), ('v_k', 'rho_inf', 1.0, 40.0),
+        ('v_k', 'ratio', 1.02, 4.0), ('v_k', 'l', 0.5, 40.0),
+    )
+
+
+RATIO_OUT = 0.8          # spec: max |e|/rho of both outputs
+RATIO_INTER = 0.95       # soft margin of the intermediate loops in the score
+
+
+def _centre_slope(a, M, rho):
+    return 4.0 * a / ((1.0 + M) * rho)
+
+
+class Space:
+    """Maps a vector z in [0, 1]^D (log-uniform per quantity, linear for M) to PPCParams.
+
+    Quantities per loop (see `space_bounds`): K (small-signal gain), g (centre slope of T at
+    rho_inf), rho_inf, ratio = rho_0/rho_inf, l, and optionally M; kappa = K / (1 + g^2),
+    a = g (1 + M) rho_inf / 4. Values outside the box (e.g. the paper's gains, whose inner
+    loops are unstable at 1 kHz) are clipped by `encode`.
+    """
+
+    def __init__(self, search_m=(), base=None, rate_hz=1000.0):
+        self.base = {k: list(v) for k, v in (base or PAPER_LOOPS).items()}
+        self.rate_hz = float(rate_hz)
+        self.dims = list(space_bounds(rate_hz))
+        for loop in search_m:
+            if loop in OUTPUT_LOOPS:
+                raise ValueError(f'M of the output loop {loop} is the specification')
+            self.dims.append((loop, 'M', 0.0, 1.0))
+
+    @property
+    def n(self):
+        return len(self.dims)
+
+    def decode(self, z):
+        """z (D,) or (D, P) -> {loop: {field: value or (P,)}}."""
+        z = np.asarray(z, dtype=float)
+        out = {loop: dict(zip(('rho_0', 'rho_inf', 'l', 'M', 'a', 'kappa'), self.base[loop]))
+               for loop in PPC_LOOPS}
+        ratio, gain, slope = {}, {}, {}
+        for (loop, q, lo, hi), zi in zip(self.dims, z):
+            if q == 'M':
+                v = lo + (hi - lo) * zi
+            else:
+                v = np.exp(np.log(lo) + (np.log(hi) - np.log(lo)) * zi)
+            {'ratio': ratio, 'K': gain, 'g': slope}.get(q, out[loop])[
+                q if q not in ('ratio', 'K', 'g') else loop] = v
+        for loop, r in ratio.items():
+            out[loop]['rho_0'] = out[loop]['rho_inf'] * r
+        for loop in gain:
+            g = slope[loop]
+            out[loop]['kappa'] = gain[loop] / (1.0 + g * g)
+            out[loop]['a'] = g * (1.0 + out[loop]['M']) * out[loop]['rho_inf'] / 4.0
+        return out
+
+    def encode(self, loops):
+        """{loop: (rho_0, rho_inf, l, M, a, kappa)} -> z (D,) clipped into [0, 1]."""
+        z = []
+        for loop, q, lo, hi in self.dims:
+            rho_0, rho_inf, l, M, a, kappa = loops[loop]
+            g = _centre_slope(a, M, rho_inf)
+            v = {'K': kappa * (1.0 + g * g), 'g': g, 'rho_inf': rho_inf,
+                 'ratio': rho_0 / rho_inf, 'l': l, 'M': M}[q]
+            if q == 'M':
+                z.append((v - lo) / (hi - lo))
+            else:
+                z.append((np.log(v) - np.log(lo)) / (np.log(hi) - np.log(lo)))
+        return np.clip(np.array(z), 0.0, 1.0)
+
+    def params(self, z, voltage_limit=24.0):
+        d = self.decode(z)
+        loops = {loop: LoopParams(**{f: d[loop][f] for f in ('rho_0', 'rho_inf', 'l', 'M',
+                                                             'a', 'kappa')})
+                 for loop in PPC_LOOPS}
+        return PPCParams(loops, voltage_limit=voltage_limit)
+
+
+T_MIN = 1e-3     # [s] survival times are compared on a log scale from here
+
+
+def run_scores(res, duration, loops=PPC_LOOPS):
+    """Score per run (see the module docstring) from a BatchResult, judged on `loops`."""
+    t_first = np.full(res.n, np.inf)
+    violated = res.diverged.copy()
+    for k in loops:
+        t_first = np.fmin(t_first, np.where(np.isnan(res.first_violation[k]), np.inf,
+                                            res.first_violation[k]))
+        violated |= res.violations[k] > 0
+    t_first = np.where(np.isfinite(t_first), t_first, np.nan_to_num(res.stopped_at, nan=0.0))
+    survived = np.log(np.maximum(t_first, T_MIN) / T_MIN) / math.log(duration / T_MIN)
+    fail = 2.0 + (1.0 - np.clip(survived, 0.0, 1.0))
+    outs = [k for k in loops if k in OUTPUT_LOOPS]
+    inters = [k for k in loops if k not in OUTPUT_LOOPS]
+    out = np.max([res.max_ratio[k] for k in outs], axis=0) if outs else np.zeros(res.n)
+    inter = np.max([res.max_ratio[k] for k in inters], axis=0) if inters else np.zeros(res.n)
+    ok = np.maximum(out / RATIO_OUT, inter / RATIO_INTER)
+    return np.where(violated, fail, ok)
+
+
+class Scenarios:
+    """Training/verification set: reference family members x plants, as run arrays."""
+
+    def __init__(self, refs, plants, n_plants):
+        self.refs, self.plants, self.x0 = batch.cross(refs, plants, n_plants)
+        self.n = self.refs.n
+
+    @classmethod
+    def from_lists(cls, ref_list, plant_list):
+        refs = batch.References.concat(ref_list)
+        plants = batch.model.VSAParams(**{
+            f: np.array([float(np.asarray(getattr(p, f)).reshape(-1)[0]) for p in plant_list])
+            for f in batch.model.PARAM_SPECS})
+        obj = cls.__new__(cls)
+        obj.refs = refs
+        obj.plants = plants
+        obj.x0 = batch.scenario_states(refs)
+        obj.n = refs.n
+        return obj
+
+    def pair(self, i):
+        return (self.refs.subset([i]), batch.subset_plant(self.plants, [i]))
+
+
+def evaluate(ppc, scen, rate_hz, duration, voltage_limit, workers=1, early_stop=True,
+             desc=None, progress=False, loops=PPC_LOOPS):
+    """Simulate candidates ppc (fields float or (P,)) on every scenario.
+
+    Returns (BatchResult over P*S runs, candidate-major, scores (P, S)) judged on `loops`;
+    with early_stop a run stops at its first violation of one of `loops`."""
+    p_count = max(np.size(getattr(lp, f)) for lp in ppc.loops.values()
+                  for f in ('rho_0', 'rho_inf', 'l', 'M', 'a', 'kappa'))
+    s = scen.n
+    ppc_runs = batch.tile_ppc(ppc, s)
+    refs = scen.refs.repeat(p_count)
+    plant = batch.subset_plant(scen.plants, np.tile(np.arange(s), p_count))
+    x0 = np.tile(scen.x0, (p_count, 1))
+    res = batch.simulate(ppc_runs, plant, refs, rate_hz=rate_hz, duration=duration, x0=x0,
+                         voltage_limit=voltage_limit, early_stop=early_stop, workers=workers,
+                         desc=desc, progress=progress, stop_loops=loops)
+    return res, run_scores(res, duration, loops).reshape(p_count, s)
+
+
+def candidate_score(scores):
+    """max over scenarios when every scenario passes (<= 1: spec met with margin), else
+    1 + the mean (so that surviving longer on more scenarios is progress)."""
+    worst = scores.max(axis=1)
+    return np.where(worst <= 1.0, worst, 1.0 + scores.mean(axis=1))
+
+
+def training_set(spread, n_plants, seed, kind='small'):
+    refs = batch.reference_family(kind)
+    plants, _ = batch.perturbed_plants(n_plants, spread, seed)
+    # plant 0 is the nominal one
+    plants = batch.model.VSAParams(**{f: np.concatenate(([float(getattr(batch.model.TABLE_I, f))],
+                                                          np.broadcast_to(getattr(plants, f),
+                                                                          (n_plants,))))
+                                      for f in batch.model.PARAM_SPECS})
+    return Scenarios(refs, plants, n_plants + 1)
+
+
+def verification_set(spread, n_plants, seed, kind='standard'):
+    return training_set(spread, n_plants, seed + 1000, kind)
+
+
+def bandwidth_start(rate_hz, plant=None):
+    """A starting point from discrete-time loop shaping at the nominal plant (the search
+    refines it; the controller itself never sees the model).
+
+    Near e = 0 a loop's output is -K e with K = kappa (1 + g^2), g = dT/de = 2a/rho (M = 1)
+    or 4a/rho (M = 0, at the band centre). The motor velocity loops are first order,
+    J w' = -B w + k u, so under zero-order hold at dt the closed-loop pole is
+    p = alpha - (k K / B)(1 - alpha), alpha = exp(-B dt / J): K is chosen for p = 0.2
+    (fast, not oscillating). The position loops (theta, theta_k) get a sixth of that
+    bandwidth, -ln(0.2)/dt / 6. The theta funnel is centred on the motor angle that holds
+    the link at q = 1 (rho_theta,inf = 2 theta*, so that theta_r ~ 0 there; theta has
+    M = 0). The v_theta funnel is widened to +-15 rad/s (the motor cannot exceed ~4.4 rad/s
+    at 24 V, and a funnel narrower than the commands it must follow is violated by
+    saturation, not by the law). The link loops keep the paper's q gains and a weaker v_q.
+    """
+    p = batch.model.TABLE_I if plant is None else plant
+    dt = 1.0 / rate_hz
+    pole = 0.2
+
+    def vel_gain(J, B, k):
+        alpha = math.exp(-B * dt / J)
+        return max(B * (alpha - pole) / (k * (1.0 - alpha)), 0.3)
+
+    omega = -math.log(pole) / dt / 6.0
+    k1 = vel_gain(p.J_theta, p.B_theta, p.k_theta)
+    kk = vel_gain(p.J_k, p.B_k, p.k_k)
+    theta_star = 1.0 + p.g_l * math.sin(1.0) / _stiffness(2.15, p.K_E, p.Delta, p.n)
+    loops = {k: list(v) for k, v in PAPER_LOOPS.items()}
+    rho_vt, a_vt = 15.0, 12.0
+    loops['v_theta'] = [20.0, rho_vt, 13.4, 1.0, a_vt, k1 / (1.0 + (2 * a_vt / rho_vt) ** 2)]
+    rho_vk, a_vk = 12.0, 3.0
+    loops['v_k'] = [14.0, rho_vk, 5.92, 1.0, a_vk, kk / (1.0 + (2 * a_vk / rho_vk) ** 2)]
+    rho_th, a_th = 2.0 * theta_star, 13.5
+    loops['theta'] = [1.12 * rho_th, rho_th, 16.26, 0.0, a_th,
+                      omega / (1.0 + (4 * a_th / rho_th) ** 2)]
+    a_tk = 0.02
+    loops['theta_k'] = [0.1, 0.01, 4.0, 1.0, a_tk, omega / (1.0 + (2 * a_tk / 0.01) ** 2)]
+    loops['v_q'][5] = 0.1
+    return {k: tuple(v) for k, v in loops.items()}
+
+
+def _population(space, start, size, scale, seed):
+    """Latin hypercube of `size` points in a box of half-width scale/2 around `start`."""
+    from scipy.stats import qmc
+    pts = qmc.LatinHypercube(d=space.n, seed=seed).random(size)
+    pop = np.clip(start + (pts - 0.5) * scale, 0.0, 1.0)
+    pop[0] = start
+    return pop
+
+
+CHAINS = {'stiffness': ('theta_k', 'v_k'), 'link': ('q', 'v_q', 'theta', 'v_theta'),
+          'all': PPC_LOOPS}
+
+
+def _de(space, scen, rate_hz, duration, voltage_limit, workers, init, maxiter, seed,
+        target, desc, loops=PPC_LOOPS, base=None, patience=20, on_best=None):
+    """One differential evolution run over the dimensions of `loops` (the others fixed at
+    `base`), from population `init` (rows: points in those dimensions); scores judged on
+    `loops`. Stops at `target`, after `maxiter` generations, or when the best score has not
+    improved by 1e-3 in `patience` generations. `on_best(z_full, score)` is called when the
+    best improves. Returns (best full z, final population in those dims, best score, nit)."""
+    from tqdm import tqdm
+    dims = np.array([i for i, d in enumerate(space.dims) if d[0] in loops])
+    base = np.zeros(space.n) if base is None else np.asarray(base, dtype=float)
+    bar = tqdm(total=maxiter, desc=desc, unit='gen')
+    state = {'best': math.inf, 'z': None, 'gen': 0, 'improved_at': 0, 'mark': math.inf}
+
+    def full(zs):
+        z = np.repeat(base[:, None], zs.shape[1], axis=1)
+        z[dims] = zs
+        return z
+
+    def objective(zs):
+        zs = np.atleast_2d(zs)
+        if zs.shape[0] != len(dims):
+            zs = zs.T
+        _, sc = evaluate(space.params(full(zs), voltage_limit), scen, rate_hz, duration,
+                         voltage_limit, workers, loops=loops)
+        f = candidate_score(sc)
+        i = int(np.argmin(f))
+        if f[i] < state['best']:
+            state['best'] = float(f[i])
+            state['z'] = full(zs[:, i:i + 1])[:, 0]
+            if on_best is not None:
+                on_best(state['z'], state['best'])
+        return f
+
+    def callback(intermediate_result):
+        state['gen'] += 1
+        if state['best'] < state['mark'] - 1e-3:
+            state['mark'] = state['best']
+            state['improved_at'] = state['gen']
+        bar.update(1)
+        bar.set_postfix(best=f'{state["best"]:.3f}', scenarios=scen.n)
+        return (state['best'] <= target
+                or state['gen'] - state['improved_at'] >= patience)
+
+    init = np.asarray(init)[:, dims] if np.shape(init)[1] == space.n else np.asarray(init)
+    res = differential_evolution(
+        objective, [(0.0, 1.0)] * len(dims), popsize=max(1, len(init) // len(dims)),
+        maxiter=maxiter, tol=0.0, atol=0.0, mutation=(0.5, 1.0), recombination=0.7,
+        polish=False, updating='deferred', vectorized=True, rng=seed, init=init,
+        callback=callback)
+    bar.close()
+    if state['z'] is not None and state['best'] < float(res.fun):
+        return state['z'], res.population, state['best'], int(res.nit)
+    return full(res.x[:, None])[:, 0], res.population, float(res.fun), int(res.nit)
+
+
+def _embed(space, pop, loops, base):
+    """Population rows in the `loops` dimensions -> full-dimension rows around `base`."""
+    dims = [i for i, d in enumerate(space.dims) if d[0] in loops]
+    out = np.repeat(np.asarray(base, float)[None, :], len(pop), axis=0)
+    out[:, dims] = pop
+    return out
+
+
+def tune(rate_hz, voltage_limit=24.0, duration=10.0, spread=0.2, train_plants=4,
+         verify_plants=6, popsize=60, maxiter=80, rounds=3, seed=0, workers=1, search_m=(),
+         x0=None, log=print, verify_kind='standard', train_kind='small', init_scale=0.3,
+         checkpoint=None, stages='1234', patience=20):
+    """The search of the module docstring. Returns a dict with the best params and reports.
+
+    Curriculum (each stage a differential evolution from the previous stage's result):
+      1. all 24 numbers on the paper's reference, nominal plant (one run per candidate),
+         from `x0` (default `bandwidth_start`);
+      2. the link chain (q gains; v_q, theta, v_theta funnels and gains: 17 numbers) on the
+         training family x plants, judged on the link loops only (the two chains are
+         coupled only through sigma(theta_k) and tau_R);
+      3. the stiffness chain (kappa, a of theta_k; v_k funnel and gains: 7 numbers), judged
+         on the stiffness loops;
+      4. all 24 numbers together, from a population around the result;
+      then verification on the verification family x fresh plants; failing pairs are added
+      to the training set and stage 4 repeats (at most `rounds` times).
+    """
+    space = Space(search_m, rate_hz=rate_hz)
+    start = space.encode(bandwidth_start(rate_hz) if x0 is None else x0)
+    pop = _population(space, start, popsize, init_scale, seed)
+    paper = Scenarios.from_lists([batch.References.paper()], [batch.model.TABLE_I])
+    train = training_set(spread, train_plants, seed, train_kind)
+    verify = verification_set(spread, verify_plants, seed, verify_kind)
+    history = []
+    t_start = time.perf_counter()
+
+    def save(z_now, stage, score=None):
+        if checkpoint:
+            with open(checkpoint, 'w', encoding='utf-8') as fh:
+                json.dump(batch.json_safe({'z': z_now, 'stage': stage, 'score': score,
+                                           'history': history,
+                                           'params': space.params(z_now, voltage_limit)
+                                           .to_flat_dict()}), fh, indent=1)
+
+    def record(stage, score, nit, **extra):
+        history.append(batch.json_safe({'stage': stage, 'score': score, 'generations': nit,
+                                        'elapsed_s': time.perf_counter() - t_start, **extra}))
+        log(json.dumps(history[-1]))
+        save(z, stage, score)
+
+    z = start
+    if '1' in stages:
+        z, _, f, nit = _de(space, paper, rate_hz, duration, voltage_limit, workers, pop,
+                           maxiter, seed, 0.8, f'DE {rate_hz:g} Hz 1/4 paper reference',
+                           patience=patience, on_best=lambda zb, fb: save(zb, 'running 1', fb))
+        record('1 paper reference, nominal plant, all loops', f, nit)
+    for k, (name, loops) in enumerate((('link', CHAINS['link']),
+                                       ('stiffness', CHAINS['stiffness']))):
+        if str(2 + k) not in stages:
+            continue
+        n_dim = sum(1 for d in space.dims if d[0] in loops)
+        sub = _population(space, z, max(10 * n_dim // 3, 20), init_scale, seed + 1 + k)
+        z, _, f, nit = _de(space, train, rate_hz, duration, voltage_limit, workers, sub,
+                           maxiter, seed + 1 + k, 0.85, f'DE {rate_hz:g} Hz {2 + k}/4 {name} '
+                           f'chain', loops=loops, base=z, patience=patience,
+                           on_best=lambda zb, fb: save(zb, f'running {2 + k}', fb))
+        record(f'{2 + k} training family x plants, {name} chain', f, nit,
+               train_scenarios=train.n)
+    for rnd in range(rounds if '4' in stages else 0):
+        pop = _population(space, z, popsize, init_scale / 3, seed + 10 + rnd)
+        z, _, f, nit = _de(space, train, rate_hz, duration, voltage_limit, workers, pop,
+                           maxiter, seed + 10 + rnd, 0.8, f'DE {rate_hz:g} Hz 4/4 all loops, '
+                           f'round {rnd + 1}', base=z, patience=patience,
+                           on_best=lambda zb, fb: save(zb, 'running 4', fb))
+        vres, vsc = evaluate(space.params(z, voltage_limit), verify, rate_hz, duration,
+                             voltage_limit, workers, early_stop=False)
+        meets = vres.meets(RATIO_OUT)
+        record(f'4 training family x plants, all loops, round {rnd + 1}', f, nit,
+               train_scenarios=train.n, verify_runs=int(vres.n),
+               verify_held=int(np.sum(vres.ok)), verify_meet_spec=int(np.sum(meets)),
+               verify_worst_output_ratio=float(np.max(vres.worst_output_ratio)),
+               verify_worst_intermediate_ratio=float(np.max(vres.worst_intermediate_ratio)),
+               verify_failures=[[i, *vres.first(i)] for i in np.flatnonzero(~meets)][:20])
+        if np.all(meets):
+            break
+        # Add the worst verification pairs to the training set.
+        order = np.argsort(-vsc[0])
+        bad = [i for i in order if not meets[i]][:6]
+        refs = [train.refs.subset([i]) for i in range(train.n)]
+        plants = [batch.subset_plant(train.plants, [i]) for i in range(train.n)]
+        for i in bad:
+            r, p = verify.pair(i)
+            refs.append(r)
+            plants.append(p)
+        train = Scenarios.from_lists(refs, plants)
+    params = space.params(z, voltage_limit)
+    last = history[-1]
+    return {'params': params, 'z': z, 'history': history,
+            'verified': bool(last.get('verify_meet_spec', -1) == last.get('verify_runs'))}
+
+
+def header_text(rate_hz, voltage_limit, result, command):
+    h = result['history'][-1] if result['history'] else {}
+    return (f'PPC gains tuned by vsj-tune for {rate_hz:g} Hz under +-{voltage_limit:g} V.\n'
+            f'Command: {command}\n'
+            f'Output funnels q, theta_k: exactly Table II (rho_0 0.1, rho_inf 0.01, l 4, M 1).\n'
+            f'Verification (batch simulator, 10 s, family x perturbed plants): '
+            f'{h.get("verify_meet_spec")}/{h.get("verify_runs")} runs meet the spec '
+            f'(no violation, max |e|/rho of outputs <= 0.8); worst output ratio '
+            f'{h.get("verify_worst_output_ratio", float("nan")):.3f}, worst intermediate '
+            f'{h.get("verify_worst_intermediate_ratio", float("nan")):.3f}.\n'
+            f'Every number is a float so that ROS 2 types the parameters as double.')
+
+
+def main(args=None):
+    ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    ap.add_argument('--rate', type=float, required=True, help='control rate [Hz]')
+    ap.add_argument('--voltage-limit', type=float, default=24.0)
+    ap.add_argument('--out', required=True, help='ROS params YAML to write')
+    ap.add_argument('--duration', type=float, default=10.0)
+    ap.add_argument('--spread', type=float, default=0.2, help='plant spread (>= 0.2)')
+    ap.add_argument('--train-plants', type=int, default=4,
+                    help='perturbed plants in training (plus the nominal one)')
+    ap.add_argument('--verify-plants', type=int, default=6,
+                    help='fresh perturbed plants in verification (plus the nominal one)')
+    ap.add_argument('--popsize', type=int, default=60, help='DE population size')
+    ap.add_argument('--maxiter', type=int, default=80, help='DE generations per stage/round')
+    ap.add_argument('--train-family', default='small', choices=('small', 'standard'))
+    ap.add_argument('--verify-family', default='standard', choices=('small', 'standard'))
+    ap.add_argument('--rounds', type=int, default=3)
+    ap.add_argument('--seed', type=int, default=0)
+    ap.add_argument('--workers', type=int, default=1)
+    ap.add_argument('--search-M', default='', help='comma list of intermediate loops whose M '
+                    'is searched too (default none: Table II M)')
+    ap.add_argument('--start', default=None, help='params YAML to put in the initial '
+                    'population instead of the paper gains')
+    ap.add_argument('--report', default=None, help='JSON report to write')
+    ap.add_argument('--checkpoint', default=None, help='JSON written at every improvement')
+    ap.add_argument('--stages', default='1234', help='which curriculum stages to run')
+    ap.add_argument('--patience', type=int, default=20,
+                    help='stop a stage after this many generations without improvement')
+    a = ap.parse_args(args)
+    if a.spread < 0.2:
+        ap.error('--spread must be >= 0.2')
+    x0 = None
+    if a.start and a.start.endswith('.json'):
+        with open(a.start, encoding='utf-8') as fh:
+            p = Space(tuple(s for s in a.search_M.split(',') if s), rate_hz=a.rate).params(
+                np.array(json.load(fh)['z']), a.voltage_limit)
+        x0 = {k: (lp.rho_0, lp.rho_inf, lp.l, lp.M, lp.a, lp.kappa) for k, lp in p.loops.items()}
+    elif a.start:
+        p = PPCParams.from_yaml(a.start)
+        x0 = {k: (lp.rho_0, lp.rho_inf, lp.l, lp.M, lp.a, lp.kappa) for k, lp in p.loops.items()}
+    search_m = tuple(s for s in a.search_M.split(',') if s)
+    result = tune(a.rate, a.voltage_limit, a.duration, a.spread, a.train_plants,
+                  a.verify_plants, a.popsize, a.maxiter, a.rounds, a.seed, a.workers,
+                  search_m, x0, verify_kind=a.verify_family, train_kind=a.train_family,
+                  checkpoint=a.checkpoint, stages=a.stages, patience=a.patience)
+    command = 'vsj-tune ' + ' '.join(sys.argv[1:] if args is None else args)
+    batch.write_ppc_yaml(result['params'], a.out,
+                         header_text(a.rate, a.voltage_limit, result, command))
+    print(f'wrote {a.out} (verified: {result["verified"]})')
+    if a.report:
+        with open(a.report, 'w', encoding='utf-8') as fh:
+            json.dump(batch.json_safe({'rate_hz': a.rate, 'voltage_limit': a.voltage_limit,
+                       'verified': result['verified'], 'history': result['history'],
+                       'params': result['params'].to_flat_dict(),
+                       'machine': batch.machine_info()}), fh, indent=2)
+    return 0 if result['verified'] else 1
+
+
+if __name__ == '__main__':
+    sys.exit(main())
