@@ -282,28 +282,41 @@ def test_simulator_killed_lockstep_restart_stamp_back_zero_volts_then_rearm(tmp_
 
 def test_simulator_killed_realtime_restart_stamp_jump_zero_volts_then_rearm(tmp_path, watcher):
     """Real time. A new vsj-sim's stamps start at the new wall time (a forward jump of
-    the downtime): the controller answers 0 V, reports the jump, re-arms from the next."""
+    the downtime, ~0.6-3 s here): the controller answers 0 V, reports the jump, re-arms from the
+    next state. (On a loaded machine a stalled controller process may also see a stale state
+    or a short jump of its own, each also answered by 0 V and a re-arm: counted relative.)"""
     ppc_file = TUNED_1KHZ if RT_TUNED else _ppc_params_file(tmp_path, {})
     mon = watcher.monitor
     procs = [_start(tmp_path, 'sim1', _sim_cmd('realtime', RT_RATE, RT_VLIM)),
              _start(tmp_path, 'ppc', _ppc_cmd(ppc_file, RT_VLIM, False))]
+
+    def restart_jumps():
+        """Jumps of more than 0.3 s reported by the controller (the restart; a stall of
+        the controller process shows as a gap of ~0.1 s)."""
+        return [m for m in mon.warnings('vsj_ppc', 'jumped forward by')
+                if float(m.msg.split('jumped forward by ')[1].split(' s')[0]) > 0.3]
     try:
-        assert watcher.spin_until(lambda: len(mon.signals) >= 0.5 * RT_RATE, 60.0)
+        assert watcher.spin_until(lambda: len(mon.signals) >= 0.5 * RT_RATE and
+                                  'activations' in mon.diag_of('PPC'), 60.0)
+        activations0 = int(mon.diag_of('PPC')['activations'])
+        n_sig = len(mon.signals)
         procs[0].kill()
         procs[0].wait()
         procs.append(_start(tmp_path, 'sim2', _sim_cmd('realtime', RT_RATE, RT_VLIM)))
-        assert watcher.spin_until(lambda: mon.diag_of('PPC').get('stamp_jumps') == '1' and
-                                  mon.diag_of('PPC').get('activations') == '2', 60.0)
+        assert watcher.spin_until(lambda: restart_jumps() and
+                                  int(mon.diag_of('PPC').get('activations', 0)) > activations0
+                                  and len(mon.signals) > n_sig + 100, 60.0)
         watcher.spin_until(lambda: False, 0.5)
         diag = dict(mon.diag_of('PPC'))
         rows = mon.signal_array()
     finally:
         stop(procs)
-    print(f'\nsimulator restart (real time): stamp jumps {diag["stamp_jumps"]}, activations '
-          f'{diag["activations"]}, stale states {diag["stale_states"]}')
-    assert diag['stamp_backwards'] == '0' and diag['_level'] >= 1
-    assert mon.warnings('vsj_ppc', 'jumped forward')
-    assert _rows_of_runs(rows)[-1][0, IDX['t']] == 0.0 and np.all(np.isfinite(rows))
+    print(f'\nsimulator restart (real time): {restart_jumps()[0].msg[:60]}...; stamp jumps '
+          f'{diag["stamp_jumps"]}, activations {activations0} -> {diag["activations"]}, stale '
+          f'states {diag["stale_states"]}')
+    assert int(diag['stamp_jumps']) >= 1 and diag['stamp_backwards'] == '0'
+    assert diag['_level'] >= 1
+    assert _rows_of_runs(rows[n_sig:])[0][0, IDX['t']] == 0.0 and np.all(np.isfinite(rows))
 
 
 # --- 5. invalid parameters at start, through the console scripts ----------------------------------
