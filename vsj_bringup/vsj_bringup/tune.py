@@ -84,6 +84,7 @@ def space_bounds(rate_hz, plant=None):
     )
 
 
+FAMILIES = ('paper', 'small', 'standard', 'mixed-small', 'mixed-standard')
 RATIO_OUT = 0.8          # spec: max |e|/rho of both outputs
 RATIO_INTER = 0.95       # soft margin of the intermediate loops in the score
 
@@ -199,6 +200,17 @@ class Scenarios:
         obj.n = refs.n
         return obj
 
+    @classmethod
+    def union(cls, *sets):
+        """The runs of every set, in order."""
+        refs, plants = [], []
+        for sc in sets:
+            for i in range(sc.n):
+                r, p = sc.pair(i)
+                refs.append(r)
+                plants.append(p)
+        return cls.from_lists(refs, plants)
+
     def pair(self, i):
         return (self.refs.subset([i]), batch.subset_plant(self.plants, [i]))
 
@@ -229,19 +241,50 @@ def candidate_score(scores):
     return np.where(worst <= 1.0, worst, 1.0 + scores.mean(axis=1))
 
 
-def training_set(spread, n_plants, seed, kind='small'):
+CORNERS = {
+    # The inner loops' discrete stability margin shrinks with the motor's gain/inertia
+    # ratio k/J and its damping B (K_stab ~ B (1 + alpha) / (k (1 - alpha))); the link
+    # loops get faster with the stiffness K_E and a lighter link M. 'fast' takes every one
+    # of these to the unfavourable end of +-spread, 'slow' to the other end.
+    'fast': {'J_theta': -1, 'J_k': -1, 'k_theta': +1, 'k_k': +1, 'B_theta': -1, 'B_k': -1,
+             'K_E': +1, 'M': -1},
+    'slow': {'J_theta': +1, 'J_k': +1, 'k_theta': -1, 'k_k': -1, 'B_theta': +1, 'B_k': +1,
+             'K_E': -1, 'M': +1},
+}
+
+
+def corner_plant(name, spread, base=None):
+    base = batch.model.TABLE_I if base is None else base
+    return base.replace(**{k: getattr(base, k) * (1.0 + sign * spread)
+                           for k, sign in CORNERS[name].items()})
+
+
+def training_set(spread, n_plants, seed, kind='small', corners=False):
+    """Family `kind` x (nominal plant, the two corner plants if `corners`, n_plants random
+    plants at +-spread).
+
+    kind 'mixed-small' / 'mixed-standard': the union of the paper's reference x those
+    plants (the Monte Carlo of the issue's spec) and the family 'small' / 'standard' x
+    the nominal (and corner) plants only, so that plant and reference robustness are
+    asked for at the cost of (plants + family) runs instead of (plants x family)."""
+    if kind.startswith('mixed-'):
+        fam = training_set(spread, 0, seed, kind.split('-', 1)[1], corners)
+        mc = training_set(spread, n_plants, seed, 'paper', corners)
+        return Scenarios.union(mc, fam)
     refs = batch.reference_family(kind)
     plants, _ = batch.perturbed_plants(n_plants, spread, seed)
-    # plant 0 is the nominal one
-    plants = batch.model.VSAParams(**{f: np.concatenate(([float(getattr(batch.model.TABLE_I, f))],
-                                                          np.broadcast_to(getattr(plants, f),
-                                                                          (n_plants,))))
-                                      for f in batch.model.PARAM_SPECS})
-    return Scenarios(refs, plants, n_plants + 1)
+    fixed = [batch.model.TABLE_I] + ([corner_plant(c, spread) for c in CORNERS]
+                                     if corners else [])
+    plants = batch.model.VSAParams(**{
+        f: np.concatenate(([float(getattr(p, f)) for p in fixed],
+                           np.broadcast_to(getattr(plants, f), (n_plants,))))
+        for f in batch.model.PARAM_SPECS})
+    return Scenarios(refs, plants, n_plants + len(fixed))
 
 
 def verification_set(spread, n_plants, seed, kind='standard'):
-    return training_set(spread, n_plants, seed + 1000, kind)
+    """Family `kind` x (nominal plant + n_plants fresh random plants at +-spread)."""
+    return training_set(spread, n_plants, seed + 1000, kind, corners=False)
 
 
 def bandwidth_start(rate_hz, plant=None):
@@ -364,7 +407,7 @@ def _embed(space, pop, loops, base):
 def tune(rate_hz, voltage_limit=24.0, duration=10.0, spread=0.2, train_plants=4,
          verify_plants=6, popsize=60, maxiter=80, rounds=3, seed=0, workers=1, search_m=(),
          x0=None, log=print, verify_kind='standard', train_kind='small', init_scale=0.3,
-         checkpoint=None, stages='1234', patience=20):
+         checkpoint=None, stages='1234', patience=20, corners=False):
     """The search of the module docstring. Returns a dict with the best params and reports.
 
     Curriculum (each stage a differential evolution from the previous stage's result):
@@ -383,7 +426,7 @@ def tune(rate_hz, voltage_limit=24.0, duration=10.0, spread=0.2, train_plants=4,
     start = space.encode(bandwidth_start(rate_hz) if x0 is None else x0)
     pop = _population(space, start, popsize, init_scale, seed)
     paper = Scenarios.from_lists([batch.References.paper()], [batch.model.TABLE_I])
-    train = training_set(spread, train_plants, seed, train_kind)
+    train = training_set(spread, train_plants, seed, train_kind, corners)
     verify = verification_set(spread, verify_plants, seed, verify_kind)
     history = []
     t_start = time.perf_counter()
@@ -479,8 +522,8 @@ def main(args=None):
                     help='fresh perturbed plants in verification (plus the nominal one)')
     ap.add_argument('--popsize', type=int, default=60, help='DE population size')
     ap.add_argument('--maxiter', type=int, default=80, help='DE generations per stage/round')
-    ap.add_argument('--train-family', default='small', choices=('small', 'standard'))
-    ap.add_argument('--verify-family', default='standard', choices=('small', 'standard'))
+    ap.add_argument('--train-family', default='small', choices=FAMILIES)
+    ap.add_argument('--verify-family', default='standard', choices=FAMILIES)
     ap.add_argument('--rounds', type=int, default=3)
     ap.add_argument('--seed', type=int, default=0)
     ap.add_argument('--workers', type=int, default=1)
@@ -491,6 +534,8 @@ def main(args=None):
     ap.add_argument('--report', default=None, help='JSON report to write')
     ap.add_argument('--checkpoint', default=None, help='JSON written at every improvement')
     ap.add_argument('--stages', default='1234', help='which curriculum stages to run')
+    ap.add_argument('--corners', action='store_true',
+                    help='add the two corner plants (tune.CORNERS) to the training set')
     ap.add_argument('--patience', type=int, default=20,
                     help='stop a stage after this many generations without improvement')
     a = ap.parse_args(args)
@@ -509,7 +554,8 @@ def main(args=None):
     result = tune(a.rate, a.voltage_limit, a.duration, a.spread, a.train_plants,
                   a.verify_plants, a.popsize, a.maxiter, a.rounds, a.seed, a.workers,
                   search_m, x0, verify_kind=a.verify_family, train_kind=a.train_family,
-                  checkpoint=a.checkpoint, stages=a.stages, patience=a.patience)
+                  checkpoint=a.checkpoint, stages=a.stages, patience=a.patience,
+                  corners=a.corners)
     command = 'vsj-tune ' + ' '.join(sys.argv[1:] if args is None else args)
     batch.write_ppc_yaml(result['params'], a.out,
                          header_text(a.rate, a.voltage_limit, result, command))

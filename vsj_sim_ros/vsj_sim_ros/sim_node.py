@@ -364,10 +364,12 @@ class VsjSimNode(Node):
         joint_state_msg(x, effort, stamp_ns, self._js_msg)
         self._stiff_msg.data = contract.stiffness(min(max(x[4], p.theta_k_min), p.theta_k_max),
                                                   p.K_E, p.Delta, p.n)
+        # The state first: it is what the controller waits for (in lockstep the only message
+        # on the critical path); /clock and the stiffness go out while it computes.
+        self._pub_state.publish(self._js_msg)
         if self._pub_clock is not None:
             ns_to_stamp(stamp_ns, self._clock_msg.clock)
             self._pub_clock.publish(self._clock_msg)
-        self._pub_state.publish(self._js_msg)
         self._pub_stiffness.publish(self._stiff_msg)
         self._last_pub_ns = time.monotonic_ns()
         if self._timing is not None:
