@@ -13,7 +13,7 @@ PKG_META := $(foreach p,$(PKGS),$(p)/setup.py $(p)/setup.cfg $(p)/package.xml)
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export PYTHONDONTWRITEBYTECODE := 1
 
-.PHONY: setup test demo bench clean
+.PHONY: setup test demo demo-1khz bench clean
 
 setup: $(STAMP)
 
@@ -30,6 +30,10 @@ test: setup
 
 demo: setup
 	$(BIN)/vsj-demo --config config/scenario_paper.yaml --out runs/paper --overwrite
+
+# The paper's scenario at 1 kHz with the 24 V supply and the tuned gains (config/ppc_1khz.yaml).
+demo-1khz: setup
+	$(BIN)/vsj-demo --config config/scenario_1khz.yaml --rate 1000 --out runs/paper_1khz --overwrite
 
 bench: setup
 	$(BIN)/vsj-bench --out runs/bench.json

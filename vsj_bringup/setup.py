@@ -25,6 +25,7 @@ setup(
             'vsj-tune = vsj_bringup.tune:main',
             'vsj-montecarlo = vsj_bringup.montecarlo:main',
             'vsj-bench = vsj_bringup.bench:main',
+            'vsj-batch-bench = vsj_bringup.batch:main',
         ],
         'pytest11': ['vsj_loop = vsj_bringup.pytest_plugin'],
     },
