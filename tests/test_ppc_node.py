@@ -238,6 +238,23 @@ def test_state_older_than_state_timeout_gets_zero_volts():
         assert plant.commands[-1] == (0.0, 0.0) and ppc.stats['stale_states'] == 1
 
 
+def test_reference_before_activation_starts_at_the_first_fresh_state_not_a_stale_one():
+    """A state queued while the controller started (older than state_timeout) must not be
+    the reference's start: scenario time 0 is the first fresh state, i.e. activation."""
+    with ppc_and_plant(state_timeout=0.05) as (executor, ppc, plant):
+        now = ppc.get_clock().now().nanoseconds * 1e-9
+        plant.state(now - 0.5)                                 # stale, seen first
+        assert spin_until(executor, lambda: ppc.stats['states'] == 1, 5.0)
+        plant.ref_pub.publish(setpoint())
+        assert spin_until(executor, lambda: ppc.stats['references'] == 1, 5.0)
+        assert not plant.commands and not ppc.controller.active
+        fresh = ppc.get_clock().now().nanoseconds * 1e-9
+        plant.state(fresh)
+        assert spin_until(executor, lambda: len(plant.commands) == 1, 5.0)
+        assert ppc.controller.active
+        assert ppc._trajectory.start_s == pytest.approx(fresh, abs=1e-6)
+
+
 def test_controller_parameters_are_validated_at_start_and_at_runtime():
     with ros_executor() as (executor, context):
         for name, value, text in (('q.rho_0', 0.005, 'q.rho_0'), ('theta.M', 1.5, 'theta.M'),

@@ -263,3 +263,27 @@ def test_separate_process_simulator_is_driven_step_by_step(tmp_path):
         out, _ = proc.communicate(timeout=10)
     assert proc.returncode in (0, -15), out
     assert 'mode=lockstep' in out
+
+
+@pytest.mark.parametrize('hold', [True, False])
+def test_realtime_hold_until_command_keeps_x0_until_the_first_command(hold):
+    """hold_until_command (a brake): stamps advance, the state stays x(0) until a command;
+    without it the joint moves at 0 V from the start (gravity: q falls below 1 rad)."""
+    with ros_executor() as (executor, context):
+        sim = make_sim(context, mode='realtime', rate_hz=500.0, hold_until_command=hold)
+        listener = Listener(context)
+        executor.add_node(sim)
+        executor.add_node(listener)
+        assert spin_until(executor, lambda: len(listener.states) >= 60, 10.0)
+        stamps = [stamp_ns(m) for m in listener.states]
+        assert stamps[-1] - stamps[0] >= 59 * 2_000_000             # time runs
+        q = np.array([m.position[0] for m in listener.states])
+        if hold:
+            assert np.all(q == X0[0]) and listener.states[-1].velocity[0] == 0.0
+            listener.send([3.5, 0.8])
+            k = len(listener.states)
+            assert spin_until(executor, lambda: len(listener.states) >= k + 30, 10.0)
+            moved = [m.position[2] for m in listener.states[k:]]
+            assert any(th != X0[2] for th in moved)                 # released: integrating
+        else:
+            assert q[-1] < X0[0] - 1e-4                             # falling at 0 V

@@ -18,6 +18,7 @@ import argparse
 import json
 import os
 import platform
+import re
 import subprocess
 import sys
 import tempfile
@@ -219,16 +220,20 @@ def sim_only(executor_kind, steps, processes):
 
 
 # --- real time -----------------------------------------------------------------------------------
-def realtime(executor_kind, seconds):
+def realtime(executor_kind, seconds, rt_priority=0):
     """1 kHz real time, simulator and controller in two processes (reference as a third)."""
     log = tempfile.NamedTemporaryFile(suffix='.json', delete=False).name
-    cmds = [[bin_path('vsj-sim'), '--executor', executor_kind, '--ros-args', '-p',
-             'mode:=realtime', '-p', 'rate_hz:=1000.0', '-p', f'timing_log:={log}'],
-            [bin_path('vsj-ppc'), '--executor', executor_kind, '--ros-args', '--params-file',
+    rt = ['--rt-priority', str(rt_priority)] if rt_priority else []
+    cmds = [[bin_path('vsj-sim'), '--executor', executor_kind, *rt, '--ros-args', '-p',
+             'mode:=realtime', '-p', 'rate_hz:=1000.0', '-p', 'hold_until_command:=true',
+             '-p', f'timing_log:={log}'],
+            [bin_path('vsj-ppc'), '--executor', executor_kind, *rt, '--ros-args', '--params-file',
              _ppc_config()],
             [bin_path('vsj-reference'), '--ros-args', '-p', f'duration:={seconds + 5.0}']]
-    procs = [subprocess.Popen(c, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-             for c in cmds]
+    ppc_log = tempfile.NamedTemporaryFile(suffix='.log', delete=False)
+    procs = [subprocess.Popen(c, stdout=subprocess.DEVNULL,
+                              stderr=ppc_log if i == 1 else subprocess.DEVNULL)
+             for i, c in enumerate(cmds)]
     try:
         time.sleep(2.0)                          # discovery and activation (wall-clock run)
         cpu0 = [_cpu_s(p.pid) for p in procs[:2]]
@@ -241,10 +246,18 @@ def realtime(executor_kind, seconds):
     with open(log, encoding='utf-8') as fh:
         timing = json.load(fh)
     os.unlink(log)
+    ppc_log.close()
+    with open(ppc_log.name, encoding='utf-8', errors='replace') as fh:
+        text = fh.read()
+    os.unlink(ppc_log.name)
+    # The controller logs "funnel violation #N" (throttled, N = the running total).
+    totals = [int(m) for m in re.findall(r'funnel violation #(\d+)', text)]
     timing.update({'executor': executor_kind, 'seconds': seconds,
                    'cpu_sim_percent': 100.0 * (cpu1[0] - cpu0[0]) / wall,
                    'cpu_ppc_percent': 100.0 * (cpu1[1] - cpu0[1]) / wall,
-                   'ppc_config': os.path.basename(_ppc_config())})
+                   'ppc_config': os.path.basename(_ppc_config()),
+                   'funnel_violations': max(totals, default=0),
+                   'controller_activated': 'activated' in text})
     return timing
 
 
@@ -294,7 +307,9 @@ def table(res):
             f"{r['jitter']['p99_us']:.0f}/{r['jitter']['max_us']:.0f} us, latency "
             f"p50/p99/max {r['latency']['p50_us']:.0f}/{r['latency']['p99_us']:.0f}/"
             f"{r['latency']['max_us']:.0f} us, in time {100 * r['commands_in_time_fraction']:.2f}"
-            f" %, CPU sim {r['cpu_sim_percent']:.0f} % ppc {r['cpu_ppc_percent']:.0f} %")
+            f" % of {r['states'] - r['states_before_first_command']} states after the first "
+            f"command, CPU sim {r['cpu_sim_percent']:.0f} % ppc {r['cpu_ppc_percent']:.0f} %, "
+            f"funnel violations {r['funnel_violations']} ({r['ppc_config']})")
     return '\n'.join(lines)
 
 

@@ -6,6 +6,7 @@ Localhost-only discovery unless the user chose otherwise, an executor choice
 once for all nodes.
 """
 import argparse
+import gc
 import os
 import sys
 
@@ -29,6 +30,21 @@ def make_executor(kind='events', context=None):
     raise ValueError(f'executor {kind!r}: one of {EXECUTORS}')
 
 
+def set_realtime_priority(priority, prog='vsj-node'):
+    """SCHED_FIFO at `priority` (1..99) for this thread and the threads created after it
+    (rclpy's and the DDS ones, hence before rclpy.init). Returns True if set; prints why not
+    otherwise (no CAP_SYS_NICE / rtprio limit) and the process goes on unprivileged."""
+    if not 1 <= int(priority) <= 99:
+        raise ValueError(f'--rt-priority {priority} refused: allowed 1..99 (0 = off)')
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(priority)))
+        return True
+    except (PermissionError, OSError, AttributeError) as exc:
+        print(f'{prog}: --rt-priority {priority} not applied ({exc}); running with the '
+              f'normal scheduler', file=sys.stderr)
+        return False
+
+
 def spin_node(node_factory, args=None, prog='vsj-node'):
     """Run one node until Ctrl-C / SIGTERM / shutdown; returns the process exit code.
 
@@ -44,7 +60,12 @@ def spin_node(node_factory, args=None, prog='vsj-node'):
     parser = argparse.ArgumentParser(prog=prog)
     parser.add_argument('--executor', choices=EXECUTORS, default='events',
                         help='rclpy executor (default: events)')
+    parser.add_argument('--rt-priority', type=int, default=0, metavar='1..99',
+                        help='run the process under SCHED_FIFO at this priority (as '
+                        'ros2_control\'s loop does); needs CAP_SYS_NICE; 0 = off (default)')
     opts = parser.parse_args(remove_ros_args(argv)[1:])
+    if opts.rt_priority:
+        set_realtime_priority(opts.rt_priority, prog)
     use_localhost_discovery()
     rclpy.init(args=argv)
     node = executor = None
@@ -52,6 +73,10 @@ def spin_node(node_factory, args=None, prog='vsj-node'):
         node = node_factory()
         executor = make_executor(opts.executor)
         executor.add_node(node)
+        # Everything built so far (modules, node, messages) lives for the whole run: moved out
+        # of the cyclic collector's generations, a full collection during the loop does not
+        # walk it (a 1 kHz loop otherwise sees tens of ms pauses).
+        gc.freeze()
         # spin_once in a loop: EventsExecutor.spin() of rclpy 7.1.6 never serves the node
         # when it is the only thing in the process (measured), spin_once(timeout) does.
         while rclpy.ok():

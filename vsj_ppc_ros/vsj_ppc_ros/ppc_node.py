@@ -249,10 +249,15 @@ class VsjPpcNode(Node):
                                f'{tk_d.max():.4f}] rad; the actuator allows [{lo}, {hi}] rad '
                                f'(stiffness {contract.stiffness(lo):.3g} .. '
                                f'{contract.stiffness(hi):.4g} Nm/rad)')
-        # "Start on receipt": now on the controller's clock, i.e. the latest state stamp. Before
-        # any state that time is unknown (the node clock need not be the stamps' clock), so the
-        # start is fixed by the first state (`_on_state`).
-        start = (self._t if self._t is not None else math.nan) if stamp == 0 else stamp * 1e-9
+        # "Start on receipt": now on the controller's clock. While the law runs that is the
+        # latest state stamp; otherwise (before any state, or idle, when the latest state may
+        # be old: queued while this node started, or a stream that stopped) the start is
+        # fixed by the next fresh state (`_control_step`), so that scenario time 0 is
+        # activation as in lockstep.
+        if stamp != 0:
+            start = stamp * 1e-9
+        else:
+            start = self._t if (self._ctl.active and self._t is not None) else math.nan
         vel2 = None if vel is None else list(zip(dq_d, dtk_d))
         return Trajectory(start, times, list(zip(q_d, tk_d)), vel2)
 
@@ -358,8 +363,6 @@ class VsjPpcNode(Node):
             self._last_stamp_ns = stamp
             self._x, self._t = x, stamp * 1e-9
             self._answered = False
-            if self._trajectory is not None and math.isnan(self._trajectory.start_s):
-                self._trajectory.start_s = self._t      # received before any state
             # A discontinuity matters once the law has run (before that there is nothing to
             # re-arm: the state is simply the first one).
             if backwards and self._ever_active:
@@ -395,6 +398,10 @@ class VsjPpcNode(Node):
             if self._ever_active:
                 self._send(0.0, 0.0)
             return
+        if self._trajectory is not None and math.isnan(self._trajectory.start_s):
+            # Received before any valid state: it starts at the first fresh one (a stale
+            # first state, e.g. queued while this node started, must not shift it).
+            self._trajectory.start_s = self._t
         if self._rearm_pending and self._trajectory is not None:
             self._activate('re-arm after a stale or discontinuous state')
         self._maybe_auto_activate()

@@ -73,6 +73,9 @@ SIM_PARAM_SPECS = [
               length=6),
     ParamSpec('noise_seed', 0, 'seed of the sensor noise generator', lo=0, hi=2**31 - 1,
               read_only=True),
+    ParamSpec('hold_until_command', False, 'realtime: hold the joint at initial_state (as '
+              'a brake would) until the first valid command, then integrate; stamps advance '
+              'meanwhile. Lockstep always waits for the first command'),
     ParamSpec('republish_period', 0.5, 'lockstep: republish the waiting state this often',
               's', lo=0.01, hi=10.0),
     ParamSpec('diagnostics_period', 0.5, 'period of /diagnostics', 's', lo=0.1, hi=1.0),
@@ -113,8 +116,12 @@ class LoopTiming:
         self.periods_ns = np.zeros(self.SIZE, dtype=np.int64)
         self.latency_ns = np.zeros(self.SIZE, dtype=np.int64)
         self.n_ticks = self.n_lat = self.n_states = 0
+        # States published once commands flow (after the first command), and those of them
+        # that got no command before the next state went out (the next tick held the old one).
+        self.n_controlled = self.n_missed = 0
         self._last_tick = self._pub = None
         self._answered = True
+        self._commanding = False
 
     def tick(self):
         now = time.monotonic_ns()
@@ -124,6 +131,10 @@ class LoopTiming:
         self._last_tick = now
 
     def published(self):
+        if self._commanding:
+            self.n_controlled += 1
+            if not self._answered:
+                self.n_missed += 1
         self._pub = time.monotonic_ns()
         self.n_states += 1
         self._answered = False
@@ -132,6 +143,7 @@ class LoopTiming:
         if self._answered or self._pub is None:
             return
         self._answered = True
+        self._commanding = True
         if self.n_lat < self.SIZE:
             self.latency_ns[self.n_lat] = time.monotonic_ns() - self._pub
             self.n_lat += 1
@@ -149,9 +161,14 @@ class LoopTiming:
             'achieved_rate_hz': float(1e9 / periods.mean()) if len(periods) else None,
             'period': pct(periods), 'jitter': pct(np.abs(periods - dt_s * 1e9)),
             'latency': pct(lat),
-            # A command counts as in time when it arrives before the next tick applies one.
-            'commands_in_time_fraction': float(np.mean(lat < dt_s * 1e9)) * len(lat) /
-            max(self.n_states, 1) if len(lat) else 0.0,
+            # In time: a command arrived before the next state went out (the next tick applies
+            # it), counted over the states published after the first command (before that
+            # the controller was starting: discovery, reference, activation).
+            'states_before_first_command': int(self.n_states - self.n_controlled),
+            'commands_in_time_fraction': (1.0 - self.n_missed / self.n_controlled
+                                          if self.n_controlled else 0.0),
+            'latency_under_period_fraction': float(np.mean(lat < dt_s * 1e9)) if len(lat)
+            else 0.0,
         }
 
 
@@ -310,6 +327,10 @@ class VsjSimNode(Node):
         self._stats['caught_up_steps'] += n - 1
         timeout_ns = self._params['command_timeout'] * 1e9
         dt_ns = 1e9 / self._rate_hz
+        if self._last_cmd_ns is None and self._params['hold_until_command']:
+            self._k += n                         # brake engaged: time runs, the state does not
+            self._publish_state()
+            return
         for j in range(n):
             u = self._u
             if self._last_cmd_ns is not None:
