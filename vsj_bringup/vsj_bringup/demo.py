@@ -59,6 +59,8 @@ def run_scenario(sc, out_dir, realtime=False, executor_kind='events', progress=T
     sim_values = load_params_file(sc['sim_params'], 'vsj_sim') if sc.get('sim_params') else {}
     ppc_values = load_params_file(sc['ppc_params'], 'vsj_ppc') if sc.get('ppc_params') else {}
     sim_values.update(mode='realtime' if realtime else 'lockstep', rate_hz=rate)
+    if realtime:
+        sim_values['hold_until_command'] = True      # scenario time 0 = activation, as in lockstep
     if 'voltage_limit' in sc:
         sim_values['voltage_limit'] = ppc_values['voltage_limit'] = float(sc['voltage_limit'])
     ppc_values['use_sim_time'] = not realtime
