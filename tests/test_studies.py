@@ -25,6 +25,8 @@ CONFIG = os.path.join(ROOT, 'config')
 # members of the reference family 'standard' that hold on the nominal plant. A change in the
 # law, the model or the file that loses any of it fails here.
 DOCUMENTED = {'ppc_1khz.yaml': {'rate': 1000.0, 'mc20_held': 1.0, 'family_held': 33},
+              'ppc_1khz_robust.yaml': {'rate': 1000.0, 'mc20_held': 1.0, 'family_held': 16,
+                                       'mc30_held': 1.0, 'noise_1e-6_held': 1.0},
               'ppc_500hz.yaml': {'rate': 500.0, 'mc20_held': 0.94, 'family_held': 13}}
 SHIPPED = {name: d['rate'] for name, d in DOCUMENTED.items()
            if os.path.exists(os.path.join(CONFIG, name))}
@@ -216,3 +218,34 @@ def test_shipped_config_meets_its_spec_in_the_ros_lockstep_loop(name):
     assert res.max_ratio['q'][0] == pytest.approx(np.max(np.abs(s['ratio_q'])), rel=1e-3)
     assert math.isclose(res.max_ratio['theta_k'][0], np.max(np.abs(s['ratio_theta_k'])),
                         rel_tol=1e-3)
+
+
+def test_tuner_noise_reaches_the_simulated_controller_and_is_seeded():
+    """vsj-tune --noise: the training runs see seeded sensor noise (different from the
+    noise-free run, identical for the same seed)."""
+    scen = tune.Scenarios.from_lists([batch.References.paper()], [batch.model.TABLE_I])
+    ppc = PPCParams.paper()
+    clean, _ = tune.evaluate(ppc, scen, 10000.0, 0.05, 1000.0)
+    std = np.array([1e-4, 1e-3] * 3)
+    a, _ = tune.evaluate(ppc, scen, 10000.0, 0.05, 1000.0, noise_std=std, noise_seed=3)
+    b, _ = tune.evaluate(ppc, scen, 10000.0, 0.05, 1000.0, noise_std=std, noise_seed=3)
+    assert a.max_ratio['q'][0] != clean.max_ratio['q'][0]
+    assert a.max_ratio['q'][0] == b.max_ratio['q'][0]
+
+
+def test_robust_1khz_config_holds_at_30_percent_and_with_1e_6_rad_noise():
+    """ppc_1khz_robust.yaml, as its header documents: +-30 % plants (1000, seed 0) and seeded
+    sensor noise of 1e-6 rad / 1e-5 rad/s on the nominal plant (50 runs) hold every funnel;
+    ppc_1khz.yaml loses every run at that noise (the README's noise finding)."""
+    doc = DOCUMENTED['ppc_1khz_robust.yaml']
+    robust = _shipped_params('ppc_1khz_robust.yaml')
+    res, _ = montecarlo.run(robust, 1000.0, 1000, 0.3, 0, workers=2)
+    assert np.mean(res.ok) >= doc['mc30_held']
+    noise = montecarlo.noise_vector('1e-6')
+    n = 50
+    runs = dict(plant=batch.broadcast_plant(batch.model.TABLE_I, n),
+                reference=batch.References.paper().tile(n), rate_hz=1000.0, duration=10.0,
+                x0=np.tile(batch.X0_PAPER, (n, 1)), voltage_limit=24.0, noise_std=noise,
+                noise_seed=0, workers=2)
+    assert np.mean(batch.simulate(robust, **runs).ok) >= doc['noise_1e-6_held']
+    assert not np.any(batch.simulate(_shipped_params('ppc_1khz.yaml'), **runs).ok)

@@ -147,6 +147,7 @@ class VsjPpcNode(Node):
         self._state_period_s = 0.0             # stamp spacing of the last two states [s]
         self._answered = False               # a command went out for the latest state
         self._ever_active = False
+        self._deferred_log = None           # activation report to log after the command
         self._activation_failed = None       # message of the last refused activation
         self._rearm_pending = False
         self._pending_ctl = None             # law with changed parameters, for next activation
@@ -291,8 +292,10 @@ class VsjPpcNode(Node):
             f'from the current desired value over {duration:.3f} s')
 
     # --- activation ---------------------------------------------------------------------
-    def _activate(self, reason):
-        """Activate from the latest state; returns (ok, message)."""
+    def _activate(self, reason, defer_log=False):
+        """Activate from the latest state; returns (ok, message). With `defer_log` the report
+        is logged by `_control_step` after the first command went out (the report and the log
+        call take longer than the law's step: in real time the plant waits for that command)."""
         if self._x is None or self._trajectory is None:
             return False, 'cannot activate: need a state and a reference first'
         if self._pending_ctl is not None:
@@ -309,6 +312,9 @@ class VsjPpcNode(Node):
         self._rearm_pending = False
         self._stats['activations'] += 1
         self._violations_logged = self._total_violations()
+        if defer_log:
+            self._deferred_log = (reason, self._t, report)
+            return True, 'activated'
         msg = f'activated ({reason}) at t0 = {self._t:.4f} s; {report}'
         self.get_logger().info(msg)
         return True, msg
@@ -317,7 +323,7 @@ class VsjPpcNode(Node):
         if (self._params['auto_activate'] and not self._ever_active and not self._ctl.active
                 and self._activation_failed is None and self._x is not None
                 and self._trajectory is not None):
-            self._activate('auto')
+            self._activate('auto', defer_log=True)
 
     def _srv_activate(self, request, response):
         response.success, response.message = self._activate('service')
@@ -403,7 +409,7 @@ class VsjPpcNode(Node):
             # first state, e.g. queued while this node started, must not shift it).
             self._trajectory.start_s = self._t
         if self._rearm_pending and self._trajectory is not None:
-            self._activate('re-arm after a stale or discontinuous state')
+            self._activate('re-arm after a stale or discontinuous state', defer_log=True)
         self._maybe_auto_activate()
         if not self._ctl.active:
             if self._ever_active:
@@ -414,6 +420,10 @@ class VsjPpcNode(Node):
         self._send(u[0], u[1])
         self._sig_msg.data = self._ctl.signal_values()
         self._pub_sig.publish(self._sig_msg)
+        if self._deferred_log is not None:
+            reason, t0, report = self._deferred_log
+            self._deferred_log = None
+            self.get_logger().info(f'activated ({reason}) at t0 = {t0:.4f} s; {report}')
         total = self._total_violations()
         if total > self._violations_logged:
             self._violations_logged = total
