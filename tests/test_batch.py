@@ -8,6 +8,8 @@ as long as the closed loop does not amplify rounding (an unstable discrete loop 
 its spectral radius per step: the paper's gains at 1 kHz without the voltage limit grow
 an ulp to O(1) in ~20 steps, so those cases are compared only where they are defined).
 """
+import os
+
 import numpy as np
 import pytest
 
@@ -16,6 +18,8 @@ from vsj_msgs_py.contract import PPC_LOOPS, PPC_SIGNAL_INDEX, STATE_LABELS
 from vsj_ppc_ros.law import LoopParams, PPC, PPCParams
 from vsj_ppc_ros.profiles import paper_reference
 from vsj_sim_ros import model
+
+CONFIG = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), 'config')
 
 X0 = batch.X0_PAPER
 TRACE = list(STATE_LABELS) + ['u_m', 'u_k', 'q_d', 'theta_kd'] + [f'ratio_{k}' for k in PPC_LOOPS]
@@ -234,3 +238,41 @@ def test_matches_the_ros_lockstep_loop():
     assert res.violations['v_theta'][0] == int(np.sum(s['violated_v_theta'][:k])) > 0
     assert res.first(0)[0] == 'v_theta'
     assert res.first(0)[1] == pytest.approx(s['t'][int(np.argmax(s['violations_total'] > 0))])
+
+
+def test_late_commands_hold_the_previous_voltages_seeded_and_independent_of_batching():
+    """late_commands: a late step keeps the previous step's voltages (checked against the
+    scalar law + model with the same late pattern); p = 0 is the in-time loop; the pattern
+    is seeded and does not depend on workers or early stops."""
+    ppc = batch.load_ppc(os.path.join(CONFIG, 'ppc_1khz.yaml'))
+    kw = dict(rate_hz=1000.0, duration=0.3, voltage_limit=24.0)
+    none = batch.simulate(ppc, model.TABLE_I, 'paper', **kw)
+    zero = batch.simulate(ppc, model.TABLE_I, 'paper', late_commands=(0.0, 0.0, 1.0, 0.0), **kw)
+    assert np.array_equal(none.x_final, zero.x_final)
+    # One run, late with p = 0.2: rebuild the pattern from the same generator and replay.
+    late = (0.2, 0.0, 1.0, 0.0)
+    one = batch.simulate(ppc, model.TABLE_I, 'paper', late_commands=late, late_seed=5, **kw)
+    rng = np.random.default_rng(5)
+    ctl = PPC(ppc)
+    x = batch.X0_PAPER
+    ctl.activate(x, paper_reference(0.0), 0.0)
+    u_prev = None
+    for k in range(300):
+        t = batch.stamp_s(k, 1000.0)
+        u = ctl.update(x, paper_reference(t), t)
+        draw = rng.random((1, 2))[0]
+        if u_prev is not None and draw[1] < 0.2:
+            u = u_prev
+        u_prev = u
+        x = model.rk4_step_scalar(x, u[0], u[1], 1e-3)
+    assert np.allclose(one.x_final[0], x, rtol=0.0, atol=1e-9)
+    assert not np.allclose(one.x_final[0], none.x_final[0], atol=1e-6)
+    # Many runs with bursts: same results with 2 workers and with early stop.
+    n = 8
+    args = (ppc, batch.broadcast_plant(model.TABLE_I, n), batch.References.paper().tile(n))
+    kw8 = dict(kw, duration=1.0, x0=np.tile(batch.X0_PAPER, (n, 1)),
+               late_commands=(0.01, 0.01, 20.0, 0.5), late_seed=3)
+    a = batch.simulate(*args, **kw8)
+    b = batch.simulate(*args, workers=2, **kw8)
+    assert np.array_equal(a.x_final, b.x_final)
+    assert len({tuple(np.round(r, 9)) for r in a.x_final}) == n      # a pattern per run

@@ -290,20 +290,21 @@ def test_simulator_killed_realtime_restart_stamp_jump_zero_volts_then_rearm(tmp_
     procs = [_start(tmp_path, 'sim1', _sim_cmd('realtime', RT_RATE, RT_VLIM)),
              _start(tmp_path, 'ppc', _ppc_cmd(ppc_file, RT_VLIM, False))]
 
-    def restart_jumps():
-        """Jumps of more than 0.3 s reported by the controller (the restart; a stall of
-        the controller process shows as a gap of ~0.1 s)."""
-        return [m for m in mon.warnings('vsj_ppc', 'jumped forward by')
-                if float(m.msg.split('jumped forward by ')[1].split(' s')[0]) > 0.3]
+    def jumps():
+        return int(mon.diag_of('PPC').get('stamp_jumps', 0))
+
     try:
         assert watcher.spin_until(lambda: len(mon.signals) >= 0.5 * RT_RATE and
                                   'activations' in mon.diag_of('PPC'), 60.0)
         activations0 = int(mon.diag_of('PPC')['activations'])
+        jumps0 = jumps()
         n_sig = len(mon.signals)
         procs[0].kill()
         procs[0].wait()
         procs.append(_start(tmp_path, 'sim2', _sim_cmd('realtime', RT_RATE, RT_VLIM)))
-        assert watcher.spin_until(lambda: restart_jumps() and
+        # The restart's jump is the downtime (0.29-3 s measured: more than state_timeout);
+        # counted by the controller's diagnostics (the warning itself may be throttled).
+        assert watcher.spin_until(lambda: jumps() > jumps0 and
                                   int(mon.diag_of('PPC').get('activations', 0)) > activations0
                                   and len(mon.signals) > n_sig + 100, 60.0)
         watcher.spin_until(lambda: False, 0.5)
@@ -311,9 +312,10 @@ def test_simulator_killed_realtime_restart_stamp_jump_zero_volts_then_rearm(tmp_
         rows = mon.signal_array()
     finally:
         stop(procs)
-    print(f'\nsimulator restart (real time): {restart_jumps()[0].msg[:60]}...; stamp jumps '
-          f'{diag["stamp_jumps"]}, activations {activations0} -> {diag["activations"]}, stale '
-          f'states {diag["stale_states"]}')
+    warned = mon.warnings('vsj_ppc', 'jumped forward by')
+    print(f'\nsimulator restart (real time): {warned[-1].msg[:60] if warned else "-"}...; '
+          f'stamp jumps {jumps0} -> {diag["stamp_jumps"]}, activations {activations0} -> '
+          f'{diag["activations"]}, stale states {diag["stale_states"]}')
     assert int(diag['stamp_jumps']) >= 1 and diag['stamp_backwards'] == '0'
     assert diag['_level'] >= 1
     assert _rows_of_runs(rows[n_sig:])[0][0, IDX['t']] == 0.0 and np.all(np.isfinite(rows))

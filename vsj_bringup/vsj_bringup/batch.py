@@ -599,7 +599,7 @@ def _last_values(ctl):
 
 def simulate(ppc=None, plant=model.TABLE_I, reference=None, *, rate_hz=1000.0, duration=10.0,
              x0=X0_PAPER, voltage_limit=None, substeps=1, noise_std=None, noise_seed=0,
-             early_stop=False, stop_output_ratio=None, stop_loops=None, t_converged=2.0,
+             late_commands=None, late_seed=0, early_stop=False, stop_output_ratio=None, stop_loops=None, t_converged=2.0,
              t_voltage=0.1,
              envelope=(), trace=(), trace_runs=None, trace_every=1, n=None, workers=1,
              progress=False, desc=None):
@@ -610,6 +610,12 @@ def simulate(ppc=None, plant=model.TABLE_I, reference=None, *, rate_hz=1000.0, d
     (q_d, theta_kd) (floats or (N,) arrays; give it a `subset(idx)` method to allow early
     stop compaction and workers). x0: (6,) or (N, 6). voltage_limit: if given, both the law
     and the plant saturate there [V]. noise_std: 6 stds [rad, rad/s] or (N, 6).
+    late_commands: (p, p_burst, burst_steps, p_in_burst) emulates a real-time loop whose
+    answer sometimes misses the next tick: at each step a run's command is late with
+    probability p, or p_in_burst while the run is in a burst (bursts start with probability
+    p_burst per step and last burst_steps on average, geometric); a late command means the
+    plant keeps the previous step's voltages for that step (seeded by `late_seed`, drawn per
+    step for all N runs, so independent of early stops and workers). None: always in time.
     early_stop: stop a run at its first violation (of a loop in `stop_loops`, default any).
     envelope: signal names whose min/max over the runs is kept at every step (e.g. 'e_q');
     trace: signal names recorded every `trace_every` steps for `trace_runs` (default all).
@@ -629,6 +635,8 @@ def simulate(ppc=None, plant=model.TABLE_I, reference=None, *, rate_hz=1000.0, d
     job = dict(ppc=ppc, plant=plant, reference=reference, rate_hz=float(rate_hz),
                duration=float(duration), x0=x0, substeps=int(substeps), noise=noise,
                noise_seed=noise_seed, early_stop=early_stop,
+               late=None if late_commands is None else tuple(float(v) for v in late_commands),
+               late_seed=late_seed,
                stop_output_ratio=stop_output_ratio,
                stop_loops=tuple(PPC_LOOPS.index(k) for k in (stop_loops or PPC_LOOPS)),
                t_converged=float(t_converged),
@@ -686,6 +694,12 @@ def _run(job, ids, progress):
     noise = job['noise']
     rng = np.random.default_rng(job['noise_seed']) if noise is not None else None
     noise_m = None if noise is None else noise[ids]
+    late_cfg = job['late']
+    if late_cfg is not None:
+        p_late, p_burst, burst_steps, p_in_burst = late_cfg
+        rng_late = np.random.default_rng(job['late_seed'])
+        burst = np.zeros(m, dtype=bool)
+        U_prev = None
 
     # Results over the runs of this chunk (index = position in `ids`).
     out_viol = np.zeros((6, m), dtype=np.int64)
@@ -840,6 +854,13 @@ def _run(job, ids, progress):
                 freeze(rows, k)
                 out_stop[act[rows]] = t
                 dead |= newly
+        if late_cfg is not None:
+            draw = rng_late.random((n_total, 2))[ids[act]]
+            burst = np.where(burst, draw[:, 0] >= 1.0 / burst_steps, draw[:, 0] < p_burst)
+            if U_prev is not None:
+                late = draw[:, 1] < np.where(burst, p_in_burst, p_late)
+                U = np.where(late[:, None], U_prev, U)
+            U_prev = np.array(U, dtype=float)
         try:
             X = model.rk4_step(X, U, dt, cur_plant, substeps)
         except model.NonFiniteStateError:
@@ -858,6 +879,9 @@ def _run(job, ids, progress):
             old_viol = {name: ctl.violations[name][keep] for name in PPC_LOOPS}
             act = act[keep]
             X = X[keep]
+            if late_cfg is not None:
+                burst = burst[keep]
+                U_prev = None if U_prev is None else U_prev[keep]
             maxr = maxr[:, keep]
             u_dem, u_dem_after, e_after = u_dem[:, keep], u_dem_after[:, keep], e_after[keep]
             true_r = true_r[keep]

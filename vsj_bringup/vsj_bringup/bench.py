@@ -269,7 +269,7 @@ def machine_info():
             'rmw': os.environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp (default)')}
 
 
-def run(quick=False, executors=('events', 'single'), realtime_seconds=None):
+def run(quick=False, executors=('events', 'single'), realtime_seconds=None, rt_priority=0):
     n_ping = 2000 if quick else 20000
     n_lock = 3000 if quick else 30000
     rt_s = realtime_seconds or (5.0 if quick else 60.0)
@@ -283,7 +283,7 @@ def run(quick=False, executors=('events', 'single'), realtime_seconds=None):
                 res = fn(kind, n_lock, processes)
                 res['ratio_to_pingpong'] = res['steps_per_s'] / base
                 out[key].append(res)
-    out['realtime'].append(realtime(executors[0], rt_s))
+    out['realtime'].append(realtime(executors[0], rt_s, rt_priority))
     return out
 
 
@@ -319,6 +319,8 @@ def main(args=None):
     parser.add_argument('--out', help='write the JSON here (default: stdout)')
     parser.add_argument('--executor', choices=('events', 'single', 'both'), default='both')
     parser.add_argument('--realtime-seconds', type=float, help='default 60 (5 with --quick)')
+    parser.add_argument('--rt-priority', type=int, default=0,
+                        help='real-time part: SCHED_FIFO priority of simulator and controller')
     parser.add_argument('--pong', action='store_true', help=argparse.SUPPRESS)
     opts = parser.parse_args(args)
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
@@ -326,7 +328,7 @@ def main(args=None):
         _pong(opts.executor)
         return 0
     executors = ('events', 'single') if opts.executor == 'both' else (opts.executor,)
-    res = run(opts.quick, executors, opts.realtime_seconds)
+    res = run(opts.quick, executors, opts.realtime_seconds, opts.rt_priority)
     print(table(res), file=sys.stderr)
     text = json.dumps(res, indent=2)
     if opts.out:

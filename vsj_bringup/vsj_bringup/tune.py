@@ -216,7 +216,8 @@ class Scenarios:
 
 
 def evaluate(ppc, scen, rate_hz, duration, voltage_limit, workers=1, early_stop=True,
-             desc=None, progress=False, loops=PPC_LOOPS, noise_std=None, noise_seed=0):
+             desc=None, progress=False, loops=PPC_LOOPS, noise_std=None, noise_seed=0,
+             late_commands=None):
     """Simulate candidates ppc (fields float or (P,)) on every scenario.
 
     Returns (BatchResult over P*S runs, candidate-major, scores (P, S)) judged on `loops`;
@@ -231,7 +232,8 @@ def evaluate(ppc, scen, rate_hz, duration, voltage_limit, workers=1, early_stop=
     res = batch.simulate(ppc_runs, plant, refs, rate_hz=rate_hz, duration=duration, x0=x0,
                          voltage_limit=voltage_limit, early_stop=early_stop, workers=workers,
                          desc=desc, progress=progress, stop_loops=loops,
-                         noise_std=noise_std, noise_seed=noise_seed)
+                         noise_std=noise_std, noise_seed=noise_seed,
+                         late_commands=late_commands, late_seed=noise_seed)
     return res, run_scores(res, duration, loops).reshape(p_count, s)
 
 
@@ -343,7 +345,8 @@ CHAINS = {'stiffness': ('theta_k', 'v_k'), 'link': ('q', 'v_q', 'theta', 'v_thet
 
 
 def _de(space, scen, rate_hz, duration, voltage_limit, workers, init, maxiter, seed,
-        target, desc, loops=PPC_LOOPS, base=None, patience=20, on_best=None, noise_std=None):
+        target, desc, loops=PPC_LOOPS, base=None, patience=20, on_best=None, noise_std=None,
+        late_commands=None):
     """One differential evolution run over the dimensions of `loops` (the others fixed at
     `base`), from population `init` (rows: points in those dimensions); scores judged on
     `loops`. Stops at `target`, after `maxiter` generations, or when the best score has not
@@ -365,7 +368,8 @@ def _de(space, scen, rate_hz, duration, voltage_limit, workers, init, maxiter, s
         if zs.shape[0] != len(dims):
             zs = zs.T
         _, sc = evaluate(space.params(full(zs), voltage_limit), scen, rate_hz, duration,
-                         voltage_limit, workers, loops=loops, noise_std=noise_std)
+                         voltage_limit, workers, loops=loops, noise_std=noise_std,
+                         late_commands=late_commands)
         f = candidate_score(sc)
         i = int(np.argmin(f))
         if f[i] < state['best']:
@@ -408,7 +412,8 @@ def _embed(space, pop, loops, base):
 def tune(rate_hz, voltage_limit=24.0, duration=10.0, spread=0.2, train_plants=4,
          verify_plants=6, popsize=60, maxiter=80, rounds=3, seed=0, workers=1, search_m=(),
          x0=None, log=print, verify_kind='standard', train_kind='small', init_scale=0.3,
-         checkpoint=None, stages='1234', patience=20, corners=False, noise_std=None):
+         checkpoint=None, stages='1234', patience=20, corners=False, noise_std=None,
+         late_commands=None):
     """The search of the module docstring. Returns a dict with the best params and reports.
 
     Curriculum (each stage a differential evolution from the previous stage's result):
@@ -451,7 +456,7 @@ def tune(rate_hz, voltage_limit=24.0, duration=10.0, spread=0.2, train_plants=4,
         z, _, f, nit = _de(space, paper, rate_hz, duration, voltage_limit, workers, pop,
                            maxiter, seed, 0.8, f'DE {rate_hz:g} Hz 1/4 paper reference',
                            patience=patience, on_best=lambda zb, fb: save(zb, 'running 1', fb),
-                           noise_std=noise_std)
+                           noise_std=noise_std, late_commands=late_commands)
         record('1 paper reference, nominal plant, all loops', f, nit)
     for k, (name, loops) in enumerate((('link', CHAINS['link']),
                                        ('stiffness', CHAINS['stiffness']))):
@@ -463,7 +468,7 @@ def tune(rate_hz, voltage_limit=24.0, duration=10.0, spread=0.2, train_plants=4,
                            maxiter, seed + 1 + k, 0.85, f'DE {rate_hz:g} Hz {2 + k}/4 {name} '
                            f'chain', loops=loops, base=z, patience=patience,
                            on_best=lambda zb, fb: save(zb, f'running {2 + k}', fb),
-                           noise_std=noise_std)
+                           noise_std=noise_std, late_commands=late_commands)
         record(f'{2 + k} training family x plants, {name} chain', f, nit,
                train_scenarios=train.n)
     for rnd in range(rounds if '4' in stages else 0):
@@ -472,10 +477,10 @@ def tune(rate_hz, voltage_limit=24.0, duration=10.0, spread=0.2, train_plants=4,
                            maxiter, seed + 10 + rnd, 0.8, f'DE {rate_hz:g} Hz 4/4 all loops, '
                            f'round {rnd + 1}', base=z, patience=patience,
                            on_best=lambda zb, fb: save(zb, 'running 4', fb),
-                           noise_std=noise_std)
+                           noise_std=noise_std, late_commands=late_commands)
         vres, vsc = evaluate(space.params(z, voltage_limit), verify, rate_hz, duration,
                              voltage_limit, workers, early_stop=False, noise_std=noise_std,
-                             noise_seed=seed + 1000)
+                             noise_seed=seed + 1000, late_commands=late_commands)
         meets = vres.meets(RATIO_OUT)
         record(f'4 training family x plants, all loops, round {rnd + 1}', f, nit,
                train_scenarios=train.n, verify_runs=int(vres.n),
@@ -544,6 +549,9 @@ def main(args=None):
     ap.add_argument('--noise', type=float, default=0.0,
                     help='sensor noise std [rad] on q, theta, theta_k (10x that in rad/s on '
                     'the velocities) seen by the controller in training and verification')
+    ap.add_argument('--late', default=None, metavar='P,P_BURST,BURST_STEPS,P_IN_BURST',
+                    help='late real-time commands in training and verification '
+                    '(batch.simulate late_commands), e.g. 0.005,0.002,30,0.3')
     ap.add_argument('--patience', type=int, default=20,
                     help='stop a stage after this many generations without improvement')
     a = ap.parse_args(args)
@@ -564,7 +572,9 @@ def main(args=None):
                   search_m, x0, verify_kind=a.verify_family, train_kind=a.train_family,
                   checkpoint=a.checkpoint, stages=a.stages, patience=a.patience,
                   corners=a.corners,
-                  noise_std=(np.array([1.0, 10.0] * 3) * a.noise) if a.noise > 0 else None)
+                  noise_std=(np.array([1.0, 10.0] * 3) * a.noise) if a.noise > 0 else None,
+                  late_commands=(tuple(float(v) for v in a.late.split(',')) if a.late
+                                 else None))
     command = 'vsj-tune ' + ' '.join(sys.argv[1:] if args is None else args)
     batch.write_ppc_yaml(result['params'], a.out,
                          header_text(a.rate, a.voltage_limit, result, command))

@@ -1,0 +1,33 @@
+"""vsj-bench --quick runs on the real nodes and reports every figure of the performance issue
+(the numbers themselves are benchmarks, measured in the README, not asserted here)."""
+import json
+import subprocess
+
+from vsj_bringup.procs import bin_path
+
+
+def test_bench_quick_reports_every_section(tmp_path):
+    out = tmp_path / 'bench.json'
+    proc = subprocess.run([bin_path('vsj-bench'), '--quick', '--executor', 'events',
+                           '--realtime-seconds', '3', '--out', str(out)],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    res = json.loads(out.read_text())
+    assert {'cpus', 'python', 'rclpy', 'rmw'} <= set(res['machine'])
+    (pp,) = res['pingpong']
+    assert pp['round_trips_per_s'] > 0 and pp['latency_p99_us'] > 0
+    assert sorted(r['processes'] for r in res['sim_only']) == [1, 2]
+    lock = {r['processes']: r for r in res['lockstep']}
+    assert sorted(lock) == [1, 2]
+    for r in lock.values():
+        assert r['steps_per_s'] > 0 and r['ratio_to_pingpong'] > 0
+        assert r['real_time_factor_at_1khz'] == r['steps_per_s'] / 1000.0
+    (rt,) = res['realtime']
+    assert rt['controller_activated'] and rt['ppc_config'] == 'ppc_1khz.yaml'
+    for key in ('achieved_rate_hz', 'commands_in_time_fraction', 'cpu_sim_percent',
+                'cpu_ppc_percent', 'funnel_violations', 'states_before_first_command'):
+        assert key in rt, key
+    for part in ('jitter', 'latency'):
+        assert {'p50_us', 'p99_us', 'max_us'} <= set(rt[part])
+    assert 0.5 < rt['commands_in_time_fraction'] <= 1.0
+    assert 'ping-pong' in proc.stderr and 'real time' in proc.stderr
