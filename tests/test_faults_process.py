@@ -118,9 +118,12 @@ def test_controller_killed_lockstep_simulator_holds_new_controller_activates_bum
     rate, vlim, _, _ = PAPER_10KHZ
     ppc_file = _ppc_params_file(tmp_path, {})
     mon = watcher.monitor
-    procs = [_start(tmp_path, 'sim', _sim_cmd('lockstep', rate, vlim)),
-             _start(tmp_path, 'ppc1', _ppc_cmd(ppc_file, vlim, True))]
+    procs = [_start(tmp_path, 'sim', _sim_cmd('lockstep', rate, vlim))]
     try:
+        # This process sees the simulator (its waiting state) before the controller starts:
+        # discovered later, the states of the run would be missing here.
+        assert watcher.spin_until(lambda: mon.states, 60.0), 'simulator not discovered'
+        procs.append(_start(tmp_path, 'ppc1', _ppc_cmd(ppc_file, vlim, True)))
         assert watcher.spin_until(lambda: mon.signals and mon.signals[-1][IDX['t']] >= 0.3,
                                   120.0), 'first controller did not run'
         procs[1].kill()
