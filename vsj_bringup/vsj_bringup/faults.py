@@ -98,6 +98,9 @@ class LossyRelay(Node):
         self.block_commands = False
         self.block_states = False
         self.override_command = None
+        # (t_start, t_end [s], (u_m, u_k) [V]): commands answering states stamped in
+        # [t_start, t_end) are replaced, so a lockstep fault starts at an exact step.
+        self.override_between = None
         self._held = None                  # last command forwarded (hold mode) [V]
         self._last_stamp = None
         self._last_forwarded = False
@@ -145,9 +148,14 @@ class LossyRelay(Node):
         if self.block_commands:
             self.stats['blocked_commands'] += 1
             return
-        if self.override_command is not None:
+        override = self.override_command
+        if self.override_between is not None and self._last_stamp is not None:
+            t0, t1, u = self.override_between
+            if t0 <= self._last_stamp * 1e-9 < t1:
+                override = u
+        if override is not None:
             self.stats['overridden_commands'] += 1
-            self._pub_cmd.publish(command_msg(*self.override_command, self._held_msg))
+            self._pub_cmd.publish(command_msg(*override, self._held_msg))
             return
         if self._rng_command.random() < self.drop_probability:
             self.stats['commands_dropped'] += 1
