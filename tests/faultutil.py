@@ -22,7 +22,7 @@ from trajectory_msgs.msg import JointTrajectory
 from vsj_bringup.faults import LossyRelay
 from vsj_bringup.harness import paper_trajectory_msg
 from vsj_msgs_py import contract, qos
-from vsj_msgs_py.env import make_executor
+from vsj_msgs_py.env import close_executor, make_executor
 from vsj_msgs_py.params import load_params_file
 from vsj_msgs_py.views import MessageError, joint_state_to_arrays, stamp_ns
 from vsj_ppc_ros.ppc_node import VsjPpcNode
@@ -258,11 +258,7 @@ class Loop:
         self.run_steps(int(round(seconds * self.rate_hz)), timeout_s)
 
     def close(self):
-        for node in list(self.executor.get_nodes()):
-            self.executor.remove_node(node)
-            node.destroy_node()
-        self.executor.shutdown()
-        rclpy.try_shutdown(context=self.context)
+        close_executor(self.executor, self.context)
 
 
 @contextlib.contextmanager

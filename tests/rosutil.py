@@ -6,6 +6,8 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.task import Future
 
+from vsj_msgs_py.env import close_executor
+
 
 @contextlib.contextmanager
 def ros_executor(*node_factories):
@@ -19,11 +21,7 @@ def ros_executor(*node_factories):
     try:
         yield executor, context
     finally:
-        for node in list(executor.get_nodes()):
-            executor.remove_node(node)
-            node.destroy_node()
-        executor.shutdown()
-        rclpy.try_shutdown(context=context)
+        close_executor(executor, context)
 
 
 def spin_until(executor, condition, timeout_s=10.0):

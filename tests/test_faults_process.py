@@ -24,7 +24,7 @@ from rosutil import ros_executor, spin_future
 from vsj_bringup.harness import paper_trajectory_msg
 from vsj_bringup.procs import bin_path, stop
 from vsj_msgs_py import contract
-from vsj_msgs_py.env import make_executor
+from vsj_msgs_py.env import close_executor, make_executor
 
 RT_RATE, RT_VLIM, RT_PPC, RT_TUNED = realtime_config()
 X0 = (1.0, 0.0, 1.0248, 0.0, 2.15, 0.0)
@@ -71,11 +71,7 @@ class Watcher:
             self.executor.spin_once(timeout_sec=0.01)
 
     def close(self):
-        for node in list(self.executor.get_nodes()):
-            self.executor.remove_node(node)
-            node.destroy_node()
-        self.executor.shutdown()
-        rclpy.try_shutdown(context=self.context)
+        close_executor(self.executor, self.context)
 
 
 @pytest.fixture

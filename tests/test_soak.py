@@ -27,7 +27,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from faultutil import IDX, TUNED_1KHZ, ReferencePublisher, holding_config, overrides
 from vsj_msgs_py import contract
-from vsj_msgs_py.env import make_executor
+from vsj_msgs_py.env import close_executor, make_executor
 from vsj_msgs_py.params import load_params_file
 from vsj_msgs_py.views import stamp_ns, trajectory_msg
 from vsj_ppc_ros.ppc_node import VsjPpcNode
@@ -167,11 +167,7 @@ def test_soak_10_simulated_minutes_lockstep_no_violation_bounded_memory_no_growi
         stats, sim_stats = ppc.stats, sim.stats
         events = len(ppc.controller.violation_events)
     finally:
-        for node in list(executor.get_nodes()):
-            executor.remove_node(node)
-            node.destroy_node()
-        executor.shutdown()
-        rclpy.try_shutdown(context=context)
+        close_executor(executor, context)
     per_chunk = ', '.join(f'{s:.0f}s:{w:.0f}s/{r / 1024:.0f}MB' for s, w, r in chunks)
     print(f'\nsoak {SOAK_S:g} s simulated ({label}, {steps} steps) in {wall:.0f} s wall '
           f'({steps / wall:.0f} steps/s); RSS {rss0 / 1024:.1f} -> {rss1 / 1024:.1f} MB, '

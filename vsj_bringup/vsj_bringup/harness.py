@@ -26,7 +26,7 @@ from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
 from vsj_msgs_py import contract, qos
-from vsj_msgs_py.env import make_executor
+from vsj_msgs_py.env import close_executor, make_executor
 from vsj_msgs_py.views import (command_from_msg, joint_state_to_arrays, stamp_ns,
                                trajectory_msg)
 from vsj_ppc_ros.ppc_node import VsjPpcNode
@@ -179,10 +179,7 @@ class LoopHarness:
                        sim_stats=self.sim.stats, ppc_stats=self.ppc.stats)
 
     def close(self):
-        for node in list(self.executor.get_nodes()):
-            self.executor.remove_node(node)
-            node.destroy_node()
-        self.executor.shutdown()
+        close_executor(self.executor)
 
 
 def _overrides(params):

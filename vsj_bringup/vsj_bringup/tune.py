@@ -37,6 +37,7 @@ import numpy as np
 from scipy.optimize import differential_evolution
 
 from vsj_bringup import batch
+from vsj_bringup.montecarlo import noise_vector
 from vsj_msgs_py.contract import stiffness as _stiffness
 from vsj_msgs_py.contract import PPC_LOOPS
 from vsj_ppc_ros.law import PAPER_LOOPS, LoopParams, PPCParams
@@ -572,7 +573,7 @@ def main(args=None):
                   search_m, x0, verify_kind=a.verify_family, train_kind=a.train_family,
                   checkpoint=a.checkpoint, stages=a.stages, patience=a.patience,
                   corners=a.corners,
-                  noise_std=(np.array([1.0, 10.0] * 3) * a.noise) if a.noise > 0 else None,
+                  noise_std=noise_vector(a.noise) if a.noise > 0 else None,
                   late_commands=(tuple(float(v) for v in a.late.split(',')) if a.late
                                  else None))
     command = 'vsj-tune ' + ' '.join(sys.argv[1:] if args is None else args)

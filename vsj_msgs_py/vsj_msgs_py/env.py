@@ -30,6 +30,18 @@ def make_executor(kind='events', context=None):
     raise ValueError(f'executor {kind!r}: one of {EXECUTORS}')
 
 
+def close_executor(executor, context=None):
+    """Remove and destroy every node of `executor`, shut it down, then `context` if given."""
+    import rclpy
+
+    for node in list(executor.get_nodes()):
+        executor.remove_node(node)
+        node.destroy_node()
+    executor.shutdown()
+    if context is not None:
+        rclpy.try_shutdown(context=context)
+
+
 def set_realtime_priority(priority, prog='vsj-node'):
     """SCHED_FIFO at `priority` (1..99) for this thread and the threads created after it
     (rclpy's and the DDS ones, hence before rclpy.init). Returns True if set; prints why not

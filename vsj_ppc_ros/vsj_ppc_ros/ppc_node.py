@@ -131,6 +131,10 @@ def _cross_check(values):
     return None
 
 
+def _activation_message(reason, t0, report):
+    return f'activated ({reason}) at t0 = {t0:.4f} s; {report}'
+
+
 class VsjPpcNode(Node):
     """PPC controller node (see the module docstring)."""
 
@@ -315,7 +319,7 @@ class VsjPpcNode(Node):
         if defer_log:
             self._deferred_log = (reason, self._t, report)
             return True, 'activated'
-        msg = f'activated ({reason}) at t0 = {self._t:.4f} s; {report}'
+        msg = _activation_message(reason, self._t, report)
         self.get_logger().info(msg)
         return True, msg
 
@@ -421,9 +425,8 @@ class VsjPpcNode(Node):
         self._sig_msg.data = self._ctl.signal_values()
         self._pub_sig.publish(self._sig_msg)
         if self._deferred_log is not None:
-            reason, t0, report = self._deferred_log
+            self.get_logger().info(_activation_message(*self._deferred_log))
             self._deferred_log = None
-            self.get_logger().info(f'activated ({reason}) at t0 = {t0:.4f} s; {report}')
         total = self._total_violations()
         if total > self._violations_logged:
             self._violations_logged = total

@@ -116,12 +116,12 @@ class LoopTiming:
         self.periods_ns = np.zeros(self.SIZE, dtype=np.int64)
         self.latency_ns = np.zeros(self.SIZE, dtype=np.int64)
         self.n_ticks = self.n_lat = self.n_states = 0
-        # States published once commands flow (after the first command), and those of them
-        # that got no command before the next state went out (the next tick held the old one).
+        # States published once commands flow (after the first command, n_lat > 0), and those
+        # of them that got no command before the next state went out (the next tick held the
+        # old one).
         self.n_controlled = self.n_missed = 0
         self._last_tick = self._pub = None
         self._answered = True
-        self._commanding = False
 
     def tick(self):
         now = time.monotonic_ns()
@@ -131,7 +131,7 @@ class LoopTiming:
         self._last_tick = now
 
     def published(self):
-        if self._commanding:
+        if self.n_lat:
             self.n_controlled += 1
             if not self._answered:
                 self.n_missed += 1
@@ -143,7 +143,6 @@ class LoopTiming:
         if self._answered or self._pub is None:
             return
         self._answered = True
-        self._commanding = True
         if self.n_lat < self.SIZE:
             self.latency_ns[self.n_lat] = time.monotonic_ns() - self._pub
             self.n_lat += 1
