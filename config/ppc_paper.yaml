@@ -49,10 +49,12 @@ vsj_ppc:
       M: 1.0
       a: 3.0
       kappa: 8.66
-    # widen: raise rho_i(0) at activation just enough (with the law's widen_margin) so
-    # that every e_i(t0) starts inside its funnel; strict: refuse to activate instead.
-    funnel_init: widen
-    # continue | zero_output (latched until re-activation) | rearm (re-activate, widened)
+    # neutral: rho_i(t0) = 2|e_i(t0)|/(1 - M_i) where that puts e_i(t0) at the neutral
+    # point of its band (eps_i = 0; here the theta loop: 2 -> 2.0496), otherwise as widen;
+    # widen: raise rho_i(0) only where e_i(t0) is outside, to |e|/(1 - <loop>.widen_margin);
+    # strict: refuse to activate instead.
+    funnel_init: neutral
+    # continue | zero_output (latched until re-activation) | rearm (re-activate, same rule)
     on_violation: continue
     voltage_limit: 24.0     # [V], +- saturation of u_m, u_k
     state_timeout: 0.1      # [s], read by the node, not by the law (maximum state age)

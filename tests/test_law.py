@@ -4,6 +4,7 @@ Fake time throughout: every update gets an explicit t [s]. Expected numbers are 
 here from closed forms written out in the test, not by calling the law.
 """
 import ast
+import dataclasses
 import math
 import pathlib
 import subprocess
@@ -36,9 +37,8 @@ def sig(ctl, label):
 
 def with_loop(params, loop, **changes):
     loops = dict(params.loops)
-    loops[loop] = LoopParams(**{**vars(loops[loop]), **changes})
-    return PPCParams(loops, params.funnel_init, params.on_violation, params.voltage_limit,
-                     params.widen_margin, params.violation_margin)
+    loops[loop] = dataclasses.replace(loops[loop], **changes)
+    return dataclasses.replace(params, loops=loops)
 
 
 # --- profiles ---------------------------------------------------------------------------
@@ -167,9 +167,59 @@ def test_paper_t0_strict_refuses_naming_v_theta():
         ctl.update(X0, ref, 0.0)
 
 
-def test_paper_t0_widen_widens_v_theta_only_and_matches_hand_values():
+def test_paper_t0_neutral_starts_theta_at_its_neutral_point_and_widens_nothing():
+    # NOTES item 7: rho_theta(t0) = 2 e_theta(t0) / (1 - M) = 2.0496 puts x_theta at the
+    # neutral point 1/2 of the band (0, 1): eps_theta = 0, so v_theta = 0, e_v_theta = 0.
     ref, h = _paper_t0_hand()
     ctl = PPC(PPCParams.paper())
+    assert ctl.params.funnel_init == 'neutral'            # the default
+    report = ctl.activate(X0, ref, 0.0)
+    assert report.widened == () and report.neutral == ('theta',)
+    li = report.loops['theta']
+    assert li.how == 'neutral' and li.neutral and not li.widened
+    assert li.rho_0 == 2.0 and li.rho_0_used == pytest.approx(2.0496, rel=1e-15)
+    assert all(report.loops[k].rho_0_used == report.loops[k].rho_0
+               for k in LOOPS if k != 'theta')
+    assert 'theta: e(t0) = 1.0248, neutral: rho_0 2 -> 2.0496' in str(report)
+    assert 'neutral point is e = 0 (M = 1)' in str(report)    # theta_k: e != 0 and M = 1
+    u = ctl.update(X0, ref, 0.0)
+    assert sig(ctl, 'ratio_theta') == pytest.approx(0.5, rel=1e-15)
+    for label in ('eps_theta', 'v_theta', 'e_v_theta', 'eps_v_theta', 'u_m_demand', 'u_m'):
+        assert sig(ctl, label) == pytest.approx(0.0, abs=1e-12), label
+    assert sig(ctl, 'rho_theta') == pytest.approx(2.0496, rel=1e-15)
+    assert sig(ctl, 'rho_v_theta') == 9.0
+    # The stiffness chain does not depend on the link chain: the hand values of widen hold.
+    for label in ('e_theta_k', 'eps_theta_k', 'v_theta_k', 'e_v_k', 'eps_v_k'):
+        assert sig(ctl, label) == pytest.approx(h[label], rel=1e-10), label
+    assert u[0] == 0.0 and u[1] == pytest.approx(h['u_k'], rel=1e-10)
+    assert not any(sig(ctl, f'violated_{loop}') for loop in LOOPS)
+
+
+def test_neutral_falls_back_to_widen_where_the_neutral_point_is_not_attainable():
+    params = PPCParams.paper()
+    # M = 1 (q): only e = 0 is neutral. e_q = 0.5 is outside rho_q(0) = 0.1: widened.
+    report = PPC(params).activate((1.5,) + X_IN[1:], R_IN, 0.0)
+    assert report.loops['q'].how == 'widened'
+    assert report.loops['q'].rho_0_used == pytest.approx(0.5 / 0.9, rel=1e-12)
+    # M = 0 (theta) with 2 |e| = 1.6 <= rho_inf = 1.7: not attainable; e inside -> configured.
+    report = PPC(params).activate((1.0, 0.0, 0.8, 0.0, 2.15, 0.0), R_IN, 0.0)
+    li = report.loops['theta']
+    assert li.how == 'configured' and li.rho_0_used == 2.0
+    assert 'neutral rho = 2|e|/(1 - M) = 1.6 <= rho_inf = 1.7' in str(report)
+    # M = 0.5: neutral x_n = (1 - M)/2 = 0.25, rho = 2 |e| / (1 - M) = 4 |e|; e < 0 works too.
+    p = with_loop(params, 'theta', M=0.5)
+    li = PPC(p).activate((1.0, 0.0, -0.6, 0.0, 2.15, 0.0), R_IN, 0.0).loops['theta']
+    assert li.how == 'neutral' and li.branch == -1.0
+    assert li.rho_0_used == pytest.approx(2.4, rel=1e-14)    # -0.6 / 2.4 = -0.25 = -x_n
+    # Per-loop widen_margin: the v_theta funnel at the paper's x(0) under 'widen'.
+    p = with_loop(PPCParams.paper(funnel_init='widen'), 'v_theta', widen_margin=0.5)
+    li = PPC(p).activate(X0, paper_reference(0.0), 0.0).loops['v_theta']
+    assert li.widened and li.rho_0_used == pytest.approx(li.e0 / 0.5, rel=1e-14)
+
+
+def test_paper_t0_widen_widens_v_theta_only_and_matches_hand_values():
+    ref, h = _paper_t0_hand()
+    ctl = PPC(PPCParams.paper(funnel_init='widen'))
     report = ctl.activate(X0, ref, 0.0)
     assert report.widened == ('v_theta',)
     li = report.loops['v_theta']
@@ -178,7 +228,7 @@ def test_paper_t0_widen_widens_v_theta_only_and_matches_hand_values():
     assert li.e0 == pytest.approx(h['e_v_theta'], rel=1e-12)
     assert li.ratio0 == pytest.approx(h['ratio_v_theta'], rel=1e-12)
     assert report.loops['theta_k'].branch == -1.0 and report.loops['theta'].branch == 1.0
-    assert 'widened rho_0 9 -> 22.1452' in str(report)
+    assert 'widened: rho_0 9 -> 22.1452' in str(report)
     u = ctl.update(X0, ref, 0.0)
     assert ctl.signals.shape == (len(PPC_SIGNAL_LABELS),)
     for label in ('e_q', 'v_q', 'e_v_q', 'theta_r', 't'):
@@ -206,7 +256,7 @@ def test_strict_activates_inside_without_widening():
 
 def test_widening_applies_to_one_activation_and_reactivation_resets_funnels():
     ref = paper_reference(0.0)
-    ctl = PPC(PPCParams.paper())
+    ctl = PPC(PPCParams.paper(funnel_init='widen'))
     ctl.activate(X0, ref, 0.0)
     ctl.update(X0, ref, 0.0)
     assert sig(ctl, 'rho_v_theta') > 20.0
@@ -226,7 +276,7 @@ def test_time_before_activation_is_evaluated_at_tau_zero():
     assert sig(ctl, 't') == 0.0 and sig(ctl, 'rho_q') == 0.1
 
 
-@pytest.mark.parametrize('mode', ['strict', 'widen'])
+@pytest.mark.parametrize('mode', ['strict', 'widen', 'neutral'])
 def test_M_zero_with_zero_error_is_refused(mode):
     # theta has M = 0 in Table II; theta = theta_r = 0 gives e_theta(t0) = 0 exactly.
     ctl = PPC(PPCParams.paper(funnel_init=mode))
@@ -252,7 +302,8 @@ def test_strict_reports_first_failing_loop_of_each_chain():
 # --- parameters -------------------------------------------------------------------------------
 @pytest.mark.parametrize('field, value', [
     ('rho_0', 0.005), ('rho_0', float('nan')), ('rho_inf', 0.0), ('rho_inf', -1.0),
-    ('l', 0.0), ('M', -0.1), ('M', 1.5), ('a', 0.0), ('kappa', -2.0), ('kappa', math.inf)])
+    ('l', 0.0), ('M', -0.1), ('M', 1.5), ('a', 0.0), ('kappa', -2.0), ('kappa', math.inf),
+    ('widen_margin', 1.0), ('widen_margin', 0.0)])
 def test_loop_params_validation_names_loop_field_and_range(field, value):
     with pytest.raises(ValueError) as err:
         with_loop(PPCParams.paper(), 'theta_k', **{field: value})
@@ -264,7 +315,7 @@ def test_loop_params_validation_names_loop_field_and_range(field, value):
 
 @pytest.mark.parametrize('name, value', [
     ('funnel_init', 'loose'), ('on_violation', 'stop'), ('voltage_limit', 0.0),
-    ('widen_margin', 1.0), ('widen_margin', 0.0), ('violation_margin', 0.5)])
+    ('violation_margin', 0.5)])
 def test_policy_validation(name, value):
     with pytest.raises(ValueError, match=name):
         PPCParams.paper(**{name: value})
@@ -279,7 +330,7 @@ def test_yaml_is_table_ii_and_paper_gains():
         assert set(section[loop]) == {'rho_0', 'rho_inf', 'l', 'M', 'a', 'kappa'}
         assert all(type(v) is float for v in section[loop].values())   # ROS double
     assert (section['funnel_init'], section['on_violation'], section['voltage_limit'],
-            section['state_timeout']) == ('widen', 'continue', 24.0, 0.1)
+            section['state_timeout']) == ('neutral', 'continue', 24.0, 0.1)
     table_ii = {'q': (0.1, 0.01, 4, 1), 'v_q': (10, 6, 2, 1), 'theta': (2, 1.7, 16.26, 0),
                 'v_theta': (9, 7, 13.4, 1), 'theta_k': (0.1, 0.01, 4, 1),
                 'v_k': (14, 12, 5.92, 1)}
@@ -298,7 +349,8 @@ def test_yaml_is_table_ii_and_paper_gains():
 def test_mapping_flat_nested_partial_and_unknown_keys():
     paper = PPCParams.paper()
     flat = paper.to_flat_dict()
-    assert len(flat) == 6 * 6 + 5 and flat['v_theta.kappa'] == 16.88
+    assert len(flat) == 6 * 7 + 4 and flat['v_theta.kappa'] == 16.88
+    assert flat['theta.widen_margin'] == 0.1
     assert PPCParams.from_mapping(flat) == paper
     p = PPCParams.from_mapping({'q': {'kappa': 5}, 'v_theta.rho_0': 30.0,
                                 'on_violation': 'rearm', 'state_timeout': 0.1})

@@ -3,15 +3,20 @@
 This is the one place where the law meets the plant (vsj_sim_ros.model): the law itself
 never imports it. Fake time: t = k dt, zero-order hold of the voltages, RK4 per sample.
 
-Measured with this implementation (see the assertions):
-  * 10 kHz, plant and law limited at 1000 V (in effect unlimited after the first ms): every
-    funnel holds, max |e_q|/rho_q = 0.654, max |e_thk|/rho_thk = 0.059, and after 0.1 s the
-    voltages stay below 24 V (|u_m| <= 5.0 V, |u_k| <= 1.3 V);
-  * with the 24 V limit the paper's gains violate the v_theta funnel at tau ~ 13 ms at every
-    rate tried (1, 2, 5, 10 kHz): the first ~10 ms need far more than 24 V (the demand at
-    t = 0 is -3.5 kV) and the link motor cannot follow v_theta once it reverses. At 10 kHz
-    the threshold is ~52 V (48 V fails, 100 V holds).
+Measured with this implementation (see the assertions; NOTES items 4, 5, 7):
+  * funnel_init 'neutral' (default), the paper's gains, the 24 V supply: every funnel holds
+    for 10 s at 10 and 2 kHz, max |e_q|/rho_q = 0.654, max |e_thk|/rho_thk = 0.059; after
+    2 s |e_q| <= 0.0048 rad and |e_thk| <= 0.00021 rad; after 0.1 s |u_m| <= 5.0 V and
+    |u_k| <= 1.31 V at 10 kHz, while at 2 kHz u_m sits at the 24 V limit ~41 % of the time.
+    At 1 kHz the v_theta funnel breaks first, at tau ~ 0.48 s.
+  * funnel_init 'widen' (the v_theta funnel stretched to 22.15 rad/s at t0, demand -3.5 kV):
+    with 24 V the v_theta funnel breaks at tau ~ 13 ms; without a limit it holds at 10 kHz.
+  * steady state (NOTES item 5): theta_r in (17) has no reference term, so the ~1.03 rad
+    the motor holds against gravity comes from e_theta ~ rho_theta,inf / 2 (the neutral
+    point of the M = 0 band) plus theta_r ~ 0.18 rad from eps_vq, and e_q sits near -0.3 rho_q.
 """
+import functools
+
 import numpy as np
 import pytest
 
@@ -21,16 +26,17 @@ from vsj_ppc_ros.profiles import paper_reference
 from vsj_sim_ros import model
 
 X0 = (1.0, 0.0, 1.0248, 0.0, 2.15, 0.0)
-COLUMNS = (['t', 'e_q', 'e_theta_k', 'u_m', 'u_k'] + [f'ratio_{k}' for k in PPC_LOOPS]
-           + [f'violated_{k}' for k in PPC_LOOPS])
+COLUMNS = (['t', 'e_q', 'e_theta_k', 'u_m', 'u_k', 'theta_r', 'e_theta', 'eps_v_q']
+           + [f'ratio_{k}' for k in PPC_LOOPS] + [f'violated_{k}' for k in PPC_LOOPS])
 COL = [PPC_SIGNAL_INDEX[c] for c in COLUMNS]
 
 
-def run(rate_hz, duration, voltage_limit):
+@functools.lru_cache(maxsize=None)
+def run(rate_hz, duration, voltage_limit, funnel_init='neutral'):
     """Scalar law + model.rk4_step_scalar; returns (ctl, {label: array over the steps})."""
     dt = 1.0 / rate_hz
     plant = model.TABLE_I.replace(voltage_limit=voltage_limit)
-    ctl = PPC(PPCParams.paper(voltage_limit=voltage_limit))
+    ctl = PPC(PPCParams.paper(voltage_limit=voltage_limit, funnel_init=funnel_init))
     x = X0
     ctl.activate(x, paper_reference(0.0), 0.0)
     steps = int(round(duration * rate_hz))
@@ -43,29 +49,63 @@ def run(rate_hz, duration, voltage_limit):
     return ctl, dict(zip(COLUMNS, rec.T))
 
 
-def test_paper_scenario_10khz_without_voltage_bottleneck_holds_every_funnel():
-    ctl, r = run(10_000, 10.0, 1000.0)
+def first_violations(r):
+    return {loop: r['t'][np.argmax(r[f'violated_{loop}'])]
+            for loop in PPC_LOOPS if np.any(r[f'violated_{loop}'])}
+
+
+@pytest.mark.parametrize('rate_hz', [10_000, 2_000])
+def test_paper_gains_at_24V_hold_every_funnel_with_neutral_activation(rate_hz):
+    ctl, r = run(rate_hz, 10.0, 24.0)
+    assert ctl.report.neutral == ('theta',) and ctl.report.widened == ()
     assert sum(ctl.violations.values()) == 0
     for loop in PPC_LOOPS:
         assert np.max(np.abs(r[f'ratio_{loop}'])) < 1.0, loop
-    assert np.max(np.abs(r['ratio_q'])) == pytest.approx(0.654, abs=0.01)
-    assert np.max(np.abs(r['ratio_theta_k'])) == pytest.approx(0.059, abs=0.005)
+    assert np.max(np.abs(r['ratio_q'])) == pytest.approx(0.654, abs=0.002)
+    assert np.max(np.abs(r['ratio_theta_k'])) == pytest.approx(0.0594, abs=0.0005)
     late = r['t'] >= 2.0
-    assert np.max(np.abs(r['e_q'][late])) <= 0.01
-    assert np.max(np.abs(r['e_theta_k'][late])) <= 0.01
-    after = r['t'] >= 0.1        # the voltage limit only matters during the first 0.1 s
-    assert np.max(np.abs(r['u_m'][after])) < 24.0 and np.max(np.abs(r['u_k'][after])) < 24.0
-    assert np.max(np.abs(r['u_m'])) > 24.0
+    assert np.max(np.abs(r['e_q'][late])) == pytest.approx(0.00476, abs=0.0001)
+    assert np.max(np.abs(r['e_theta_k'][late])) == pytest.approx(0.000212, abs=0.000005)
+    after = r['t'] >= 0.1
+    saturated = np.mean(np.abs(r['u_m'][after]) >= 24.0)
+    assert np.max(np.abs(r['u_k'][after])) <= 1.32
+    if rate_hz == 10_000:      # "well beneath 24 V": the paper's Fig. 7
+        assert np.max(np.abs(r['u_m'][after])) <= 5.0 and saturated == 0.0
+    else:                      # 2 kHz holds, but the link motor chatters at the limit
+        assert 0.3 < saturated < 0.5
 
 
-@pytest.mark.parametrize('rate_hz', [10_000, 1_000])
-def test_paper_gains_at_24V_violate_v_theta_first_and_stay_finite(rate_hz):
-    ctl, r = run(rate_hz, 10.0, 24.0)
-    first = {loop: r['t'][np.argmax(r[f'violated_{loop}'])]
-             for loop in PPC_LOOPS if np.any(r[f'violated_{loop}'])}
+def test_paper_gains_at_24V_and_1kHz_break_v_theta_first_at_half_a_second():
+    ctl, r = run(1_000, 1.0, 24.0)
+    first = first_violations(r)
     assert min(first, key=first.get) == 'v_theta'
-    assert first['v_theta'] == pytest.approx(0.013, abs=0.002)       # within 0.1 s
-    assert ctl.violations['v_theta'] == np.sum(r['violated_v_theta']) > 0
+    assert 0.40 <= first['v_theta'] <= 0.50
     for label, values in r.items():
         assert np.all(np.isfinite(values)), label
     assert np.max(np.abs(r['u_m'])) == 24.0 and np.max(np.abs(r['u_k'])) <= 24.0
+
+
+def test_widen_activation_breaks_at_24V_within_13ms_and_holds_without_a_limit():
+    ctl, r = run(10_000, 0.1, 24.0, 'widen')
+    assert ctl.report.widened == ('v_theta',)
+    first = first_violations(r)
+    assert min(first, key=first.get) == 'v_theta'
+    assert first['v_theta'] == pytest.approx(0.013, abs=0.002)
+    ctl, r = run(10_000, 10.0, 1000.0, 'widen')
+    assert sum(ctl.violations.values()) == 0
+    assert np.max(np.abs(r['ratio_q'])) == pytest.approx(0.654, abs=0.002)
+    assert np.max(np.abs(r['u_m'])) > 1000.0 - 1e-9        # the -3.5 kV demand at t0
+
+
+def test_steady_state_bias_of_the_link_chain_notes_item_5():
+    _, r = run(10_000, 10.0, 24.0)
+    steady = r['t'] >= 2.0
+    # theta loop (M = 0) at its neutral point: e_theta = rho_theta,inf / 2 = 0.85 rad.
+    assert np.mean(r['e_theta'][steady]) == pytest.approx(1.7 / 2, abs=0.002)
+    # The rest of theta ~ q ~ 1.03 rad comes from theta_r = -kappa_vq (vT + 1/vT) eps_vq (17):
+    assert np.mean(r['theta_r'][steady]) == pytest.approx(0.18, abs=0.01)
+    assert np.all(np.sign(r['theta_r'][steady]) == -np.sign(r['eps_v_q'][steady]))
+    # ... which needs e_q persistently negative: ~ -0.3 of the funnel.
+    late = r['t'] >= 5.0
+    assert np.mean(r['ratio_q'][late]) == pytest.approx(-0.3, abs=0.03)
+    assert np.mean(r['ratio_q'][late] < 0.0) == 1.0

@@ -41,7 +41,7 @@ import multiprocessing
 import os
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -288,9 +288,7 @@ def subset_ppc(ppc, idx):
     """PPCParams of the runs idx (array fields sliced, floats kept)."""
     loops = {name: LoopParams(**{f: _take(getattr(lp, f), idx) for f in law.LOOP_FIELDS})
              for name, lp in ppc.loops.items()}
-    return PPCParams(loops, funnel_init=ppc.funnel_init, on_violation=ppc.on_violation,
-                     voltage_limit=_take(ppc.voltage_limit, idx),
-                     widen_margin=ppc.widen_margin, violation_margin=ppc.violation_margin)
+    return replace(ppc, loops=loops, voltage_limit=_take(ppc.voltage_limit, idx))
 
 
 def subset_plant(plant, idx):
@@ -303,18 +301,15 @@ def stack_ppc(params_list):
     loops = {name: LoopParams(**{f: np.array([float(p.loops[name].__dict__[f])
                                               for p in params_list])
                                  for f in law.LOOP_FIELDS}) for name in law.LOOPS}
-    return PPCParams(loops, funnel_init=first.funnel_init, on_violation=first.on_violation,
-                     voltage_limit=np.array([float(p.voltage_limit) for p in params_list]),
-                     widen_margin=first.widen_margin, violation_margin=first.violation_margin)
+    return replace(first, loops=loops,
+                   voltage_limit=np.array([float(p.voltage_limit) for p in params_list]))
 
 
 def with_voltage_limit(ppc, plant, voltage_limit):
     """Both the law's saturation and the plant's supply at voltage_limit [V]."""
     if voltage_limit is None:
         return ppc, plant
-    return (PPCParams(dict(ppc.loops), funnel_init=ppc.funnel_init,
-                      on_violation=ppc.on_violation, voltage_limit=voltage_limit,
-                      widen_margin=ppc.widen_margin, violation_margin=ppc.violation_margin),
+    return (replace(ppc, voltage_limit=voltage_limit),
             model.VSAParams(**{**plant.as_dict(), 'voltage_limit': voltage_limit}))
 
 
@@ -413,9 +408,7 @@ def tile_ppc(ppc, reps):
         return np.repeat(np.asarray(v, float).reshape(-1), reps) if np.ndim(v) else v
     loops = {name: LoopParams(**{f: rep(getattr(lp, f)) for f in law.LOOP_FIELDS})
              for name, lp in ppc.loops.items()}
-    return PPCParams(loops, funnel_init=ppc.funnel_init, on_violation=ppc.on_violation,
-                     voltage_limit=rep(ppc.voltage_limit), widen_margin=ppc.widen_margin,
-                     violation_margin=ppc.violation_margin)
+    return replace(ppc, loops=loops, voltage_limit=rep(ppc.voltage_limit))
 
 
 # --- the result -----------------------------------------------------------------------------------

@@ -29,17 +29,41 @@ Cascade (Fig. 4), loop k regulating state component k, in the order of PPC_LOOPS
 (the paper's definition list writes e_vk = theta_k - v_thetak; eq (32) shows it is the
 velocity dtheta_k). Voltages are saturated at +-voltage_limit [V].
 
-Activation at t0 (`PPC.activate`): the sign of each e_i(t0) selects T_i; loop by loop in
-cascade order e_i(t0) must lie strictly inside its funnel (1). `funnel_init='strict'`
-refuses otherwise; `'widen'` raises rho_i0 for this activation only, to
-rho_i0 = |e_i(t0)| / (1 - widen_margin), so that e_i(t0)/rho_i0 = +-(1 - widen_margin).
-The widened loop's output feeds the next loop's error, which is why it goes in cascade
-order. M_i = 0 with e_i(t0) = 0 has no finite T_i (Section II) and is always refused.
+Activation at t0 (`PPC.activate`): the sign of each e_i(t0) selects T_i (branch +1 for
+e_i(t0) >= 0, band (lo, hi) = (-M_i, 1); branch -1, band (-1, M_i)). Loop by loop in cascade
+order (the output of loop i feeds the error of loop i + 1) rho_i(t0) is chosen by
+`funnel_init`:
 
-widen_margin = 0.1 (default): the start point x0 = +-0.9 keeps the initial transformed
-error and gain moderate (for M = 1: eps0 = a ln 19 = 2.94 a, dT/dx = 10.5 a, versus
-5.3 a and 100 a at x0 = 0.99), yet widens the funnel by only 11 % over the smallest
-funnel that contains e_i(t0).
+    'neutral' (default): start each loop at the neutral point of its band, where T_i = 0.
+        T(x) = a ln((x - lo)/(hi - x)) = 0  at  x_n = (lo + hi)/2 = branch (1 - M_i)/2,
+        so rho_i(t0) = e_i(t0) / x_n = 2 |e_i(t0)| / (1 - M_i), which gives eps_i(t0) = 0
+        and a zero control signal of that loop at t0. It is taken where it is attainable:
+        M_i < 1, e_i(t0) != 0 and rho_i(t0) > rho_i,inf (a performance function (2) must
+        decrease towards rho_i,inf). e_i(t0)/rho_i(t0) = x_n lies strictly inside the band.
+        Where it is not attainable (M_i = 1: only e_i = 0 is neutral, whatever rho;
+        2 |e_i(t0)| / (1 - M_i) <= rho_i,inf; e_i(t0) = 0 with 0 < M_i < 1) the loop is
+        started as by 'widen'. At the paper's x(0) the theta loop (M = 0, e = 1.0248 rad)
+        gets rho_theta(t0) = 2.0496 instead of 2, so v_theta(t0) = 0, e_vtheta(t0) = 0 and
+        no loop is widened (NOTES item 7).
+    'widen': keep the configured rho_i0 where e_i(t0) lies strictly inside its funnel (1);
+        otherwise raise it to rho_i0 = |e_i(t0)| / (1 - widen_margin_i), so that
+        e_i(t0)/rho_i0 = +-(1 - widen_margin_i).
+    'strict': keep the configured rho_i0 and refuse the activation (FunnelInitError naming
+        the loop and the numbers) if some e_i(t0) is outside.
+
+rho_i(t0) applies to this activation only. M_i = 0 with e_i(t0) = 0 has no finite T_i
+(Section II) and is always refused.
+
+widen_margin_i = 0.1 (default, per loop): a widened loop starts at x0 = +-0.9, which keeps
+the initial transformed error and gain moderate for a symmetric band (M = 1:
+eps0 = a ln 19 = 2.94 a, dT/dx = 10.5 a, versus 5.3 a and 100 a at x0 = 0.99), yet widens
+the funnel by only 11 % over the smallest funnel that contains e_i(t0). For M < 1 the band
+is one-sided and x0 = 0.9 lies further from its neutral point (1 - M)/2 (M = 0:
+eps0 = a ln 9 = 2.20 a, dT/dx = 11.1 a), which is why 'neutral' is preferred where it is
+attainable.
+
+Re-arming (on_violation='rearm', and the node's re-arm after stale or discontinuous states)
+uses the same rule: 'neutral' re-arms neutral, 'widen' and 'strict' re-arm widened.
 
 Runtime violations (e_i/rho_i outside the open band of (1)): T_i is evaluated on x_i
 clamped into [lo + m W, hi - m W], W = hi - lo = 1 + M, m = violation_margin (default
@@ -55,7 +79,7 @@ is 0.1 % of the band). A step whose unclamped ratio is outside the band is flagg
     'zero_output'  output 0 V from that step on, latched until the next `activate`
                    (signals and violation counts keep being computed);
     'rearm'        re-activate from the current state at that step (t0 = t, funnels
-                   widened as in 'widen' whatever `funnel_init` says) and output what the
+                   chosen as at activation; 'strict' re-arms widened) and output what the
                    re-armed law gives; the signals of that step are the re-armed ones
                    with the violated flags of the violation. If re-activation is
                    impossible (M_i = 0 with e_i = 0 exactly) that step falls back to
@@ -79,10 +103,11 @@ import numpy as np
 from vsj_msgs_py.contract import PPC_LOOPS, STATE_DIM
 
 LOOPS = PPC_LOOPS
-LOOP_FIELDS = ('rho_0', 'rho_inf', 'l', 'M', 'a', 'kappa')
-FUNNEL_INIT_MODES = ('widen', 'strict')
+LOOP_FIELDS = ('rho_0', 'rho_inf', 'l', 'M', 'a', 'kappa', 'widen_margin')
+GAIN_FIELDS = LOOP_FIELDS[:6]    # the performance function, T and kappa of Table II / Sec. IV
+FUNNEL_INIT_MODES = ('neutral', 'widen', 'strict')
 ON_VIOLATION_MODES = ('continue', 'zero_output', 'rearm')
-WIDEN_MARGIN = 0.1          # e(t0)/rho(0) = 1 - WIDEN_MARGIN after widening (see module doc)
+WIDEN_MARGIN = 0.1          # |e(t0)/rho(0)| = 1 - widen_margin after widening (see module doc)
 VIOLATION_MARGIN = 1e-3     # clamp of x inside its band, fraction of the band width
 EVENT_LOG_SIZE = 1000       # violation events kept (oldest dropped)
 # Keys of the node that share its ros__parameters section; `from_mapping` skips them.
@@ -139,8 +164,9 @@ class LoopParams:
     """Performance function (2), transformation (5) and gain of one loop.
 
     rho_0, rho_inf: rho(0), rho(inf) [unit of e: rad or rad/s]; l [1/s]; M [-]: overshoot
-    bound (1); a [-]: scale of T (5); kappa: gain of (15)-(20). Floats, or (N,) arrays for
-    N different systems.
+    bound (1); a [-]: scale of T (5); kappa: gain of (15)-(20); widen_margin [-]: a funnel
+    widened at activation starts at |e/rho| = 1 - widen_margin (module docstring). Floats,
+    or (N,) arrays for N different systems.
     """
 
     rho_0: float
@@ -149,6 +175,7 @@ class LoopParams:
     M: float
     a: float
     kappa: float
+    widen_margin: float = WIDEN_MARGIN
 
     def validate(self, loop='loop'):
         """Raise ValueError naming `loop.field`, its value and the allowed range."""
@@ -160,6 +187,7 @@ class LoopParams:
             ('M', lambda v: (v >= 0.0) & (v <= 1.0), '0 <= M <= 1'),
             ('a', lambda v: v > 0.0, 'a > 0'),
             ('kappa', lambda v: v > 0.0, 'kappa > 0'),
+            ('widen_margin', lambda v: (v > 0.0) & (v < 1.0), '0 < widen_margin < 1'),
         )
         for name, ok, allowed in rules:
             value = getattr(self, name)
@@ -174,15 +202,14 @@ class LoopParams:
 class PPCParams:
     """All parameters of the law: one LoopParams per loop of LOOPS and the policies.
 
-    funnel_init: 'widen' | 'strict'; on_violation: 'continue' | 'zero_output' | 'rearm';
-    voltage_limit [V]; widen_margin, violation_margin [-] (see the module docstring).
+    funnel_init: 'neutral' | 'widen' | 'strict'; on_violation: 'continue' | 'zero_output' |
+    'rearm'; voltage_limit [V]; violation_margin [-] (see the module docstring).
     """
 
     loops: Mapping
-    funnel_init: str = 'widen'
+    funnel_init: str = 'neutral'
     on_violation: str = 'continue'
     voltage_limit: float = 24.0
-    widen_margin: float = WIDEN_MARGIN
     violation_margin: float = VIOLATION_MARGIN
 
     def __post_init__(self):
@@ -205,8 +232,7 @@ class PPCParams:
             if getattr(self, name) not in modes:
                 raise ValueError(f'parameter {name} = {getattr(self, name)!r} is not allowed: '
                                  f'one of {modes}')
-        for name, lo, hi in (('voltage_limit', 0.0, math.inf), ('widen_margin', 0.0, 1.0),
-                             ('violation_margin', 0.0, 0.5)):
+        for name, lo, hi in (('voltage_limit', 0.0, math.inf), ('violation_margin', 0.0, 0.5)):
             value = getattr(self, name)
             arr = np.asarray(_number(name, value))
             if not (np.all(np.isfinite(arr)) and np.all(arr > lo) and np.all(arr < hi)):
@@ -230,7 +256,7 @@ class PPCParams:
                     value, dtype=float).tolist()
         for f in ('funnel_init', 'on_violation'):
             flat[f] = getattr(self, f)
-        for f in ('voltage_limit', 'widen_margin', 'violation_margin'):
+        for f in ('voltage_limit', 'violation_margin'):
             value = getattr(self, f)
             flat[f] = float(value) if np.ndim(value) == 0 else np.asarray(value).tolist()
         return flat
@@ -258,8 +284,7 @@ class PPCParams:
         loops = {name: LoopParams(**{f: _number(f'{name}.{f}', flat[f'{name}.{f}'])
                                      for f in LOOP_FIELDS}) for name in LOOPS}
         return cls(loops, funnel_init=flat['funnel_init'], on_violation=flat['on_violation'],
-                   **{f: _number(f, flat[f])
-                      for f in ('voltage_limit', 'widen_margin', 'violation_margin')})
+                   **{f: _number(f, flat[f]) for f in ('voltage_limit', 'violation_margin')})
 
     @classmethod
     def from_yaml(cls, path, node_name='vsj_ppc', ignore=NODE_PARAMETERS):
@@ -413,18 +438,50 @@ class LoopInit:
     rho_0: object       # configured rho_i(0)
     rho_0_used: object  # rho_i(0) of this activation (> rho_0 where widened)
     ratio0: object      # e_i(t0) / rho_0 with the configured rho_0
-    widened: object     # bool
+    widened: object     # bool: rho_0 raised to |e_i(t0)| / (1 - widen_margin)
+    how: object = 'configured'   # 'neutral' | 'widened' | 'configured' (str or (N,) array)
+    M: object = None             # overshoot bound of the loop, for the report's reasons
+    rho_inf: object = None
+
+    @property
+    def neutral(self):
+        """bool (or (N,) bool): rho_i(t0) placed e_i(t0) at the band's neutral point."""
+        how = np.asarray(self.how)
+        return bool(how == 'neutral') if how.ndim == 0 else how == 'neutral'
+
+
+def _reason(li, mode):
+    """Why loop `li` (one system) started where it did: the rule of the module docstring."""
+    if li.how == 'neutral':
+        return (f'neutral: rho_0 {li.rho_0:.6g} -> {li.rho_0_used:.6g} = 2|e|/(1 - M), '
+                f'e/rho = {li.e0 / li.rho_0_used:.6g}, eps = 0')
+    if li.how == 'widened':
+        what = (f'widened: rho_0 {li.rho_0:.6g} -> {li.rho_0_used:.6g} = |e|/(1 - widen_margin)'
+                f' (e/rho_0 = {li.ratio0:.6g} is outside the band)')
+    else:
+        what = f'configured rho_0 {li.rho_0:.6g}, e/rho_0 = {li.ratio0:.6g}'
+    if mode != 'neutral' or li.M is None:
+        return what
+    if li.M == 1.0:
+        why = 'neutral point is e = 0 (M = 1)' if li.e0 != 0.0 else 'at the neutral point'
+    elif li.e0 == 0.0:
+        why = 'e = 0 is not neutral for M < 1 and no rho moves it'
+    else:
+        why = (f'neutral rho = 2|e|/(1 - M) = {2 * abs(li.e0) / (1 - li.M):.6g} <= rho_inf '
+               f'= {li.rho_inf:.6g}')
+    return f'{what}; {why}'
 
 
 @dataclass(frozen=True)
 class ActivationReport:
-    """What an activation did: t0 [s], per loop LoopInit, and for a batch re-arm the mask
-    of the systems that took it (`applied`)."""
+    """What an activation did: t0 [s], per loop LoopInit, the funnel rule (`mode`) and for a
+    batch re-arm the mask of the systems that took it (`applied`)."""
 
     t0: object
     loops: dict
     cause: str = 'activate'     # 'activate' or 'rearm'
     applied: object = True
+    mode: str = 'neutral'
 
     @property
     def widened(self):
@@ -432,12 +489,23 @@ class ActivationReport:
         return tuple(name for name, li in self.loops.items()
                      if np.any(np.asarray(li.widened) & np.asarray(self.applied)))
 
+    @property
+    def neutral(self):
+        """Names of the loops started at their neutral point (in at least one applied system)."""
+        return tuple(name for name, li in self.loops.items()
+                     if np.any(np.asarray(li.neutral) & np.asarray(self.applied)))
+
     def __str__(self):
-        lines = [f'PPC {self.cause} at t0 = {_fmt(self.t0)} s']
+        lines = [f'PPC {self.cause} at t0 = {_fmt(self.t0)} s (funnel_init {self.mode})']
         for name, li in self.loops.items():
-            what = (f'widened rho_0 {_fmt(li.rho_0)} -> {_fmt(li.rho_0_used)}'
-                    if np.any(li.widened) else f'rho_0 {_fmt(li.rho_0)}')
-            lines.append(f'  {name}: e(t0) = {_fmt(li.e0)}, e/rho_0 = {_fmt(li.ratio0)}, {what}')
+            if np.ndim(li.e0) == 0:
+                what = _reason(li, self.mode)
+            else:
+                counts = {h: int(np.sum(np.asarray(li.how) == h))
+                          for h in ('neutral', 'widened', 'configured')}
+                what = ', '.join(f'{h} in {c}' for h, c in counts.items() if c) + (
+                    f'; rho_0 used {_fmt(li.rho_0_used)}')
+            lines.append(f'  {name}: e(t0) = {_fmt(li.e0)}, {what}')
         return '\n'.join(lines)
 
 
@@ -499,40 +567,51 @@ class PPC:
         self._signals = None
 
     # -- activation ------------------------------------------------------------------------
-    def _initial_funnels(self, X, R, t, widen):
+    def _initial_funnels(self, X, R, t, mode):
         """Initial funnels for states X (N, 6), references R (N, 2) at time t, in cascade order.
 
-        Returns (consts per loop of (N,) arrays, report, zero_bad (N,) bool, failure
-        messages). Nothing is raised here, so that a batch re-arm can skip the systems it
-        cannot re-arm; a failure is the first loop of a chain that is refused (the loops
-        after it in that chain are computed from a clamped signal, so they are not judged).
+        mode: 'neutral' | 'widen' | 'strict' (module docstring). Returns (consts per loop of
+        (N,) arrays, report, zero_bad (N,) bool, failure messages). Nothing is raised here,
+        so that a batch re-arm can skip the systems it cannot re-arm; a failure is the first
+        loop of a chain that is refused (the loops after it in that chain are computed from a
+        clamped signal, so they are not judged).
         """
         n = X.shape[0]
-        m_w = self.params.widen_margin
         m_v = self.params.violation_margin
         consts = [None] * 6
         inits = [None] * 6
+        widen = mode != 'strict'
 
         def init(k, e0):
             p = self._fields[k]
+            M = p['M']
             branch = np.where(e0 >= 0.0, 1.0, -1.0)
-            lo, hi = band(p['M'], branch)
+            lo, hi = band(M, branch)
             ratio0 = e0 / p['rho_0']
-            zero_bad = (p['M'] == 0.0) & (e0 == 0.0)
+            zero_bad = (M == 0.0) & (e0 == 0.0)
             outside = ~((ratio0 > lo) & (ratio0 < hi)) & ~zero_bad
             grow = outside if widen else np.zeros(n, dtype=bool)
-            rho_0 = np.where(grow, np.abs(e0) / (1.0 - m_w), p['rho_0'])
+            rho_0 = np.where(grow, np.abs(e0) / (1.0 - p['widen_margin']), p['rho_0'])
+            neutral = np.zeros(n, dtype=bool)
+            if mode == 'neutral':
+                with np.errstate(divide='ignore', invalid='ignore'):
+                    rho_n = 2.0 * np.abs(e0) / (1.0 - M)        # e0 / x_n, x_n = branch (1-M)/2
+                neutral = (M < 1.0) & (e0 != 0.0) & (rho_n > p['rho_inf'])
+                rho_0 = np.where(neutral, rho_n, rho_0)
+                grow = grow & ~neutral
             guard = m_v * (hi - lo)
             consts[k] = (rho_0 - p['rho_inf'], p['rho_inf'], p['l'], p['a'], p['kappa'],
                          lo, hi, lo + guard, hi - guard, p['a'] * (hi - lo))
-            inits[k] = (e0, branch, p['rho_0'], rho_0, ratio0, grow, lo, hi, zero_bad, outside)
+            how = np.where(neutral, 'neutral', np.where(grow, 'widened', 'configured'))
+            inits[k] = (e0, branch, p['rho_0'], rho_0, ratio0, grow, how, M, p['rho_inf'],
+                        lo, hi, zero_bad, outside)
             return consts[k]
 
         _cascade(X.T, R.T, np.zeros(n), None, _ArrayOps, init)
         failures = []
         for chain in _CHAINS:
             for k in chain:
-                e0, _, rho_0, _, ratio0, _, lo, hi, zero_bad, outside = inits[k]
+                e0, _, rho_0, _, ratio0, _, _, _, _, lo, hi, zero_bad, outside = inits[k]
                 refused = zero_bad | outside if not widen else zero_bad
                 if not refused.any():
                     continue
@@ -548,11 +627,12 @@ class PPC:
                         f'loop {LOOPS[k]}: e(t0) = {e0[i]:.6g} is not strictly inside its '
                         f'funnel{where}: e/rho_0 = {ratio0[i]:.6g} with rho_0 = '
                         f'{rho_0[i]:.6g}, allowed ({lo[i]:.6g}, {hi[i]:.6g}); use '
-                        f"funnel_init='widen' or a larger rho_0")))
+                        f"funnel_init='neutral' or 'widen', or a larger rho_0")))
                 break
         report = ActivationReport(t0=t, loops={
-            LOOPS[k]: LoopInit(*(self._out(v) for v in inits[k][:6])) for k in range(6)})
-        zero_bad_any = np.any([inits[k][8] for k in range(6)], axis=0)
+            LOOPS[k]: LoopInit(*(self._out(v) for v in inits[k][:9])) for k in range(6)},
+            mode=mode)
+        zero_bad_any = np.any([inits[k][11] for k in range(6)], axis=0)
         return consts, report, zero_bad_any, failures
 
     def _out(self, v):
@@ -598,8 +678,7 @@ class PPC:
         t = float(t)
         X, R = self._arrays(state, reference)
         self._check_finite(X, R, t)
-        widen = self.params.funnel_init == 'widen'
-        consts, report, _, failures = self._initial_funnels(X, R, t, widen)
+        consts, report, _, failures = self._initial_funnels(X, R, t, self.params.funnel_init)
         if failures:
             raise FunnelInitError('PPC activation refused: ' + '; '.join(m for _, m in failures),
                                   [name for name, _ in failures])
@@ -611,6 +690,11 @@ class PPC:
         self._last = None
         self._signals = None
         return report
+
+    @property
+    def _rearm_mode(self):
+        """Funnel rule of a re-arm: that of activation, but a re-arm never refuses."""
+        return 'widen' if self.params.funnel_init == 'strict' else self.params.funnel_init
 
     def deactivate(self):
         """Stop: update() refuses until the next activate()."""
@@ -655,11 +739,12 @@ class PPC:
             elif mode == 'rearm':
                 X = np.array([x])
                 consts, report, zero_bad, _ = self._initial_funnels(
-                    X, np.array([r]), float(t), widen=True)
+                    X, np.array([r]), float(t), self._rearm_mode)
                 if not zero_bad[0]:
                     self._install(consts)
                     self.t0 = float(t)
-                    self.report = ActivationReport(report.t0, report.loops, 'rearm')
+                    self.report = ActivationReport(report.t0, report.loops, 'rearm',
+                                                   mode=report.mode)
                     self.rearms += 1
                     tau = 0.0
                     quantities, signals, _ = _cascade(x, r, tau, self._consts, _ScalarOps)
@@ -692,13 +777,14 @@ class PPC:
             if mode == 'zero_output':
                 self._latched = self._latched | hit
             elif mode == 'rearm':
-                consts, report, zero_bad, _ = self._initial_funnels(X, R, t, widen=True)
+                consts, report, zero_bad, _ = self._initial_funnels(X, R, t, self._rearm_mode)
                 take = hit & ~zero_bad
                 if take.any():
                     self._consts = [tuple(np.where(take, new, old) for new, old in zip(cn, co))
                                     for cn, co in zip(consts, self._consts)]
                     self.t0 = np.where(take, t, self.t0)
-                    self.report = ActivationReport(report.t0, report.loops, 'rearm', take)
+                    self.report = ActivationReport(report.t0, report.loops, 'rearm', take,
+                                                   report.mode)
                     self.rearms += take
                     tau = np.maximum(t - self.t0, 0.0)
                     quantities, signals, _ = _cascade(X.T, R.T, tau, self._consts, _ArrayOps)

@@ -46,10 +46,11 @@ from vsj_msgs_py.views import (MessageError, command_msg, diagnostic_array,
 from vsj_ppc_ros import law
 from vsj_ppc_ros.reference import Blended, Trajectory, TrajectoryError, blend_duration
 
-_LOOP_RULES = {   # field -> (unit of the loop's error or '-', lo, lo_open, hi)
-    'rho_0': (True, 0.0, True, math.inf), 'rho_inf': (True, 0.0, True, math.inf),
-    'l': ('1/s', 0.0, True, math.inf), 'M': ('-', 0.0, False, 1.0),
-    'a': ('-', 0.0, True, math.inf), 'kappa': ('-', 0.0, True, math.inf),
+_LOOP_RULES = {   # field -> (unit of the loop's error or '-', lo, lo_open, hi, hi_open)
+    'rho_0': (True, 0.0, True, math.inf, False), 'rho_inf': (True, 0.0, True, math.inf, False),
+    'l': ('1/s', 0.0, True, math.inf, False), 'M': ('-', 0.0, False, 1.0, False),
+    'a': ('-', 0.0, True, math.inf, False), 'kappa': ('-', 0.0, True, math.inf, False),
+    'widen_margin': ('-', 0.0, True, 1.0, True),
 }
 _LOOP_UNITS = {'q': 'rad', 'v_q': 'rad/s', 'theta': 'rad', 'v_theta': 'rad/s',
                'theta_k': 'rad', 'v_k': 'rad/s'}
@@ -58,7 +59,8 @@ _FIELD_DOC = {'rho_0': 'performance function rho(0), eq (2)',
               'l': 'performance function decay rate, eq (2)',
               'M': 'overshoot bound of the funnel, eq (1)',
               'a': 'scale of the transformation T, eq (5)',
-              'kappa': 'gain of the loop, eqs (15)-(20)'}
+              'kappa': 'gain of the loop, eqs (15)-(20)',
+              'widen_margin': 'a funnel widened at activation starts at |e/rho| = 1 - margin'}
 
 
 def _ppc_specs():
@@ -66,21 +68,24 @@ def _ppc_specs():
     specs = []
     for loop in law.LOOPS:
         for field in law.LOOP_FIELDS:
-            unit, lo, lo_open, hi = _LOOP_RULES[field]
+            unit, lo, lo_open, hi, hi_open = _LOOP_RULES[field]
             unit = _LOOP_UNITS[loop] if unit is True else unit
             specs.append(ParamSpec(f'{loop}.{field}', float(paper[f'{loop}.{field}']),
                                    f'loop {loop}: {_FIELD_DOC[field]}', unit, lo=lo, hi=hi,
-                                   lo_open=lo_open))
+                                   lo_open=lo_open, hi_open=hi_open))
     specs += [
-        ParamSpec('funnel_init', 'widen', 'activation with e_i(t0) outside its funnel: widen '
-                  'rho_i(0) just enough, or refuse', choices=law.FUNNEL_INIT_MODES),
+        ParamSpec('funnel_init', 'neutral', 'initial funnels at activation: rho_i(t0) at the '
+                  "band's neutral point where attainable (else widened), widen rho_i(0) only "
+                  'if e_i(t0) is outside, or refuse', choices=law.FUNNEL_INIT_MODES),
         ParamSpec('on_violation', 'continue', 'runtime funnel violation: keep going (clamped),'
                   ' latch 0 V, or re-arm from the current state',
                   choices=law.ON_VIOLATION_MODES),
         ParamSpec('voltage_limit', 24.0, 'output saturation', 'V', lo=0.0, hi=1000.0,
                   lo_open=True),
-        ParamSpec('widen_margin', law.WIDEN_MARGIN, 'widened funnels start at |e/rho| = 1 - '
-                  'margin', lo=0.0, hi=1.0, lo_open=True, hi_open=True),
+        ParamSpec('reference_blend_margin', law.WIDEN_MARGIN, 'a new reference is taken at '
+                  'once only if it keeps each output error within |e/rho| < 1 - margin of its '
+                  'band, otherwise it is blended in', lo=0.0, hi=1.0, lo_open=True,
+                  hi_open=True),
         ParamSpec('violation_margin', law.VIOLATION_MARGIN, 'clamp of e/rho inside its band, '
                   'fraction of the band width', lo=0.0, hi=0.5, lo_open=True, hi_open=True),
         ParamSpec('state_timeout', 0.1, 'a state older than this gets 0 V', 's', lo=0.0,
@@ -269,15 +274,15 @@ class VsjPpcNode(Node):
     def _bumpless(self, traj):
         """Blend into `traj` if switching now would put an output error outside its funnel.
 
-        The check uses the funnel of the last update with the margin of widening: the error
-        must satisfy lo (1 - m) < e/rho < hi (1 - m) on the loop's band (lo, hi), m =
-        widen_margin. Returns (trajectory, log text).
+        The check uses the funnel of the last update: the error must satisfy
+        lo (1 - m) < e/rho < hi (1 - m) on the loop's band (lo, hi), m =
+        reference_blend_margin. Returns (trajectory, log text).
         """
         t = self._t
         old = self._trajectory.sample(t)
         new = traj.sample(t)
         sig = self._ctl.signals
-        m = self._params['widen_margin']
+        m = self._params['reference_blend_margin']
         outside = []
         for loop, i_x, r in (('q', 0, new[0]), ('theta_k', 4, new[1])):
             rho = sig[contract.PPC_SIGNAL_INDEX[f'rho_{loop}']]
