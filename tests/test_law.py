@@ -594,3 +594,24 @@ def test_signals_carry_the_reference_of_the_step():
         sig = np.atleast_2d(ctl.signals)
         assert np.all(sig[:, I['q_d']] == 1.01) and np.all(sig[:, I['theta_k_d']] == 2.16)
         np.testing.assert_allclose(sig[:, I['e_q']], 1.0 - 1.01)
+
+
+def test_snapshot_is_the_signal_layout_by_name_for_one_and_n_systems():
+    from vsj_ppc_ros.law import Snapshot
+    assert Snapshot._fields == PPC_SIGNAL_LABELS
+    ctl = PPC(PPCParams.paper())
+    assert ctl.snapshot is None
+    ctl.activate(X_IN, R_IN, 0.0)
+    u = ctl.update(X_IN, R_IN, 0.01)
+    snap = ctl.snapshot
+    assert tuple(snap) == tuple(ctl.signals) and (snap.u_m, snap.u_k) == tuple(u)
+    assert snap.t == 0.01 and (snap.q_d, snap.theta_k_d) == R_IN
+    vec = PPC(PPCParams.paper(), n=3)
+    X = np.tile(X_IN, (3, 1))
+    X[1, 0] += 0.5                                    # system 1 violates the q funnel
+    vec.activate(np.tile(X_IN, (3, 1)), R_IN, 0.0)
+    U = vec.update(X, R_IN, 0.01)
+    snap = vec.snapshot
+    np.testing.assert_array_equal(np.column_stack(snap), vec.signals)
+    np.testing.assert_array_equal(snap.u_m, U[:, 0])
+    assert snap.violated_q.tolist() == [0.0, 1.0, 0.0]

@@ -1,82 +1,36 @@
 """Declared, described and validated ROS parameters, shared by every node of the package set.
 
-A node lists its parameters once as `ParamSpec`s; `ParamSet` declares each with a
-ParameterDescriptor (description with unit, range, read-only where structural), validates
-start-up values and every later `set_parameters` (per value, then across values), and refuses
-bad values with a message that names the parameter, the value and the allowed range.
+A node lists its parameters once as `ParamSpec`s (vsj_msgs_py.spec, ROS-free, so that the
+same specs validate the ROS-free code); `ParamSet` declares each with a ParameterDescriptor
+(description with unit, range, read-only where structural), validates start-up values and
+every later `set_parameters` (per value, then across values), and refuses bad values with a
+message that names the parameter, the value and the allowed range.
 """
 import math
-from dataclasses import dataclass
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from rclpy.parameter import Parameter
 
+from vsj_msgs_py.spec import ParamSpec, load_params_file
 
-@dataclass(frozen=True)
-class ParamSpec:
-    """One parameter: default (its type is the parameter's type), unit and allowed values.
+__all__ = ['ParamSet', 'ParamSpec', 'descriptor', 'load_params_file']
 
-    Numeric bounds are inclusive unless `lo_open`/`hi_open`; `length` fixes an array's size;
-    `choices` restricts a string. Array bounds apply to every element.
-    """
 
-    name: str
-    default: object
-    description: str
-    unit: str = ''
-    lo: float = -math.inf
-    hi: float = math.inf
-    lo_open: bool = False
-    hi_open: bool = False
-    choices: tuple = ()
-    length: int = None
-    read_only: bool = False
-
-    def allowed(self):
-        """Human-readable allowed range."""
-        if self.choices:
-            return 'one of ' + ' | '.join(self.choices)
-        left = '(' if self.lo_open or self.lo == -math.inf else '['
-        right = ')' if self.hi_open or self.hi == math.inf else ']'
-        unit = f' {self.unit}' if self.unit else ''
-        rng = f'{left}{self.lo:g}, {self.hi:g}{right}{unit}'
-        if self.length is not None:
-            return f'{self.length} values, each in {rng}'
-        return rng
-
-    def check(self, value):
-        """None if `value` is allowed, else the refusal message."""
-        bad = f'parameter {self.name} = {value!r} refused: allowed {self.allowed()}'
-        if self.choices:
-            return None if value in self.choices else bad
-        if isinstance(self.default, bool) or isinstance(self.default, str):
-            return None
-        values = list(value) if isinstance(self.default, (list, tuple)) else [value]
-        if self.length is not None and len(values) != self.length:
-            return bad
-        for v in values:
-            if not math.isfinite(v):
-                return bad
-            if v < self.lo or (self.lo_open and v == self.lo):
-                return bad
-            if v > self.hi or (self.hi_open and v == self.hi):
-                return bad
-        return None
-
-    def descriptor(self):
-        unit = f' [{self.unit}]' if self.unit else ''
-        d = ParameterDescriptor(name=self.name, description=self.description + unit,
-                                read_only=self.read_only,
-                                additional_constraints='allowed ' + self.allowed())
-        finite = math.isfinite(self.lo) and math.isfinite(self.hi)
-        if finite and isinstance(self.default, float):
-            d.floating_point_range = [FloatingPointRange(from_value=float(self.lo),
-                                                         to_value=float(self.hi), step=0.0)]
-        elif finite and isinstance(self.default, int) and not isinstance(self.default, bool):
-            d.integer_range = [IntegerRange(from_value=int(self.lo), to_value=int(self.hi),
-                                            step=1)]
-        return d
+def descriptor(spec):
+    """The rcl ParameterDescriptor of a ParamSpec (description with unit, ranges)."""
+    unit = f' [{spec.unit}]' if spec.unit else ''
+    d = ParameterDescriptor(name=spec.name, description=spec.description + unit,
+                            read_only=spec.read_only,
+                            additional_constraints='allowed ' + spec.allowed())
+    finite = math.isfinite(spec.lo) and math.isfinite(spec.hi)
+    if finite and isinstance(spec.default, float):
+        d.floating_point_range = [FloatingPointRange(from_value=float(spec.lo),
+                                                     to_value=float(spec.hi), step=0.0)]
+    elif finite and isinstance(spec.default, int) and not isinstance(spec.default, bool):
+        d.integer_range = [IntegerRange(from_value=int(spec.lo), to_value=int(spec.hi),
+                                        step=1)]
+    return d
 
 
 class ParamSet:
@@ -96,7 +50,7 @@ class ParamSet:
         self.values = {}
         for spec in specs:
             try:
-                param = node.declare_parameter(spec.name, spec.default, spec.descriptor())
+                param = node.declare_parameter(spec.name, spec.default, descriptor(spec))
             except Exception as exc:   # rclpy's own type/range refusal, re-worded
                 raise ValueError(f'parameter {spec.name} refused at start ({exc}); allowed '
                                  f'{spec.allowed()}') from None
@@ -159,28 +113,3 @@ def _coerce_integer_overrides(node, specs):
               and param.type_ == Parameter.Type.INTEGER_ARRAY):
             overrides[name] = Parameter(name, Parameter.Type.DOUBLE_ARRAY,
                                         [float(v) for v in param.value])
-
-
-def load_params_file(path, node_name):
-    """The `ros__parameters` of `node_name` in a ROS 2 params file, flattened to dotted names.
-
-    Accepts `<node_name>:`, `/<node_name>:` and `/**:` sections (later ones override).
-    """
-    import yaml
-
-    with open(path, encoding='utf-8') as fh:
-        doc = yaml.safe_load(fh) or {}
-    flat = {}
-    for key in ('/**', node_name, '/' + node_name):
-        section = doc.get(key)
-        if isinstance(section, dict) and isinstance(section.get('ros__parameters'), dict):
-            _flatten(section['ros__parameters'], '', flat)
-    return flat
-
-
-def _flatten(mapping, prefix, out):
-    for key, value in mapping.items():
-        if isinstance(value, dict):
-            _flatten(value, f'{prefix}{key}.', out)
-        else:
-            out[f'{prefix}{key}'] = value

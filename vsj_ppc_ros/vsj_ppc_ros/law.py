@@ -93,39 +93,24 @@ The equations are written once on components and evaluated with scalar (`math`) 
 one joint, `PPC(params, n=N)` the vectorized path for N joints; both run the same code.
 """
 import math
-from collections import deque
+from collections import deque, namedtuple
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 
-from vsj_msgs_py.contract import PPC_LOOPS, STATE_DIM
+from vsj_msgs_py.contract import PPC_LOOPS, PPC_SIGNAL_LABELS, STATE_DIM
+from vsj_msgs_py.spec import load_params_file, write_params_file
+from vsj_ppc_ros import schema
+from vsj_ppc_ros.schema import LOOP_FIELDS, PAPER_LOOPS, VIOLATION_MARGIN, WIDEN_MARGIN
 
 LOOPS = PPC_LOOPS
-LOOP_FIELDS = ('rho_0', 'rho_inf', 'l', 'M', 'a', 'kappa', 'widen_margin')
-GAIN_FIELDS = LOOP_FIELDS[:6]    # the performance function, T and kappa of Table II / Sec. IV
-FUNNEL_INIT_MODES = ('neutral', 'widen', 'strict')
-ON_VIOLATION_MODES = ('continue', 'zero_output', 'rearm')
-WIDEN_MARGIN = 0.1          # |e(t0)/rho(0)| = 1 - widen_margin after widening (see module doc)
-VIOLATION_MARGIN = 1e-3     # clamp of x inside its band, fraction of the band width
 EVENT_LOG_SIZE = 1000       # violation events kept (oldest dropped)
-# Keys of the node that share its ros__parameters section; `from_mapping` skips them.
-NODE_PARAMETERS = ('state_timeout', 'use_sim_time')
 # Index of the reference component that is the setpoint of loop k; the other loops track
 # the output of loop k - 1.
 _REFERENCE_OF_LOOP = {0: 0, 4: 1}
 _CHAINS = ((0, 1, 2, 3), (4, 5))   # link chain -> u_m, stiffness chain -> u_k
-
-# Table II (rho_0, rho_inf, l, M) and the gains (a, kappa) of Section IV.
-PAPER_LOOPS = {
-    'q': (0.1, 0.01, 4.0, 1.0, 0.018, 19.85),
-    'v_q': (10.0, 6.0, 2.0, 1.0, 0.6, 0.2),
-    'theta': (2.0, 1.7, 16.26, 0.0, 13.5, 1.1),
-    'v_theta': (9.0, 7.0, 13.4, 1.0, 12.0, 16.88),
-    'theta_k': (0.1, 0.01, 4.0, 1.0, 0.078, 16.72),
-    'v_k': (14.0, 12.0, 5.92, 1.0, 3.0, 8.66),
-}
 
 
 class FunnelInitError(ValueError):
@@ -145,7 +130,7 @@ class ViolationEvent(NamedTuple):
     system: int
 
 
-# --- parameters ------------------------------------------------------------------------------
+# --- parameters (their names, defaults and ranges: vsj_ppc_ros.schema) ---------------------
 def _fmt(value):
     arr = np.asarray(value, dtype=float)
     return f'{float(arr):.6g}' if arr.ndim == 0 else f'{arr.min():.6g}..{arr.max():.6g}'
@@ -159,14 +144,22 @@ def _number(key, value):
     return float(arr) if arr.ndim == 0 else arr
 
 
+def _check(spec, value):
+    """Raise ValueError naming the parameter, its value and its allowed range (schema)."""
+    arr = np.asarray(_number(spec.name, value))
+    if not np.all(spec.in_range(arr)):
+        raise ValueError(f'parameter {spec.name} = {value!r} is out of range: allowed '
+                         f'{spec.allowed()}')
+
+
 @dataclass(frozen=True)
 class LoopParams:
-    """Performance function (2), transformation (5) and gain of one loop.
+    """Performance function (2), transformation (5), gain and activation margin of one loop.
 
     rho_0, rho_inf: rho(0), rho(inf) [unit of e: rad or rad/s]; l [1/s]; M [-]: overshoot
     bound (1); a [-]: scale of T (5); kappa: gain of (15)-(20); widen_margin [-]: a funnel
     widened at activation starts at |e/rho| = 1 - widen_margin (module docstring). Floats,
-    or (N,) arrays for N different systems.
+    or (N,) arrays for N different systems. Ranges: `schema.loop_spec`.
     """
 
     rho_0: float
@@ -177,24 +170,13 @@ class LoopParams:
     kappa: float
     widen_margin: float = WIDEN_MARGIN
 
-    def validate(self, loop='loop'):
+    def validate(self, loop='q'):
         """Raise ValueError naming `loop.field`, its value and the allowed range."""
-        rules = (
-            ('rho_inf', lambda v: v > 0.0, 'rho_inf > 0'),
-            ('rho_0', lambda v: v > np.asarray(self.rho_inf, dtype=float),
-             f'rho_0 > rho_inf = {_fmt(self.rho_inf)}'),
-            ('l', lambda v: v > 0.0, 'l > 0'),
-            ('M', lambda v: (v >= 0.0) & (v <= 1.0), '0 <= M <= 1'),
-            ('a', lambda v: v > 0.0, 'a > 0'),
-            ('kappa', lambda v: v > 0.0, 'kappa > 0'),
-            ('widen_margin', lambda v: (v > 0.0) & (v < 1.0), '0 < widen_margin < 1'),
-        )
-        for name, ok, allowed in rules:
-            value = getattr(self, name)
-            arr = _number(f'{loop}.{name}', value)
-            if not (np.all(np.isfinite(arr)) and np.all(ok(np.asarray(arr)))):
-                raise ValueError(f'parameter {loop}.{name} = {value!r} is out of range: '
-                                 f'allowed {allowed} (finite)')
+        for name in LOOP_FIELDS:
+            _check(schema.loop_spec(loop, name), getattr(self, name))
+        if not np.all(np.asarray(self.rho_0) > np.asarray(self.rho_inf)):
+            raise ValueError(f'parameter {loop}.rho_0 = {self.rho_0!r} is out of range: allowed '
+                             f'{loop}.rho_0 > {loop}.rho_inf = {_fmt(self.rho_inf)} (eq 2)')
         return self
 
 
@@ -203,7 +185,8 @@ class PPCParams:
     """All parameters of the law: one LoopParams per loop of LOOPS and the policies.
 
     funnel_init: 'neutral' | 'widen' | 'strict'; on_violation: 'continue' | 'zero_output' |
-    'rearm'; voltage_limit [V]; violation_margin [-] (see the module docstring).
+    'rearm'; voltage_limit [V]; violation_margin [-] (see the module docstring). Names,
+    defaults and ranges: vsj_ppc_ros.schema.
     """
 
     loops: Mapping
@@ -227,17 +210,13 @@ class PPCParams:
             if not isinstance(lp, LoopParams):
                 raise ValueError(f'loop {name} must be a LoopParams, got {lp!r}')
             lp.validate(name)
-        for name, modes in (('funnel_init', FUNNEL_INIT_MODES),
-                            ('on_violation', ON_VIOLATION_MODES)):
-            if getattr(self, name) not in modes:
+        for name in ('funnel_init', 'on_violation'):
+            spec = schema.SPECS[name]
+            if getattr(self, name) not in spec.choices:
                 raise ValueError(f'parameter {name} = {getattr(self, name)!r} is not allowed: '
-                                 f'one of {modes}')
-        for name, lo, hi in (('voltage_limit', 0.0, math.inf), ('violation_margin', 0.0, 0.5)):
-            value = getattr(self, name)
-            arr = np.asarray(_number(name, value))
-            if not (np.all(np.isfinite(arr)) and np.all(arr > lo) and np.all(arr < hi)):
-                raise ValueError(f'parameter {name} = {value!r} is out of range: allowed '
-                                 f'({lo:g}, {hi:g})')
+                                 f'{spec.allowed()}')
+        for name in ('voltage_limit', 'violation_margin'):
+            _check(schema.SPECS[name], getattr(self, name))
         return self
 
     @classmethod
@@ -247,32 +226,30 @@ class PPCParams:
         return cls(loops, **policies)
 
     def to_flat_dict(self):
-        """{'q.rho_0': ..., ..., 'funnel_init': ..., ...}: the names of the ROS parameters."""
-        flat = {}
-        for name, lp in self.loops.items():
-            for f in LOOP_FIELDS:
-                value = getattr(lp, f)
-                flat[f'{name}.{f}'] = float(value) if np.ndim(value) == 0 else np.asarray(
-                    value, dtype=float).tolist()
-        for f in ('funnel_init', 'on_violation'):
-            flat[f] = getattr(self, f)
-        for f in ('voltage_limit', 'violation_margin'):
-            value = getattr(self, f)
-            flat[f] = float(value) if np.ndim(value) == 0 else np.asarray(value).tolist()
+        """{'q.rho_0': ..., ..., 'funnel_init': ..., ...}: the names of the ROS parameters,
+        in schema order (floats, or lists for per-system values)."""
+        def plain(v):
+            return v if isinstance(v, str) else (
+                float(v) if np.ndim(v) == 0 else np.asarray(v, dtype=float).tolist())
+        flat = {f'{name}.{f}': plain(getattr(lp, f))
+                for name, lp in self.loops.items() for f in LOOP_FIELDS}
+        flat.update({name: plain(getattr(self, name)) for name in
+                     ('funnel_init', 'on_violation', 'voltage_limit', 'violation_margin')})
         return flat
 
     @classmethod
-    def from_mapping(cls, mapping, base=None, ignore=NODE_PARAMETERS):
+    def from_mapping(cls, mapping, base=None, ignore=schema.NODE_KEYS):
         """Parameters from the dict under `ros__parameters`.
 
         Loops as nested dicts ({'q': {'rho_0': 0.1, ...}}) or flat keys ('q.rho_0'), mixed
         freely; keys not given keep the value of `base` (default: the paper's). Keys in
-        `ignore` (the node's own parameters) are skipped; any other unknown key raises.
+        `ignore` (default: the node's own parameters, schema.NODE_KEYS) are skipped; any
+        other unknown key raises.
         """
         flat = (cls.paper() if base is None else base).to_flat_dict()
         given = {}
         for key, value in mapping.items():
-            if key in LOOPS and isinstance(value, Mapping):
+            if isinstance(value, Mapping):
                 given.update({f'{key}.{f}': v for f, v in value.items()})
             else:
                 given[key] = value
@@ -287,17 +264,21 @@ class PPCParams:
                    **{f: _number(f, flat[f]) for f in ('voltage_limit', 'violation_margin')})
 
     @classmethod
-    def from_yaml(cls, path, node_name='vsj_ppc', ignore=NODE_PARAMETERS):
-        """Parameters from a ROS 2 params file (`<node_name>:` or `/**:` -> `ros__parameters:`)."""
-        import yaml   # only needed here; the law itself runs without it
+    def from_yaml(cls, path, node_name='vsj_ppc'):
+        """Parameters from a ROS 2 params file, read as ROS reads it
+        (vsj_msgs_py.spec.load_params_file: `/**` first, the node's section overrides)."""
+        return cls.from_mapping(load_params_file(path, node_name))
 
-        with open(path, encoding='utf-8') as fh:
-            doc = yaml.safe_load(fh) or {}
-        for key in (node_name, '/' + node_name, '/**'):
-            if isinstance(doc.get(key), Mapping) and 'ros__parameters' in doc[key]:
-                return cls.from_mapping(doc[key]['ros__parameters'], ignore=ignore)
-        raise ValueError(f'{path}: no "{node_name}: ros__parameters:" section '
-                         f'(top-level keys {list(doc)})')
+    def to_yaml(self, path, header='', node_values=None, node_name='vsj_ppc'):
+        """Write a `vsj_ppc` params file: every law parameter of `to_flat_dict`, then
+        `node_values` ({name: value} of schema.NODE_SPECS, optional). `from_yaml` of the
+        file gives these parameters back exactly."""
+        values = dict(self.to_flat_dict())
+        for key, value in (node_values or {}).items():
+            if key not in schema.NODE_KEYS:
+                raise ValueError(f'{key!r} is not a node parameter of {node_name}')
+            values[key] = value
+        write_params_file(path, node_name, values, header)
 
 
 # --- the equations, written once -------------------------------------------------------------
@@ -380,6 +361,14 @@ def _cascade(x, r, tau, consts, ops, init=None):
         signals.append(signal)
         violated.append(bad)
     return quantities, signals, violated
+
+
+Snapshot = namedtuple('Snapshot', PPC_SIGNAL_LABELS)
+Snapshot.__doc__ = """One step of the law, field by field in the order of
+vsj_msgs_py.contract.PPC_SIGNAL_LABELS (the /vsj/ppc/signals layout): t [s], per loop
+e_i, rho_i, ratio_i = e_i/rho_i, eps_i, the intermediate signals v_q, theta_r, v_theta,
+v_theta_k, the applied u_m, u_k [V], the demands, the violated flags, the running count
+and the reference (q_d, theta_k_d) [rad]."""
 
 
 def _pack(tau, quantities, signals, u_m, u_k, violated, total, q_d, theta_kd):
@@ -728,26 +717,12 @@ class PPC:
             tau = 0.0
         quantities, signals, violated = _cascade(x, r, tau, self._consts, _ScalarOps)
         if True in violated:
-            for k in range(6):
-                if violated[k]:
-                    self.violations[LOOPS[k]] += 1
-                    self.violation_events.append(
-                        ViolationEvent(LOOPS[k], tau, quantities[4 * k + 2], 0))
-            mode = self.params.on_violation
-            if mode == 'zero_output':
-                self._latched = True
-            elif mode == 'rearm':
-                X = np.array([x])
-                consts, report, zero_bad, _ = self._initial_funnels(
-                    X, np.array([r]), float(t), self._rearm_mode)
-                if not zero_bad[0]:
-                    self._install(consts)
-                    self.t0 = float(t)
-                    self.report = ActivationReport(report.t0, report.loops, 'rearm',
-                                                   mode=report.mode)
-                    self.rearms += 1
-                    tau = 0.0
-                    quantities, signals, _ = _cascade(x, r, tau, self._consts, _ScalarOps)
+            flags = np.array(violated, dtype=bool).reshape(6, 1)
+            ratios = [(quantities[4 * k + 2],) for k in range(6)]
+            if self._on_violation(flags, (tau,), ratios, np.array([x]), np.array([r]),
+                                  float(t)):
+                tau = 0.0
+                quantities, signals, _ = _cascade(x, r, tau, self._consts, _ScalarOps)
         lim = self._limit
         if self._latched:
             u_m = u_k = 0.0
@@ -766,28 +741,10 @@ class PPC:
         quantities, signals, violated = _cascade(X.T, R.T, tau, self._consts, _ArrayOps)
         flags = np.array(violated)                                  # (6, N)
         if flags.any():
-            for k in range(6):
-                self.violations[LOOPS[k]] += flags[k]
-            ks, ids = np.nonzero(flags)
-            for k, i in zip(ks[-EVENT_LOG_SIZE:].tolist(), ids[-EVENT_LOG_SIZE:].tolist()):
-                self.violation_events.append(ViolationEvent(
-                    LOOPS[k], float(tau[i]), float(quantities[4 * k + 2][i]), i))
-            hit = flags.any(axis=0)
-            mode = self.params.on_violation
-            if mode == 'zero_output':
-                self._latched = self._latched | hit
-            elif mode == 'rearm':
-                consts, report, zero_bad, _ = self._initial_funnels(X, R, t, self._rearm_mode)
-                take = hit & ~zero_bad
-                if take.any():
-                    self._consts = [tuple(np.where(take, new, old) for new, old in zip(cn, co))
-                                    for cn, co in zip(consts, self._consts)]
-                    self.t0 = np.where(take, t, self.t0)
-                    self.report = ActivationReport(report.t0, report.loops, 'rearm', take,
-                                                   report.mode)
-                    self.rearms += take
-                    tau = np.maximum(t - self.t0, 0.0)
-                    quantities, signals, _ = _cascade(X.T, R.T, tau, self._consts, _ArrayOps)
+            ratios = [quantities[4 * k + 2] for k in range(6)]
+            if self._on_violation(flags, tau, ratios, X, R, t):
+                tau = np.maximum(t - self.t0, 0.0)
+                quantities, signals, _ = _cascade(X.T, R.T, tau, self._consts, _ArrayOps)
         lim = self._limit
         u_m = np.where(self._latched, 0.0, np.clip(signals[3], -lim, lim))
         u_k = np.where(self._latched, 0.0, np.clip(signals[5], -lim, lim))
@@ -797,6 +754,44 @@ class PPC:
         self._signals = None
         return np.column_stack((u_m, u_k))
 
+    def _on_violation(self, flags, tau, ratios, X, R, t):
+        """The violation policy of both paths (module docstring): count, log, then latch
+        ('zero_output') or re-arm ('rearm') the systems with a violated loop.
+
+        flags (6, N) bool, tau (N,) [s], ratios: per loop the (N,) unclamped e/rho, X (N, 6),
+        R (N, 2). Returns True when some system was re-armed (its cascade must be
+        re-evaluated at tau = 0).
+        """
+        for k, name in enumerate(LOOPS):
+            self.violations[name] += flags[k] if self.vectorized else int(flags[k, 0])
+        ks, ids = np.nonzero(flags)
+        for k, i in zip(ks[-EVENT_LOG_SIZE:].tolist(), ids[-EVENT_LOG_SIZE:].tolist()):
+            self.violation_events.append(
+                ViolationEvent(LOOPS[k], float(tau[i]), float(ratios[k][i]), i))
+        hit = flags.any(axis=0)
+        mode = self.params.on_violation
+        if mode == 'zero_output':
+            self._latched = self._latched | hit if self.vectorized else True
+            return False
+        if mode != 'rearm':
+            return False
+        consts, report, zero_bad, _ = self._initial_funnels(X, R, t, self._rearm_mode)
+        take = hit & ~zero_bad
+        if not take.any():
+            return False
+        if self.vectorized:
+            self._consts = [tuple(np.where(take, new, old) for new, old in zip(cn, co))
+                            for cn, co in zip(consts, self._consts)]
+            self.t0 = np.where(take, t, self.t0)
+            self.rearms += take
+            self.report = ActivationReport(report.t0, report.loops, 'rearm', take, report.mode)
+        else:
+            self._install(consts)
+            self.t0 = t
+            self.rearms += 1
+            self.report = ActivationReport(report.t0, report.loops, 'rearm', mode=report.mode)
+        return True
+
     @property
     def signals(self):
         """Values of the last update in PPC_SIGNAL_LABELS order: (L,) or (N, L); None before."""
@@ -805,6 +800,15 @@ class PPC:
             self._signals = (np.column_stack(values) if self.vectorized
                              else np.array(values, dtype=float))
         return self._signals
+
+    @property
+    def snapshot(self):
+        """The last update as a `Snapshot` (fields: the contract's signal labels), or None.
+
+        Floats for one joint, (N,) arrays for N systems; nothing is copied or packed, so it
+        is cheap to read every step (the batch records from it).
+        """
+        return None if self._last is None else Snapshot._make(_pack(*self._last))
 
     def signal_values(self):
         """`signals` of the last update as a list of floats (one joint: no numpy, for the

@@ -38,90 +38,22 @@ from trajectory_msgs.msg import JointTrajectory
 
 from vsj_msgs_py import contract, qos
 from vsj_msgs_py.env import spin_node
-from vsj_msgs_py.params import ParamSet, ParamSpec
+from vsj_msgs_py.params import ParamSet
 from vsj_msgs_py.throttle import Throttle
 from vsj_msgs_py.views import (MessageError, command_msg, diagnostic_array,
                                joint_state_to_arrays, signals_msg, stamp_ns,
                                trajectory_from_msg)
-from vsj_ppc_ros import law
+from vsj_ppc_ros import law, schema
 from vsj_ppc_ros.reference import Blended, Trajectory, TrajectoryError, blend_duration
 
-_LOOP_RULES = {   # field -> (unit of the loop's error or '-', lo, lo_open, hi, hi_open)
-    'rho_0': (True, 0.0, True, math.inf, False), 'rho_inf': (True, 0.0, True, math.inf, False),
-    'l': ('1/s', 0.0, True, math.inf, False), 'M': ('-', 0.0, False, 1.0, False),
-    'a': ('-', 0.0, True, math.inf, False), 'kappa': ('-', 0.0, True, math.inf, False),
-    'widen_margin': ('-', 0.0, True, 1.0, True),
-}
-_LOOP_UNITS = {'q': 'rad', 'v_q': 'rad/s', 'theta': 'rad', 'v_theta': 'rad/s',
-               'theta_k': 'rad', 'v_k': 'rad/s'}
-_FIELD_DOC = {'rho_0': 'performance function rho(0), eq (2)',
-              'rho_inf': 'performance function rho(inf), eq (2)',
-              'l': 'performance function decay rate, eq (2)',
-              'M': 'overshoot bound of the funnel, eq (1)',
-              'a': 'scale of the transformation T, eq (5)',
-              'kappa': 'gain of the loop, eqs (15)-(20)',
-              'widen_margin': 'a funnel widened at activation starts at |e/rho| = 1 - margin'}
-
-
-def _ppc_specs():
-    paper = law.PPCParams.paper().to_flat_dict()
-    specs = []
-    for loop in law.LOOPS:
-        for field in law.LOOP_FIELDS:
-            unit, lo, lo_open, hi, hi_open = _LOOP_RULES[field]
-            unit = _LOOP_UNITS[loop] if unit is True else unit
-            specs.append(ParamSpec(f'{loop}.{field}', float(paper[f'{loop}.{field}']),
-                                   f'loop {loop}: {_FIELD_DOC[field]}', unit, lo=lo, hi=hi,
-                                   lo_open=lo_open, hi_open=hi_open))
-    specs += [
-        ParamSpec('funnel_init', 'neutral', 'initial funnels at activation: rho_i(t0) at the '
-                  "band's neutral point where attainable (else widened), widen rho_i(0) only "
-                  'if e_i(t0) is outside, or refuse', choices=law.FUNNEL_INIT_MODES),
-        ParamSpec('on_violation', 'continue', 'runtime funnel violation: keep going (clamped),'
-                  ' latch 0 V, or re-arm from the current state',
-                  choices=law.ON_VIOLATION_MODES),
-        ParamSpec('voltage_limit', 24.0, 'output saturation', 'V', lo=0.0, hi=1000.0,
-                  lo_open=True),
-        ParamSpec('reference_blend_margin', law.WIDEN_MARGIN, 'a new reference is taken at '
-                  'once only if it keeps each output error within |e/rho| < 1 - margin of its '
-                  'band, otherwise it is blended in', lo=0.0, hi=1.0, lo_open=True,
-                  hi_open=True),
-        ParamSpec('violation_margin', law.VIOLATION_MARGIN, 'clamp of e/rho inside its band, '
-                  'fraction of the band width', lo=0.0, hi=0.5, lo_open=True, hi_open=True),
-        ParamSpec('state_timeout', 0.1, 'a state older than this gets 0 V', 's', lo=0.0,
-                  hi=10.0, lo_open=True),
-        ParamSpec('auto_activate', True, 'activate when a state and a reference are present'),
-        ParamSpec('diagnostics_period', 0.5, 'period of /diagnostics', 's', lo=0.1, hi=1.0),
-        ParamSpec('stiffness_map.K_E', contract.K_E_DEFAULT, 'K_E of eq (9) for references '
-                  'in Nm/rad', 'Nm^2/rad^2', lo=0.0, lo_open=True),
-        ParamSpec('stiffness_map.Delta', contract.DELTA_DEFAULT, 'Delta of eq (9) for '
-                  'references in Nm/rad', 'm', lo=0.0, lo_open=True),
-        ParamSpec('stiffness_map.n', contract.N_DEFAULT, 'n of eq (9) for references in '
-                  'Nm/rad', '-', lo=0.0, lo_open=True),
-        ParamSpec('reference_blend_rate', [0.5, 0.5], 'a new reference that would put an '
-                  'output error outside its funnel is entered by a C2 blend from the current '
-                  'desired value, at most this fast (q, theta_k)', 'rad/s', lo=0.0, lo_open=True,
-                  length=2),
-        ParamSpec('reference_theta_k_limits', [0.3, 2.4], 'theta_k_d must lie in [min, max] '
-                  '(the actuator hard stops; limits 11-12)', 'rad', lo=0.0, length=2),
-    ]
-    return specs
-
-
-PPC_PARAM_SPECS = _ppc_specs()
-_LAW_KEYS = tuple(law.PPCParams.paper().to_flat_dict())
+PPC_PARAM_SPECS = schema.PPC_SPECS
 
 
 def _law_params(values):
-    return law.PPCParams.from_mapping({k: values[k] for k in _LAW_KEYS})
+    return law.PPCParams.from_mapping({k: values[k] for k in schema.LAW_KEYS})
 
 
 def _cross_check(values):
-    for loop in law.LOOPS:      # named here: the law's message would name rho_0 only
-        r0, ri = values[f'{loop}.rho_0'], values[f'{loop}.rho_inf']
-        if not ri < r0:
-            return (f'parameters {loop}.rho_inf = {ri!r}, {loop}.rho_0 = {r0!r} refused: '
-                    f'allowed 0 < {loop}.rho_inf < {loop}.rho_0 (eq 2)')
     try:
         _law_params(values)
     except ValueError as exc:
@@ -205,7 +137,7 @@ class VsjPpcNode(Node):
 
     # --- parameters -----------------------------------------------------------------------
     def _on_params_changed(self, changed):
-        if any(k in _LAW_KEYS for k in changed):
+        if any(k in schema.LAW_KEYS for k in changed):
             new = law.PPC(_law_params(self._params.values))
             if self._ctl.active:
                 self.get_logger().info('PPC parameters changed: they take effect at the next '

@@ -18,6 +18,7 @@ on receipt, i.e. at the controller's activation. It is published once, as soon a
 controller (`wait_for_node`, default vsj_ppc) subscribes; the node then stays up
 (publishing again would restart it).
 """
+import dataclasses
 import sys
 
 import numpy as np
@@ -30,6 +31,7 @@ from vsj_msgs_py.params import ParamSet, ParamSpec
 from vsj_msgs_py.views import trajectory_msg
 from vsj_ppc_ros import profiles
 from vsj_ppc_ros.reference import sampled
+from vsj_ppc_ros.schema import STIFFNESS_MAP_SPECS
 
 PROFILES = ('paper', 'constant', 'sine', 'step')
 
@@ -62,13 +64,7 @@ REFERENCE_PARAM_SPECS = [
               'the first subscriber', read_only=True),
     ParamSpec('theta_k_limits', [0.3, 2.4], 'achievable theta_k (the actuator hard stops)',
               'rad', lo=0.0, hi=2.5, lo_open=True, hi_open=True, length=2, read_only=True),
-    ParamSpec('stiffness_map.K_E', contract.K_E_DEFAULT, 'K_E of eq (9)', 'Nm^2/rad^2',
-              lo=0.0, lo_open=True, read_only=True),
-    ParamSpec('stiffness_map.Delta', contract.DELTA_DEFAULT, 'Delta of eq (9)', 'm', lo=0.0,
-              lo_open=True, read_only=True),
-    ParamSpec('stiffness_map.n', contract.N_DEFAULT, 'n of eq (9)', '-', lo=0.0,
-              lo_open=True, read_only=True),
-] + _output_specs('q', 'rad', 1.0) + _output_specs('theta_k', 'rad or Nm/rad', 2.15)
+] + [dataclasses.replace(spec, read_only=True) for spec in STIFFNESS_MAP_SPECS] + _output_specs('q', 'rad', 1.0) + _output_specs('theta_k', 'rad or Nm/rad', 2.15)
 
 
 def profile_function(values):

@@ -1,0 +1,103 @@
+"""The controller's parameters, declared once: name, default, unit, range, description.
+
+This is the one home of every `vsj_ppc` parameter (the idea of ros2_controllers'
+generate_parameter_library): the law (`law.LoopParams`, `law.PPCParams`) validates with
+these specs, the node declares its ROS parameters and descriptors from them, and the
+studies read and write configuration files through them. ROS-free.
+
+Per loop i of the cascade (PPC_LOOPS, Fig. 4) the fields `<loop>.<field>`:
+rho_0, rho_inf [unit of e_i], l [1/s] of the performance function (2); M [-] of (1);
+a [-] of the transformation (5); kappa [-] of (15)-(20); widen_margin [-] of activation
+(law module docstring). Defaults: Table II and the gains of Section IV.
+"""
+from vsj_msgs_py.contract import DELTA_DEFAULT, K_E_DEFAULT, N_DEFAULT, PPC_LOOPS
+from vsj_msgs_py.spec import ParamSpec
+
+LOOP_FIELDS = ('rho_0', 'rho_inf', 'l', 'M', 'a', 'kappa', 'widen_margin')
+GAIN_FIELDS = LOOP_FIELDS[:6]    # Table II and the gains of Section IV
+FUNNEL_INIT_MODES = ('neutral', 'widen', 'strict')
+ON_VIOLATION_MODES = ('continue', 'zero_output', 'rearm')
+WIDEN_MARGIN = 0.1          # |e(t0)/rho(0)| = 1 - widen_margin after widening (law docstring)
+VIOLATION_MARGIN = 1e-3     # clamp of x inside its band, fraction of the band width
+VOLTAGE_LIMIT_MAX = 1000.0  # [V] the largest supply the simulator and the law accept
+
+# Table II (rho_0, rho_inf, l, M) and the gains (a, kappa) of Section IV.
+PAPER_LOOPS = {
+    'q': (0.1, 0.01, 4.0, 1.0, 0.018, 19.85),
+    'v_q': (10.0, 6.0, 2.0, 1.0, 0.6, 0.2),
+    'theta': (2.0, 1.7, 16.26, 0.0, 13.5, 1.1),
+    'v_theta': (9.0, 7.0, 13.4, 1.0, 12.0, 16.88),
+    'theta_k': (0.1, 0.01, 4.0, 1.0, 0.078, 16.72),
+    'v_k': (14.0, 12.0, 5.92, 1.0, 3.0, 8.66),
+}
+LOOP_UNITS = {'q': 'rad', 'v_q': 'rad/s', 'theta': 'rad', 'v_theta': 'rad/s',
+              'theta_k': 'rad', 'v_k': 'rad/s'}
+
+# field -> (unit, None = the unit of the loop's error), lo, lo_open, hi, hi_open, description
+_FIELDS = {
+    'rho_0': (None, 0.0, True, float('inf'), False, 'performance function rho(0), eq (2)'),
+    'rho_inf': (None, 0.0, True, float('inf'), False, 'performance function rho(inf), eq (2)'),
+    'l': ('1/s', 0.0, True, float('inf'), False, 'performance function decay rate, eq (2)'),
+    'M': ('-', 0.0, False, 1.0, False, 'overshoot bound of the funnel, eq (1)'),
+    'a': ('-', 0.0, True, float('inf'), False, 'scale of the transformation T, eq (5)'),
+    'kappa': ('-', 0.0, True, float('inf'), False, 'gain of the loop, eqs (15)-(20)'),
+    'widen_margin': ('-', 0.0, True, 1.0, True,
+                     'a funnel widened at activation starts at |e/rho| = 1 - margin'),
+}
+
+
+def loop_spec(loop, field):
+    """ParamSpec of `<loop>.<field>` with the paper's default."""
+    unit, lo, lo_open, hi, hi_open, doc = _FIELDS[field]
+    default = WIDEN_MARGIN if field == 'widen_margin' else \
+        PAPER_LOOPS[loop][LOOP_FIELDS.index(field)]
+    return ParamSpec(f'{loop}.{field}', float(default), f'loop {loop}: {doc}',
+                     LOOP_UNITS[loop] if unit is None else unit, lo=lo, hi=hi,
+                     lo_open=lo_open, hi_open=hi_open)
+
+
+LOOP_SPECS = tuple(loop_spec(loop, field) for loop in PPC_LOOPS for field in LOOP_FIELDS)
+
+POLICY_SPECS = (
+    ParamSpec('funnel_init', 'neutral', 'initial funnels at activation: rho_i(t0) at the '
+              "band's neutral point where attainable (else widened), widen rho_i(0) only if "
+              'e_i(t0) is outside, or refuse', choices=FUNNEL_INIT_MODES),
+    ParamSpec('on_violation', 'continue', 'runtime funnel violation: keep going (clamped), '
+              'latch 0 V, or re-arm from the current state', choices=ON_VIOLATION_MODES),
+    ParamSpec('voltage_limit', 24.0, 'output saturation', 'V', lo=0.0,
+              hi=VOLTAGE_LIMIT_MAX, lo_open=True),
+    ParamSpec('violation_margin', VIOLATION_MARGIN, 'clamp of e/rho inside its band, '
+              'fraction of the band width', lo=0.0, hi=0.5, lo_open=True, hi_open=True),
+)
+
+# The stiffness map eq (9) for references in Nm/rad (vsj-ppc and vsj-reference).
+STIFFNESS_MAP_SPECS = (
+    ParamSpec('stiffness_map.K_E', K_E_DEFAULT, 'K_E of eq (9) for references in Nm/rad',
+              'Nm^2/rad^2', lo=0.0, lo_open=True),
+    ParamSpec('stiffness_map.Delta', DELTA_DEFAULT, 'Delta of eq (9) for references in '
+              'Nm/rad', 'm', lo=0.0, lo_open=True),
+    ParamSpec('stiffness_map.n', N_DEFAULT, 'n of eq (9) for references in Nm/rad', '-',
+              lo=0.0, lo_open=True),
+)
+# Parameters of the node only (the law never sees them).
+NODE_SPECS = STIFFNESS_MAP_SPECS + (
+    ParamSpec('state_timeout', 0.1, 'a state older than this gets 0 V', 's', lo=0.0,
+              hi=10.0, lo_open=True),
+    ParamSpec('auto_activate', True, 'activate when a state and a reference are present'),
+    ParamSpec('diagnostics_period', 0.5, 'period of /diagnostics', 's', lo=0.1, hi=1.0),
+    ParamSpec('reference_blend_rate', [0.5, 0.5], 'a new reference that would put an output '
+              'error outside its funnel is entered by a C2 blend from the current desired '
+              'value, at most this fast (q, theta_k)', 'rad/s', lo=0.0, lo_open=True,
+              length=2),
+    ParamSpec('reference_blend_margin', WIDEN_MARGIN, 'a new reference is taken at once only '
+              'if it keeps each output error within |e/rho| < 1 - margin of its band, '
+              'otherwise it is blended in', lo=0.0, hi=1.0, lo_open=True, hi_open=True),
+    ParamSpec('reference_theta_k_limits', [0.3, 2.4], 'theta_k_d must lie in [min, max] (the '
+              'actuator hard stops; limits 11-12)', 'rad', lo=0.0, length=2),
+)
+
+PPC_SPECS = LOOP_SPECS + POLICY_SPECS + NODE_SPECS
+SPECS = {spec.name: spec for spec in PPC_SPECS}
+LAW_KEYS = tuple(spec.name for spec in LOOP_SPECS + POLICY_SPECS)
+# Keys a `vsj_ppc` params file may hold that are not the law's (rclpy declares use_sim_time).
+NODE_KEYS = tuple(spec.name for spec in NODE_SPECS) + ('use_sim_time',)
