@@ -361,7 +361,7 @@ def test_malformed_states_are_rejected_counted_warned_and_the_controller_keeps_i
         for k in range(2):
             plant.state(1.0 + k * 1e-3)
             assert spin_until(executor, lambda: len(plant.commands) == k + 1, 5.0)
-        last_x, t0 = ppc._x, ppc.controller.t0
+        last_x, t0 = ppc.supervisor.x, ppc.controller.t0
         t_first = time.monotonic()
         n = 0
         for rep in range(3):
@@ -375,7 +375,7 @@ def test_malformed_states_are_rejected_counted_warned_and_the_controller_keeps_i
         for _make, reason in BAD_STATES:
             expected[reason] = expected.get(reason, 0) + 3
         assert ppc.stats['rejected_states'] == expected
-        assert len(plant.commands) == 2 and ppc._x == last_x     # nothing answered, state kept
+        assert len(plant.commands) == 2 and ppc.supervisor.x == last_x     # nothing answered, state kept
         # Keeps running: the next valid state is controlled by the same activation.
         plant.state(1.002)
         assert spin_until(executor, lambda: len(plant.commands) == 3, 5.0)
@@ -428,7 +428,7 @@ def test_malformed_references_are_rejected_counted_warned_and_the_last_valid_one
         plant.ref_pub.publish(trajectory_msg([0.0], [1.0], [2.1505]))
         plant.state(1.0)
         assert spin_until(executor, lambda: len(plant.commands) == 1, 5.0)
-        good = ppc._trajectory
+        good = ppc.supervisor.trajectory
         t_first = time.monotonic()
         n = 0
         for _ in range(2):
@@ -442,7 +442,7 @@ def test_malformed_references_are_rejected_counted_warned_and_the_last_valid_one
         for _msg, reason in BAD_REFERENCES:
             expected[reason] = expected.get(reason, 0) + 2
         assert ppc.stats['rejected_references'] == expected
-        assert ppc._trajectory is good and ppc.stats['references'] == 1
+        assert ppc.supervisor.trajectory is good and ppc.stats['references'] == 1
         plant.state(1.001)
         assert spin_until(executor, lambda: len(plant.commands) == 2, 5.0)
         sig = ppc.controller.signals

@@ -184,11 +184,11 @@ def test_bad_references_are_rejected_counted_and_the_last_valid_one_kept(make, r
     with ppc_and_plant() as (executor, ppc, plant):
         plant.ref_pub.publish(setpoint())
         assert spin_until(executor, lambda: ppc.stats['references'] == 1, 5.0)
-        good = ppc._trajectory
+        good = ppc.supervisor.trajectory
         plant.ref_pub.publish(make())
         assert spin_until(executor, lambda: ppc.stats['rejected_references'], 5.0)
         assert ppc.stats['rejected_references'] == {reason: 1}
-        assert ppc._trajectory is good
+        assert ppc.supervisor.trajectory is good
         assert spin_until(executor, lambda: plant.ppc_diag()[1].get(
             f'rejected_reference_{reason}') == '1', 5.0)
 
@@ -199,7 +199,7 @@ def test_stiffness_reference_in_nm_per_rad_is_converted_exactly():
         assert spin_until(executor, lambda: ppc.stats['states'] == 1, 5.0)
         plant.ref_pub.publish(setpoint(1.0, 300.0, contract.JOINT_STIFFNESS))
         assert spin_until(executor, lambda: ppc.stats['references'] == 1, 5.0)
-        q_d, tk_d = ppc._trajectory.sample(0.0)
+        q_d, tk_d = ppc.supervisor.trajectory.sample(0.0)
         assert contract.stiffness(tk_d) == pytest.approx(300.0, rel=1e-12)
         assert q_d == 1.0
 
@@ -252,7 +252,7 @@ def test_reference_before_activation_starts_at_the_first_fresh_state_not_a_stale
         plant.state(fresh)
         assert spin_until(executor, lambda: len(plant.commands) == 1, 5.0)
         assert ppc.controller.active
-        assert ppc._trajectory.start_s == pytest.approx(fresh, abs=1e-6)
+        assert ppc.supervisor.trajectory.start_s == pytest.approx(fresh, abs=1e-6)
 
 
 def test_controller_parameters_are_validated_at_start_and_at_runtime():
@@ -324,7 +324,7 @@ def test_reference_received_before_any_state_starts_at_the_first_state():
         assert spin_until(executor, lambda: ppc.stats['references'] == 1, 5.0)
         plant.state(5.0)
         assert spin_until(executor, lambda: plant.commands, 5.0)
-        assert ppc._trajectory.start_s == 5.0 and ppc.controller.t0 == 5.0
+        assert ppc.supervisor.trajectory.start_s == 5.0 and ppc.controller.t0 == 5.0
         plant.state(5.5)
         assert spin_until(executor, lambda: len(plant.commands) == 2, 5.0)
         i = contract.PPC_SIGNAL_INDEX
@@ -338,11 +338,11 @@ def test_a_reference_jump_outside_the_funnel_is_blended_in():
         assert spin_until(executor, lambda: plant.commands, 5.0)
         plant.ref_pub.publish(setpoint(1.01, 2.15))          # inside the funnel: taken as is
         assert spin_until(executor, lambda: ppc.stats['references'] == 2, 5.0)
-        assert ppc._trajectory.sample(0.0) == (1.01, 2.15)
+        assert ppc.supervisor.trajectory.sample(0.0) == (1.01, 2.15)
         plant.ref_pub.publish(setpoint(1.3, 2.2))            # 0.3 rad step: blended
         assert spin_until(executor, lambda: ppc.stats['references'] == 3, 5.0)
         assert ppc.stats['references_blended'] == 1
-        traj = ppc._trajectory
+        traj = ppc.supervisor.trajectory
         assert traj.sample(0.0) == pytest.approx((1.01, 2.15))   # no jump of the reference
         assert traj.duration_s == pytest.approx(15 / 8 * 0.29 / 0.5)
         assert traj.sample(traj.duration_s) == pytest.approx((1.3, 2.2))

@@ -45,6 +45,7 @@ from vsj_msgs_py.views import (MessageError, command_msg, diagnostic_array,
                                trajectory_from_msg)
 from vsj_ppc_ros import law, schema
 from vsj_ppc_ros.reference import Blended, Trajectory, TrajectoryError, blend_duration
+from vsj_ppc_ros.supervisor import LAW, ZERO, Supervisor
 
 PPC_PARAM_SPECS = schema.PPC_SPECS
 
@@ -68,10 +69,6 @@ def _cross_check(values):
     return None
 
 
-def _activation_message(reason, t0, report):
-    return f'activated ({reason}) at t0 = {t0:.4f} s; {report}'
-
-
 class VsjPpcNode(Node):
     """PPC controller node (see the module docstring)."""
 
@@ -79,26 +76,12 @@ class VsjPpcNode(Node):
         super().__init__(node_name, **kwargs)
         self._throttle = Throttle(1.0)     # per-step warnings: at most 1/s per kind
         self._params = ParamSet(self, PPC_PARAM_SPECS, _cross_check, self._on_params_changed)
-        self._ctl = law.PPC(_law_params(self._params.values))
+        self._sup = Supervisor(law.PPC(_law_params(self._params.values)),
+                               self._params['state_timeout'], self._params['auto_activate'])
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._trajectory = None
-        self._x = None                       # latest valid state (6-tuple)
-        self._t = None                       # its stamp [s]
-        self._last_stamp_ns = None
-        self._state_period_s = 0.0             # stamp spacing of the last two states [s]
-        self._answered = False               # a command went out for the latest state
-        self._ever_active = False
-        self._deferred_log = None           # activation report to log after the command
-        self._activation_failed = None       # message of the last refused activation
-        self._rearm_pending = False
-        self._pending_ctl = None             # law with changed parameters, for next activation
-        self._clock_mismatch_logged = False
         self._last_state_steady_ns = None
         self._violations_logged = 0
-        self._stats = {'states': 0, 'commands': 0, 'activations': 0, 'stale_states': 0,
-                       'stamp_backwards': 0, 'stamp_jumps': 0, 'repeated_stamps': 0,
-                       'references': 0,
-                       'references_blended': 0}
+        self._stats = {'commands': 0, 'references': 0, 'references_blended': 0}
         self._rejected_states = {}
         self._rejected_refs = {}
 
@@ -126,25 +109,33 @@ class VsjPpcNode(Node):
 
     # --- read-only views for tests and tools ---------------------------------------------
     @property
+    def _ctl(self):
+        return self._sup.ctl
+
+    @property
     def controller(self):
-        return self._ctl
+        return self._sup.ctl
+
+    @property
+    def supervisor(self):
+        return self._sup
 
     @property
     def stats(self):
-        return dict(self._stats, rejected_states=dict(self._rejected_states),
+        return dict(self._stats, **self._sup.stats, rejected_states=dict(self._rejected_states),
                     rejected_references=dict(self._rejected_refs),
                     violations=dict(self._ctl.violations))
 
     # --- parameters -----------------------------------------------------------------------
     def _on_params_changed(self, changed):
         if any(k in schema.LAW_KEYS for k in changed):
-            new = law.PPC(_law_params(self._params.values))
-            if self._ctl.active:
+            if self._sup.replace_law(law.PPC(_law_params(self._params.values))):
                 self.get_logger().info('PPC parameters changed: they take effect at the next '
                                        'activation (call ~/activate to re-arm now)')
-                self._pending_ctl = new
-            else:
-                self._ctl = new
+        if 'state_timeout' in changed:
+            self._sup.state_timeout = changed['state_timeout']
+        if 'auto_activate' in changed:
+            self._sup.auto_activate = changed['auto_activate']
         if 'diagnostics_period' in changed:
             self._diag_timer.timer_period_ns = int(changed['diagnostics_period'] * 1e9)
 
@@ -158,15 +149,14 @@ class VsjPpcNode(Node):
                 self.get_logger().warning(f'rejected reference ({exc.reason}): {exc.detail}')
             return
         blend = ''
-        if self._ctl.active and self._trajectory is not None:
+        if self._ctl.active and self._sup.trajectory is not None:
             traj, blend = self._bumpless(traj)
-        self._trajectory = traj
+        self._sup.set_reference(traj)
         self._stats['references'] += 1
         new = traj.new if blend else traj
         self.get_logger().info(f'reference accepted: {len(new.times)} points, '
                                f'{new.times[-1]:.3f} s, start at {new.start_s:.4f} s{blend}')
-        self._activation_failed = None      # a new reference may make activation possible
-        if self._x is not None and not self._answered:
+        if self._sup.waiting:
             self._control_step()            # lockstep: the waiting state gets its command
 
     def _trajectory_from(self, msg):
@@ -199,7 +189,7 @@ class VsjPpcNode(Node):
         if stamp != 0:
             start = stamp * 1e-9
         else:
-            start = self._t if (self._ctl.active and self._t is not None) else math.nan
+            start = self._sup.t if (self._ctl.active and self._sup.t is not None) else math.nan
         vel2 = None if vel is None else list(zip(dq_d, dtk_d))
         return Trajectory(start, times, list(zip(q_d, tk_d)), vel2)
 
@@ -210,8 +200,8 @@ class VsjPpcNode(Node):
         lo (1 - m) < e/rho < hi (1 - m) on the loop's band (lo, hi), m =
         reference_blend_margin. Returns (trajectory, log text).
         """
-        t = self._t
-        old = self._trajectory.sample(t)
+        t = self._sup.t
+        old = self._sup.trajectory.sample(t)
         new = traj.sample(t)
         sig = self._ctl.signals
         m = self._params['reference_blend_margin']
@@ -220,7 +210,7 @@ class VsjPpcNode(Node):
             rho = sig[contract.PPC_SIGNAL_INDEX[f'rho_{loop}']]
             branch = self._ctl.report.loops[loop].branch
             lo, hi = (float(v) for v in law.band(self._ctl.params.loops[loop].M, branch))
-            ratio = (self._x[i_x] - r) / rho
+            ratio = (self._sup.x[i_x] - r) / rho
             if not lo * (1.0 - m) < ratio < hi * (1.0 - m):
                 outside.append(f'{loop}: e/rho would be {ratio:.3g}')
         if not outside:
@@ -233,48 +223,17 @@ class VsjPpcNode(Node):
             f'from the current desired value over {duration:.3f} s')
 
     # --- activation ---------------------------------------------------------------------
-    def _activate(self, reason, defer_log=False):
-        """Activate from the latest state; returns (ok, message). With `defer_log` the report
-        is logged by `_control_step` after the first command went out (the report and the log
-        call take longer than the law's step: in real time the plant waits for that command)."""
-        if self._x is None or self._trajectory is None:
-            return False, 'cannot activate: need a state and a reference first'
-        if self._pending_ctl is not None:
-            self._ctl, self._pending_ctl = self._pending_ctl, None
-        r = self._trajectory.sample(self._t)
-        try:
-            report = self._ctl.activate(self._x, r, self._t)
-        except law.FunnelInitError as exc:
-            self._activation_failed = str(exc)
-            self.get_logger().error(f'activation ({reason}) refused: {exc}')
-            return False, str(exc)
-        self._activation_failed = None
-        self._ever_active = True
-        self._rearm_pending = False
-        self._stats['activations'] += 1
-        self._violations_logged = self._total_violations()
-        if defer_log:
-            self._deferred_log = (reason, self._t, report)
-            return True, 'activated'
-        msg = _activation_message(reason, self._t, report)
-        self.get_logger().info(msg)
-        return True, msg
-
-    def _maybe_auto_activate(self):
-        if (self._params['auto_activate'] and not self._ever_active and not self._ctl.active
-                and self._activation_failed is None and self._x is not None
-                and self._trajectory is not None):
-            self._activate('auto', defer_log=True)
-
     def _srv_activate(self, request, response):
-        response.success, response.message = self._activate('service')
-        if response.success and not self._answered:
-            self._control_step()
+        response.success, response.message, _ = self._sup.activate('service')
+        self._log_note('activated' if response.success else 'activation_refused',
+                       response.message)
+        if response.success:
+            if self._sup.waiting:
+                self._control_step()
         return response
 
     def _srv_deactivate(self, request, response):
-        self._ctl.deactivate()
-        self._rearm_pending = False         # deactivated by request: no automatic re-arm
+        self._sup.deactivate()
         response.success = True
         response.message = 'deactivated: 0 V at every state until ~/activate'
         self.get_logger().info(response.message)
@@ -286,85 +245,44 @@ class VsjPpcNode(Node):
         if self._throttle('state_rejected'):
             self.get_logger().warning(f'rejected state ({reason}): {detail}')
 
+    def _now(self):
+        clock = self.get_clock()
+        return clock.now().nanoseconds, clock.ros_time_is_active
+
     def _on_state(self, msg):
         stamp = stamp_ns(msg)
-        if stamp == self._last_stamp_ns and self._answered:
-            self._stats['repeated_stamps'] += 1        # lockstep republish: answered already
+        if stamp == self._sup.stamp_ns and self._sup.answered:
+            self._sup.on_state(stamp, None, 0)         # counted as a repeat, nothing sent
             return
         try:
             x, _ = joint_state_to_arrays(msg)
         except MessageError as exc:
             self._reject_state(exc.reason, exc.detail)
             return
-        if stamp != self._last_stamp_ns:
-            self._stats['states'] += 1
+        if stamp != self._sup.stamp_ns:
             self._last_state_steady_ns = time.monotonic_ns()
-            last = self._last_stamp_ns
-            backwards = last is not None and stamp < last
-            gap_s = 0.0 if last is None else (stamp - last) * 1e-9
-            # Forward jump: a gap longer than state_timeout and than 10 regular state periods
-            # (known from the two states before; a slow simulator's stamps are not a jump).
-            jump_s = gap_s if 0.0 < 10.0 * self._state_period_s < gap_s else 0.0
-            if gap_s > 0.0:
-                self._state_period_s = gap_s
-            self._last_stamp_ns = stamp
-            self._x, self._t = x, stamp * 1e-9
-            self._answered = False
-            # A discontinuity matters once the law has run (before that there is nothing to
-            # re-arm: the state is simply the first one).
-            if backwards and self._ever_active:
-                self._on_stamp_discontinuity('stamp_backwards', 'state stamp went backwards '
-                                             '(simulator restarted or time jumped)')
-                return
-            if jump_s > self._params['state_timeout'] and self._ever_active:
-                self._on_stamp_discontinuity(
-                    'stamp_jumps', f'state stamp jumped forward by {jump_s:.3f} s (> '
-                    f'state_timeout = {self._params["state_timeout"]} s: the state stream was '
-                    f'interrupted, simulator restarted?)')
-                return
-        self._control_step()
-
-    def _on_stamp_discontinuity(self, kind, text):
-        self._stats[kind] += 1
-        if self._throttle(kind):
-            self.get_logger().warning(f'{text}: 0 V, re-arming from the next state')
-        if self._ctl.active:
-            self._ctl.deactivate()
-            self._rearm_pending = True
-        self._send(0.0, 0.0)
+        self._answer(self._sup.on_state(stamp, x, *self._now()))
 
     def _control_step(self):
         """Answer the latest state (once): the law's voltages, 0 V, or nothing."""
-        if self._is_stale(self._last_stamp_ns):
-            # 0 V; an active law stops and re-arms from the next valid state (its funnels
-            # assumed control since t0, which a stale state interrupts).
-            self._stats['stale_states'] += 1
-            if self._ctl.active:
-                self._ctl.deactivate()
-                self._rearm_pending = True
-            if self._ever_active:
-                self._send(0.0, 0.0)
+        self._answer(self._sup.step(*self._now()))
+
+    def _answer(self, step):
+        """Send what the supervisor decided, publish the signals, then log (after the
+        command: in real time the plant waits for it)."""
+        if step.action == LAW:
+            self._send(*step.u)
+            self._sig_msg.data = self._ctl.signal_values()
+            self._pub_sig.publish(self._sig_msg)
+        elif step.action == ZERO:
+            self._send(0.0, 0.0)
+        for kind, text in step.notes:
+            self._log_note(kind, text)
+        if step.action != LAW:
             return
-        if self._trajectory is not None and math.isnan(self._trajectory.start_s):
-            # Received before any valid state: it starts at the first fresh one (a stale
-            # first state, e.g. queued while this node started, must not shift it).
-            self._trajectory.start_s = self._t
-        if self._rearm_pending and self._trajectory is not None:
-            self._activate('re-arm after a stale or discontinuous state', defer_log=True)
-        self._maybe_auto_activate()
-        if not self._ctl.active:
-            if self._ever_active:
-                self._send(0.0, 0.0)                    # deactivated after activation: 0 V
-            return
-        r = self._trajectory.sample(self._t)
-        u = self._ctl.update(self._x, r, self._t)
-        self._send(u[0], u[1])
-        self._sig_msg.data = self._ctl.signal_values()
-        self._pub_sig.publish(self._sig_msg)
-        if self._deferred_log is not None:
-            self.get_logger().info(_activation_message(*self._deferred_log))
-            self._deferred_log = None
-        total = self._total_violations()
+        total = self._total_violations()     # over the life of the law object
+        if total < self._violations_logged:  # a new law (changed parameters) counts afresh
+            self._violations_logged = 0
         if total > self._violations_logged:
             self._violations_logged = total
             ev = self._ctl.violation_events[-1] if self._ctl.violation_events else None
@@ -374,61 +292,54 @@ class VsjPpcNode(Node):
                 self.get_logger().warning(f'funnel violation #{total}: {detail} '
                                           f'(on_violation={self._params["on_violation"]})')
 
+    def _log_note(self, kind, text):
+        log = self.get_logger()
+        if kind == 'activated':
+            log.info(text)
+        elif kind == 'activation_refused':
+            log.error(text)
+        elif kind == 'clock':
+            log.info(text)
+        elif self._throttle(kind):
+            log.warning(text)
+
     def _total_violations(self):
         return int(sum(self._ctl.violations.values()))
-
-    def _is_stale(self, stamp):
-        """Stamp older than state_timeout on the node clock (when stamps are on it)."""
-        now = self.get_clock().now().nanoseconds
-        age_s = (now - stamp) * 1e-9
-        on_clock = self.get_clock().ros_time_is_active or abs(age_s) < 3600.0
-        if not on_clock:
-            if not self._clock_mismatch_logged:
-                self._clock_mismatch_logged = True
-                self.get_logger().info(
-                    'state stamps are not on this node\'s clock (a lockstep simulator '
-                    'without use_sim_time:=true?): the stamp-age check is off, stamps are '
-                    'still checked for going backwards')
-            return False
-        if age_s > self._params['state_timeout']:
-            if self._throttle('stale'):
-                self.get_logger().warning(f'state is {age_s:.3f} s old (> state_timeout = '
-                                          f'{self._params["state_timeout"]} s): 0 V')
-            return True
-        return False
 
     def _send(self, u_m, u_k):
         self._pub_cmd.publish(command_msg(u_m, u_k, self._cmd_msg))
         self._stats['commands'] += 1
-        self._answered = True
 
     # --- diagnostics ------------------------------------------------------------------------
     def _publish_diagnostics(self):
         ctl = self._ctl
         total = self._total_violations()
-        if self._activation_failed:
-            level, text = DiagnosticStatus.ERROR, 'activation refused: ' + self._activation_failed
+        sup = self._sup
+        stats = self.stats
+        if sup.activation_failed:
+            level, text = DiagnosticStatus.ERROR, 'activation refused: ' + sup.activation_failed
         elif total:
             level, text = DiagnosticStatus.WARN, f'{total} funnel violations'
-        elif (self._rejected_states or self._rejected_refs or self._stats['stale_states']
-              or self._stats['stamp_backwards'] or self._stats['stamp_jumps']):
+        elif (self._rejected_states or self._rejected_refs or stats['stale_states']
+              or stats['stamp_backwards'] or stats['stamp_jumps']):
             level, text = DiagnosticStatus.WARN, 'rejected, stale or discontinuous input'
         else:
             level = DiagnosticStatus.OK
             text = 'active' if ctl.active else (
-                'deactivated' if self._ever_active else 'waiting for state and reference')
-        values = {'active': ctl.active, 'ever_active': self._ever_active,
+                'deactivated' if sup.ever_active else 'waiting for state and reference')
+        values = {'active': ctl.active, 'ever_active': sup.ever_active,
                   't0_s': ctl.t0, 'funnel_init': self._params['funnel_init'],
                   'on_violation': self._params['on_violation'],
                   'violations_total': total,
                   'widened': str(ctl.report.widened) if ctl.report else '',
-                  'have_reference': self._trajectory is not None,
-                  'have_state': self._x is not None}
+                  'neutral': str(ctl.report.neutral) if ctl.report else '',
+                  'have_reference': sup.trajectory is not None,
+                  'have_state': sup.x is not None}
         values.update({f'violations_{k}': v for k, v in ctl.violations.items()})
         if ctl.violation_events:
             ev = ctl.violation_events[-1]
             values['last_violation'] = f'{ev.loop} tau={ev.tau:.4f} s ratio={ev.ratio:.4g}'
-        values.update(self._stats)
+        values.update({k: v for k, v in stats.items() if isinstance(v, int)})
         values.update({f'rejected_state_{k}': v for k, v in self._rejected_states.items()})
         values.update({f'rejected_reference_{k}': v for k, v in self._rejected_refs.items()})
         if self._last_state_steady_ns is not None:

@@ -1,0 +1,144 @@
+"""The controller's supervision (vsj_ppc_ros.supervisor) with made-up times: no ROS, no clock.
+
+Stamps and clock readings are integers in ns, chosen by each test; the law is the real
+law.PPC and the reference a real reference.Trajectory (a setpoint).
+"""
+import math
+
+import pytest
+
+from vsj_ppc_ros.law import PPC, PPCParams
+from vsj_ppc_ros.reference import Trajectory
+from vsj_ppc_ros.supervisor import LAW, REPEAT, SILENT, ZERO, Supervisor
+
+MS = 1_000_000                       # [ns]
+X_IN = (1.0, 0.0, 1.0, 0.1, 2.15, 0.1)   # inside every configured funnel (test_law.py)
+R_IN = (1.0, 2.15)
+T0 = 1_000_000_000_000               # [ns] a node clock 1000 s after its epoch
+WALL = 1_797_000_000 * 10 ** 9       # [ns] a system clock (2026)
+
+
+def setpoint(start_s=math.nan):
+    return Trajectory(start_s, [0.0], [R_IN])
+
+
+def make(timeout=0.1, funnel_init='neutral', **kw):
+    sup = Supervisor(PPC(PPCParams.paper(funnel_init=funnel_init)), timeout, **kw)
+    sup.set_reference(setpoint())
+    return sup
+
+
+def kinds(step):
+    return [kind for kind, _ in step.notes]
+
+
+def test_first_state_without_reference_is_silent_then_auto_activation_answers():
+    sup = Supervisor(PPC(PPCParams.paper()), 0.1)
+    assert sup.on_state(T0, X_IN, T0).action == SILENT and sup.waiting
+    sup.set_reference(setpoint())
+    step = sup.step(T0 + MS)
+    assert step.action == LAW and kinds(step) == ['activated'] and not sup.waiting
+    assert sup.ctl.t0 == T0 * 1e-9 and sup.trajectory.start_s == T0 * 1e-9
+    assert 'activated (auto) at t0 = 1000.0000 s' in step.notes[0][1]
+    assert step.u == (sup.ctl.snapshot.u_m, sup.ctl.snapshot.u_k) and step.u != (0.0, 0.0)
+    assert sup.stats['activations'] == 1 and sup.stats['states'] == 1
+
+
+def test_repeated_stamp_is_answered_once():
+    sup = make()
+    assert sup.on_state(T0, X_IN, T0).action == LAW
+    assert sup.on_state(T0, X_IN, T0 + 400 * MS).action == REPEAT     # lockstep republish
+    assert sup.stats['repeated_stamps'] == 1 and sup.stats['states'] == 1
+
+
+def test_stale_state_gives_zero_and_the_next_fresh_state_re_arms_there():
+    sup = make(timeout=0.1)
+    sup.on_state(T0, X_IN, T0)
+    sup.on_state(T0 + MS, X_IN, T0 + MS)
+    step = sup.on_state(T0 + 2 * MS, X_IN, T0 + 2 * MS + 150 * MS)    # 0.15 s old
+    assert step.action == ZERO and kinds(step) == ['stale'] and '0.150 s old' in step.notes[0][1]
+    assert not sup.ctl.active and sup.rearm_pending and sup.stats['stale_states'] == 1
+    step = sup.on_state(T0 + 3 * MS, X_IN, T0 + 3 * MS + 50 * MS)     # 0.05 s: fresh
+    assert step.action == LAW and 're-arm after a stale' in step.notes[0][1]
+    assert sup.ctl.t0 == pytest.approx((T0 + 3 * MS) * 1e-9)
+    assert sup.stats['activations'] == 2
+
+
+def test_stale_state_before_any_activation_is_silent_and_does_not_anchor_the_reference():
+    sup = make(timeout=0.1)
+    step = sup.on_state(T0, X_IN, T0 + 500 * MS)                    # queued while starting
+    assert step.action == SILENT and math.isnan(sup.trajectory.start_s)
+    assert sup.on_state(T0 + MS, X_IN, T0 + MS).action == LAW
+    assert sup.trajectory.start_s == (T0 + MS) * 1e-9 == sup.ctl.t0
+
+
+def test_backwards_stamp_after_activation_gives_zero_and_re_arms_from_the_next_state():
+    sup = make()
+    for k in range(3):
+        sup.on_state(T0 + k * MS, X_IN, T0 + k * MS)
+    step = sup.on_state(T0 - 10 * MS, X_IN, T0 + 3 * MS)              # a restarted simulator
+    assert step.action == ZERO and kinds(step) == ['stamp_backwards']
+    assert sup.stats['stamp_backwards'] == 1 and not sup.ctl.active
+    step = sup.on_state(T0 - 9 * MS, X_IN, T0 + 4 * MS)
+    assert step.action == LAW and sup.ctl.t0 == pytest.approx((T0 - 9 * MS) * 1e-9)
+
+
+def test_forward_jump_beyond_timeout_and_ten_periods_re_arms_but_a_slow_stream_does_not():
+    sup = make(timeout=0.1)
+    sup.on_state(T0, X_IN, T0)
+    sup.on_state(T0 + MS, X_IN, T0 + MS)                             # period 1 ms
+    step = sup.on_state(T0 + 301 * MS, X_IN, T0 + 301 * MS)          # 0.3 s gap, fresh
+    assert step.action == ZERO and kinds(step) == ['stamp_jumps']
+    assert 'jumped forward by 0.300 s' in step.notes[0][1]
+    slow = make(timeout=0.1)
+    for k in range(5):                                 # 0.2 s apart: > timeout, one period
+        t = T0 + k * 200 * MS
+        assert slow.on_state(t, X_IN, t).action == LAW
+    assert slow.stats['stamp_jumps'] == 0 and slow.stats['activations'] == 1
+
+
+def test_stamps_off_the_node_clock_skip_the_age_check_and_say_so_once():
+    sup = make(timeout=0.1)
+    notes = []
+    for k in range(3):                   # lockstep stamps k ms, the node on the wall clock
+        step = sup.on_state(k * MS, X_IN, WALL)
+        assert step.action == LAW
+        notes += kinds(step)
+    assert notes == ['clock', 'activated'] and sup.stats['stale_states'] == 0
+    # With sim time the same ages are real ages.
+    sim = make(timeout=0.1)
+    assert sim.on_state(0, X_IN, WALL, sim_time=True).action == SILENT
+
+
+def test_deactivate_gives_zero_at_every_state_without_re_arming():
+    sup = make()
+    sup.on_state(T0, X_IN, T0)
+    sup.deactivate()
+    for k in range(1, 4):
+        assert sup.on_state(T0 + k * MS, X_IN, T0 + k * MS).action == ZERO
+    assert not sup.ctl.active and sup.stats['activations'] == 1
+    ok, msg, report = sup.activate('service')
+    assert ok and report.cause == 'activate' and sup.ctl.active
+
+
+def test_refused_activation_is_reported_once_and_retried_after_a_new_reference():
+    sup = make(funnel_init='strict')
+    x0 = (1.0, 0.0, 1.0248, 0.0, 2.15, 0.0)        # the paper's x(0): strict refuses v_theta
+    step = sup.on_state(T0, x0, T0)
+    assert step.action == SILENT and kinds(step) == ['activation_refused']
+    assert 'loop v_theta' in sup.activation_failed
+    assert kinds(sup.on_state(T0 + MS, x0, T0 + MS)) == []            # not retried
+    sup.replace_law(PPC(PPCParams.paper()))                          # neutral activation
+    sup.set_reference(setpoint())
+    step = sup.step(T0 + MS)
+    assert step.action == LAW and kinds(step) == ['activated']
+    assert sup.ctl.report.neutral == ('theta',)
+
+
+def test_parameter_change_while_active_waits_for_the_next_activation():
+    sup = make()
+    sup.on_state(T0, X_IN, T0)
+    new = PPC(PPCParams.paper(voltage_limit=12.0))
+    assert sup.replace_law(new) is True and sup.ctl is not new
+    sup.activate('service')
+    assert sup.ctl is new and sup.ctl.active

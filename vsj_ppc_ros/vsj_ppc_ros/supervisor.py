@@ -1,0 +1,189 @@
+"""Supervision of the PPC law: which states it answers and when it (re-)activates. ROS-free.
+
+The node (`ppc_node`) converts messages, publishes and logs; what it decides per state is
+here, on plain numbers (stamps and clock readings in ns), so it is tested with made-up
+times (tests/test_supervisor.py).
+
+Per state, `on_state(stamp_ns, x, now_ns, sim_time)`:
+
+* the stamp of the state already answered -> REPEAT (a lockstep republish; nothing is sent);
+* a new stamp once the law has run that goes backwards, or jumps forward by more than
+  `state_timeout` and more than 10 state periods (the period is the spacing of the two
+  states before it, so a slow simulator is not a jump) -> ZERO, and the law re-arms from
+  the next state (a restarted simulator, an interrupted state stream);
+* then `step`: a state older than `state_timeout` on the node clock (when the stamps are on
+  that clock: sim time, or within an hour of it) -> ZERO once ever active, the law stops and
+  re-arms from the next fresh state; otherwise a 'start on receipt' reference is anchored at
+  this stamp, a pending re-arm and the automatic first activation happen, and the answer is
+  LAW (the law's voltages), ZERO (deactivated after an activation) or SILENT (never
+  activated: a lockstep simulator then holds its initial state).
+
+Every decision comes with `notes`: (kind, text) pairs for the node to log (throttled there).
+"""
+from typing import NamedTuple
+
+REPEAT, LAW, ZERO, SILENT = 'repeat', 'law', 'zero', 'silent'
+ON_CLOCK_WINDOW_S = 3600.0   # [s] stamps within this of the node clock are on that clock
+JUMP_PERIODS = 10.0          # a forward gap must exceed this many state periods to be a jump
+
+
+class Step(NamedTuple):
+    """The answer to one state: action (LAW | ZERO | SILENT | REPEAT), the voltages
+    (u_m, u_k) [V] to send for LAW and ZERO, and notes [(kind, text)] to log."""
+
+    action: str
+    u: tuple = (0.0, 0.0)
+    notes: tuple = ()
+
+
+class Supervisor:
+    """Owns the law's activation life cycle and the state bookkeeping of one controller.
+
+    ctl: a law.PPC; state_timeout [s]; auto_activate: activate on the first state that has
+    a reference. `trajectory` is any object with `sample(t) -> (q_d, theta_k_d)` and a
+    `start_s` attribute (nan = start on receipt). Counters are in `stats`.
+    """
+
+    def __init__(self, ctl, state_timeout, auto_activate=True):
+        self.ctl = ctl
+        self.state_timeout = float(state_timeout)
+        self.auto_activate = bool(auto_activate)
+        self.trajectory = None
+        self.x = None                  # latest valid state (6 floats)
+        self.t = None                  # its stamp [s]
+        self.stamp_ns = None
+        self.answered = False          # a command went out for the latest state
+        self.ever_active = False
+        self.activation_failed = None  # message of the last refused activation
+        self.rearm_pending = False
+        self._pending_ctl = None       # law with changed parameters, for the next activation
+        self._period_s = 0.0           # stamp spacing of the last two states [s]
+        self._clock_note_given = False
+        self.stats = {'states': 0, 'activations': 0, 'stale_states': 0, 'stamp_backwards': 0,
+                      'stamp_jumps': 0, 'repeated_stamps': 0}
+
+    # --- configuration ---------------------------------------------------------------------
+    def replace_law(self, ctl):
+        """New law parameters: at once when idle, else at the next activation. Returns True
+        when the change is deferred."""
+        if self.ctl.active:
+            self._pending_ctl = ctl
+            return True
+        self.ctl = ctl
+        return False
+
+    def set_reference(self, trajectory):
+        """A new reference; a refused activation may now be possible."""
+        self.trajectory = trajectory
+        self.activation_failed = None
+
+    @property
+    def waiting(self):
+        """A state is waiting for its answer (lockstep holds until it gets one)."""
+        return self.x is not None and not self.answered
+
+    # --- activation ------------------------------------------------------------------------
+    def activate(self, reason):
+        """Activate the law from the latest state: (ok, message, report or None)."""
+        if self.x is None or self.trajectory is None:
+            return False, 'cannot activate: need a state and a reference first', None
+        if self._pending_ctl is not None:
+            self.ctl, self._pending_ctl = self._pending_ctl, None
+        try:
+            report = self.ctl.activate(self.x, self.trajectory.sample(self.t), self.t)
+        except ValueError as exc:          # law.FunnelInitError: strict, or M = 0 and e = 0
+            self.activation_failed = str(exc)
+            return False, f'activation ({reason}) refused: {exc}', None
+        self.activation_failed = None
+        self.ever_active = True
+        self.rearm_pending = False
+        self.stats['activations'] += 1
+        return True, f'activated ({reason}) at t0 = {self.t:.4f} s; {report}', report
+
+    def deactivate(self):
+        """Deactivated by request: 0 V at every state, no automatic re-arm."""
+        self.ctl.deactivate()
+        self.rearm_pending = False
+
+    def _stop_and_rearm(self):
+        if self.ctl.active:
+            self.ctl.deactivate()
+            self.rearm_pending = True
+
+    # --- per state ---------------------------------------------------------------------------
+    def on_state(self, stamp_ns, x, now_ns, sim_time=False):
+        """A valid state with header stamp `stamp_ns` [ns]; now_ns: the node clock [ns];
+        sim_time: that clock is /clock. Returns the Step to take."""
+        if stamp_ns == self.stamp_ns:
+            if self.answered:
+                self.stats['repeated_stamps'] += 1
+                return Step(REPEAT)
+            return self.step(now_ns, sim_time)
+        self.stats['states'] += 1
+        last = self.stamp_ns
+        gap_s = 0.0 if last is None else (stamp_ns - last) * 1e-9
+        jump_s = gap_s if 0.0 < JUMP_PERIODS * self._period_s < gap_s else 0.0
+        if gap_s > 0.0:
+            self._period_s = gap_s
+        self.stamp_ns = stamp_ns
+        self.x, self.t = tuple(x), stamp_ns * 1e-9
+        self.answered = False
+        # A discontinuity matters once the law has run (before, the state is the first one).
+        if self.ever_active and last is not None and stamp_ns < last:
+            return self._discontinuity('stamp_backwards', 'state stamp went backwards '
+                                       '(simulator restarted or time jumped)')
+        if self.ever_active and jump_s > self.state_timeout:
+            return self._discontinuity(
+                'stamp_jumps', f'state stamp jumped forward by {jump_s:.3f} s (> '
+                f'state_timeout = {self.state_timeout} s: the state stream was interrupted, '
+                f'simulator restarted?)')
+        return self.step(now_ns, sim_time)
+
+    def _discontinuity(self, kind, text):
+        self.stats[kind] += 1
+        self._stop_and_rearm()
+        self.answered = True
+        return Step(ZERO, notes=((kind, f'{text}: 0 V, re-arming from the next state'),))
+
+    def step(self, now_ns, sim_time=False):
+        """Answer the latest state (see the module docstring)."""
+        notes = []
+        age_s = (now_ns - self.stamp_ns) * 1e-9
+        if not (sim_time or abs(age_s) < ON_CLOCK_WINDOW_S):
+            if not self._clock_note_given:
+                self._clock_note_given = True
+                notes.append(('clock', "state stamps are not on this node's clock (a lockstep "
+                              'simulator without use_sim_time:=true?): the stamp-age check is '
+                              'off, stamps are still checked for going backwards'))
+        elif age_s > self.state_timeout:
+            # The law's funnels assumed control since t0, which a stale state interrupts.
+            self.stats['stale_states'] += 1
+            self._stop_and_rearm()
+            notes.append(('stale', f'state is {age_s:.3f} s old (> state_timeout = '
+                          f'{self.state_timeout} s): 0 V'))
+            if not self.ever_active:
+                return Step(SILENT, notes=tuple(notes))
+            self.answered = True
+            return Step(ZERO, notes=tuple(notes))
+        traj = self.trajectory
+        if traj is not None and traj.start_s != traj.start_s:
+            # Start on receipt, received before a fresh state: it starts at this one (a stale
+            # first state, queued while the node started, must not shift it).
+            traj.start_s = self.t
+        activation = None
+        if self.rearm_pending and traj is not None:
+            activation = self.activate('re-arm after a stale or discontinuous state')
+        if (self.auto_activate and not self.ever_active and not self.ctl.active
+                and self.activation_failed is None and traj is not None):
+            activation = self.activate('auto')
+        if activation is not None:
+            notes.append(('activated' if activation[0] else 'activation_refused',
+                          activation[1]))
+        if not self.ctl.active:
+            if not self.ever_active:
+                return Step(SILENT, notes=tuple(notes))
+            self.answered = True
+            return Step(ZERO, notes=tuple(notes))
+        u = self.ctl.update(self.x, traj.sample(self.t), self.t)
+        self.answered = True
+        return Step(LAW, (float(u[0]), float(u[1])), tuple(notes))
