@@ -3,12 +3,10 @@
 Nothing here imports ROS: the names, orders and the stiffness map are shared by the
 nodes, the bag tools and the ROS-free numpy code alike.
 """
-import math
 
 import numpy as np
 
-# --- namespace and topics (defaults; every node lets them be remapped) -----------------
-NAMESPACE = '/vsj'
+# --- topics (defaults in the namespace /vsj; every node lets them be remapped) ----------
 TOPIC_JOINT_STATES = '/vsj/joint_states'      # sensor_msgs/JointState, sim -> all
 TOPIC_STIFFNESS = '/vsj/stiffness'            # std_msgs/Float64 [Nm/rad], sim -> all
 TOPIC_VOLTAGE_COMMAND = '/vsj/voltage_command'  # std_msgs/Float64MultiArray [V], ctrl -> sim
@@ -43,12 +41,8 @@ JOINT_STIFFNESS = 'vsj_stiffness'
 # order of the paper, of `initial_state` and of every numpy array in the package set.
 STATE_LABELS = ('q', 'dq', 'theta', 'dtheta', 'theta_k', 'dtheta_k')
 STATE_DIM = 6
-# Index of each joint's (position, velocity) in the state vector, in JOINT_NAMES order.
-JOINT_STATE_INDEX = ((0, 1), (2, 3), (4, 5))
 
-# Voltage command data = [u_m, u_k] [V].
-COMMAND_LABELS = ('u_m', 'u_k')
-COMMAND_DIM = 2
+COMMAND_DIM = 2               # voltage command data = [u_m, u_k] [V]
 
 # --- /vsj/ppc/signals layout -----------------------------------------------------------
 # Loops in cascade order of the contract (link chain first, then the stiffness chain).
@@ -111,7 +105,3 @@ def theta_k_upper_bound(Delta=DELTA_DEFAULT, n=N_DEFAULT):
     """Construction limit (12): theta_k < Delta / n [rad]."""
     return Delta / n
 
-
-def is_finite_sequence(values):
-    """True when every element of a float sequence is finite (fast for short lists)."""
-    return all(math.isfinite(v) for v in values)
