@@ -141,3 +141,14 @@ def test_reference_node_publishes_once_its_controller_is_matched():
         _, _, _, pos, _ = trajectory_from_msg(got[0])
         assert pos[0].tolist() == [0.8, 2.15] and got[0].header.stamp.sec == 0
         assert spin_until(executor, lambda: len(early) == 1, 5.0)   # it got that one copy
+
+
+def test_pchip_slopes_are_scipys_pchip_at_the_knots():
+    from scipy.interpolate import PchipInterpolator
+    rng = np.random.default_rng(3)
+    for k in (2, 3, 4, 7, 60):
+        t = np.cumsum(rng.uniform(0.01, 1.0, k))
+        y = np.cumsum(rng.normal(size=(k, 2)), axis=0)
+        y[k // 2] = y[k // 2 - 1]                          # a flat segment too
+        expected = PchipInterpolator(t, y, axis=0).derivative()(t)
+        np.testing.assert_allclose(pchip_slopes(t, y), expected, rtol=1e-12, atol=1e-12)
