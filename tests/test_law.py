@@ -568,15 +568,19 @@ def test_vectorized_with_n_1_and_shapes():
 
 
 # --- model-free by construction ---------------------------------------------------------------
+ROS_FREE = ('law', 'equations', 'activation', 'ppc_params', 'schema', 'supervisor',
+            'reference', 'profiles')
+
+
 def test_law_imports_neither_ros_nor_the_plant():
-    for name in ('law.py', 'profiles.py'):
+    for name in (f'{m}.py' for m in ROS_FREE):
         tree = ast.parse((ROOT / 'vsj_ppc_ros' / 'vsj_ppc_ros' / name).read_text())
         for node in ast.walk(tree):
             mods = ([a.name for a in node.names] if isinstance(node, ast.Import)
                     else [node.module or ''] if isinstance(node, ast.ImportFrom) else [])
             for mod in mods:
                 assert not mod.startswith(('rclpy', 'vsj_sim_ros')), (name, mod)
-    code = ('import sys, vsj_ppc_ros.law, vsj_ppc_ros.profiles; '
+    code = (f'import sys; import {", ".join("vsj_ppc_ros." + m for m in ROS_FREE)}; '
             'print(sorted(m for m in sys.modules if m.startswith(("rclpy", "vsj_sim_ros"))))')
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                          check=True).stdout.strip()

@@ -1,0 +1,171 @@
+"""Activation of the law: the initial funnels rho_i(t0) and the report of what was chosen.
+
+The rule (funnel_init 'neutral' | 'widen' | 'strict') and its equations are in the module
+docstring of vsj_ppc_ros.law.
+"""
+from dataclasses import dataclass
+
+import numpy as np
+
+from vsj_msgs_py.contract import PPC_LOOPS as LOOPS
+from vsj_ppc_ros.equations import CHAINS, _ArrayOps, _cascade, band
+from vsj_ppc_ros.ppc_params import _fmt
+
+
+class FunnelInitError(ValueError):
+    """Activation refused; the message names the loop(s) and the numbers, `.loops` lists them."""
+
+    def __init__(self, message, loops=()):
+        super().__init__(message)
+        self.loops = tuple(loops)
+
+
+@dataclass(frozen=True)
+class LoopInit:
+    """Initial funnel of one loop (floats for one joint, (N,) arrays for N systems)."""
+
+    e0: object          # e_i(t0) [rad or rad/s]
+    branch: object      # +1: e_i(t0) >= 0, band (-M, 1); -1: e_i(t0) < 0, band (-1, M)
+    rho_0: object       # configured rho_i(0)
+    rho_0_used: object  # rho_i(0) of this activation (> rho_0 where widened)
+    ratio0: object      # e_i(t0) / rho_0 with the configured rho_0
+    widened: object     # bool: rho_0 raised to |e_i(t0)| / (1 - widen_margin)
+    how: object = 'configured'   # 'neutral' | 'widened' | 'configured' (str or (N,) array)
+    M: object = None             # overshoot bound of the loop, for the report's reasons
+    rho_inf: object = None
+
+    @property
+    def neutral(self):
+        """bool (or (N,) bool): rho_i(t0) placed e_i(t0) at the band's neutral point."""
+        how = np.asarray(self.how)
+        return bool(how == 'neutral') if how.ndim == 0 else how == 'neutral'
+
+
+def _reason(li, mode):
+    """Why loop `li` (one system) started where it did: the rule of the module docstring."""
+    if li.how == 'neutral':
+        return (f'neutral: rho_0 {li.rho_0:.6g} -> {li.rho_0_used:.6g} = 2|e|/(1 - M), '
+                f'e/rho = {li.e0 / li.rho_0_used:.6g}, eps = 0')
+    if li.how == 'widened':
+        what = (f'widened: rho_0 {li.rho_0:.6g} -> {li.rho_0_used:.6g} = |e|/(1 - widen_margin)'
+                f' (e/rho_0 = {li.ratio0:.6g} is outside the band)')
+    else:
+        what = f'configured rho_0 {li.rho_0:.6g}, e/rho_0 = {li.ratio0:.6g}'
+    if mode != 'neutral' or li.M is None:
+        return what
+    if li.M == 1.0:
+        why = 'neutral point is e = 0 (M = 1)' if li.e0 != 0.0 else 'at the neutral point'
+    elif li.e0 == 0.0:
+        why = 'e = 0 is not neutral for M < 1 and no rho moves it'
+    else:
+        why = (f'neutral rho = 2|e|/(1 - M) = {2 * abs(li.e0) / (1 - li.M):.6g} <= rho_inf '
+               f'= {li.rho_inf:.6g}')
+    return f'{what}; {why}'
+
+
+@dataclass(frozen=True)
+class ActivationReport:
+    """What an activation did: t0 [s], per loop LoopInit, the funnel rule (`mode`) and for a
+    batch re-arm the mask of the systems that took it (`applied`)."""
+
+    t0: object
+    loops: dict
+    cause: str = 'activate'     # 'activate' or 'rearm'
+    applied: object = True
+    mode: str = 'neutral'
+
+    @property
+    def widened(self):
+        """Names of the loops whose rho(0) was raised (in at least one applied system)."""
+        return tuple(name for name, li in self.loops.items()
+                     if np.any(np.asarray(li.widened) & np.asarray(self.applied)))
+
+    @property
+    def neutral(self):
+        """Names of the loops started at their neutral point (in at least one applied system)."""
+        return tuple(name for name, li in self.loops.items()
+                     if np.any(np.asarray(li.neutral) & np.asarray(self.applied)))
+
+    def __str__(self):
+        lines = [f'PPC {self.cause} at t0 = {_fmt(self.t0)} s (funnel_init {self.mode})']
+        for name, li in self.loops.items():
+            if np.ndim(li.e0) == 0:
+                what = _reason(li, self.mode)
+            else:
+                counts = {h: int(np.sum(np.asarray(li.how) == h))
+                          for h in ('neutral', 'widened', 'configured')}
+                what = ', '.join(f'{h} in {c}' for h, c in counts.items() if c) + (
+                    f'; rho_0 used {_fmt(li.rho_0_used)}')
+            lines.append(f'  {name}: e(t0) = {_fmt(li.e0)}, {what}')
+        return '\n'.join(lines)
+
+
+
+def initial_funnels(fields, X, R, t, mode, violation_margin, vectorized):
+    """Initial funnels for states X (N, 6), references R (N, 2) at time t, in cascade order.
+
+    fields: per loop {field: (N,) array} of LoopParams; mode: 'neutral' | 'widen' | 'strict'
+    (the rule of the law's module docstring); vectorized: report (N,) arrays, else floats. Returns (consts per loop of
+    (N,) arrays, report, zero_bad (N,) bool, failure messages). Nothing is raised here,
+    so that a batch re-arm can skip the systems it cannot re-arm; a failure is the first
+    loop of a chain that is refused (the loops after it in that chain are computed from a
+    clamped signal, so they are not judged).
+    """
+    n = X.shape[0]
+    m_v = violation_margin
+    consts = [None] * 6
+    inits = [None] * 6
+    widen = mode != 'strict'
+
+    def init(k, e0):
+        p = fields[k]
+        M = p['M']
+        branch = np.where(e0 >= 0.0, 1.0, -1.0)
+        lo, hi = band(M, branch)
+        ratio0 = e0 / p['rho_0']
+        zero_bad = (M == 0.0) & (e0 == 0.0)
+        outside = ~((ratio0 > lo) & (ratio0 < hi)) & ~zero_bad
+        grow = outside if widen else np.zeros(n, dtype=bool)
+        rho_0 = np.where(grow, np.abs(e0) / (1.0 - p['widen_margin']), p['rho_0'])
+        neutral = np.zeros(n, dtype=bool)
+        if mode == 'neutral':
+            with np.errstate(divide='ignore', invalid='ignore'):
+                rho_n = 2.0 * np.abs(e0) / (1.0 - M)        # e0 / x_n, x_n = branch (1-M)/2
+            neutral = (M < 1.0) & (e0 != 0.0) & (rho_n > p['rho_inf'])
+            rho_0 = np.where(neutral, rho_n, rho_0)
+            grow = grow & ~neutral
+        guard = m_v * (hi - lo)
+        consts[k] = (rho_0 - p['rho_inf'], p['rho_inf'], p['l'], p['a'], p['kappa'],
+                     lo, hi, lo + guard, hi - guard, p['a'] * (hi - lo))
+        how = np.where(neutral, 'neutral', np.where(grow, 'widened', 'configured'))
+        inits[k] = (e0, branch, p['rho_0'], rho_0, ratio0, grow, how, M, p['rho_inf'],
+                    lo, hi, zero_bad, outside)
+        return consts[k]
+
+    _cascade(X.T, R.T, np.zeros(n), None, _ArrayOps, init)
+    failures = []
+    for chain in CHAINS:
+        for k in chain:
+            e0, _, rho_0, _, ratio0, _, _, _, _, lo, hi, zero_bad, outside = inits[k]
+            refused = zero_bad | outside if not widen else zero_bad
+            if not refused.any():
+                continue
+            idx = np.flatnonzero(refused)
+            i = idx[0]
+            where = f' (systems {idx[:5].tolist()})' if vectorized else ''
+            if zero_bad[i]:
+                failures.append((LOOPS[k], f'loop {LOOPS[k]}: M = 0 and e(t0) = 0{where}: '
+                                 f'T of eq (5) is infinite there (Section II requires '
+                                 f'M != 0 when e(0) = 0)'))
+            else:
+                failures.append((LOOPS[k], (
+                    f'loop {LOOPS[k]}: e(t0) = {e0[i]:.6g} is not strictly inside its '
+                    f'funnel{where}: e/rho_0 = {ratio0[i]:.6g} with rho_0 = '
+                    f'{rho_0[i]:.6g}, allowed ({lo[i]:.6g}, {hi[i]:.6g}); use '
+                    f"funnel_init='neutral' or 'widen', or a larger rho_0")))
+            break
+    report = ActivationReport(t0=t, loops={
+        LOOPS[k]: LoopInit(*(v if vectorized else v[0].item() for v in inits[k][:9])) for k in range(6)},
+        mode=mode)
+    zero_bad_any = np.any([inits[k][11] for k in range(6)], axis=0)
+    return consts, report, zero_bad_any, failures

@@ -1,0 +1,154 @@
+"""The equations of the law, written once on components: eqs (2), (5), (13)-(20).
+
+Evaluated with scalar (`math`) or array (`numpy`) operations: `_ScalarOps` is the float
+fast path for one joint, `_ArrayOps` the vectorized path for N joints; both run the same
+code. The cascade and its signal layout are documented in vsj_ppc_ros.law.
+"""
+import math
+from collections import namedtuple
+
+import numpy as np
+
+from vsj_msgs_py.contract import PPC_SIGNAL_LABELS
+
+# Index of the reference component that is the setpoint of loop k; the other loops track
+# the output of loop k - 1.
+_REFERENCE_OF_LOOP = {0: 0, 4: 1}
+CHAINS = ((0, 1, 2, 3), (4, 5))    # link chain -> u_m, stiffness chain -> u_k
+
+
+class _ScalarOps:
+    exp = staticmethod(math.exp)
+    log = staticmethod(math.log)
+
+    @staticmethod
+    def clip(v, lo, hi):
+        return lo if v < lo else (hi if v > hi else v)
+
+    @staticmethod
+    def outside(v, lo, hi):
+        return v <= lo or v >= hi
+
+
+class _ArrayOps:
+    exp = staticmethod(np.exp)
+    log = staticmethod(np.log)
+
+    @staticmethod
+    def clip(v, lo, hi):
+        return np.minimum(np.maximum(v, lo), hi)
+
+    @staticmethod
+    def outside(v, lo, hi):
+        return (v <= lo) | (v >= hi)
+
+
+def _rho(tau, d, rho_inf, l, ops):
+    """Performance function (2) with d = rho_0 - rho_inf, at tau = t - t0 >= 0 [s]."""
+    return d * ops.exp(-l * tau) + rho_inf
+
+
+def _transform(x, a, lo, hi, ops):
+    """T(x) = a ln((x - lo)/(hi - x)), eq (5) for both signs of e(t0)."""
+    return a * ops.log((x - lo) / (hi - x))
+
+
+def _transform_dx(x, aw, lo, hi):
+    """dT/dx = a (hi - lo) / ((x - lo)(hi - x)), with aw = a (hi - lo)."""
+    return aw / ((x - lo) * (hi - x))
+
+
+def _loop(e, tau, c, ops):
+    """One loop: (2), (13), (14) and its control signal (15)-(20).
+
+    c = (d, rho_inf, l, a, kappa, lo, hi, lo_guard, hi_guard, aw) of this activation.
+    Returns (signal, rho, ratio, eps, violated): ratio = e/rho unclamped, eps evaluated on
+    the ratio clamped into [lo_guard, hi_guard] (finite for any finite e).
+    """
+    d, rho_inf, l, a, kappa, lo, hi, lo_guard, hi_guard, aw = c
+    rho = _rho(tau, d, rho_inf, l, ops)
+    ratio = e / rho
+    x = ops.clip(ratio, lo_guard, hi_guard)
+    eps = _transform(x, a, lo, hi, ops)                          # (13)
+    vt = _transform_dx(x, aw, lo, hi) / rho                      # (14)
+    signal = -kappa * (vt + 1.0 / vt) * eps                      # (15)-(20)
+    return signal, rho, ratio, eps, ops.outside(ratio, lo, hi)
+
+
+def _cascade(x, r, tau, consts, ops, init=None):
+    """The six loops in cascade order (Fig. 4) for state x (6 components), reference r (2).
+
+    Loop k regulates x[k]; its setpoint is r[_REFERENCE_OF_LOOP[k]] or the signal of loop
+    k - 1. `init(k, e_k)`, if given, returns the constants of loop k from its error (used
+    at activation); otherwise consts[k] is used. Returns ([e, rho, ratio, eps] * 6 as one
+    list, the 6 loop signals (v_q, theta_r, v_theta, u_m, v_thetak, u_k), 6 violated flags).
+    """
+    quantities = []
+    signals = []
+    violated = []
+    signal = None
+    for k in range(6):
+        ref = _REFERENCE_OF_LOOP.get(k)
+        e = x[k] - (signal if ref is None else r[ref])
+        c = consts[k] if init is None else init(k, e)
+        signal, rho, ratio, eps, bad = _loop(e, tau, c, ops)
+        quantities += (e, rho, ratio, eps)
+        signals.append(signal)
+        violated.append(bad)
+    return quantities, signals, violated
+
+
+Snapshot = namedtuple('Snapshot', PPC_SIGNAL_LABELS)
+Snapshot.__doc__ = """One step of the law, field by field in the order of
+vsj_msgs_py.contract.PPC_SIGNAL_LABELS (the /vsj/ppc/signals layout): t [s], per loop
+e_i, rho_i, ratio_i = e_i/rho_i, eps_i, the intermediate signals v_q, theta_r, v_theta,
+v_theta_k, the applied u_m, u_k [V], the demands, the violated flags, the running count
+and the reference (q_d, theta_k_d) [rad]."""
+
+
+def _pack(tau, quantities, signals, u_m, u_k, violated, total, q_d, theta_kd):
+    """Values in the order of PPC_SIGNAL_LABELS (contract labels, then the extension)."""
+    return ([tau] + quantities
+            + [signals[0], signals[1], signals[2], signals[4], u_m, u_k, signals[3], signals[5]]
+            + violated + [total, q_d, theta_kd])
+
+
+# --- public helpers on the formulas (floats or arrays) ------------------------------------------
+def band(M, branch):
+    """Band (lo, hi) of x = e/rho in (1), (4): (-M, 1) if branch > 0 (e(t0) >= 0), else (-1, M)."""
+    M = np.asarray(M, dtype=float)
+    pos = np.asarray(branch) > 0
+    return np.where(pos, -M, -1.0), np.where(pos, 1.0, M)
+
+
+def transform(x, a, M, branch):
+    """T(x) of eq (5); branch = +1 for e(t0) >= 0, -1 for e(t0) < 0."""
+    lo, hi = band(M, branch)
+    return _transform(np.asarray(x, dtype=float), a, lo, hi, _ArrayOps)
+
+
+def transform_dx(x, a, M, branch):
+    """dT/dx of eq (5) (varthetaT of (14) is this divided by rho)."""
+    lo, hi = band(M, branch)
+    return _transform_dx(np.asarray(x, dtype=float), a * (hi - lo), lo, hi)
+
+
+def transform_inv(eps, a, M, branch):
+    """T^-1(eps) = lo + (hi - lo) / (1 + exp(-eps/a)), eq (21); overflow-free logistic."""
+    lo, hi = band(M, branch)
+    z = np.asarray(eps, dtype=float) / a
+    ez = np.exp(-np.abs(z))
+    sigmoid = np.where(z >= 0.0, 1.0 / (1.0 + ez), ez / (1.0 + ez))
+    return lo + (hi - lo) * sigmoid
+
+
+def performance(tau, rho_0, rho_inf, l):
+    """rho(tau) of eq (2) [unit of e]."""
+    return _rho(np.asarray(tau, dtype=float), rho_0 - rho_inf, rho_inf, l, _ArrayOps)
+
+
+def performance_rate(tau, rho_0, rho_inf, l):
+    """d rho / d tau = -l (rho_0 - rho_inf) exp(-l tau) [unit of e / s] (used in eq 44)."""
+    return -l * (rho_0 - rho_inf) * np.exp(-l * np.asarray(tau, dtype=float))
+
+

@@ -1,0 +1,165 @@
+"""Parameters of the law: LoopParams per loop and PPCParams (policies), validated with the
+specs of vsj_ppc_ros.schema (their names, defaults, units and ranges), read from and written
+to ROS 2 params files as ROS reads them (vsj_msgs_py.spec).
+"""
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from vsj_msgs_py.contract import PPC_LOOPS as LOOPS
+from vsj_msgs_py.spec import load_params_file, write_params_file
+from vsj_ppc_ros import schema
+from vsj_ppc_ros.schema import LOOP_FIELDS, PAPER_LOOPS, VIOLATION_MARGIN, WIDEN_MARGIN
+
+
+def _fmt(value):
+    arr = np.asarray(value, dtype=float)
+    return f'{float(arr):.6g}' if arr.ndim == 0 else f'{arr.min():.6g}..{arr.max():.6g}'
+
+
+def _number(key, value):
+    """A parameter value as float, or float array for per-system values; rejects bools/text."""
+    if isinstance(value, (bool, np.bool_, str, bytes)) or value is None:
+        raise ValueError(f'parameter {key} = {value!r} must be a number')
+    arr = np.asarray(value, dtype=float)
+    return float(arr) if arr.ndim == 0 else arr
+
+
+def _check(spec, value):
+    """Raise ValueError naming the parameter, its value and its allowed range (schema)."""
+    arr = np.asarray(_number(spec.name, value))
+    if not np.all(spec.in_range(arr)):
+        raise ValueError(f'parameter {spec.name} = {value!r} is out of range: allowed '
+                         f'{spec.allowed()}')
+
+
+@dataclass(frozen=True)
+class LoopParams:
+    """Performance function (2), transformation (5), gain and activation margin of one loop.
+
+    rho_0, rho_inf: rho(0), rho(inf) [unit of e: rad or rad/s]; l [1/s]; M [-]: overshoot
+    bound (1); a [-]: scale of T (5); kappa: gain of (15)-(20); widen_margin [-]: a funnel
+    widened at activation starts at |e/rho| = 1 - widen_margin (module docstring). Floats,
+    or (N,) arrays for N different systems. Ranges: `schema.loop_spec`.
+    """
+
+    rho_0: float
+    rho_inf: float
+    l: float
+    M: float
+    a: float
+    kappa: float
+    widen_margin: float = WIDEN_MARGIN
+
+    def validate(self, loop='q'):
+        """Raise ValueError naming `loop.field`, its value and the allowed range."""
+        for name in LOOP_FIELDS:
+            _check(schema.loop_spec(loop, name), getattr(self, name))
+        if not np.all(np.asarray(self.rho_0) > np.asarray(self.rho_inf)):
+            raise ValueError(f'parameter {loop}.rho_0 = {self.rho_0!r} is out of range: allowed '
+                             f'{loop}.rho_0 > {loop}.rho_inf = {_fmt(self.rho_inf)} (eq 2)')
+        return self
+
+
+@dataclass(frozen=True)
+class PPCParams:
+    """All parameters of the law: one LoopParams per loop of LOOPS and the policies.
+
+    funnel_init: 'neutral' | 'widen' | 'strict'; on_violation: 'continue' | 'zero_output' |
+    'rearm'; voltage_limit [V]; violation_margin [-] (see the module docstring). Names,
+    defaults and ranges: vsj_ppc_ros.schema.
+    """
+
+    loops: Mapping
+    funnel_init: str = 'neutral'
+    on_violation: str = 'continue'
+    voltage_limit: float = 24.0
+    violation_margin: float = VIOLATION_MARGIN
+
+    def __post_init__(self):
+        missing = [k for k in LOOPS if k not in self.loops]
+        unknown = [k for k in self.loops if k not in LOOPS]
+        if missing or unknown:
+            raise ValueError(f'loops must be exactly {LOOPS}: missing {missing}, '
+                             f'unknown {unknown}')
+        object.__setattr__(self, 'loops', {k: self.loops[k] for k in LOOPS})
+        self.validate()
+
+    def validate(self):
+        """Raise ValueError naming the offending parameter, its value and the allowed range."""
+        for name, lp in self.loops.items():
+            if not isinstance(lp, LoopParams):
+                raise ValueError(f'loop {name} must be a LoopParams, got {lp!r}')
+            lp.validate(name)
+        for name in ('funnel_init', 'on_violation'):
+            spec = schema.SPECS[name]
+            if getattr(self, name) not in spec.choices:
+                raise ValueError(f'parameter {name} = {getattr(self, name)!r} is not allowed: '
+                                 f'{spec.allowed()}')
+        for name in ('voltage_limit', 'violation_margin'):
+            _check(schema.SPECS[name], getattr(self, name))
+        return self
+
+    @classmethod
+    def paper(cls, **policies):
+        """Table II and the gains of Section IV; keyword arguments set the policies."""
+        loops = {k: LoopParams(*v) for k, v in PAPER_LOOPS.items()}
+        return cls(loops, **policies)
+
+    def to_flat_dict(self):
+        """{'q.rho_0': ..., ..., 'funnel_init': ..., ...}: the names of the ROS parameters,
+        in schema order (floats, or lists for per-system values)."""
+        def plain(v):
+            return v if isinstance(v, str) else (
+                float(v) if np.ndim(v) == 0 else np.asarray(v, dtype=float).tolist())
+        flat = {f'{name}.{f}': plain(getattr(lp, f))
+                for name, lp in self.loops.items() for f in LOOP_FIELDS}
+        flat.update({name: plain(getattr(self, name)) for name in
+                     ('funnel_init', 'on_violation', 'voltage_limit', 'violation_margin')})
+        return flat
+
+    @classmethod
+    def from_mapping(cls, mapping, base=None, ignore=schema.NODE_KEYS):
+        """Parameters from the dict under `ros__parameters`.
+
+        Loops as nested dicts ({'q': {'rho_0': 0.1, ...}}) or flat keys ('q.rho_0'), mixed
+        freely; keys not given keep the value of `base` (default: the paper's). Keys in
+        `ignore` (default: the node's own parameters, schema.NODE_KEYS) are skipped; any
+        other unknown key raises.
+        """
+        flat = (cls.paper() if base is None else base).to_flat_dict()
+        given = {}
+        for key, value in mapping.items():
+            if isinstance(value, Mapping):
+                given.update({f'{key}.{f}': v for f, v in value.items()})
+            else:
+                given[key] = value
+        for key, value in given.items():
+            if key in flat:
+                flat[key] = value
+            elif key not in ignore:
+                raise ValueError(f'unknown parameter {key!r}; known: {sorted(flat)}')
+        loops = {name: LoopParams(**{f: _number(f'{name}.{f}', flat[f'{name}.{f}'])
+                                     for f in LOOP_FIELDS}) for name in LOOPS}
+        return cls(loops, funnel_init=flat['funnel_init'], on_violation=flat['on_violation'],
+                   **{f: _number(f, flat[f]) for f in ('voltage_limit', 'violation_margin')})
+
+    @classmethod
+    def from_yaml(cls, path, node_name='vsj_ppc'):
+        """Parameters from a ROS 2 params file, read as ROS reads it
+        (vsj_msgs_py.spec.load_params_file: `/**` first, the node's section overrides)."""
+        return cls.from_mapping(load_params_file(path, node_name))
+
+    def to_yaml(self, path, header='', node_values=None, node_name='vsj_ppc'):
+        """Write a `vsj_ppc` params file: every law parameter of `to_flat_dict`, then
+        `node_values` ({name: value} of schema.NODE_SPECS, optional). `from_yaml` of the
+        file gives these parameters back exactly."""
+        values = dict(self.to_flat_dict())
+        for key, value in (node_values or {}).items():
+            if key not in schema.NODE_KEYS:
+                raise ValueError(f'{key!r} is not a node parameter of {node_name}')
+            values[key] = value
+        write_params_file(path, node_name, values, header)
+
+
