@@ -147,6 +147,22 @@ def check_param_range(name, value, lo, hi, lo_inclusive=True, unit=''):
 
 
 TABLE_I = VSAParams()
+PAPER_INITIAL_STATE = (1.0, 0.0, 1.0248, 0.0, 2.15, 0.0)   # x(0) of Section IV [rad, rad/s]
+
+
+# --- the lockstep clock (CONTRACT.md) ----------------------------------------------------
+def step_stamp_ns(k, rate_hz):
+    """Stamp of step k [ns] from the simulation's origin: round(k 1e9 / rate), an integer.
+
+    The simulator stamps the state of step k with it, and the batch runs its law at the
+    same times, so both see the same t_k to the nanosecond.
+    """
+    return round(k * 1e9 / rate_hz)
+
+
+def step_stamp_s(k, rate_hz):
+    """`step_stamp_ns` in seconds [s] (what the controller reads from the stamp)."""
+    return step_stamp_ns(k, rate_hz) * 1e-9
 
 
 # --- operations on scalars and on arrays: the equations below are written once ----------
@@ -362,3 +378,37 @@ def simulate(x0, u, duration, dt, params=TABLE_I, substeps=1, tau_ext=0.0):
         x = rk4_step(x, uk, dt, params, substeps, tau_ext)
         xs[k + 1] = x
     return np.arange(steps + 1) * dt, xs
+
+
+def period_step(x, u_old, u_new, arrival, dt, params=TABLE_I, substeps=1, tau_ext=0.0):
+    """One sampling period [0, dt) [s] whose input switches from u_old to u_new at `arrival`.
+
+    Hardware timing: a command acts from the instant it arrives. The period is integrated
+    piecewise, u_old (saturated, held) over [0, arrival), then u_new over [arrival, dt),
+    each piece with `substeps` RK4 substeps. arrival [s] is clipped into [0, dt]; arrival 0
+    gives exactly rk4_step(x, u_new, dt), arrival dt exactly rk4_step(x, u_old, dt).
+    x (6,) or (N, 6); u_old, u_new (2,) or (N, 2); arrival float or (N,).
+    """
+    arrival = np.clip(np.asarray(arrival, dtype=float), 0.0, dt)
+    x = np.asarray(x, dtype=float)
+    if arrival.ndim == 0:
+        a = float(arrival)
+        if a <= 0.0:
+            return rk4_step(x, u_new, dt, params, substeps, tau_ext)
+        if a >= dt:
+            return rk4_step(x, u_old, dt, params, substeps, tau_ext)
+        x = rk4_step(x, u_old, a, params, substeps, tau_ext)
+        return rk4_step(x, u_new, dt - a, params, substeps, tau_ext)
+    x = rk4_step(x, u_old, arrival, params, substeps, tau_ext)       # h = 0: x unchanged
+    return rk4_step(x, u_new, dt - arrival, params, substeps, tau_ext)
+
+
+def period_step_scalar(x, u_old, u_new, arrival, dt, params=TABLE_I, substeps=1,
+                       tau_ext=0.0):
+    """Scalar fast path of `period_step` for one joint (6 floats, voltages as pairs)."""
+    if arrival <= 0.0:
+        return rk4_step_scalar(x, u_new[0], u_new[1], dt, params, substeps, tau_ext)
+    if arrival >= dt:
+        return rk4_step_scalar(x, u_old[0], u_old[1], dt, params, substeps, tau_ext)
+    x = rk4_step_scalar(x, u_old[0], u_old[1], arrival, params, substeps, tau_ext)
+    return rk4_step_scalar(x, u_new[0], u_new[1], dt - arrival, params, substeps, tau_ext)
