@@ -2,9 +2,19 @@
 checked against scipy's solve_ivp of eqs (6)-(10) with the input switched at the arrival."""
 import numpy as np
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.node import Node
+from rclpy.parameter import Parameter
 from scipy.integrate import solve_ivp
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 
+from rosutil import ros_executor, spin_until
+from vsj_msgs_py import contract, qos
+from vsj_msgs_py.views import stamp_ns
 from vsj_sim_ros import model
+from vsj_sim_ros.sim_node import VsjSimNode
+from vsj_sim_ros.timing import ArrivalDelays, PeriodIntegrator
 
 X0 = model.PAPER_INITIAL_STATE
 DT = 1e-3                    # [s]
@@ -57,3 +67,131 @@ def test_vectorized_arrivals_equal_one_by_one():
     expect = p.k_theta * (U_NEW[0] - U_OLD[0]) / p.B_theta * (
         1.0 - np.exp(-p.B_theta * (DT - arrivals) / p.J_theta))
     np.testing.assert_allclose(dth, expect, rtol=0.01, atol=1e-12)
+
+
+# --- the real-time simulator's command timing (vsj_sim_ros.timing), made-up instants --------
+
+NS = 1_000_000                          # 1 ms period [ns]
+S0 = 5_000_000_000                      # [ns] start of the period on the monotonic clock
+P = model.TABLE_I
+
+
+def test_arrival_mode_is_the_piecewise_period_step():
+    pi = PeriodIntegrator('arrival', NS)
+    pi.command(S0 - 100, tuple(U_OLD))                 # arrived before: held from s_k
+    x1, u1 = pi.period(X0, S0 - NS, P)                 # the period before consumes it
+    pi.command(S0 + 350_000, tuple(U_NEW))             # 0.35 ms into the period
+    x2, u2 = pi.period(x1, S0, P, substeps=1)
+    np.testing.assert_array_equal(x2, model.period_step_scalar(x1, U_OLD, U_NEW, 0.35e-3,
+                                                               DT))
+    assert u2 == (-20.0, 4.0) and pi.held == (-20.0, 4.0)
+    # Two commands in one period: three pieces.
+    pi.command(S0 + NS + 100_000, (1.0, 1.0))
+    pi.command(S0 + NS + 600_000, (2.0, 2.0))
+    x3, _ = pi.period(x2, S0 + NS, P)
+    x = model.rk4_step_scalar(x2, -20.0, 4.0, 1e-4, P)
+    x = model.rk4_step_scalar(x, 1.0, 1.0, 5e-4, P)
+    x = model.rk4_step_scalar(x, 2.0, 2.0, 4e-4, P)
+    np.testing.assert_allclose(x3, x, rtol=0, atol=1e-15)
+
+
+def test_a_late_command_acts_in_the_period_it_arrives_in():
+    pi = PeriodIntegrator('arrival', NS)
+    pi.command(S0 + NS + 200_000, tuple(U_NEW))        # answers state k, arrives in k + 1
+    xa, ua = pi.period(X0, S0, P)
+    assert np.array_equal(xa, model.rk4_step_scalar(X0, 0.0, 0.0, DT, P)) and ua == (0.0, 0.0)
+    xb, _ = pi.period(xa, S0 + NS, P)
+    np.testing.assert_array_equal(xb, model.period_step_scalar(xa, (0.0, 0.0), U_NEW, 0.2e-3,
+                                                               DT))
+
+
+def test_next_period_delays_by_exactly_one_period_and_retroactive_applies_at_once():
+    nxt = PeriodIntegrator('next_period', NS)
+    nxt.command(S0 + 300_000, tuple(U_NEW))
+    x1, u1 = nxt.period(X0, S0, P)
+    assert np.array_equal(x1, model.rk4_step_scalar(X0, 0.0, 0.0, DT, P)) and u1 == (0.0, 0.0)
+    x2, u2 = nxt.period(x1, S0 + NS, P)
+    assert np.array_equal(x2, model.rk4_step_scalar(x1, -20.0, 4.0, DT, P)) and u2 == (-20.0, 4.0)
+    retro = PeriodIntegrator('retroactive', NS)
+    retro.command(S0 + 300_000, tuple(U_NEW))
+    x1, _ = retro.period(X0, S0, P)
+    assert np.array_equal(x1, model.rk4_step_scalar(X0, -20.0, 4.0, DT, P))
+
+
+def test_watchdog_zero_and_saturation_and_bad_mode():
+    pi = PeriodIntegrator('arrival', NS)
+    pi.command(S0 + 100, (100.0, -100.0))
+    x, u = pi.period(X0, S0, P, zero=True)
+    assert np.array_equal(x, model.rk4_step_scalar(X0, 0.0, 0.0, DT, P)) and u == (0.0, 0.0)
+    _, u = pi.period(x, S0 + NS, P)                     # kept: acts from the period start
+    assert u == (24.0, -24.0)
+    with pytest.raises(ValueError, match='command_timing'):
+        PeriodIntegrator('soon', NS)
+
+
+def test_arrival_delay_statistics():
+    d = ArrivalDelays(size=3)
+    for v in (1e-4, 2e-4, 3e-4, 1.5e-3):
+        d.add(v)
+    assert list(d.recent) == [2e-4, 3e-4, 1.5e-3] and d.n == 4
+    st = ArrivalDelays.stats(d.all[:d.n], 1e-3)
+    assert st['max_us'] == pytest.approx(1500.0) and st['over_one_period_fraction'] == 0.25
+    assert st['p50_us'] == pytest.approx(250.0)
+
+
+# --- the node: every command's arrival delay is measured and published ----------------------
+class Answerer(Node):
+    """Answers every new state with a constant command; collects the timing topic."""
+
+    def __init__(self, context):
+        super().__init__('test_answerer', context=context)
+        self.timing, self.diag, self.stamps = [], [], []
+        self.pub = self.create_publisher(Float64MultiArray, contract.TOPIC_VOLTAGE_COMMAND,
+                                         qos.COMMAND_QOS)
+        self.create_subscription(JointState, contract.TOPIC_JOINT_STATES, self.on_state,
+                                 qos.STATE_QOS)
+        self.create_subscription(Float64MultiArray, contract.TOPIC_COMMAND_TIMING,
+                                 lambda m: self.timing.append(list(m.data)),
+                                 qos.COMMAND_TIMING_QOS)
+        self.create_subscription(DiagnosticArray, contract.TOPIC_DIAGNOSTICS,
+                                 self.diag.append, 10)
+
+    def on_state(self, msg):
+        self.stamps.append(stamp_ns(msg))
+        self.pub.publish(Float64MultiArray(data=[2.0, 0.5]))
+
+
+@pytest.mark.parametrize('timing', ['arrival', 'next_period', 'retroactive'])
+def test_realtime_node_reports_each_commands_arrival_delay(timing):
+    with ros_executor() as (executor, context):
+        sim = VsjSimNode(context=context, parameter_overrides=[
+            Parameter('mode', value='realtime'), Parameter('rate_hz', value=200.0),
+            Parameter('command_timing', value=timing),
+            Parameter('diagnostics_period', value=0.1)])
+        ans = Answerer(context)
+        executor.add_node(sim)
+        executor.add_node(ans)
+        assert spin_until(executor, lambda: len(ans.timing) >= 50, 10.0)
+
+        def diag_values():
+            for arr in reversed(ans.diag):
+                for st in arr.status:
+                    if st.hardware_id == 'compact_vsa_sim':
+                        return {kv.key: kv.value for kv in st.values}
+            return {}
+        assert spin_until(executor, lambda: 'arrival_delay_p50_us' in diag_values(), 5.0)
+        values = diag_values()
+    assert values['command_timing'] == timing
+    rows = np.array(ans.timing)
+    # Each row names the header stamp of a published state: on the grid of the stamps the
+    # answerer saw, 1/200 s apart (float s: ~1e-7 s); it may not have seen every state.
+    periods = (rows[:, 0] - ans.stamps[0] * 1e-9) * 200.0
+    assert np.all(np.abs(periods - np.round(periods)) < 1e-3)
+    assert np.all(np.min(np.abs(rows[:, :1] - np.array(ans.stamps)[None, :] * 1e-9),
+                         axis=1) < 0.05)
+    delay, latency = rows[:, 1], rows[:, 2]
+    assert np.all(latency >= 0.0) and 0.0 < np.median(delay) < 5e-3
+    # delay - latency = publication - nominal sampling instant: the timer's jitter, which on
+    # a loaded machine reaches a few periods, and a tick a little early (a fraction of one).
+    assert np.all(np.abs(delay - latency) < 0.1)
+    assert float(values['arrival_delay_max_us']) > 0.0

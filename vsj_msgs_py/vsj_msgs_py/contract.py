@@ -14,8 +14,11 @@ TOPIC_REFERENCE = '/vsj/reference'            # trajectory_msgs/JointTrajectory,
 TOPIC_PPC_SIGNALS = '/vsj/ppc/signals'        # std_msgs/Float64MultiArray, ctrl -> all
 TOPIC_DIAGNOSTICS = '/diagnostics'            # diagnostic_msgs/DiagnosticArray
 TOPIC_CLOCK = '/clock'                        # rosgraph_msgs/Clock, sim (lockstep only)
-# Extension (not in CONTRACT.md): external link torque for disturbance studies.
+# Extensions (not in CONTRACT.md): external link torque for disturbance studies, and the
+# real-time simulator's timing of every command: data = [stamp of the latest state [s],
+# arrival delay after its sampling instant [s], latency after its publication [s]].
 TOPIC_DISTURBANCE = '/vsj/disturbance_torque'  # std_msgs/Float64 [Nm], any -> sim
+TOPIC_COMMAND_TIMING = '/vsj/sim/command_timing'  # std_msgs/Float64MultiArray, sim -> all
 
 # Message type of every contract topic, as the ROS type name (also the rosbags name).
 TOPIC_TYPES = {
@@ -27,6 +30,7 @@ TOPIC_TYPES = {
     TOPIC_DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
     TOPIC_CLOCK: 'rosgraph_msgs/msg/Clock',
     TOPIC_DISTURBANCE: 'std_msgs/msg/Float64',
+    TOPIC_COMMAND_TIMING: 'std_msgs/msg/Float64MultiArray',
 }
 
 # --- joints --------------------------------------------------------------------------

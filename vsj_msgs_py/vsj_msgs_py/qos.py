@@ -10,6 +10,7 @@ Reference: RELIABLE, depth 10, VOLATILE -- the rclpy default, so a reference pub
   `create_publisher(JointTrajectory, topic, 10)` from any node matches.
 Signals: RELIABLE, depth 100 so a recorder that lags briefly still gets every step.
 Clock: RELIABLE depth 1 (compatible with rclpy's best-effort /clock subscription).
+Command timing: as the signals (one message per command, for recorders).
 """
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -30,6 +31,7 @@ SIGNALS_QOS = _reliable(100)
 DISTURBANCE_QOS = REFERENCE_QOS
 DIAGNOSTICS_QOS = _reliable(10)
 CLOCK_QOS = _reliable(1)
+COMMAND_TIMING_QOS = SIGNALS_QOS
 
 # The profile each contract topic is published with (what a recorder reports as offered).
 TOPIC_QOS = {
@@ -41,4 +43,5 @@ TOPIC_QOS = {
     contract.TOPIC_DIAGNOSTICS: DIAGNOSTICS_QOS,
     contract.TOPIC_CLOCK: CLOCK_QOS,
     contract.TOPIC_DISTURBANCE: DISTURBANCE_QOS,
+    contract.TOPIC_COMMAND_TIMING: COMMAND_TIMING_QOS,
 }

@@ -3,9 +3,14 @@
 The node only converts messages to arrays and back; the physics is `vsj_sim_ros.model`.
 
 Modes (parameter `mode`, read-only):
-  realtime  a steady-clock timer at `rate_hz` integrates one period with the latest valid
-            command held (zero-order hold) and publishes the state. Watchdog: no valid
-            command for `command_timeout` -> 0 V (throttled warning), until the next one.
+  realtime  a steady-clock timer at `rate_hz` integrates one period and publishes the
+            state. `command_timing` says when a command acts (vsj_sim_ros.timing): from
+            the instant it arrives (`arrival`, as on hardware, the default), from the next
+            period (`next_period`), or over the whole period it arrived in
+            (`retroactive`). Watchdog: no valid command for `command_timeout` -> 0 V
+            (throttled warning), until the next one. Every command's arrival delay after
+            the sampling instant of the latest state is measured (/diagnostics,
+            `timing_log`, and per command on /vsj/sim/command_timing).
   lockstep  the protocol of CONTRACT.md: publish the state of step k (stamp k dt) and
             /clock, wait; the first valid command after that publication is applied over
             [k dt, (k+1) dt), the plant is integrated, step k+1 is published. While waiting,
@@ -41,8 +46,7 @@ from vsj_msgs_py.throttle import Throttle
 from vsj_msgs_py.views import (MessageError, command_from_msg, diagnostic_array,
                                joint_state_msg, ns_to_stamp)
 from vsj_sim_ros import model
-
-PAPER_INITIAL_STATE = [1.0, 0.0, 1.0248, 0.0, 2.15, 0.0]   # x(0) of Section IV
+from vsj_sim_ros.timing import COMMAND_TIMINGS, ArrivalDelays, PeriodIntegrator
 
 
 def _plant_specs():
@@ -63,9 +67,15 @@ SIM_PARAM_SPECS = [
     ParamSpec('substeps', 1, 'RK4 substeps per period', lo=1, hi=1000),
     ParamSpec('voltage_limit', 24.0, 'motor supply: |u_m|, |u_k| saturate here', 'V',
               lo=0.0, hi=1000.0, lo_open=True),
+    ParamSpec('command_timing', 'arrival', 'realtime: a command acts from its arrival (as '
+              'on hardware), from the next period, or over the whole period it arrived in',
+              choices=COMMAND_TIMINGS, read_only=True),
+    ParamSpec('publish_command_timing', True, 'realtime: publish [stamp of the latest state '
+              's, arrival delay s, latency after its publication s] per command on '
+              '/vsj/sim/command_timing', read_only=True),
     ParamSpec('command_timeout', 0.05, 'realtime watchdog: 0 V after this long without a '
               'valid command', 's', lo=0.0, hi=10.0, lo_open=True),
-    ParamSpec('initial_state', list(PAPER_INITIAL_STATE),
+    ParamSpec('initial_state', list(model.PAPER_INITIAL_STATE),
               'x(0) = q, dq, theta, dtheta, theta_k, dtheta_k (used at start and on ~/reset)',
               'rad, rad/s', length=6),
     ParamSpec('sensor_noise_std', [0.0] * 6, 'std of Gaussian noise added to the published '
@@ -194,7 +204,6 @@ class VsjSimNode(Node):
         self._steady_origin_ns = time.monotonic_ns()   # realtime: wall time of step 0
         # Realtime catch-up: at most this many steps per tick (0.1 s of simulated time).
         self._max_catchup = max(1, int(self._rate_hz * 0.1))
-        self._u = (0.0, 0.0)                # latest valid command [V]
         self._u_applied = (0.0, 0.0)        # saturated voltage applied over the last step [V]
         self._tau_ext = 0.0                 # external link torque [Nm]
         self._last_cmd_ns = None            # steady time of the latest valid command
@@ -202,6 +211,10 @@ class VsjSimNode(Node):
         self._halted_reason = None          # set when integration failed (non-finite)
         self._last_pub_ns = 0
         self._timing = LoopTiming() if self._params['timing_log'] else None
+        self._dt_ns = round(1e9 / self._rate_hz)
+        self._periods = PeriodIntegrator(self._params['command_timing'], self._dt_ns)
+        self._delays = ArrivalDelays()
+        self._timing_msg = Float64MultiArray()
         self._stats = {'commands_accepted': 0, 'watchdog_trips': 0, 'hard_stop_steps': 0,
                        'republished': 0, 'disturbances_rejected': 0, 'caught_up_steps': 0}
         self._rejected = {}                 # reason -> count
@@ -220,6 +233,9 @@ class VsjSimNode(Node):
                                                qos.DIAGNOSTICS_QOS)
         self._pub_clock = (self.create_publisher(ClockMsg, contract.TOPIC_CLOCK, qos.CLOCK_QOS)
                            if self._lockstep else None)
+        self._pub_timing = (self.create_publisher(
+            Float64MultiArray, contract.TOPIC_COMMAND_TIMING, qos.COMMAND_TIMING_QOS)
+            if not self._lockstep and self._params['publish_command_timing'] else None)
         self.create_subscription(Float64MultiArray, contract.TOPIC_VOLTAGE_COMMAND,
                                  self._on_command, qos.COMMAND_QOS)
         self.create_subscription(Float64, contract.TOPIC_DISTURBANCE, self._on_disturbance,
@@ -274,16 +290,26 @@ class VsjSimNode(Node):
         except MessageError as exc:
             self._reject(exc.reason, exc.detail)
             return
+        now = time.monotonic_ns()
         self._stats['commands_accepted'] += 1
         if self._timing is not None:
             self._timing.command()
-        self._u = u
-        self._last_cmd_ns = time.monotonic_ns()
+        self._last_cmd_ns = now
         if self._watchdog_tripped:
             self._watchdog_tripped = False
             self.get_logger().info('valid voltage command received: watchdog released')
         if self._lockstep:
             self._step(u)
+            return
+        self._periods.command(now, u)
+        # Delay after the sampling instant of the latest published state (step k).
+        delay_s = (now - self._steady_origin_ns - self._k * self._dt_ns) * 1e-9
+        self._delays.add(delay_s)
+        if self._pub_timing is not None:
+            stamp_ns = self._t_origin_ns + model.step_stamp_ns(self._k, self._rate_hz)
+            self._timing_msg.data = [stamp_ns * 1e-9, delay_s,
+                                     (now - self._last_pub_ns) * 1e-9]
+            self._pub_timing.publish(self._timing_msg)
 
     def _on_disturbance(self, msg):
         if not math.isfinite(msg.data):
@@ -298,7 +324,8 @@ class VsjSimNode(Node):
         self._k = 0
         self._t_origin_ns = 0 if self._lockstep else self.get_clock().now().nanoseconds
         self._steady_origin_ns = time.monotonic_ns()
-        self._u = self._u_applied = (0.0, 0.0)
+        self._u_applied = (0.0, 0.0)
+        self._periods.reset()
         self._halted_reason = None
         self._publish_state()
         response.success = True
@@ -321,6 +348,9 @@ class VsjSimNode(Node):
         if self._timing is not None:
             self._timing.tick()
         now = time.monotonic_ns()
+        # The sampling instants s_k = origin + k dt follow the timer's phase: the earliest
+        # tick seen (a tick is never early, only late by its jitter).
+        self._steady_origin_ns = min(self._steady_origin_ns, now - (self._k + 1) * self._dt_ns)
         due = int((now - self._steady_origin_ns) * 1e-9 * self._rate_hz)
         n = min(max(due - self._k, 1), self._max_catchup)
         self._stats['caught_up_steps'] += n - 1
@@ -331,7 +361,7 @@ class VsjSimNode(Node):
             self._publish_state()
             return
         for j in range(n):
-            u = self._u
+            zero = False
             if self._last_cmd_ns is not None:
                 # Wall time of this period's end, relative to the latest valid command.
                 age_ns = now - (n - 1 - j) * dt_ns - self._last_cmd_ns
@@ -344,21 +374,28 @@ class VsjSimNode(Node):
                             f'no valid voltage command for {age_ns * 1e-9:.3f} s (> '
                             f'command_timeout = {self._params["command_timeout"]} s): '
                             f'applying 0 V')
-                    u = (0.0, 0.0)
-            self._step(u, publish=j == n - 1)
+                    zero = True
+            self._step(None, publish=j == n - 1, zero=zero)
 
-    def _step(self, u, publish=True):
+    def _step(self, u, publish=True, zero=False):
+        """One period: lockstep with the command u, real time through `_periods`."""
         if self._halted_reason is not None:
             return
+        substeps = self._params['substeps']
         try:
-            x = model.rk4_step_scalar(self._x, u[0], u[1], self._dt, self._plant,
-                                      self._params['substeps'], self._tau_ext)
+            if u is None:
+                start_ns = self._steady_origin_ns + self._k * self._dt_ns
+                x, self._u_applied = self._periods.period(self._x, start_ns, self._plant,
+                                                          substeps, self._tau_ext, zero)
+            else:
+                x = model.rk4_step_scalar(self._x, u[0], u[1], self._dt, self._plant,
+                                          substeps, self._tau_ext)
+                lim = self._plant.voltage_limit
+                self._u_applied = (min(max(u[0], -lim), lim), min(max(u[1], -lim), lim))
         except model.NonFiniteStateError as exc:
             self._halted_reason = f'{exc} at step {self._k}; call ~/reset'
             self.get_logger().error(f'simulation halted: {self._halted_reason}')
             return
-        lim = self._plant.voltage_limit
-        self._u_applied = (min(max(u[0], -lim), lim), min(max(u[1], -lim), lim))
         if x[4] <= self._plant.theta_k_min or x[4] >= self._plant.theta_k_max:
             self._stats['hard_stop_steps'] += 1
         self._x = x
@@ -377,7 +414,7 @@ class VsjSimNode(Node):
         x = self._x
         if self._noisy:
             x = tuple((np.asarray(x) + self._noise_std * self._rng.standard_normal(6)).tolist())
-        stamp_ns = self._t_origin_ns + round(self._k * 1e9 / self._rate_hz)
+        stamp_ns = self._t_origin_ns + model.step_stamp_ns(self._k, self._rate_hz)
         p = self._plant
         tau_E = model.elastic_torque_scalar(x[0], x[2], x[4], p)
         effort = (tau_E, p.k_theta * self._u_applied[0], p.k_k * self._u_applied[1])
@@ -397,8 +434,12 @@ class VsjSimNode(Node):
 
     def destroy_node(self):
         if self._timing is not None:
+            summary = self._timing.summary(self._dt)
+            summary['command_timing'] = self._params['command_timing']
+            summary['arrival_delay'] = ArrivalDelays.stats(
+                self._delays.all[:self._delays.n], self._dt)
             with open(self._params['timing_log'], 'w', encoding='utf-8') as fh:
-                json.dump(self._timing.summary(self._dt), fh, indent=2)
+                json.dump(summary, fh, indent=2)
         super().destroy_node()
 
     # --- diagnostics -----------------------------------------------------------------------
@@ -417,6 +458,10 @@ class VsjSimNode(Node):
                   'u_k_applied_V': self._u_applied[1], 'disturbance_torque_Nm': self._tau_ext,
                   'watchdog_tripped': self._watchdog_tripped,
                   'commands_rejected': sum(self._rejected.values())}
+        if not self._lockstep:
+            values['command_timing'] = self._params['command_timing']
+            values.update({f'arrival_delay_{k}': v for k, v in ArrivalDelays.stats(
+                self._delays.recent, self._dt).items()})
         values.update(self._stats)
         values.update({f'rejected_{k}': v for k, v in self._rejected.items()})
         self._pub_diag.publish(diagnostic_array(
