@@ -57,15 +57,35 @@ def set_realtime_priority(priority, prog='vsj-node'):
         return False
 
 
-def spin_node(node_factory, args=None, prog='vsj-node'):
-    """Run one node until Ctrl-C / SIGTERM / shutdown; returns the process exit code.
+def lock_memory(prog='vsj-node'):
+    """mlockall(MCL_CURRENT | MCL_FUTURE): no page faults in the loop. Returns True if set;
+    prints why not otherwise (needs CAP_IPC_LOCK or a large enough RLIMIT_MEMLOCK)."""
+    import ctypes
+    import ctypes.util
 
-    `args` are the command line arguments after the program name (default sys.argv[1:]);
-    ROS arguments (--ros-args ...) go to rclpy, `--executor` is ours. A ValueError from the
-    node's constructor (a refused parameter) prints its message and returns 2.
-    """
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
+    libc = ctypes.CDLL(ctypes.util.find_library('c'), use_errno=True)
+    if libc.mlockall(1 | 2) == 0:                    # MCL_CURRENT | MCL_FUTURE
+        return True
+    err = ctypes.get_errno()
+    print(f'{prog}: --mlockall not applied ({os.strerror(err)}); memory may be paged',
+          file=sys.stderr)
+    return False
+
+
+def pin_to_cpus(cpus, prog='vsj-node'):
+    """CPU affinity of the process (and the threads created after it) to `cpus`."""
+    try:
+        os.sched_setaffinity(0, set(cpus))
+        return True
+    except (OSError, ValueError) as exc:
+        print(f'{prog}: --cpus {sorted(cpus)} not applied ({exc})', file=sys.stderr)
+        return False
+
+
+def node_arguments(prog, args=None, extra=None):
+    """Parse the non-ROS command line of a node process: --executor, --rt-priority,
+    --mlockall, --cpus and, through `extra(parser)`, a script's own options. Returns
+    (options, argv for rclpy.init)."""
     from rclpy.utilities import remove_ros_args
 
     argv = [prog] + (sys.argv[1:] if args is None else list(args))
@@ -75,20 +95,53 @@ def spin_node(node_factory, args=None, prog='vsj-node'):
     parser.add_argument('--rt-priority', type=int, default=0, metavar='1..99',
                         help='run the process under SCHED_FIFO at this priority (as '
                         'ros2_control\'s loop does); needs CAP_SYS_NICE; 0 = off (default)')
-    opts = parser.parse_args(remove_ros_args(argv)[1:])
+    parser.add_argument('--mlockall', action='store_true',
+                        help='lock the process memory (mlockall); needs CAP_IPC_LOCK')
+    parser.add_argument('--cpus', type=lambda t: [int(c) for c in t.split(',')],
+                        default=None, metavar='0,1', help='CPU affinity of the process')
+    if extra is not None:
+        extra(parser)
+    return parser.parse_args(remove_ros_args(argv)[1:]), argv
+
+
+def spin_node(node_factory, args=None, prog='vsj-node'):
+    """Run one node until Ctrl-C / SIGTERM / shutdown; returns the process exit code."""
+    return spin_nodes([node_factory], args, prog)
+
+
+def spin_nodes(node_factories, args=None, prog='vsj-node', options=None):
+    """Run nodes on one executor until Ctrl-C / SIGTERM / shutdown; returns the exit code.
+
+    `args` are the command line arguments after the program name (default sys.argv[1:]);
+    ROS arguments (--ros-args ...) go to rclpy, the options of `node_arguments` are ours
+    (or pass `options` = the (namespace, argv) of node_arguments(...) already parsed).
+    Each factory() returns a Node, built after rclpy.init. A ValueError from a node's
+    constructor (a refused parameter) prints its message and returns 2.
+    """
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    opts, argv = options if options is not None else node_arguments(prog, args)
     if opts.rt_priority:
         set_realtime_priority(opts.rt_priority, prog)
+    if opts.cpus:
+        pin_to_cpus(opts.cpus, prog)
     use_localhost_discovery()
     rclpy.init(args=argv)
-    node = executor = None
+    nodes = []
+    executor = None
     try:
-        node = node_factory()
+        for factory in node_factories:
+            nodes.append(factory())
         executor = make_executor(opts.executor)
-        executor.add_node(node)
-        # Everything built so far (modules, node, messages) lives for the whole run: moved out
-        # of the cyclic collector's generations, a full collection during the loop does not
-        # walk it (a 1 kHz loop otherwise sees tens of ms pauses).
+        for node in nodes:
+            executor.add_node(node)
+        # Everything built so far (modules, nodes, messages) lives for the whole run: moved
+        # out of the cyclic collector's generations, a full collection during the loop does
+        # not walk it (a 1 kHz loop otherwise sees tens of ms pauses).
         gc.freeze()
+        if opts.mlockall:
+            lock_memory(prog)
         # spin_once in a loop: EventsExecutor.spin() of rclpy 7.1.6 never serves the node
         # when it is the only thing in the process (measured), spin_once(timeout) does.
         while rclpy.ok():
@@ -101,7 +154,7 @@ def spin_node(node_factory, args=None, prog='vsj-node'):
     finally:
         if executor is not None:
             executor.shutdown()
-        if node is not None:
+        for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()
     return 0

@@ -1,0 +1,49 @@
+"""`vsj-loop`: the simulator and the controller composed in one process on one executor.
+
+    vsj-loop --ppc-params config/ppc_1khz.yaml [--rt-priority 80] [--mlockall] [--cpus 1] \
+        --ros-args -p mode:=realtime -p rate_hz:=1000.0 -p hold_until_command:=true
+
+The ROS 2 composition pattern (ros2_control runs its controllers in the hardware loop's
+process for the same reason): state and command never leave the process, so no second
+process's scheduling sits between them. The `--ros-args` are the simulator's (parameters
+given with `-p name:=value` apply to every node of the process that declares them, e.g.
+`voltage_limit`; `-p vsj_sim:name:=value` targets one); `--ppc-params` is the controller's
+params file (`vsj_ppc: ros__parameters:`). References, recording and analysis come from
+other processes over the same topics as with two processes. `--rt-priority`, `--mlockall`
+and `--cpus` apply SCHED_FIFO, locked memory and CPU affinity where the process is allowed
+to, and say so when it is not.
+"""
+import sys
+
+from vsj_msgs_py.env import node_arguments, spin_nodes
+from vsj_msgs_py.spec import load_params_file
+
+
+def _options(parser):
+    parser.add_argument('--ppc-params', default=None, metavar='FILE',
+                        help='params file of the controller (vsj_ppc: ros__parameters:)')
+
+
+def main(args=None):
+    """Console script `vsj-loop`."""
+    from rclpy.parameter import Parameter
+
+    from vsj_ppc_ros.ppc_node import VsjPpcNode
+    from vsj_sim_ros.sim_node import VsjSimNode
+
+    opts, argv = node_arguments('vsj-loop', args, _options)
+    overrides = []
+    if opts.ppc_params:
+        try:
+            values = load_params_file(opts.ppc_params, 'vsj_ppc')
+        except (OSError, ValueError) as exc:
+            print(f'vsj-loop: --ppc-params {opts.ppc_params}: {exc}', file=sys.stderr)
+            return 2
+        overrides = [Parameter(k, value=float(v) if isinstance(v, int) and not
+                               isinstance(v, bool) else v) for k, v in values.items()]
+    return spin_nodes([VsjSimNode, lambda: VsjPpcNode(parameter_overrides=overrides)],
+                      prog='vsj-loop', options=(opts, argv))
+
+
+if __name__ == '__main__':
+    sys.exit(main())
