@@ -46,6 +46,7 @@ from vsj_msgs_py.throttle import Throttle
 from vsj_msgs_py.views import (MessageError, command_from_msg, diagnostic_array,
                                joint_state_msg, ns_to_stamp)
 from vsj_sim_ros import model
+from vsj_sim_ros.sensors import VELOCITY_SOURCES, SensorModel
 from vsj_sim_ros.timing import COMMAND_TIMINGS, ArrivalDelays, PeriodIntegrator
 
 
@@ -83,6 +84,12 @@ SIM_PARAM_SPECS = [
               length=6),
     ParamSpec('noise_seed', 0, 'seed of the sensor noise generator', lo=0, hi=2**31 - 1,
               read_only=True),
+    ParamSpec('encoder_resolution', [0.0, 0.0, 0.0], 'encoder resolution of q, theta, '
+              'theta_k (published positions quantized to it; 0 = continuous), e.g. '
+              '2 pi / 2^14 = 3.835e-4 for 14 bits', 'rad', lo=0.0, length=3, read_only=True),
+    ParamSpec('velocity_source', 'model', "published velocities: the model's (plus their "
+              'noise), or the backward difference of the published positions over the '
+              'period, as a driver computes it', choices=VELOCITY_SOURCES, read_only=True),
     ParamSpec('hold_until_command', False, 'realtime: hold the joint at initial_state (as '
               'a brake would) until the first valid command, then integrate; stamps advance '
               'meanwhile. Lockstep always waits for the first command'),
@@ -192,13 +199,15 @@ class VsjSimNode(Node):
         self._lockstep = self._params['mode'] == 'lockstep'
         self._rate_hz = self._params['rate_hz']
         self._dt = 1.0 / self._rate_hz                              # [s]
-        self._rng = np.random.default_rng(self._params['noise_seed'])
-        self._noise_std = np.asarray(self._params['sensor_noise_std'], dtype=float)
-        self._noisy = bool(self._noise_std.any())
+        self._sensor = SensorModel(self._params['encoder_resolution'],
+                                   self._params['sensor_noise_std'],
+                                   self._params['velocity_source'], self._dt,
+                                   np.random.default_rng(self._params['noise_seed']))
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
 
         # Run state.
         self._x = tuple(float(v) for v in self._params['initial_state'])
+        self._y = self._measure()           # the published measurement of self._x
         self._k = 0                         # step index; stamp = t_origin + k dt
         self._t_origin_ns = 0 if self._lockstep else self.get_clock().now().nanoseconds
         self._steady_origin_ns = time.monotonic_ns()   # realtime: wall time of step 0
@@ -273,8 +282,9 @@ class VsjSimNode(Node):
     def _on_params_changed(self, changed):
         self._plant = _params_from_values(self._params.values)
         if 'sensor_noise_std' in changed:
-            self._noise_std = np.asarray(changed['sensor_noise_std'], dtype=float)
-            self._noisy = bool(self._noise_std.any())
+            self._sensor = SensorModel(self._sensor.resolution, changed['sensor_noise_std'],
+                                       self._sensor.velocity_source, self._dt,
+                                       self._sensor.rng)
         if 'diagnostics_period' in changed:
             self._diag_timer.timer_period_ns = int(changed['diagnostics_period'] * 1e9)
 
@@ -321,6 +331,8 @@ class VsjSimNode(Node):
 
     def _on_reset(self, request, response):
         self._x = tuple(float(v) for v in self._params['initial_state'])
+        self._sensor.reset()
+        self._y = self._measure()
         self._k = 0
         self._t_origin_ns = 0 if self._lockstep else self.get_clock().now().nanoseconds
         self._steady_origin_ns = time.monotonic_ns()
@@ -399,6 +411,7 @@ class VsjSimNode(Node):
         if x[4] <= self._plant.theta_k_min or x[4] >= self._plant.theta_k_max:
             self._stats['hard_stop_steps'] += 1
         self._x = x
+        self._y = self._measure()
         self._k += 1
         if publish:
             self._publish_state()
@@ -410,10 +423,14 @@ class VsjSimNode(Node):
             self._stats['republished'] += 1
             self._publish_state()
 
+    def _measure(self):
+        """The driver's measurement of the current state (sensor model; once per step)."""
+        if self._sensor.ideal:
+            return self._x
+        return tuple(self._sensor.measure(self._x).tolist())
+
     def _publish_state(self):
-        x = self._x
-        if self._noisy:
-            x = tuple((np.asarray(x) + self._noise_std * self._rng.standard_normal(6)).tolist())
+        x = self._y
         stamp_ns = self._t_origin_ns + model.step_stamp_ns(self._k, self._rate_hz)
         p = self._plant
         tau_E = model.elastic_torque_scalar(x[0], x[2], x[4], p)
