@@ -104,6 +104,7 @@ from vsj_ppc_ros.activation import (ActivationReport, FunnelInitError, LoopInit,
 from vsj_ppc_ros.equations import (Snapshot, _ArrayOps, _cascade, _pack, _ScalarOps, band,
                                    performance, performance_rate, transform, transform_dx,
                                    transform_inv)
+from vsj_ppc_ros.filters import VelocityFilter
 from vsj_ppc_ros.ppc_params import LoopParams, PPCParams
 from vsj_ppc_ros.schema import (FUNNEL_INIT_MODES, LOOP_FIELDS, ON_VIOLATION_MODES,
                                 PAPER_LOOPS, VIOLATION_MARGIN, WIDEN_MARGIN)
@@ -181,6 +182,8 @@ class PPC:
         self.t0 = None
         self.report = None
         self._consts = None
+        # Measured velocities -> the law's (vsj_ppc_ros.filters; 'none' = the paper).
+        self._filter = VelocityFilter(params.velocity_filter, float(params.velocity_filter_hz))
         self._last = None       # values of the last update, packed into `signals` on demand
         self._signals = None
 
@@ -232,6 +235,9 @@ class PPC:
         t = float(t)
         X, R = self._arrays(state, reference)
         self._check_finite(X, R, t)
+        if self._filter.kind != 'none':
+            self._filter.reset()
+            X = self._filter(X if self.vectorized else X[0], t).reshape(self.n, STATE_DIM)
         consts, report, _, failures = self._initial_funnels(X, R, t, self.params.funnel_init)
         if failures:
             raise FunnelInitError('PPC activation refused: ' + '; '.join(m for _, m in failures),
@@ -277,6 +283,8 @@ class PPC:
                 and math.isfinite(t)):
             raise ValueError(f'non-finite input to the PPC law: state {x!r}, reference {r!r}, '
                              f't = {t!r}')
+        if self._filter.kind != 'none':
+            x = self._filter(x, t).tolist()
         tau = t - self.t0
         if tau < 0.0:
             tau = 0.0
@@ -302,6 +310,7 @@ class PPC:
     def _update_array(self, state, reference, t):
         X, R = self._arrays(state, reference)
         self._check_finite(X, R, t)
+        X = self._filter(X, t)
         tau = np.maximum(t - self.t0, 0.0)
         quantities, signals, violated = _cascade(X.T, R.T, tau, self._consts, _ArrayOps)
         flags = np.array(violated)                                  # (6, N)

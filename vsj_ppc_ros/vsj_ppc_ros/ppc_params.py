@@ -34,6 +34,10 @@ def _check(spec, value):
                          f'{spec.allowed()}')
 
 
+_POLICIES = ('funnel_init', 'on_violation', 'voltage_limit', 'violation_margin',
+             'velocity_filter', 'velocity_filter_hz')
+
+
 @dataclass(frozen=True)
 class LoopParams:
     """Performance function (2), transformation (5), gain and activation margin of one loop.
@@ -67,8 +71,9 @@ class PPCParams:
     """All parameters of the law: one LoopParams per loop of LOOPS and the policies.
 
     funnel_init: 'neutral' | 'widen' | 'strict'; on_violation: 'continue' | 'zero_output' |
-    'rearm'; voltage_limit [V]; violation_margin [-] (see the module docstring). Names,
-    defaults and ranges: vsj_ppc_ros.schema.
+    'rearm'; voltage_limit [V]; violation_margin [-] (see the law's module docstring);
+    velocity_filter: 'none' | 'lowpass' | 'differentiator', velocity_filter_hz [Hz]
+    (vsj_ppc_ros.filters). Names, defaults and ranges: vsj_ppc_ros.schema.
     """
 
     loops: Mapping
@@ -76,6 +81,8 @@ class PPCParams:
     on_violation: str = 'continue'
     voltage_limit: float = 24.0
     violation_margin: float = VIOLATION_MARGIN
+    velocity_filter: str = 'none'
+    velocity_filter_hz: float = 100.0
 
     def __post_init__(self):
         missing = [k for k in LOOPS if k not in self.loops]
@@ -92,12 +99,12 @@ class PPCParams:
             if not isinstance(lp, LoopParams):
                 raise ValueError(f'loop {name} must be a LoopParams, got {lp!r}')
             lp.validate(name)
-        for name in ('funnel_init', 'on_violation'):
+        for name in ('funnel_init', 'on_violation', 'velocity_filter'):
             spec = schema.SPECS[name]
             if getattr(self, name) not in spec.choices:
                 raise ValueError(f'parameter {name} = {getattr(self, name)!r} is not allowed: '
                                  f'{spec.allowed()}')
-        for name in ('voltage_limit', 'violation_margin'):
+        for name in ('voltage_limit', 'violation_margin', 'velocity_filter_hz'):
             _check(schema.SPECS[name], getattr(self, name))
         return self
 
@@ -115,8 +122,7 @@ class PPCParams:
                 float(v) if np.ndim(v) == 0 else np.asarray(v, dtype=float).tolist())
         flat = {f'{name}.{f}': plain(getattr(lp, f))
                 for name, lp in self.loops.items() for f in LOOP_FIELDS}
-        flat.update({name: plain(getattr(self, name)) for name in
-                     ('funnel_init', 'on_violation', 'voltage_limit', 'violation_margin')})
+        flat.update({name: plain(getattr(self, name)) for name in _POLICIES})
         return flat
 
     @classmethod
@@ -143,7 +149,9 @@ class PPCParams:
         loops = {name: LoopParams(**{f: _number(f'{name}.{f}', flat[f'{name}.{f}'])
                                      for f in LOOP_FIELDS}) for name in LOOPS}
         return cls(loops, funnel_init=flat['funnel_init'], on_violation=flat['on_violation'],
-                   **{f: _number(f, flat[f]) for f in ('voltage_limit', 'violation_margin')})
+                   velocity_filter=flat['velocity_filter'],
+                   **{f: _number(f, flat[f]) for f in ('voltage_limit', 'violation_margin',
+                                                       'velocity_filter_hz')})
 
     @classmethod
     def from_yaml(cls, path, node_name='vsj_ppc'):

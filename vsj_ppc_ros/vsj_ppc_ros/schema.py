@@ -12,6 +12,7 @@ a [-] of the transformation (5); kappa [-] of (15)-(20); widen_margin [-] of act
 """
 from vsj_msgs_py.contract import DELTA_DEFAULT, K_E_DEFAULT, N_DEFAULT, PPC_LOOPS
 from vsj_msgs_py.spec import ParamSpec
+from vsj_ppc_ros.filters import VELOCITY_FILTERS
 
 LOOP_FIELDS = ('rho_0', 'rho_inf', 'l', 'M', 'a', 'kappa', 'widen_margin')
 GAIN_FIELDS = LOOP_FIELDS[:6]    # Table II and the gains of Section IV
@@ -68,6 +69,12 @@ POLICY_SPECS = (
               hi=VOLTAGE_LIMIT_MAX, lo_open=True),
     ParamSpec('violation_margin', VIOLATION_MARGIN, 'clamp of e/rho inside its band, '
               'fraction of the band width', lo=0.0, hi=0.5, lo_open=True, hi_open=True),
+    ParamSpec('velocity_filter', 'none', 'velocities the law uses: as measured (the paper), '
+              'first-order low-pass of them, or a filtered differentiator of the measured '
+              'positions (vsj_ppc_ros.filters; delay 1/(2 pi f_c), + dt/2 for the '
+              'differentiator)', choices=VELOCITY_FILTERS),
+    ParamSpec('velocity_filter_hz', 100.0, 'cut-off f_c of velocity_filter', 'Hz', lo=0.0,
+              hi=1e5, lo_open=True),
 )
 
 # The stiffness map eq (9) for references in Nm/rad (vsj-ppc and vsj-reference).
