@@ -568,7 +568,7 @@ def test_vectorized_with_n_1_and_shapes():
 
 
 # --- model-free by construction ---------------------------------------------------------------
-ROS_FREE = ('law', 'equations', 'activation', 'ppc_params', 'schema', 'supervisor',
+ROS_FREE = ('law', 'equations', 'activation', 'ppc_params', 'schema', 'supervisor', 'filters',
             'reference', 'profiles')
 
 
