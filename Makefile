@@ -4,7 +4,7 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
-PKGS   := vsj_msgs_py vsj_sim_ros vsj_ppc_ros vsj_bringup
+PKGS   := vsj_msgs_py vsj_sim_ros vsj_ppc_ros vsj_studies vsj_bringup
 PKG_META := $(foreach p,$(PKGS),$(p)/setup.py $(p)/setup.cfg $(p)/package.xml)
 # --use-pep517: a PEP 660 editable install puts console scripts in .venv/bin (the legacy
 # `setup.py develop` would honour setup.cfg and put them in lib/<pkg>, which is for colcon).

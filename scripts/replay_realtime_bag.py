@@ -15,10 +15,13 @@ import argparse
 
 import numpy as np
 
-from vsj_bringup import analyze, batch
-from vsj_ppc_ros.law import PPC
+from vsj_bringup import analyze
+from vsj_ppc_ros.law import PPC, PPCParams
 from vsj_ppc_ros.profiles import paper_reference
 from vsj_sim_ros import model
+from vsj_studies.closed_loop import ClosedLoop
+
+RATE_HZ = 1000.0      # [Hz] of the recorded run
 
 
 def main():
@@ -28,7 +31,7 @@ def main():
     ap.add_argument('--periods', type=int, default=560)
     a = ap.parse_args()
     d = analyze.load_bag(a.bag)
-    params = batch.load_ppc(a.config)
+    params = PPCParams.from_yaml(a.config)
     labels = list(d['signal_labels'])
     u_m = d['signals'][:, labels.index('u_m')]
     answered = d['signal_state']
@@ -44,37 +47,34 @@ def main():
         applied = effort[start + j + 1, 1] / k_theta
         lags[j] = next((lag for lag in range(20) if (start + j - lag) in answers and
                         abs(answers[start + j - lag] - applied) < 1e-9), -1)
-    gaps = np.round(np.diff(stamps[start:start + n + 1]) * 1e3).astype(int)
+    gaps = np.round(np.diff(stamps[start:start + n + 1]) * RATE_HZ).astype(int)   # [periods]
     print(f'{n} periods from the release: in time {np.sum(lags == 0)}, late by 1: '
           f'{np.sum(lags == 1)}, by 2+: {np.sum(lags >= 2)}, unmatched {np.sum(lags < 0)}, '
           f'catch-up gaps {np.sum(gaps > 1)}')
+    replay = ClosedLoop(PPC(params), paper_reference, RATE_HZ)     # its model side only
     xx, worst = tuple(x[start]), 0.0
     for j in range(n):
         k = start + j
-        for _ in range(gaps[j]):
-            xx = model.rk4_step_scalar(xx, effort[k + 1, 1] / k_theta, effort[k + 1, 2] / k_k,
-                                       1e-3)
+        xx = replay.advance(xx, (effort[k + 1, 1] / k_theta, effort[k + 1, 2] / k_k), gaps[j])
         worst = max(worst, float(np.max(np.abs(np.array(xx) - x[k + 1]))))
     print(f'model with the recorded voltages vs recorded states: max error {worst:.3g}')
 
     def emulate(pattern, steps):
-        ctl = PPC(params)
-        ctl.activate(x[k0], paper_reference(0.0), 0.0)
+        loop = ClosedLoop(PPC(params), paper_reference, RATE_HZ)
+        ctl = loop.law
+        loop.activate(x[k0])
         out = {}
         for k in range(k0, start):                              # held states (brake)
-            t = stamps[k] - stamps[k0]
-            out[k] = ctl.update(x[k], paper_reference(t), t)
+            out[k] = loop.command(x[k], stamps[k] - stamps[k0])
         xx = tuple(x[start])
         for j in range(n):
             k = start + j
-            t = stamps[k] - stamps[k0]
-            out[k] = ctl.update(xx, paper_reference(t), t)
+            out[k] = loop.command(xx, stamps[k] - stamps[k0])
             if sum(ctl.violations.values()):
                 ev = ctl.violation_events[0]
                 return f'violation: {ev.loop} at tau = {ev.tau:.3f} s'
             u = out.get(k - pattern[j], out[k]) if pattern[j] >= 0 else (0.0, 0.0)
-            for _ in range(steps[j]):
-                xx = model.rk4_step_scalar(xx, u[0], u[1], 1e-3)
+            xx = loop.advance(xx, u, steps[j])
         return f'held for {n} periods'
 
     ones = np.ones(n, dtype=int)

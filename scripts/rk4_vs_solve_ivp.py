@@ -36,7 +36,7 @@ from scipy.integrate import solve_ivp
 from vsj_msgs_py.contract import STATE_LABELS
 from vsj_sim_ros import model
 
-X0 = (1.0, 0.0, 1.0248, 0.0, 2.15, 0.0)   # x(0) of the paper's scenario
+X0 = model.PAPER_INITIAL_STATE
 DURATION = 2.0                             # [s]
 REF_METHOD = 'DOP853'
 REF_RTOL = 1e-11

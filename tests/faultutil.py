@@ -26,6 +26,7 @@ from vsj_msgs_py.env import close_executor, make_executor
 from vsj_msgs_py.params import load_params_file
 from vsj_msgs_py.views import MessageError, joint_state_to_arrays, stamp_ns
 from vsj_ppc_ros.ppc_node import VsjPpcNode
+from vsj_sim_ros.model import PAPER_INITIAL_STATE
 from vsj_sim_ros.sim_node import VsjSimNode
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -287,7 +288,7 @@ class FakePlant(Node):
         self.create_subscription(Float64MultiArray, contract.TOPIC_VOLTAGE_COMMAND,
                                  lambda m: self.commands.append(tuple(m.data)), qos.COMMAND_QOS)
 
-    def state(self, stamp_s, x=(1.0, 0.0, 1.0248, 0.0, 2.15, 0.0)):
+    def state(self, stamp_s, x=PAPER_INITIAL_STATE):
         from vsj_msgs_py.views import joint_state_msg
         self.pub.publish(joint_state_msg(x, (0.0, 0.0, 0.0), int(round(stamp_s * 1e9))))
 

@@ -1,6 +1,6 @@
-"""The batch simulator (vsj_bringup.batch) against the single loops it must reproduce.
+"""The batch simulator (vsj_studies.batch) against the single loops it must reproduce.
 
-Single loop 1: the scalar law path PPC(params) + model.rk4_step_scalar, stepped here.
+Single loop 1: the scalar law path PPC(params) + model.rk4_step_scalar (ClosedLoop).
 Single loop 2: the in-process ROS lockstep loop (vsj_bringup.harness.closed_loop).
 The batch runs the vectorized law PPC(params, n=N) and model.rk4_step; the equations are the
 same code, so the trajectories agree to rounding (math vs numpy transcendental functions)
@@ -8,44 +8,41 @@ as long as the closed loop does not amplify rounding (an unstable discrete loop 
 its spectral radius per step: the paper's gains at 1 kHz without the voltage limit grow
 an ulp to O(1) in ~20 steps, so those cases are compared only where they are defined).
 """
+import dataclasses
 import os
 
 import numpy as np
 import pytest
 
-from vsj_bringup import batch
-from vsj_msgs_py.contract import PPC_LOOPS, PPC_SIGNAL_INDEX, STATE_LABELS
+from vsj_msgs_py.contract import PPC_LOOPS, STATE_LABELS
 from vsj_ppc_ros.law import LoopParams, PPC, PPCParams
 from vsj_ppc_ros.profiles import paper_reference
 from vsj_sim_ros import model
+from vsj_studies import batch, bench, streams
+from vsj_studies.closed_loop import ClosedLoop
 
 CONFIG = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), 'config')
 
-X0 = batch.X0_PAPER
-TRACE = list(STATE_LABELS) + ['u_m', 'u_k', 'q_d', 'theta_kd'] + [f'ratio_{k}' for k in PPC_LOOPS]
+X0 = model.PAPER_INITIAL_STATE
+TRACE = list(STATE_LABELS) + ['u_m', 'u_k', 'q_d', 'theta_k_d'] + [f'ratio_{k}' for k in PPC_LOOPS]
 
 
 def scalar_run(ppc, plant, rate_hz, duration, x0=X0, reference=paper_reference):
     """The scalar law + rk4_step_scalar, at the simulator's stamps; returns arrays and law."""
-    dt = 1.0 / rate_hz
-    steps = int(round(duration * rate_hz))
-    ctl = PPC(ppc)
+    loop = ClosedLoop(PPC(ppc), reference, rate_hz, plant)
     x = tuple(float(v) for v in x0)
-    ctl.activate(x, reference(0.0), 0.0)
+    loop.activate(x)
+    steps = int(round(duration * rate_hz))
     rec = {name: np.empty(steps) for name in TRACE}
     for k in range(steps):
-        t = batch.stamp_s(k, rate_hz)
-        r = reference(t)
-        u = ctl.update(x, r, t)
-        s = ctl.signals
+        u, x_next = loop.step(x, k)
+        snap = loop.law.snapshot
         for j, name in enumerate(STATE_LABELS):
             rec[name][k] = x[j]
-        rec['u_m'][k], rec['u_k'][k] = u
-        rec['q_d'][k], rec['theta_kd'][k] = r
-        for loop in PPC_LOOPS:
-            rec[f'ratio_{loop}'][k] = s[PPC_SIGNAL_INDEX[f'ratio_{loop}']]
-        x = model.rk4_step_scalar(x, u[0], u[1], dt, plant)
-    return rec, ctl, x
+        for name in TRACE[len(STATE_LABELS):]:
+            rec[name][k] = getattr(snap, name)
+        x = x_next
+    return rec, loop.law, x
 
 
 def first_violation(ctl):
@@ -64,7 +61,7 @@ def assert_same(rec, res, col=0, atol=1e-9):
 @pytest.mark.parametrize('rate_hz, limit, duration', [(1000.0, 24.0, 0.3),
                                                       (10000.0, 1000.0, 0.2)])
 def test_one_run_equals_the_scalar_law_and_scalar_model(rate_hz, limit, duration):
-    ppc = PPCParams.paper(voltage_limit=limit)
+    ppc = PPCParams.paper(voltage_limit=limit, funnel_init='widen')
     plant = model.TABLE_I.replace(voltage_limit=limit)
     rec, ctl, x_end = scalar_run(ppc, plant, rate_hz, duration)
     res = batch.simulate(ppc, plant, 'paper', rate_hz=rate_hz, duration=duration, trace=TRACE)
@@ -84,7 +81,7 @@ def test_one_run_equals_the_scalar_law_and_scalar_model(rate_hz, limit, duration
         assert res.max_ratio[loop][0] == pytest.approx(np.max(np.abs(rec[f'ratio_{loop}'])),
                                                        rel=1e-9)
     assert res.max_abs_u[0, 0] == pytest.approx(np.max(np.abs(rec['u_m'])), rel=1e-9)
-    if limit == 24.0:          # the paper's gains break v_theta at 13 ms (NOTES item 4)
+    if limit == 24.0:          # widened, the paper's gains break v_theta at 13 ms (NOTES 4)
         assert res.first(0) == ('v_theta', pytest.approx(0.013, abs=1e-9))
         assert not res.ok[0]
     else:
@@ -92,13 +89,14 @@ def test_one_run_equals_the_scalar_law_and_scalar_model(rate_hz, limit, duration
 
 
 def _mixed_batch():
-    """Four different runs: two controllers x two plants, different references and x(0)."""
-    paper = PPCParams.paper()
+    """Four different runs: two controllers x two plants, different references and x(0);
+    activation 'widen' (the paper's gains then break at 24 V within 13 ms)."""
+    paper = PPCParams.paper(funnel_init='widen')
     loops = dict(paper.loops)
     loops['v_theta'] = LoopParams(20.0, 15.0, 13.4, 1.0, 12.0, 8.0)
     loops['theta'] = LoopParams(2.3, 2.06, 16.26, 0.0, 13.5, 0.4)
     loops['theta_k'] = LoopParams(0.1, 0.01, 4.0, 1.0, 0.02, 15.0)
-    other = PPCParams(loops)
+    other = PPCParams(loops, funnel_init='widen')
     ppcs = [paper, other, paper, other]
     plants = [model.TABLE_I, model.TABLE_I, model.TABLE_I.replace(M=0.2, B_theta=6.5, K_E=1.8e-4),
               model.TABLE_I.replace(J_k=0.007, k_theta=1.3)]
@@ -147,12 +145,12 @@ def test_references_match_the_profiles():
 
 
 def test_early_stop_and_workers_do_not_change_the_surviving_runs():
-    # 12 runs at 10 kHz: the paper's gains hold without the voltage limit and break v_theta
-    # at 13 ms with it; mixed plants and references.
+    # 12 runs at 10 kHz: the paper's gains (widened) hold without the voltage limit and break
+    # v_theta at 13 ms with it; mixed plants and references.
     _, plants, refs = _mixed_batch()
     fam = batch.References.concat(refs * 3)
     limits = np.array([24.0, 1000.0, 1000.0] * 4)
-    ppc = PPCParams.paper(voltage_limit=limits)
+    ppc = PPCParams.paper(voltage_limit=limits, funnel_init='widen')
     stacked = model.VSAParams(**{**{f: np.array([getattr(p, f) for p in plants * 3])
                                     for f in model.PARAM_SPECS}, 'voltage_limit': limits})
     kw = dict(rate_hz=10000.0, duration=0.05, x0=batch.scenario_states(fam), t_converged=0.02)
@@ -193,6 +191,58 @@ def test_noise_is_seeded_and_independent_of_batching():
     assert np.all(np.abs(a.max_true_ratio[:, 0] - a.max_ratio['q']) < 0.05)
 
 
+def _assert_identical(a, b):
+    """Every result of two BatchResults is the same bits (nan where nan); wall time aside."""
+    for f in dataclasses.fields(a):
+        if f.name == 'wall_time_s':
+            continue
+        va, vb = getattr(a, f.name), getattr(b, f.name)
+        if isinstance(va, dict):
+            assert va.keys() == vb.keys(), f.name
+            for key in va:
+                np.testing.assert_array_equal(va[key], vb[key], err_msg=f'{f.name}[{key}]')
+        else:
+            np.testing.assert_array_equal(va, vb, err_msg=f.name)
+
+
+def test_results_are_the_same_bits_for_any_workers_and_shards():
+    """Noise, late commands, early stops, envelope and trace: one run's draws come from its
+    own streams, so 1 or 2 workers and any split of the runs give bit-identical results."""
+    _, plants, refs = _mixed_batch()
+    fam = batch.References.concat(refs * 3)
+    limits = np.array([24.0, 1000.0, 1000.0] * 4)
+    ppc = PPCParams.paper(voltage_limit=limits)
+    stacked = model.VSAParams(**{**{f: np.array([getattr(p, f) for p in plants * 3])
+                                    for f in model.PARAM_SPECS}, 'voltage_limit': limits})
+    spec = batch.BatchSpec(rate_hz=2000.0, duration=0.1, x0=batch.scenario_states(fam),
+                           t_converged=0.05, noise_std=[1e-4, 1e-3] * 3, noise_seed=4,
+                           late_commands=(0.05, 0.02, 5.0, 0.5), late_seed=9, early_stop=True,
+                           envelope=('e_q_true', 'u_m'), trace=('q', 'ratio_v_theta'),
+                           trace_runs=[0, 5, 11], trace_every=3)
+    one = batch.simulate(ppc, stacked, fam, spec)
+    assert 0 < np.sum(np.isnan(one.stopped_at)) < one.n     # some runs stopped, some ran on
+    for workers, shards in ((2, None), (1, 3), (2, 5)):
+        _assert_identical(one, batch.simulate(ppc, stacked, fam, spec, workers=workers,
+                                              shards=shards))
+
+
+def test_each_run_draws_from_its_own_stream():
+    """Run i's draws are those of SeedSequence(seed).spawn(N)[i].spawn(2)[purpose], whatever
+    the other runs and the block size are."""
+    every = streams.RunDraws(3, range(10), streams.NOISE, 6, 'standard_normal', steps=50)
+    some = streams.RunDraws(3, [7, 2], streams.NOISE, 6, 'standard_normal', steps=3)
+    all_steps = np.array([every.next() for _ in range(50)])          # (50, 10, 6)
+    np.testing.assert_array_equal(np.array([some.next() for _ in range(50)]),
+                                  all_steps[:, [7, 2]])
+    child = np.random.SeedSequence(3).spawn(10)[7].spawn(2)[streams.NOISE]
+    np.testing.assert_array_equal(np.random.default_rng(child).standard_normal((50, 6)),
+                                  all_steps[:, 7])
+    some.keep([1])
+    np.testing.assert_array_equal(some.next(), np.random.default_rng(
+        np.random.SeedSequence(3).spawn(3)[2].spawn(2)[streams.NOISE]).standard_normal(
+        (51, 6))[50:])
+
+
 def test_perturbed_plants_leave_geometry_and_are_seeded():
     p, factors = batch.perturbed_plants(500, 0.3, seed=0)
     q, _ = batch.perturbed_plants(500, 0.3, seed=0)
@@ -205,7 +255,7 @@ def test_perturbed_plants_leave_geometry_and_are_seeded():
 
 
 def test_benchmark_function_prints_a_table(capsys):
-    rows = batch.benchmark([10, 20], duration=0.05)
+    rows = bench.benchmark([10, 20], duration=0.05)
     out = capsys.readouterr().out
     assert len(rows) == 2 and 'ns/loop-step' in out
     assert all(r['wall_s'] > 0 for r in rows)
@@ -213,7 +263,8 @@ def test_benchmark_function_prints_a_table(capsys):
 
 def test_matches_the_ros_lockstep_loop():
     """One run of the in-process ROS loop (simulator + controller nodes, lockstep) equals the
-    batch with the node's own reference (the JointTrajectory the harness publishes)."""
+    batch with the node's own reference (the JointTrajectory the harness publishes); widened
+    activation, so that v_theta breaks within the run."""
     pytest.importorskip('rclpy')
     from vsj_bringup.harness import closed_loop, paper_trajectory_msg
     from vsj_msgs_py.views import trajectory_from_msg
@@ -223,10 +274,11 @@ def test_matches_the_ros_lockstep_loop():
     _, _, times, pos, vel = trajectory_from_msg(msg)
     traj = Trajectory(0.0, times, pos, vel)
     seconds = 0.4
-    with closed_loop(sim={'rate_hz': 1000.0}, ppc={}, reference=msg) as loop:
+    with closed_loop(sim={'rate_hz': 1000.0}, ppc={'funnel_init': 'widen'},
+                     reference=msg) as loop:
         run = loop.run(seconds=seconds)
-    res = batch.simulate(PPCParams.paper(), model.TABLE_I, traj.sample, rate_hz=1000.0,
-                         duration=seconds, trace=TRACE)
+    res = batch.simulate(PPCParams.paper(funnel_init='widen'), model.TABLE_I, traj.sample,
+                         rate_hz=1000.0, duration=seconds, trace=TRACE)
     k = res.steps
     for j, name in enumerate(STATE_LABELS):
         np.testing.assert_allclose(run.x[:k, j], res.trace[name][:, 0], rtol=1e-9, atol=1e-9,
@@ -244,7 +296,7 @@ def test_late_commands_hold_the_previous_voltages_seeded_and_independent_of_batc
     """late_commands: a late step keeps the previous step's voltages (checked against the
     scalar law + model with the same late pattern); p = 0 is the in-time loop; the pattern
     is seeded and does not depend on workers or early stops."""
-    ppc = batch.load_ppc(os.path.join(CONFIG, 'ppc_1khz.yaml'))
+    ppc = PPCParams.from_yaml(os.path.join(CONFIG, 'ppc_1khz.yaml'))
     kw = dict(rate_hz=1000.0, duration=0.3, voltage_limit=24.0)
     none = batch.simulate(ppc, model.TABLE_I, 'paper', **kw)
     zero = batch.simulate(ppc, model.TABLE_I, 'paper', late_commands=(0.0, 0.0, 1.0, 0.0), **kw)
@@ -252,25 +304,24 @@ def test_late_commands_hold_the_previous_voltages_seeded_and_independent_of_batc
     # One run, late with p = 0.2: rebuild the pattern from the same generator and replay.
     late = (0.2, 0.0, 1.0, 0.0)
     one = batch.simulate(ppc, model.TABLE_I, 'paper', late_commands=late, late_seed=5, **kw)
-    rng = np.random.default_rng(5)
-    ctl = PPC(ppc)
-    x = batch.X0_PAPER
-    ctl.activate(x, paper_reference(0.0), 0.0)
+    rng = streams.run_generator(5, 0, streams.LATE)     # run 0's stream of late draws
+    loop = ClosedLoop(PPC(ppc), paper_reference, 1000.0)
+    x = X0
+    loop.activate(x)
     u_prev = None
     for k in range(300):
-        t = batch.stamp_s(k, 1000.0)
-        u = ctl.update(x, paper_reference(t), t)
-        draw = rng.random((1, 2))[0]
+        u = loop.command(x, loop.stamp(k))
+        draw = rng.random(2)
         if u_prev is not None and draw[1] < 0.2:
             u = u_prev
         u_prev = u
-        x = model.rk4_step_scalar(x, u[0], u[1], 1e-3)
+        x = loop.advance(x, u)
     assert np.allclose(one.x_final[0], x, rtol=0.0, atol=1e-9)
     assert not np.allclose(one.x_final[0], none.x_final[0], atol=1e-6)
     # Many runs with bursts: same results with 2 workers and with early stop.
     n = 8
     args = (ppc, batch.broadcast_plant(model.TABLE_I, n), batch.References.paper().tile(n))
-    kw8 = dict(kw, duration=1.0, x0=np.tile(batch.X0_PAPER, (n, 1)),
+    kw8 = dict(kw, duration=1.0, x0=np.tile(X0, (n, 1)),
                late_commands=(0.01, 0.01, 20.0, 0.5), late_seed=3)
     a = batch.simulate(*args, **kw8)
     b = batch.simulate(*args, workers=2, **kw8)

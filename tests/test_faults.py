@@ -37,7 +37,7 @@ from vsj_sim_ros.sim_node import VsjSimNode
 RATE, VLIM, PPC_HOLD, HOLD_LABEL = PAPER_10KHZ      # verified: every funnel holds
 RT_RATE, RT_VLIM, RT_PPC, RT_TUNED = realtime_config()
 CONFIGS = lockstep_configs()
-X0 = (1.0, 0.0, 1.0248, 0.0, 2.15, 0.0)
+X0 = model.PAPER_INITIAL_STATE
 K_THETA, K_K = model.TABLE_I.k_theta, model.TABLE_I.k_k
 
 

@@ -25,9 +25,10 @@ from vsj_bringup.harness import paper_trajectory_msg
 from vsj_bringup.procs import bin_path, stop
 from vsj_msgs_py import contract
 from vsj_msgs_py.env import close_executor, make_executor
+from vsj_sim_ros.model import PAPER_INITIAL_STATE
 
 RT_RATE, RT_VLIM, RT_PPC, RT_TUNED = realtime_config()
-X0 = (1.0, 0.0, 1.0248, 0.0, 2.15, 0.0)
+X0 = PAPER_INITIAL_STATE
 
 
 def _start(tmp_path, name, args):

@@ -1,7 +1,8 @@
 """Closed loop of the PPC law with the CompAct-VSA model, the paper's scenario (Section IV).
 
 This is the one place where the law meets the plant (vsj_sim_ros.model): the law itself
-never imports it. Fake time: t = k dt, zero-order hold of the voltages, RK4 per sample.
+never imports it. Time: the simulator's stamps t_k, zero-order hold of the voltages, RK4 per
+sample (vsj_studies.closed_loop).
 
 Measured with this implementation (see the assertions; NOTES items 4, 5, 7):
   * funnel_init 'neutral' (default), the paper's gains, the 24 V supply: every funnel holds
@@ -24,8 +25,9 @@ from vsj_msgs_py.contract import PPC_LOOPS, PPC_SIGNAL_INDEX
 from vsj_ppc_ros.law import PPC, PPCParams
 from vsj_ppc_ros.profiles import paper_reference
 from vsj_sim_ros import model
+from vsj_studies.closed_loop import ClosedLoop
 
-X0 = (1.0, 0.0, 1.0248, 0.0, 2.15, 0.0)
+X0 = model.PAPER_INITIAL_STATE
 COLUMNS = (['t', 'e_q', 'e_theta_k', 'u_m', 'u_k', 'theta_r', 'e_theta', 'eps_v_q']
            + [f'ratio_{k}' for k in PPC_LOOPS] + [f'violated_{k}' for k in PPC_LOOPS])
 COL = [PPC_SIGNAL_INDEX[c] for c in COLUMNS]
@@ -33,19 +35,18 @@ COL = [PPC_SIGNAL_INDEX[c] for c in COLUMNS]
 
 @functools.lru_cache(maxsize=None)
 def run(rate_hz, duration, voltage_limit, funnel_init='neutral'):
-    """Scalar law + model.rk4_step_scalar; returns (ctl, {label: array over the steps})."""
-    dt = 1.0 / rate_hz
+    """Scalar law + model.rk4_step_scalar (ClosedLoop, the simulator's stamps); returns
+    (ctl, {label: array over the steps})."""
     plant = model.TABLE_I.replace(voltage_limit=voltage_limit)
     ctl = PPC(PPCParams.paper(voltage_limit=voltage_limit, funnel_init=funnel_init))
+    loop = ClosedLoop(ctl, paper_reference, rate_hz, plant)
     x = X0
-    ctl.activate(x, paper_reference(0.0), 0.0)
+    loop.activate(x)
     steps = int(round(duration * rate_hz))
     rec = np.empty((steps, len(COL)))
     for k in range(steps):
-        t = k * dt
-        u_m, u_k = ctl.update(x, paper_reference(t), t).tolist()
+        _, x = loop.step(x, k)
         rec[k] = ctl.signals[COL]
-        x = model.rk4_step_scalar(x, u_m, u_k, dt, plant)
     return ctl, dict(zip(COLUMNS, rec.T))
 
 

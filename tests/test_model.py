@@ -22,7 +22,7 @@ from vsj_sim_ros.model import NonFiniteStateError, VSAParams
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 P = model.TABLE_I
 DT = 1e-3                                  # 1 kHz, the simulator rate
-X0 = np.array([1.0, 0.0, 1.0248, 0.0, 2.15, 0.0])   # x(0) of the paper
+X0 = np.array(model.PAPER_INITIAL_STATE)   # x(0) of the paper
 
 
 def _load_comparison():

@@ -1,4 +1,4 @@
-"""The three packages are standard ament_python packages that colcon builds.
+"""The packages are standard ament_python packages that colcon builds.
 
 They are copied into a scratch workspace (tmp/src) and built with the colcon of .venv in a
 minimal environment (PATH without a ROS installation, no AMENT_PREFIX_PATH, no sourced
@@ -18,7 +18,7 @@ import xml.etree.ElementTree as ET
 import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-PKGS = ('vsj_msgs_py', 'vsj_sim_ros', 'vsj_ppc_ros', 'vsj_bringup')
+PKGS = ('vsj_msgs_py', 'vsj_sim_ros', 'vsj_ppc_ros', 'vsj_studies', 'vsj_bringup')
 BIN = pathlib.Path(sys.executable).parent
 COLCON = BIN / 'colcon'
 PYVER = f'python{sys.version_info.major}.{sys.version_info.minor}'
@@ -103,7 +103,7 @@ def _build_report(workspace):
     return f'rc={b.returncode}\nstdout:\n{b.stdout[-4000:]}\nstderr:\n{b.stderr[-4000:]}'
 
 
-def test_colcon_identifies_three_ament_python_packages(workspace):
+def test_colcon_identifies_the_ament_python_packages(workspace):
     res = workspace['list']
     assert res.returncode == 0, res.stderr
     rows = [line.split('\t') for line in res.stdout.strip().splitlines()]
@@ -142,6 +142,15 @@ def test_install_layout(workspace, pkg):
     assert src_modules <= inst_modules, src_modules - inst_modules
     # colcon's environment hooks for the package
     assert (prefix / 'share' / pkg / 'package.dsv').is_file()
+
+
+def test_bringup_installs_the_shipped_configs(workspace):
+    assert workspace['build'].returncode == 0, _build_report(workspace)
+    share = _prefix(workspace, 'vsj_bringup') / 'share' / 'vsj_bringup' / 'config'
+    shipped = sorted(p.name for p in (ROOT / 'config').glob('*.yaml'))
+    assert shipped and sorted(p.name for p in share.glob('*.yaml')) == shipped
+    for name in shipped:
+        assert (share / name).read_bytes() == (ROOT / 'config' / name).read_bytes(), name
 
 
 @pytest.mark.parametrize('pkg', PKGS)

@@ -21,11 +21,12 @@ from vsj_bringup.procs import bin_path
 from vsj_bringup.record import BagRecorder, RecorderError, main, rosbags_qos
 from vsj_msgs_py import bag, contract, qos
 from vsj_msgs_py.views import joint_state_msg, signals_msg, stamp_to_ns
+from vsj_sim_ros.model import PAPER_INITIAL_STATE
 
 RECORD = bin_path('vsj-record')
 # Publisher QoS of the tests: a sample is kept until delivered (no depth-1 overwrite).
 BURST_QOS = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)
-X0 = (1.0, 0.0, 1.0248, 0.0, 2.15, 0.0)
+X0 = PAPER_INITIAL_STATE
 
 
 def read_bag(path, topics=None):

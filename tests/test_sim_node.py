@@ -18,9 +18,9 @@ from vsj_msgs_py import contract, qos
 from vsj_msgs_py.views import stamp_ns
 from vsj_sim_ros import model
 from vsj_sim_ros.driver import LockstepDriver
-from vsj_sim_ros.sim_node import PAPER_INITIAL_STATE, VsjSimNode
+from vsj_sim_ros.sim_node import VsjSimNode
 
-X0 = PAPER_INITIAL_STATE
+X0 = model.PAPER_INITIAL_STATE
 
 
 class Listener(Node):

@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 import yaml
 
-from vsj_bringup import batch, montecarlo, rate_study, tune
+from vsj_studies import batch, montecarlo, rate_study, tune
 from vsj_msgs_py.contract import PPC_LOOPS
-from vsj_ppc_ros.law import PAPER_LOOPS, PPCParams
+from vsj_ppc_ros.law import LOOP_FIELDS, PAPER_LOOPS, PPCParams
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CONFIG = os.path.join(ROOT, 'config')
@@ -33,7 +33,7 @@ SHIPPED = {name: d['rate'] for name, d in DOCUMENTED.items()
 
 
 def test_rate_study_flags_the_paper_gains_at_1khz():
-    paper = PPCParams.paper()
+    paper = PPCParams.paper(funnel_init='widen')     # widened activation: broken at 13 ms
     (row,) = rate_study.study(paper, [1000.0], voltage_limit=24.0, duration=0.2)
     assert not row['held']
     assert row['first_violation_loop'] == 'v_theta'
@@ -51,25 +51,28 @@ def test_rate_study_flags_the_paper_gains_at_1khz():
 def test_rate_study_cli_writes_json_and_figure(tmp_path, capsys):
     out = tmp_path / 'rs'
     rc = rate_study.main(['--config', os.path.join(CONFIG, 'ppc_paper.yaml'), '--rates',
-                          '1000,2000', '--duration', '0.05', '--out', str(out)])
+                          '1000,2000', '--duration', '0.6', '--out', str(out)])
     assert rc == 0
     text = capsys.readouterr().out
-    assert 'v_theta @ 13.0 ms' in text
+    assert 'v_theta @ 4' in text and 'held' in text
     doc = json.loads((out / 'rate_study.json').read_text())
     assert [r['rate_hz'] for r in doc['rows']] == [1000.0, 2000.0]
-    assert all(r['first_violation_loop'] == 'v_theta' for r in doc['rows'])
+    # Neutral activation (the file's): 1 kHz breaks v_theta at ~0.43 s, 2 kHz holds.
+    assert doc['rows'][0]['first_violation_loop'] == 'v_theta'
+    assert 0.40 <= doc['rows'][0]['first_violation_tau_s'] <= 0.50
+    assert doc['rows'][1]['held']
     assert (out / 'rate_study.png').stat().st_size > 10000
 
 
 def test_montecarlo_cli_reports_fractions_per_noise_level(tmp_path, capsys):
     out = tmp_path / 'mc'
     rc = montecarlo.main(['--config', os.path.join(CONFIG, 'ppc_paper.yaml'), '--rate',
-                          '1000', '--n', '6', '--spread', '0.3', '--duration', '0.05',
+                          '1000', '--n', '6', '--spread', '0.3', '--duration', '1.0',
                           '--noise', '1e-4', '--out', str(out)])
     assert rc == 0
     doc = json.loads((out / 'montecarlo.json').read_text())
     assert len(doc['levels']) == 2 and doc['levels'][1]['noise_std'][0] == 1e-4
-    for level in doc['levels']:          # the paper's gains at 24 V break at 13 ms
+    for level in doc['levels']:          # the paper's gains at 1 kHz, 24 V break within 1 s
         assert level['fraction_held'] == 0.0 and level['runs'] == 6
         assert level['first_violated_loop_counts'] == {'v_theta': 6}
     assert (out / 'montecarlo.png').exists() and (out / 'montecarlo_noise1.png').exists()
@@ -101,8 +104,8 @@ def test_tuner_space_round_trip_and_scores():
     with pytest.raises(ValueError):
         tune.Space(search_m=('q',))
     # Scores: an earlier violation scores worse; a pass is <= 1 iff the margins hold.
-    res = batch.simulate(PPCParams.paper(), batch.model.TABLE_I, 'paper', rate_hz=1000.0,
-                         duration=0.3, voltage_limit=np.array([24.0, 1000.0]))
+    res = batch.simulate(PPCParams.paper(funnel_init='widen'), batch.model.TABLE_I, 'paper',
+                         rate_hz=1000.0, duration=0.3, voltage_limit=np.array([24.0, 1000.0]))
     s = tune.run_scores(res, 0.3)
     assert s[0] > s[1] > 2.0                  # 13 ms vs 134 ms
     assert tune.candidate_score(np.array([[0.5, 0.9], [0.5, 2.5]])).tolist() == [0.9, 2.5]
@@ -121,8 +124,8 @@ def test_tuner_writes_a_loadable_params_file(tmp_path):
     ref = yaml.safe_load(open(os.path.join(CONFIG, 'ppc_paper.yaml')))['vsj_ppc'][
         'ros__parameters']
     assert set(params) == set(ref)
-    for loop in PPC_LOOPS:
-        assert set(params[loop]) == set(ref[loop])
+    for loop in PPC_LOOPS:         # the shipped file's keys, and every other is the law's
+        assert set(ref[loop]) <= set(params[loop]) <= set(LOOP_FIELDS)
         assert all(isinstance(v, float) for v in params[loop].values())
     for loop in ('q', 'theta_k'):             # Table II output funnels untouched
         assert (params[loop]['rho_0'], params[loop]['rho_inf'], params[loop]['l'],
@@ -161,9 +164,11 @@ def test_shipped_config_holds_the_paper_scenario_in_the_batch_simulator(name):
     assert res.worst_output_ratio[0] <= 0.8
     assert res.worst_intermediate_ratio[0] < 1.0
     assert np.nanmax(res.max_abs_e_after[0]) <= 0.01          # e <= rho_inf after 2 s
-    # The paper's gains fail the same run at this rate (13 ms, v_theta).
-    paper = batch.simulate(PPCParams.paper(), batch.model.TABLE_I, 'paper', rate_hz=rate,
-                           duration=0.05, voltage_limit=24.0)
+    # The paper's gains, activated as the config is (widen), fail the same run at this rate
+    # (13 ms, v_theta).
+    paper = batch.simulate(PPCParams.paper(funnel_init=_shipped_params(name).funnel_init),
+                           batch.model.TABLE_I, 'paper', rate_hz=rate, duration=0.05,
+                           voltage_limit=24.0)
     assert not paper.ok[0] and paper.first(0)[0] == 'v_theta'
 
 
@@ -245,7 +250,7 @@ def test_robust_1khz_config_holds_at_30_percent_and_with_1e_6_rad_noise():
     n = 50
     runs = dict(plant=batch.broadcast_plant(batch.model.TABLE_I, n),
                 reference=batch.References.paper().tile(n), rate_hz=1000.0, duration=10.0,
-                x0=np.tile(batch.X0_PAPER, (n, 1)), voltage_limit=24.0, noise_std=noise,
+                x0=np.tile(batch.PAPER_INITIAL_STATE, (n, 1)), voltage_limit=24.0, noise_std=noise,
                 noise_seed=0, workers=2)
     assert np.mean(batch.simulate(robust, **runs).ok) >= doc['noise_1e-6_held']
     assert not np.any(batch.simulate(_shipped_params('ppc_1khz.yaml'), **runs).ok)

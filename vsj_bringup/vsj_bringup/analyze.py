@@ -19,7 +19,6 @@ Functions for other tools: `load_bag(path)`, `compute_metrics(data, wall_time_s=
 """
 import argparse
 import json
-import math
 import sys
 from pathlib import Path
 
@@ -31,6 +30,7 @@ from rosbags.highlevel import AnyReader
 from vsj_msgs_py import bag, contract
 from vsj_msgs_py.views import (MessageError, command_from_msg, joint_state_to_arrays,
                                signals_from_msg, stamp_ns)
+from vsj_studies.report import json_safe
 
 # Metrics keys fixed by CONTRACT.md, in its order (extra keys follow them in metrics.json).
 CONTRACT_KEYS = (
@@ -373,18 +373,7 @@ def compute_metrics(data, wall_time_s=None):
         m['stiffness_max_nm_per_rad'] = float(np.max(stiff))
     m['messages'] = dict(data['topic_counts'])
     m['notes'] = notes
-    return _finite(m)
-
-
-def _finite(value):
-    """NaN/inf -> None, recursively (JSON has no NaN)."""
-    if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_finite(v) for v in value]
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
+    return json_safe(m)
 
 
 # --- figures ------------------------------------------------------------------------------------

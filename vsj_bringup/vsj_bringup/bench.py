@@ -17,7 +17,6 @@ Measured in one run (JSON to stdout or --out, and a human table on stderr):
 import argparse
 import json
 import os
-import platform
 import re
 import subprocess
 import sys
@@ -27,6 +26,7 @@ import time
 import numpy as np
 
 from vsj_bringup.procs import bin_path, stop
+from vsj_studies import report
 
 CONFIG_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(
     os.path.abspath(__file__)))), 'config')
@@ -262,10 +262,9 @@ def realtime(executor_kind, seconds, rt_priority=0):
 
 
 def machine_info():
+    """report.machine_info, with the rclpy version and the rmw implementation."""
     import importlib.metadata as md
-    return {'cpus': os.cpu_count(), 'python': platform.python_version(),
-            'platform': platform.platform(), 'processor': platform.processor(),
-            'rclpy': md.version('ros-jazzy-rclpy'),
+    return {**report.machine_info(), 'rclpy': md.version('ros-jazzy-rclpy'),
             'rmw': os.environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp (default)')}
 
 

@@ -17,21 +17,36 @@ PAPER_THETA_K_SLOPE = 20.0      # [1/s], steepness of each logistic step
 PAPER_SIGMA = (-0.3, 0.4, 0.906, 3.526, 4.032, 6.652, 7.158)   # step times sigma_i [s]
 
 
-def _paper(t, sin, tanh):
-    """q_d = 1 + 0.1745 sin t;  theta_kd = 2.3 + sum_i (-1)^i 0.15 / (1 + exp(-20 (t - sigma_i))).
+def _steps(t, base, height, tanh):
+    """base + height sum_{i=1..7} (-1)^i / (1 + exp(-20 (t - sigma_i))), term by term.
 
     The logistic is evaluated as (1 + tanh(z/2))/2, which is the same function but cannot
     overflow for any t (exp(-z) would for t far before sigma_i).
     """
-    q_d = PAPER_Q_OFFSET + PAPER_Q_AMPLITUDE * sin(t)
-    theta_kd = PAPER_THETA_K_BASE
+    value = base
     half_slope = 0.5 * PAPER_THETA_K_SLOPE
     sign = -1.0                                           # (-1)^i, i = 1..7
     for sigma in PAPER_SIGMA:
-        theta_kd = theta_kd + sign * PAPER_THETA_K_STEP * 0.5 * (
-            1.0 + tanh(half_slope * (t - sigma)))
+        value = value + sign * height * 0.5 * (1.0 + tanh(half_slope * (t - sigma)))
         sign = -sign
-    return q_d, theta_kd
+    return value
+
+
+def paper_steps(t):
+    """The paper's smoothed step pattern P(t) = sum_i (-1)^i / (1 + exp(-20 (t - sigma_i))).
+
+    Values in [-1, 0] (sigma_i of Section IV, `PAPER_SIGMA`); theta_kd of the paper is
+    2.3 + 0.15 P(t) [rad]. A float t returns a float (math), an array t an array.
+    """
+    if isinstance(t, (float, int)):
+        return _steps(float(t), 0.0, 1.0, math.tanh)
+    return _steps(np.asarray(t, dtype=float), 0.0, 1.0, np.tanh)
+
+
+def _paper(t, sin, tanh):
+    """q_d = 1 + 0.1745 sin t;  theta_kd = 2.3 + 0.15 P(t) (`paper_steps`)."""
+    q_d = PAPER_Q_OFFSET + PAPER_Q_AMPLITUDE * sin(t)
+    return q_d, _steps(t, PAPER_THETA_K_BASE, PAPER_THETA_K_STEP, tanh)
 
 
 def paper_reference(t):
@@ -58,8 +73,25 @@ def sine(t, offset, amplitude, frequency_hz, phase=0.0):
     return offset + amplitude * np.sin(2.0 * np.pi * frequency_hz * t + phase)
 
 
+def smoothstep5(s):
+    """Quintic smoothstep 0 -> 1 on s in [0, 1] (C2: zero slope and curvature at both ends).
+
+    S(s) = 10 s^3 - 15 s^4 + 6 s^5 on [0, 1], 0 before, 1 after; its largest slope is
+    `SMOOTHSTEP5_MAX_SLOPE` = 15/8 (at s = 1/2). A float s returns a float (no numpy), an
+    array s an array.
+    """
+    if isinstance(s, (float, int)):
+        s = 0.0 if s <= 0.0 else (1.0 if s >= 1.0 else s)
+    else:
+        s = np.clip(np.asarray(s, dtype=float), 0.0, 1.0)
+    return s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
+
+
+SMOOTHSTEP5_MAX_SLOPE = 15.0 / 8.0
+
+
 def smoothed_step(t, offset, amplitude, step_time, step_duration):
-    """offset -> offset + amplitude, by a quintic smoothstep (C2) over [step_time,
+    """offset -> offset + amplitude, by `smoothstep5` (C2) over [step_time,
     step_time + step_duration]."""
-    s = np.clip((np.asarray(t, dtype=float) - step_time) / step_duration, 0.0, 1.0)
-    return offset + amplitude * s ** 3 * (10.0 + s * (-15.0 + 6.0 * s))
+    t = np.asarray(t, dtype=float)
+    return offset + amplitude * smoothstep5((t - step_time) / step_duration)

@@ -18,6 +18,8 @@ import bisect
 
 import numpy as np
 
+from vsj_ppc_ros.profiles import SMOOTHSTEP5_MAX_SLOPE, smoothstep5
+
 
 class TrajectoryError(ValueError):
     """A trajectory that cannot be followed. `reason` is a short code for counting."""
@@ -29,7 +31,13 @@ class TrajectoryError(ValueError):
 
 
 def pchip_slopes(t, y):
-    """Monotone (Fritsch-Carlson) slopes of points (t (K,), y (K, D)); shape (K, D)."""
+    """Monotone (Fritsch-Carlson) slopes of points (t (K,), y (K, D)); shape (K, D).
+
+    The slopes of scipy.interpolate.PchipInterpolator at the knots (tests/test_reference.py
+    checks equality); computed here because the node takes a reference on its loop's
+    thread, and PchipInterpolator(t, y).derivative()(t) takes 2.2 ms for 11,001 points
+    against 0.9 ms for this (2-core Xeon VM, numpy 2.4, scipy 1.17).
+    """
     t = np.asarray(t, dtype=float)
     y = np.asarray(y, dtype=float)
     if len(t) < 2:
@@ -146,18 +154,6 @@ def sampled(profile, duration_s, dt_s, start_s=0.0):
     span = (t + eps) - np.maximum(t - eps, 0.0)
     vel = np.column_stack([(qp - qm) / span, (tkp - tkm) / span])
     return Trajectory(start_s, t, np.column_stack([q, tk]), vel)
-
-
-def smoothstep5(s):
-    """Quintic smoothstep 0 -> 1 on s in [0, 1] (C2: zero slope and curvature at both ends).
-
-    Its largest slope is 15/8 (at s = 1/2).
-    """
-    s = 0.0 if s <= 0.0 else (1.0 if s >= 1.0 else s)
-    return s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
-
-
-SMOOTHSTEP5_MAX_SLOPE = 15.0 / 8.0
 
 
 class Blended:

@@ -26,7 +26,7 @@ import sys
 
 import numpy as np
 
-from vsj_bringup import batch
+from vsj_studies import batch
 from vsj_msgs_py.contract import PPC_LOOPS
 from vsj_ppc_ros.law import PPCParams, performance
 

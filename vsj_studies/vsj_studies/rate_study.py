@@ -3,7 +3,7 @@
     vsj-rate-study --config config/ppc_paper.yaml --rates 250,500,1000,2000,5000,10000 \
         [--voltage-limit 24] [--out DIR] [--duration 10] [--reference paper]
 
-For every rate: the batch simulator (vsj_bringup.batch: the node's law and model code) runs
+For every rate: the batch simulator (vsj_studies.batch: the node's law and model code) runs
 the configuration's closed loop with zero-order hold at that rate, the voltage limit on both
 the law and the plant (`--voltage-limit none` = 1000 V, the largest the simulator accepts,
 i.e. in effect unlimited), activation with widened funnels as in the node. Printed and
@@ -20,7 +20,7 @@ import sys
 
 import numpy as np
 
-from vsj_bringup import batch
+from vsj_studies import batch
 from vsj_msgs_py.contract import PPC_LOOPS
 from vsj_ppc_ros.law import PPCParams
 

@@ -9,7 +9,7 @@ specification. M of every loop stays as in Table II (theta: M = 0) unless `--sea
 names loops whose M is then searched in [0, 1] too.
 
 Specification a candidate must meet, at the given rate under the voltage limit, in the
-batch simulator (vsj_bringup.batch: the node's law and model code), for 10 s:
+batch simulator (vsj_studies.batch: the node's law and model code), for 10 s:
   * no funnel violation in any of the six loops;
   * max |e|/rho <= 0.8 for both outputs (margin);
   * for every (reference, plant) pair of the training set, then of a verification set:
@@ -36,8 +36,8 @@ import time
 import numpy as np
 from scipy.optimize import differential_evolution
 
-from vsj_bringup import batch
-from vsj_bringup.montecarlo import noise_vector
+from vsj_studies import batch
+from vsj_studies.montecarlo import noise_vector
 from vsj_msgs_py.contract import stiffness as _stiffness
 from vsj_msgs_py.contract import PPC_LOOPS
 from vsj_ppc_ros.law import PAPER_LOOPS, LoopParams, PPCParams

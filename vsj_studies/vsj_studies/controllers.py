@@ -1,0 +1,73 @@
+"""The law's parameters per run: PPCParams whose numbers are floats or (N,) arrays.
+
+Every helper walks the fields generically (each loop's `law.LOOP_FIELDS`, and every numeric
+field of PPCParams), so a new parameter of the law needs no edit here.
+"""
+import dataclasses
+
+import numpy as np
+
+from vsj_ppc_ros.law import LOOP_FIELDS
+from vsj_studies.runs import per_run, take
+
+
+def policy_fields(ppc):
+    """Names of the numeric fields of PPCParams outside the loops (voltage_limit, ...)."""
+    return [f.name for f in dataclasses.fields(ppc)
+            if f.name != 'loops' and not isinstance(getattr(ppc, f.name), str)]
+
+
+def map_ppc(ppc, fn):
+    """PPCParams with fn(value) for every number: each loop's fields and the policies."""
+    loops = {name: dataclasses.replace(lp, **{f: fn(getattr(lp, f)) for f in LOOP_FIELDS})
+             for name, lp in ppc.loops.items()}
+    return dataclasses.replace(ppc, loops=loops,
+                               **{f: fn(getattr(ppc, f)) for f in policy_fields(ppc)})
+
+
+def values(ppc):
+    """Every number of ppc (floats or arrays), loops first."""
+    return ([getattr(lp, f) for lp in ppc.loops.values() for f in LOOP_FIELDS]
+            + [getattr(ppc, f) for f in policy_fields(ppc)])
+
+
+def subset_ppc(ppc, idx):
+    """PPCParams of the runs idx (array fields sliced, floats kept)."""
+    return map_ppc(ppc, lambda v: take(v, idx))
+
+
+def tile_ppc(ppc, reps):
+    """Each candidate of ppc (fields float or (P,)) repeated `reps` times consecutively."""
+    return map_ppc(ppc, lambda v: np.repeat(np.asarray(v, float).reshape(-1), reps)
+                   if np.ndim(v) else v)
+
+
+def stack_ppc(params_list):
+    """One PPCParams for N runs from N PPCParams (the string policies of the first).
+
+    A number that differs between the runs becomes an (N,) array, one that is the same for
+    all stays a float (so a setting the law takes for all systems at once stays valid).
+    """
+    def stack(get):
+        vals = [float(get(p)) for p in params_list]
+        return vals[0] if len(set(vals)) == 1 else np.array(vals)
+
+    first = params_list[0]
+    loops = {name: dataclasses.replace(lp, **{
+        f: stack(lambda p, name=name, f=f: getattr(p.loops[name], f)) for f in LOOP_FIELDS})
+        for name, lp in first.loops.items()}
+    return dataclasses.replace(first, loops=loops, **{
+        f: stack(lambda p, f=f: getattr(p, f)) for f in policy_fields(first)})
+
+
+def with_voltage_limit(ppc, plant, voltage_limit):
+    """Both the law's saturation and the plant's supply at voltage_limit [V] (None: as is)."""
+    if voltage_limit is None:
+        return ppc, plant
+    return (dataclasses.replace(ppc, voltage_limit=voltage_limit),
+            plant.replace(voltage_limit=voltage_limit))
+
+
+def applied_limit(ppc, plant, n):
+    """(n, 1) voltage that reaches the motors [V]: the lower of the law's and the plant's."""
+    return np.minimum(per_run(ppc.voltage_limit, n), per_run(plant.voltage_limit, n))[:, None]
