@@ -28,6 +28,8 @@ $(STAMP): requirements.txt $(PKG_META) Makefile
 test: setup
 	$(BIN)/python -m pytest -q tests
 
+# Section IV: the paper's gains at 10 kHz with the 24 V supply for 10 s; prints the metrics
+# and the run beside the paper's claims for Figs. 5-7 (measured | paper | holds).
 demo: setup
 	$(BIN)/vsj-demo --config config/scenario_paper.yaml --out runs/paper --overwrite
 

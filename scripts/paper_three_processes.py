@@ -4,12 +4,13 @@
 Starts `vsj-sim` (lockstep, 10 kHz), `vsj-ppc --params-file config/ppc_paper.yaml` and
 `vsj-reference` (the paper's q_d, theta_kd as one JointTrajectory) as separate processes,
 listens to /vsj/ppc/signals from this process for --duration simulated seconds and prints
-the worst |e|/rho of both outputs, the errors after 2 s, the voltage after 0.1 s and the
-violation count, as a table and one JSON line.
+the worst |e|/rho of both outputs (also over Table II's rho(t)), the errors after 2 s, the
+voltages and the violation count, as a table and one JSON line. Exit code 0 when both output
+funnels and every inner one held.
 
-The paper's claim needs more than 24 V during the first ~10 ms (see README), so by default
-both the simulator and the controller run with --voltage-limit 1000; pass 24 to see the
-v_theta funnel break at 13 ms.
+Both nodes run with their default supply, 24 V (the simulator's default and
+config/ppc_paper.yaml), and the default activation (funnel_init neutral): the paper's gains
+hold every funnel there for 10 s at 10 kHz (NOTES item 4). --voltage-limit V overrides both.
 """
 import argparse
 import json
@@ -38,14 +39,15 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--duration', type=float, default=10.0, help='simulated time [s]')
     parser.add_argument('--rate', type=float, default=10000.0, help='lockstep rate [Hz]')
-    parser.add_argument('--voltage-limit', type=float, default=1000.0, help='[V]')
+    parser.add_argument('--voltage-limit', type=float, default=None,
+                        help='[V] simulator and controller (default: theirs, 24 V)')
     opts = parser.parse_args()
     bindir = os.path.dirname(sys.executable)
-    lim = f'voltage_limit:={opts.voltage_limit}'
+    lim = [] if opts.voltage_limit is None else ['-p', f'voltage_limit:={opts.voltage_limit}']
     cmds = [[f'{bindir}/vsj-sim', '--ros-args', '-p', 'mode:=lockstep', '-p',
-             f'rate_hz:={opts.rate}', '-p', lim],
+             f'rate_hz:={opts.rate}', *lim],
             [f'{bindir}/vsj-ppc', '--ros-args', '--params-file',
-             f'{ROOT}/config/ppc_paper.yaml', '-p', lim],
+             f'{ROOT}/config/ppc_paper.yaml', *lim],
             [f'{bindir}/vsj-reference', '--ros-args', '-p', f'duration:={opts.duration + 1}']]
     procs = [subprocess.Popen(c, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
              for c in cmds]
@@ -74,15 +76,22 @@ def main():
     col = {lab: s[:, i] for i, lab in enumerate(contract.PPC_SIGNAL_LABELS)}
     t = col['t']
     after2, after01 = t >= 2.0, t >= 0.1
+    rho_table_ii = 0.09 * np.exp(-4.0 * t) + 0.01          # Table II rows q, theta_k [rad]
+    u = np.column_stack([col['u_m'], col['u_k']])
+    clipped = np.abs(col['u_m_demand']) > np.abs(col['u_m'])
     result = {
         'duration_s': float(t[-1]), 'steps': len(t), 'wall_time_s': wall,
-        'rate_hz': opts.rate, 'voltage_limit_V': opts.voltage_limit,
+        'rate_hz': opts.rate,
+        'voltage_limit_V': 24.0 if opts.voltage_limit is None else opts.voltage_limit,
         'max_ratio_e_q': float(np.abs(col['ratio_q']).max()),
         'max_ratio_e_theta_k': float(np.abs(col['ratio_theta_k']).max()),
+        'max_ratio_e_q_table_ii': float(np.max(np.abs(col['e_q']) / rho_table_ii)),
+        'max_ratio_e_theta_k_table_ii': float(np.max(np.abs(col['e_theta_k']) / rho_table_ii)),
         'max_abs_e_q_after_2s': float(np.abs(col['e_q'][after2]).max()),
         'max_abs_e_theta_k_after_2s': float(np.abs(col['e_theta_k'][after2]).max()),
-        'max_abs_u_after_0_1s': float(np.abs(np.column_stack(
-            [col['u_m'], col['u_k']])[after01]).max()),
+        'max_abs_u_m': float(np.abs(u[:, 0]).max()), 'max_abs_u_k': float(np.abs(u[:, 1]).max()),
+        'u_m_clipped_steps': int(clipped.sum()),
+        'max_abs_u_after_0_1s': float(np.abs(u[after01]).max()),
         'funnel_violations': int(col['violations_total'][-1]),
         'steps_missing': int(round(t[-1] * opts.rate)) + 1 - len(t),
     }

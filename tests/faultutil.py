@@ -43,8 +43,8 @@ def holding_config():
     """(rate_hz, voltage_limit, ppc parameter dict, label) where the funnels hold in lockstep.
 
     The tuned 1 kHz gains (config/ppc_1khz.yaml) with 24 V when they exist, else the
-    paper's gains at 10 kHz with a 1000 V supply (the paper's gains break the v_theta
-    funnel at ~13 ms under 24 V at every rate).
+    paper's gains at 10 kHz with the 24 V supply (they hold there with the default neutral
+    activation, NOTES item 4; at 1 kHz they break the v_theta funnel at ~0.48 s).
     """
     if os.path.exists(TUNED_1KHZ):
         params = {k: v for k, v in load_params_file(TUNED_1KHZ, 'vsj_ppc').items()
@@ -52,15 +52,17 @@ def holding_config():
         params['voltage_limit'] = 24.0
         return 1000.0, 24.0, params, (f'tuned 1 kHz gains ({os.path.relpath(TUNED_1KHZ, ROOT)}'
                                       f'), 24 V')
-    return 10000.0, 1000.0, {'voltage_limit': 1000.0}, "paper's gains at 10 kHz, 1000 V"
+    return PAPER_10KHZ
 
 
-PAPER_10KHZ = (10000.0, 1000.0, {'voltage_limit': 1000.0}, "paper's gains at 10 kHz, 1000 V")
+# The paper's gains (config/ppc_paper.yaml defaults, funnel_init neutral) at 10 kHz with the
+# CompAct-VSA's 24 V supply: every funnel holds on the paper's scenario (NOTES item 4).
+PAPER_10KHZ = (10000.0, 24.0, {'voltage_limit': 24.0}, "paper's gains at 10 kHz, 24 V")
 
 
 def lockstep_configs():
     """{name: (rate_hz, voltage_limit, ppc parameters, label)}: the paper's gains at 10 kHz
-    with 1000 V, and the tuned 1 kHz gains with 24 V when config/ppc_1khz.yaml exists."""
+    with 24 V, and the tuned 1 kHz gains with 24 V when config/ppc_1khz.yaml exists."""
     configs = {'paper_10khz': PAPER_10KHZ}
     if os.path.exists(TUNED_1KHZ):
         configs['tuned_1khz'] = holding_config()
@@ -69,13 +71,13 @@ def lockstep_configs():
 
 def realtime_config():
     """(rate_hz, voltage_limit, ppc parameter dict, tuned?) for the real-time tests at 1 kHz
-    (10 kHz is beyond a Python real-time loop): the tuned gains with 24 V when they exist,
-    else the paper's gains with 1000 V (at 1 kHz they violate the v_theta funnel within
-    0.15 s even then; with on_violation=rearm they keep the joint near the reference,
-    |e_q| < 0.06 rad after 1 s, while with 24 V they lose it entirely)."""
+    (10 kHz is beyond a Python real-time loop), always with the 24 V supply: the tuned gains
+    when they exist, else the paper's (at 1 kHz they violate the v_theta funnel at ~0.48 s;
+    with on_violation=rearm they keep the joint near the reference: offline, law + model at
+    1 kHz, 134 re-arms in 3 s and |e_q| <= 0.052 rad after 1 s)."""
     if os.path.exists(TUNED_1KHZ):
         return holding_config()[:3] + (True,)
-    return 1000.0, 1000.0, {'voltage_limit': 1000.0}, False
+    return 1000.0, 24.0, {'voltage_limit': 24.0}, False
 
 
 def overrides(params):
@@ -268,6 +270,30 @@ def loop(**kwargs):
         yield lp
     finally:
         lp.close()
+
+
+def open_loop_q(x0, seconds, u=(0.0, 0.0), stamps=None):
+    """q(t) [rad] of the plant from state x0 under a constant input u [V], by
+    scipy.integrate.solve_ivp (DOP853, rtol 1e-11) on eqs (6)-(10) with Table I written
+    here from the paper (C = 0, g = 9.81, no hard stop reached): an independent reference
+    for what the simulator does while the controller's commands are replaced.
+    `stamps`: times [s] after x0 to sample (default: the end only)."""
+    from scipy.integrate import solve_ivp
+    M, J_th, J_k, B_th, B_k = 0.162, 0.0575, 0.0062, 7.7781, 0.5262
+    g_l = 2.0 * 9.81 * 0.3
+    K_E, K_R, Delta, n, k_th, k_k = 1.62e-4, 2.4e-6, 0.015, 0.006, 1.4139, 0.6014
+
+    def f(_t, x):
+        q, dq, th, dth, tk, dtk = x
+        d = Delta - n * tk
+        tau_e = K_E * tk ** 2 / d ** 2 * (th - q)
+        tau_r = K_R * tk * (th - q) ** 2 / d ** 3
+        return [dq, (tau_e - g_l * np.sin(q)) / M, dth, (k_th * u[0] - B_th * dth - tau_e) / J_th,
+                dtk, (k_k * u[1] - B_k * dtk - tau_r) / J_k]
+    t_eval = np.asarray([seconds] if stamps is None else stamps, dtype=float)
+    sol = solve_ivp(f, (0.0, seconds), list(x0), method='DOP853', rtol=1e-11, atol=1e-12,
+                    t_eval=t_eval)
+    return sol.y[0]
 
 
 def max_abs_ratio(rows, loops=OUTPUTS):

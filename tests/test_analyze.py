@@ -15,8 +15,8 @@ from std_msgs.msg import Float64, Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
 from rosutil import ros_executor, spin_until
-from vsj_bringup.analyze import (CONTRACT_KEYS, analyze, compute_metrics, load_bag, main,
-                                 write_csv)
+from vsj_bringup.analyze import (CONTRACT_KEYS, analyze, compute_metrics, format_paper_claims,
+                                 load_bag, main, paper_claims, write_csv)
 from vsj_bringup.harness import closed_loop, paper_trajectory_msg
 from vsj_bringup.procs import bin_path, stop
 from vsj_bringup.record import BagRecorder, rosbags_qos
@@ -34,7 +34,8 @@ def table2_rho(t, rho_0=0.1, rho_inf=0.01, l=4.0):
 
 @pytest.fixture(scope='module')
 def loop_bag(tmp_path_factory):
-    """2.2 s of the paper scenario at 1 kHz / 24 V (violations included), recorded in-process."""
+    """2.2 s of the paper scenario at 1 kHz / 24 V, recorded in-process: the paper's gains
+    break the v_theta funnel at ~0.48 s there (NOTES item 4), so violations are included."""
     out = tmp_path_factory.mktemp('loop') / 'bag'
     with closed_loop(sim={'rate_hz': 1000.0}, ppc={}, reference_duration=2.5) as loop:
         rec = loop.add_node(BagRecorder(out, context=loop.context))
@@ -82,7 +83,25 @@ def test_metrics_match_the_loops_own_arrays(loop_bag):
     # Violations: the controller node's own counters.
     assert m['funnel_violations'] == sum(run.ppc_stats['violations'].values()) > 0
     assert m['violations_per_loop'] == run.ppc_stats['violations']
-    assert m['first_violation']['loop'] == 'v_theta' and m['first_violation']['t'] < 0.1
+    assert m['first_violation']['loop'] == 'v_theta'
+    assert 0.41 <= m['first_violation']['t'] <= 0.49
+    # Extra keys. Output ratios over Table II's rho(t), computed here from the states.
+    assert m['max_ratio_e_q_table_ii'] == pytest.approx(np.max(np.abs(e_q) / table2_rho(t)),
+                                                        rel=1e-6)
+    assert m['max_ratio_e_theta_k_table_ii'] == pytest.approx(
+        np.max(np.abs(e_tk) / table2_rho(t)), rel=1e-6)
+    # Saturation: the steps where the law's demand exceeded the 24 V it could apply.
+    s_um = run.signals['u_m_demand']
+    clipped = np.abs(s_um) > 24.0
+    assert np.all(np.abs(run.u[clipped, 0]) == 24.0) and clipped.sum() > 0
+    assert m['saturation']['u_m'] == {'steps': int(clipped.sum()),
+                                      'last_t': pytest.approx(t[clipped][-1])}
+    # Desired stiffness: eq (9) on the paper's theta_kd at the rows' t.
+    desired = contract.stiffness(tk_d)
+    assert m['desired_stiffness_min_nm_per_rad'] == pytest.approx(np.min(desired), rel=1e-9)
+    assert m['desired_stiffness_max_nm_per_rad'] == pytest.approx(np.max(desired), rel=1e-9)
+    assert m['stiffness_initial_nm_per_rad'] == pytest.approx(contract.stiffness(2.15),
+                                                              rel=1e-12)
     # Stiffness over the controlled states, eq (9) on theta_k (Table I as the simulator).
     sigma = contract.stiffness(run.x[:n, 4])
     assert m['stiffness_min_nm_per_rad'] == pytest.approx(np.min(sigma), rel=1e-12)
@@ -94,6 +113,41 @@ def test_metrics_match_the_loops_own_arrays(loop_bag):
     assert given['wall_time_s'] == 4.0
     assert given['real_time_factor'] == pytest.approx(m['duration_s'] / 4.0)
     assert m['activations'] == 1 and m['notes'] == []
+
+
+def test_paper_claims_table_against_known_metrics(loop_bag, tmp_path, capsys):
+    """paper_claims on hand-made metrics (criteria of Section IV), then the CLI on the 1 kHz
+    bag, where the paper's gains break the funnels."""
+    good = {'max_ratio_e_q_table_ii': 0.654, 'max_ratio_e_theta_k_table_ii': 0.0594,
+            'funnel_violations': 0, 'first_violation': None, 'max_abs_e_q_after_2s': 0.0048,
+            'max_abs_e_theta_k_after_2s': 0.0002, 'max_abs_u_m': 24.0, 'max_abs_u_k': 1.3,
+            'max_abs_u_m_after_0_1s': 4.99, 'max_abs_u_k_after_0_1s': 1.3,
+            'saturation': {'u_m': {'steps': 3, 'last_t': 7e-4}, 'u_k': {'steps': 0,
+                                                                        'last_t': None}},
+            'desired_stiffness_min_nm_per_rad': 169.8, 'desired_stiffness_max_nm_per_rad': 583.1,
+            'stiffness_initial_nm_per_rad': 169.8}
+    rows = paper_claims(good)
+    holds = [r['holds'] for r in rows]
+    #         e_q   e_thk  all6  ss_q  ss_thk u_m    u_k   u_m.1 u_k.1 sigma_d sigma(0)
+    assert holds == [True, True, True, True, True, False, True, True, True, True, False]
+    assert 'demand clipped on 3 steps' in rows[5]['note']
+    bad = {**good, 'max_ratio_e_q_table_ii': 1.2, 'funnel_violations': 5,
+           'first_violation': {'loop': 'v_theta', 't': 0.482}, 'max_abs_e_q_after_2s': 0.011,
+           'max_abs_u_m': 23.9, 'desired_stiffness_max_nm_per_rad': 595.3,
+           'stiffness_initial_nm_per_rad': 199.0, 'max_abs_e_theta_k_after_2s': None}
+    holds = [r['holds'] for r in paper_claims(bad)]
+    assert holds == [False, True, False, False, None, True, True, True, True, False, True]
+    assert paper_claims(bad)[2]['note'] == 'first: v_theta at 0.482 s'
+    text = format_paper_claims(rows)
+    assert text.splitlines()[0].split() == ['claim', '(paper,', 'Section', 'IV)', 'measured',
+                                            'paper', 'holds']
+    assert len(text.splitlines()) == 1 + len(rows)
+    # The CLI on the 1 kHz / 24 V bag: funnels broken, reported as such.
+    path, _ = loop_bag
+    assert main([str(path), '--out', str(tmp_path / 'a'), '--paper-claims']) == 0
+    out = capsys.readouterr().out
+    line = next(ln for ln in out.splitlines() if 'every funnel of the cascade' in ln)
+    assert 'does not hold (first: v_theta at 0.4' in line
 
 
 def _strict_json(path):
@@ -264,11 +318,9 @@ def test_bag_recorded_while_the_nodes_ran_as_separate_processes(tmp_path):
     """vsj-sim, vsj-ppc and vsj-record as three processes, lockstep 1 kHz, reference from here."""
     out = tmp_path / 'bag'
     cmds = ([bin_path('vsj-record'), '-o', str(out)],
-            [bin_path('vsj-sim'), '--ros-args', '-p', 'mode:=lockstep', '-p', 'rate_hz:=1000',
-             '-p', 'voltage_limit:=1000.0'],
+            [bin_path('vsj-sim'), '--ros-args', '-p', 'mode:=lockstep', '-p', 'rate_hz:=1000'],
             [bin_path('vsj-ppc'), '--ros-args', '--params-file',
-             str(ROOT / 'config/ppc_paper.yaml'), '-p', 'voltage_limit:=1000.0', '-p',
-             'use_sim_time:=true'])
+             str(ROOT / 'config/ppc_paper.yaml'), '-p', 'use_sim_time:=true'])
     procs = [subprocess.Popen(c, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
              for c in cmds]
     try:

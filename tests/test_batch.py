@@ -7,6 +7,11 @@ same code, so the trajectories agree to rounding (math vs numpy transcendental f
 as long as the closed loop does not amplify rounding (an unstable discrete loop does, by
 its spectral radius per step: the paper's gains at 1 kHz without the voltage limit grow
 an ulp to O(1) in ~20 steps, so those cases are compared only where they are defined).
+
+Where a test expects a violation or none, the independent reason is NOTES item 4 (measured
+with another implementation): with the 24 V supply and the default neutral activation the
+paper's gains hold at 10 kHz and break the v_theta funnel at 1 kHz at tau ~ 0.41-0.48 s;
+with the v_theta funnel widened at t0 ('widen') they break it at ~13 ms at every rate.
 """
 import os
 
@@ -61,10 +66,12 @@ def assert_same(rec, res, col=0, atol=1e-9):
                                    err_msg=name)
 
 
-@pytest.mark.parametrize('rate_hz, limit, duration', [(1000.0, 24.0, 0.3),
-                                                      (10000.0, 1000.0, 0.2)])
-def test_one_run_equals_the_scalar_law_and_scalar_model(rate_hz, limit, duration):
-    ppc = PPCParams.paper(voltage_limit=limit)
+@pytest.mark.parametrize('rate_hz, duration, funnel_init', [(1000.0, 0.6, 'neutral'),
+                                                            (10000.0, 0.2, 'neutral'),
+                                                            (1000.0, 0.3, 'widen')])
+def test_one_run_equals_the_scalar_law_and_scalar_model(rate_hz, duration, funnel_init):
+    limit = 24.0
+    ppc = PPCParams.paper(voltage_limit=limit, funnel_init=funnel_init)
     plant = model.TABLE_I.replace(voltage_limit=limit)
     rec, ctl, x_end = scalar_run(ppc, plant, rate_hz, duration)
     res = batch.simulate(ppc, plant, 'paper', rate_hz=rate_hz, duration=duration, trace=TRACE)
@@ -84,11 +91,20 @@ def test_one_run_equals_the_scalar_law_and_scalar_model(rate_hz, limit, duration
         assert res.max_ratio[loop][0] == pytest.approx(np.max(np.abs(rec[f'ratio_{loop}'])),
                                                        rel=1e-9)
     assert res.max_abs_u[0, 0] == pytest.approx(np.max(np.abs(rec['u_m'])), rel=1e-9)
-    if limit == 24.0:          # the paper's gains break v_theta at 13 ms (NOTES item 4)
+    # NOTES item 4 at 24 V: neutral holds at 10 kHz and breaks v_theta at 1 kHz at
+    # 0.41-0.48 s (here 0.482 s, past which both paths still agree); widen breaks at 13 ms.
+    if funnel_init == 'widen':
+        assert ctl.report.widened == ('v_theta',)
         assert res.first(0) == ('v_theta', pytest.approx(0.013, abs=1e-9))
         assert not res.ok[0]
+    elif rate_hz == 1000.0:
+        assert ctl.report.neutral == ('theta',) and ctl.report.widened == ()
+        loop, tau = res.first(0)
+        assert loop == 'v_theta' and 0.41 <= tau <= 0.49 and not res.ok[0]
+        assert tau == pytest.approx(firsts['v_theta'], abs=1e-12)
     else:
-        assert res.ok[0]
+        assert ctl.report.neutral == ('theta',) and res.ok[0]
+        assert res.max_abs_u[0, 0] <= limit
 
 
 def _mixed_batch():
@@ -115,8 +131,9 @@ def test_heterogeneous_batch_equals_each_run_alone():
     assert np.array_equal(x0[0], X0) and not np.array_equal(x0[1], X0)
     stacked_plants = model.VSAParams(**{f: np.array([getattr(p, f) for p in plants])
                                         for f in model.PARAM_SPECS})
-    # 0.12 s: after its violation at 12 ms, run 2 (the paper's gains, saturated, clamped
-    # transformation) is chaotic enough to grow an ulp to 1e-6 by 0.16 s.
+    # 0.12 s: the runs of the other set violate v_theta within it (56 and 67 ms), and the
+    # comparison stays inside the span where the 1 kHz loops do not yet amplify rounding
+    # (with the paper's gains the two paths part by more than 1e-9 from ~0.36 s on).
     res = batch.simulate(batch.stack_ppc(ppcs), stacked_plants, fam, rate_hz=1000.0,
                          duration=0.12, x0=x0, trace=TRACE)
     assert res.n == 4
@@ -127,9 +144,20 @@ def test_heterogeneous_batch_equals_each_run_alone():
         assert_same(rec, res, col=i)
         for loop in PPC_LOOPS:
             assert res.violations[loop][i] == ctl.violations[loop], (i, loop)
-    # The paper's gains break at 12-13 ms at 24 V (both plants); the other set later.
-    assert not res.ok[0] and not res.ok[2] and res.first(1)[1] > 0.05
-    assert res.first(0) == ('v_theta', pytest.approx(0.013, abs=1e-9))
+        firsts = first_violation(ctl)
+        if i in (0, 2):
+            # The paper's gains, neutral theta start (both plants): no violation in 0.12 s
+            # (NOTES item 4: at 1 kHz the first one comes at ~0.4-0.5 s).
+            assert ctl.report.neutral == ('theta',) and ctl.report.widened == ()
+            assert firsts == {} and res.ok[i]
+        else:
+            # The other set: 2 e_theta(0) <= rho_theta,inf = 2.06 (run 3: 2.0496) leaves no
+            # neutral start for theta, so at x = 1.0248 / 2.3 eq (16) gives v_theta(0) =
+            # -0.4 (vT + 1/vT) 13.5 ln(x / (1 - x)) = 28.1 rad/s > rho_vtheta(0) = 20: v_theta
+            # widened, and it breaks within 0.1 s.
+            assert ctl.report.neutral == () and ctl.report.widened == ('v_theta',)
+            assert res.first(i) == ('v_theta', pytest.approx(firsts['v_theta'], abs=1e-12))
+            assert 0.05 < res.first(i)[1] < 0.07 and not res.ok[i]
 
 
 def test_references_match_the_profiles():
@@ -147,11 +175,12 @@ def test_references_match_the_profiles():
 
 
 def test_early_stop_and_workers_do_not_change_the_surviving_runs():
-    # 12 runs at 10 kHz: the paper's gains hold without the voltage limit and break v_theta
-    # at 13 ms with it; mixed plants and references.
+    # 12 runs at 10 kHz, mixed plants and references: the paper's gains hold with the 24 V
+    # supply (NOTES item 4) and break v_theta within 20 ms with 3 V or 1 V, less than the
+    # g_l sin(1) / k_theta = 3.50 V the link motor needs to hold the link at q = 1.
     _, plants, refs = _mixed_batch()
     fam = batch.References.concat(refs * 3)
-    limits = np.array([24.0, 1000.0, 1000.0] * 4)
+    limits = np.array([24.0, 3.0, 1.0] * 4)
     ppc = PPCParams.paper(voltage_limit=limits)
     stacked = model.VSAParams(**{**{f: np.array([getattr(p, f) for p in plants * 3])
                                     for f in model.PARAM_SPECS}, 'voltage_limit': limits})
@@ -160,7 +189,9 @@ def test_early_stop_and_workers_do_not_change_the_surviving_runs():
     early = batch.simulate(ppc, stacked, fam, early_stop=True, **kw)
     par = batch.simulate(ppc, stacked, fam, workers=2, **kw)
     alive = full.ok
-    assert 0 < alive.sum() < len(alive)          # some violate (paper gains), some hold
+    np.testing.assert_array_equal(alive, limits == 24.0)
+    assert all(full.first(i)[0] == 'v_theta' and full.first(i)[1] < 0.02
+               for i in np.flatnonzero(~alive))
     for name in ('max_abs_e_after', 'max_abs_u_demand', 'x_final'):
         np.testing.assert_array_equal(getattr(early, name)[alive], getattr(full, name)[alive])
         np.testing.assert_array_equal(getattr(par, name), getattr(full, name))
@@ -181,7 +212,7 @@ def test_noise_is_seeded_and_independent_of_batching():
     fam = batch.References.concat([batch.References.paper()] * 4)
     plants, _ = batch.perturbed_plants(4, 0.2, seed=3)
     kw = dict(rate_hz=1000.0, duration=0.3, noise_std=[1e-4, 1e-3, 1e-4, 1e-3, 1e-4, 1e-3])
-    ppc = PPCParams.paper(voltage_limit=1000.0)
+    ppc = PPCParams.paper(voltage_limit=24.0)
     a = batch.simulate(ppc, plants, fam, noise_seed=1, **kw)
     b = batch.simulate(ppc, plants, fam, noise_seed=1, workers=2, **kw)
     c = batch.simulate(ppc, plants, fam, noise_seed=2, **kw)
@@ -189,8 +220,11 @@ def test_noise_is_seeded_and_independent_of_batching():
     np.testing.assert_array_equal(a.x_final, b.x_final)
     assert not np.array_equal(a.x_final, c.x_final)
     assert not np.array_equal(a.x_final, clean.x_final)
-    # With noise the law's view (max_ratio) and the true error differ, by about the noise.
-    assert np.all(np.abs(a.max_true_ratio[:, 0] - a.max_ratio['q']) < 0.05)
+    # With noise the law's view (max_ratio) and the true error differ by at most the noise
+    # over rho: |max|a| - max|b|| <= max|a - b| = max|w_q| / rho_q, and rho_q >= rho_q(0.3 s)
+    # = 0.09 exp(-1.2) + 0.01 = 0.0371 rad; 5 sigma of the 1e-4 rad q noise gives 0.0135.
+    diff = np.abs(a.max_true_ratio[:, 0] - a.max_ratio['q'])
+    assert np.all(diff < 5e-4 / (0.09 * np.exp(-1.2) + 0.01)) and np.all(diff > 0.0)
 
 
 def test_perturbed_plants_leave_geometry_and_are_seeded():
@@ -222,7 +256,7 @@ def test_matches_the_ros_lockstep_loop():
     msg = paper_trajectory_msg(2.0)
     _, _, times, pos, vel = trajectory_from_msg(msg)
     traj = Trajectory(0.0, times, pos, vel)
-    seconds = 0.4
+    seconds = 0.6           # past the first violation (v_theta at ~0.48 s, NOTES item 4)
     with closed_loop(sim={'rate_hz': 1000.0}, ppc={}, reference=msg) as loop:
         run = loop.run(seconds=seconds)
     res = batch.simulate(PPCParams.paper(), model.TABLE_I, traj.sample, rate_hz=1000.0,
@@ -236,7 +270,7 @@ def test_matches_the_ros_lockstep_loop():
                                rtol=1e-9, atol=1e-8)
     s = run.signals
     assert res.violations['v_theta'][0] == int(np.sum(s['violated_v_theta'][:k])) > 0
-    assert res.first(0)[0] == 'v_theta'
+    assert res.first(0)[0] == 'v_theta' and 0.41 <= res.first(0)[1] <= 0.49
     assert res.first(0)[1] == pytest.approx(s['t'][int(np.argmax(s['violations_total'] > 0))])
 
 

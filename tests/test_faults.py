@@ -5,12 +5,14 @@ The table "fault -> expected behaviour -> test" is docs/faults.md. Cross-process
 process dying, start-up parameters through the console scripts) are in
 test_faults_process.py, the 10-minute soak in test_soak.py.
 
-Where funnels must hold, the loop runs the paper's gains at 10 kHz with 1000 V (the only
-setting measured to hold every funnel with the paper's gains; with 24 V the v_theta funnel
-breaks at ~13 ms at every rate). The pulse and loss tests also run the tuned 1 kHz gains with
-24 V when config/ppc_1khz.yaml exists; for those the funnels must hold or every violation be
-reported. The real-time tests run at 1 kHz (the tuned gains, else the paper's with 1000 V,
-which do not hold there: those tests pin the fault handling, not the funnels).
+Every loop runs with the CompAct-VSA's 24 V supply. Where funnels must hold, the loop runs
+the paper's gains at 10 kHz (config/ppc_paper.yaml, default neutral activation: every funnel
+holds on the paper's scenario, NOTES item 4). Their margins at 24 V are small: a 1 Nm link
+pulse of 50 ms or 1e-5 rad of sensor noise breaks them (measured below). The pulse and loss
+tests also run the tuned 1 kHz gains when config/ppc_1khz.yaml exists; for those the funnels
+must hold or every violation be reported. The real-time tests run at 1 kHz (the tuned gains,
+else the paper's, which break v_theta there at ~0.48 s: those tests pin the fault handling,
+not the funnels).
 """
 import math
 import time
@@ -25,7 +27,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from builtin_interfaces.msg import Duration
 
 from faultutil import (IDX, PAPER_10KHZ, FakePlant, Monitor, lockstep_configs, loop,
-                       max_abs_ratio, overrides, realtime_config)
+                       max_abs_ratio, open_loop_q, overrides, realtime_config)
 from rosutil import ros_executor, spin_until
 from vsj_bringup.faults import DisturbancePulse
 from vsj_msgs_py import contract, qos
@@ -182,6 +184,10 @@ def test_simulator_time_going_back_gives_zero_volts_report_then_bumpless_rearm(h
           f'{lp.ppc.controller.t0 * 1e3:.2f} ms of the new run; after: max |e/rho| '
           f'{max_abs_ratio(after)}')
     assert max_abs_ratio(after)['q'] < 1.0 and max_abs_ratio(after)['theta_k'] < 1.0
+    # Re-armed 1 step into the new run (one step at 0 V from x(0)): the paper's scenario
+    # again, with its figures (NOTES item 4: 0.65 and 0.06).
+    assert max_abs_ratio(after)['q'] == pytest.approx(0.654, abs=0.002)
+    assert max_abs_ratio(after)['theta_k'] == pytest.approx(0.0594, abs=0.0005)
     assert rows[-1, IDX['violations_total']] == 0
     assert np.max(np.abs(u)) <= VLIM
 
@@ -514,45 +520,78 @@ def test_bad_runtime_parameters_are_refused_and_the_last_valid_configuration_is_
 
 
 # --- 1 (lockstep part). What the watchdog applies, and the recovery -----------------------------
+ZERO_V_FROM = 0.55      # [s] first state stamp answered with 0 V
+ZERO_V_FOR = 0.2        # [s]
+
+
 def test_zero_volts_for_0_2s_the_joint_falls_and_rearm_brings_the_outputs_back_into_the_spec():
     """The watchdog's effect at a chosen step, deterministically (lockstep, the paper's gains
-    at 10 kHz with 1000 V): the relay replaces every command by 0 V for 0.2 s of simulated
-    time, the link falls, the controller (on_violation=rearm) reports the violations,
-    re-arms, and once the commands go through again the output errors return to the Table
-    II spec (|e| <= rho_inf = 0.01 rad) within 1.5 s."""
+    at 10 kHz with the 24 V supply): the relay replaces every command by 0 V for 0.2 s of
+    simulated time from 0.55 s, the link falls 0.114 rad (as solve_ivp of the open-loop plant
+    from the same state says), the controller (on_violation=rearm) reports the violations and
+    re-arms, the last violation is at ~0.98 s and from ~1.62 s on the output errors stay in
+    the Table II spec (|e| <= rho_inf = 0.01 rad), |e_q| <= 0.0062 rad over the last 0.3 s.
+
+    Recovery depends on where the window falls (measured offline, law + model at 10 kHz,
+    24 V): of windows starting at 0.50, 0.52, 0.55, 0.60, 0.65, 0.70 s, all but 0.60 and 0.70
+    come back into the spec by 2.2 s; at those two the re-armed law keeps violating with the
+    link motor at the 24 V limit."""
     rate, vlim, ppc, _ = PAPER_10KHZ
+    t_off, width = ZERO_V_FROM, ZERO_V_FOR
     with loop(sim={'rate_hz': rate, 'voltage_limit': vlim},
               ppc={**ppc, 'on_violation': 'rearm'}, relay={'drop_probability': 0.0},
               reference_s=3.0) as lp:
         # 0 V for the states stamped in [0.55, 0.75) s: an exact window whatever the speed of
-        # the machine (switched between run_seconds calls it drifted by the steps made while
-        # the last messages arrive). Recovery depends on where the window falls: of windows
-        # starting at 0.50, 0.52, 0.55, 0.60, 0.65, 0.70 s, all but 0.50 and 0.65 come back
-        # into the spec; at those two the re-armed law keeps violating (README, faults row 2).
-        t_off = 0.55
-        lp.relay.override_between = (t_off, t_off + 0.2, (0.0, 0.0))
+        # the machine.
+        lp.relay.override_between = (t_off, t_off + width, (0.0, 0.0))
         lp.run_seconds(2.2)
         stamps = np.array([s[0] for s in lp.monitor.states])
-        i0, i1 = np.searchsorted(stamps, t_off), np.searchsorted(stamps, t_off + 0.2)
+        i0, i1 = np.searchsorted(stamps, t_off), np.searchsorted(stamps, t_off + width)
         t, x, rows, u = _assert_all_finite(lp)
         stats = lp.ppc.stats
         assert lp.spin_until(lambda: int(lp.monitor.diag_of('PPC').get('violations_total', 0))
                              > 0, 5.0)
     eff = np.array([s[2] for s in lp.monitor.states])
-    assert np.all(eff[i0 + 2:i1 - 2, 1:] == 0.0)             # 0 V applied meanwhile
-    fall = x[i0, 0] - x[i0:i1, 0].min()
+    assert stamps[i0] == pytest.approx(t_off, abs=1e-9) and i1 - i0 == round(width * rate)
+    assert np.all(eff[i0 + 1:i1 + 1, 1:] == 0.0)            # 0 V applied over the window
+    assert np.all(eff[i1 + 1:i1 + 3, 1] != 0.0)              # and the commands back after it
+    # The fall is the open-loop plant's: solve_ivp from the state at the window's start.
+    q_ref = open_loop_q(x[i0], width, stamps=stamps[i0:i1 + 1] - stamps[i0])
+    np.testing.assert_allclose(x[i0:i1 + 1, 0], q_ref, rtol=0, atol=1e-9)
+    fall = x[i0, 0] - x[i0:i1 + 1, 0].min()
+    # By hand: at 0 V the motor slides at g_l sin q / B_theta ~ 5.2 / 7.78 = 0.67 rad/s
+    # (time constant (M + J_theta)/B_theta = 28 ms), ~0.11 rad in 0.2 s, plus the softer
+    # spring as theta_k slides down.
+    assert fall == pytest.approx(0.1145, abs=0.001)
+    violated = rows[:, IDX['violations_total']] > np.concatenate(
+        [[0.0], rows[:-1, IDX['violations_total']]])
+    k_rows = np.arange(len(rows))     # row k answered the state of step k (activated at stamp 0)
+    last_violation = k_rows[violated][-1] / rate
+    e_q, e_tk = rows[:, IDX['e_q']], rows[:, IDX['e_theta_k']]
+    out = np.flatnonzero((np.abs(e_q) > 0.01) | (np.abs(e_tk) > 0.01))
+    back_in_spec = (out[-1] + 1) / rate
     tail = rows[-int(0.3 * rate):]
-    print(f'\n0 V for 0.2 s (lockstep 10 kHz): fall {fall:.3f} rad, violations '
-          f'{sum(stats["violations"].values())}, rearms {lp.ppc.controller.rearms}; last 0.3 s '
-          f'max |e_q| {np.max(np.abs(tail[:, IDX["e_q"]])):.5f}, |e_thk| '
-          f'{np.max(np.abs(tail[:, IDX["e_theta_k"]])):.5f} rad')
-    assert fall > 0.02, fall                                   # the link fell (gravity)
-    assert sum(stats['violations'].values()) > 0 and lp.ppc.controller.rearms > 0
-    tail = rows[-int(0.3 * rate):]
-    assert np.max(np.abs(tail[:, IDX['e_q']])) <= 0.01
-    assert np.max(np.abs(tail[:, IDX['e_theta_k']])) <= 0.01
+    print(f'\n0 V for 0.2 s from {t_off} s (lockstep 10 kHz, 24 V): fall {fall:.4f} rad, '
+          f'violations {sum(stats["violations"].values())}, rearms '
+          f'{lp.ppc.controller.rearms}, last violation at {last_violation:.4f} s, in spec from '
+          f'{back_in_spec:.4f} s; last 0.3 s max |e_q| {np.max(np.abs(tail[:, IDX["e_q"]])):.5f}, '
+          f'|e_thk| {np.max(np.abs(tail[:, IDX["e_theta_k"]])):.5f} rad')
+    assert len(rows) >= round(2.2 * rate)
+    assert not violated[:i0].any()                 # nothing before the window
+    first = int(np.argmax(violated))               # v_theta, 6.6 ms into the 0 V window
+    assert rows[first, IDX['violated_v_theta']] == 1.0
+    assert first / rate == pytest.approx(0.5566, abs=0.0005)
+    # Measured here and offline (law + model, analytic reference): 381 violating steps,
+    # 296 re-arms; chaotic once re-arming, so pinned to 5 %.
+    assert sum(stats['violations'].values()) == pytest.approx(381, rel=0.05)
+    assert lp.ppc.controller.rearms == pytest.approx(296, rel=0.05)
+    assert last_violation == pytest.approx(0.9775, abs=0.01)
+    assert back_in_spec == pytest.approx(1.62, abs=0.02)
+    assert np.max(np.abs(tail[:, IDX['e_q']])) == pytest.approx(0.0062, abs=0.0005)
+    assert np.max(np.abs(tail[:, IDX['e_theta_k']])) <= 0.0001
     assert max_abs_ratio(tail)['q'] < 1.0 and max_abs_ratio(tail)['theta_k'] < 1.0
     assert np.max(np.abs(u)) <= vlim
+    assert np.max(np.abs(tail[:, IDX['u_m']])) < 4.0       # holding ~3.5 V, off the limit
 
 
 # --- 6. disturbances and noise ------------------------------------------------------------------
@@ -572,59 +611,101 @@ def _pulse_run(cfg, torque, on_violation='continue', seconds=0.8, start=0.5, wid
         return lp, pulse, t, x, rows, u
 
 
-@pytest.mark.parametrize('config', sorted(CONFIGS))
-def test_torque_pulse_5nm_50ms_the_funnels_hold(config):
-    lp, pulse, t, x, rows, u = _pulse_run(CONFIGS[config], 5.0)
+# (config, link torque [Nm] for 50 ms from 0.5 s, holds?, max |e/rho| of v_theta during the
+# pulse, first violation [s]). Measured here and offline (law + model, 24 V, the torque on
+# the steps after the 0.5 s stamp as the simulator applies it): the paper's gains at 10 kHz
+# hold 0.9 Nm and break v_theta at 1 Nm (first at 0.5675 s); the tuned 1 kHz gains hold
+# 1.2 Nm and break v_theta at 1.5 Nm (first at 0.559 s). The cascade's gain saturates the
+# 24 V link motor long before the torque it can deliver (k_theta 24 V = 33.9 Nm against
+# 5.2 Nm of gravity) is needed.
+PULSES = [('paper_10khz', 0.9, True, 0.124, None), ('paper_10khz', 1.0, False, None, 0.5675),
+          ('tuned_1khz', 1.0, True, 0.029, None), ('tuned_1khz', 1.5, False, None, 0.559)]
+
+
+@pytest.mark.parametrize('config, torque, holds, r_vtheta, t_first', PULSES)
+def test_torque_pulse_50ms_the_funnels_hold_up_to_a_threshold_then_v_theta_breaks(
+        config, torque, holds, r_vtheta, t_first):
+    if config not in CONFIGS:
+        pytest.skip(f'{config}: no such configuration here')
+    rate = CONFIGS[config][0]
+    lp, pulse, t, x, rows, u = _pulse_run(CONFIGS[config], torque)
     ts = rows[:, IDX['t']]
     before = (ts > 0.4) & (ts < pulse.on_stamp_s)
     during = (ts >= pulse.on_stamp_s) & (ts < pulse.off_stamp_s + 0.05)
     r_before = np.max(np.abs(rows[before, IDX['ratio_v_theta']]))
     r_during = np.max(np.abs(rows[during, IDX['ratio_v_theta']]))
-    print(f'\n5 Nm pulse ({config}): |e/rho| v_theta {r_before:.3f} before -> {r_during:.3f} '
-          f'during; outputs {max_abs_ratio(rows[during])}; violations '
-          f'{rows[-1, IDX["violations_total"]]:.0f}')
+    total = rows[-1, IDX['violations_total']]
+    print(f'\n{torque:g} Nm pulse ({config}): |e/rho| v_theta {r_before:.3f} before -> '
+          f'{r_during:.3f} during; outputs {max_abs_ratio(rows[during])}; violations {total:.0f}')
     assert r_during > 2.0 * r_before + 0.01, (r_before, r_during)   # the pulse acted
-    if config == 'paper_10khz' or rows[-1, IDX['violations_total']] == 0:
-        assert rows[-1, IDX['violations_total']] == 0               # every funnel held
-        assert all(max_abs_ratio(rows[during], contract.PPC_LOOPS)[lp_] < 1.0
+    if holds:
+        assert total == 0                                           # every funnel held
+        assert all(max_abs_ratio(rows, contract.PPC_LOOPS)[lp_] < 1.0
                    for lp_ in contract.PPC_LOOPS)
-    # (else: tuned gains that do not hold it; _pulse_run checked the report)
+        assert r_during == pytest.approx(r_vtheta, rel=0.05)
+    else:                       # v_theta first, during the pulse; _pulse_run checked the report
+        first = int(np.argmax(rows[:, IDX['violations_total']] > 0))
+        assert rows[first, IDX['violated_v_theta']] == 1.0
+        assert first / rate == pytest.approx(t_first, abs=1.5 / rate)
+        assert pulse.on_stamp_s <= first / rate < pulse.off_stamp_s + 0.05
     assert np.max(np.abs(u)) <= CONFIGS[config][1]
 
 
-@pytest.mark.parametrize('on_violation', ['continue', 'zero_output', 'rearm'])
-def test_torque_pulse_100nm_50ms_violation_is_reported_with_the_on_violation_action(on_violation):
-    """The paper's gains at 10 kHz with 1000 V hold 20 Nm; 100 Nm for 50 ms breaks them."""
-    seconds = 1.5 if on_violation == 'rearm' else 0.8
-    lp, pulse, t, x, rows, u = _pulse_run(PAPER_10KHZ, 100.0, on_violation, seconds)
+# (on_violation, torque [Nm], seconds): 20 Nm for 50 ms breaks v_theta 0.3 ms into the
+# pulse; continue then loses the outputs, zero_output latches 0 V, rearm brings them back
+# into the spec (64 re-arms here, 72 offline; |e_q| <= 0.0052 rad over the last 0.2 s of
+# 2 s). 100 Nm is too much for the re-armed law with 24 V: it keeps re-arming and the link
+# is lost (|e_q| 12.5 rad at 1.5 s, here and offline), finite throughout.
+PULSE_ACTIONS = [('continue', 20.0, 0.8), ('zero_output', 20.0, 0.8), ('rearm', 20.0, 2.0),
+                 ('rearm', 100.0, 1.5)]
+
+
+@pytest.mark.parametrize('on_violation, torque, seconds', PULSE_ACTIONS)
+def test_torque_pulse_50ms_violation_is_reported_with_the_on_violation_action(
+        on_violation, torque, seconds):
+    """The paper's gains at 10 kHz with 24 V: a 20 Nm (100 Nm) pulse for 50 ms at 0.5 s."""
+    rate = PAPER_10KHZ[0]
+    lp, pulse, t, x, rows, u = _pulse_run(PAPER_10KHZ, torque, on_violation, seconds)
     first = int(np.argmax(rows[:, IDX['violations_total']] > 0))
     assert rows[first, IDX['violations_total']] > 0
     # One row per step from activation at stamp 0 (a re-armed row restarts its own t).
-    assert first / PAPER_10KHZ[0] >= pulse.on_stamp_s - 1e-9       # not before the pulse
+    assert first / rate >= pulse.on_stamp_s - 1e-9                  # not before the pulse
+    assert rows[first, IDX['violated_v_theta']] == 1.0
+    assert first / rate - pulse.on_stamp_s <= 0.0005                # within 5 steps
     after = rows[first:]
-    print(f'\n100 Nm pulse, {on_violation}: first violation at {first / PAPER_10KHZ[0]:.4f} s, '
-          f'{lp.ppc.stats["violations"]}, rearms {lp.ppc.controller.rearms}; final |e_q| '
-          f'{abs(rows[-1, IDX["e_q"]]):.4f} |e_thk| {abs(rows[-1, IDX["e_theta_k"]]):.4f} rad')
+    tail = rows[-2000:]                                             # the last 0.2 s
+    e_tail = (np.max(np.abs(tail[:, IDX['e_q']])), np.max(np.abs(tail[:, IDX['e_theta_k']])))
+    print(f'\n{torque:g} Nm pulse, {on_violation}: first violation at {first / rate:.4f} s, '
+          f'{lp.ppc.stats["violations"]}, rearms {lp.ppc.controller.rearms}; last 0.2 s max '
+          f'|e_q| {e_tail[0]:.4f} |e_thk| {e_tail[1]:.4f} rad')
     if on_violation == 'zero_output':                               # latched 0 V
         assert np.all(after[:, IDX['u_m']] == 0.0) and np.all(after[:, IDX['u_k']] == 0.0)
         assert lp.ppc.controller.latched and lp.ppc.controller.rearms == 0
-    elif on_violation == 'rearm':                                   # re-armed, back in spec
-        assert lp.ppc.controller.rearms > 0 and not lp.ppc.controller.latched
-        tail = rows[-2000:]                                         # the last 0.2 s
+        assert e_tail[0] > 0.1                                      # the link fell
+    elif on_violation == 'rearm' and torque <= 20.0:                # re-armed, back in spec
+        assert 50 <= lp.ppc.controller.rearms <= 90                 # 64 here, 72 offline
+        assert not lp.ppc.controller.latched
         assert max_abs_ratio(tail)['q'] < 1.0 and max_abs_ratio(tail)['theta_k'] < 1.0
-        assert np.max(np.abs(tail[:, IDX['e_q']])) < 0.02
-        assert np.max(np.abs(tail[:, IDX['e_theta_k']])) < 0.02
+        assert e_tail[0] == pytest.approx(0.0052, abs=0.0005) and e_tail[1] <= 0.001
+    elif on_violation == 'rearm':                                   # too much for 24 V
+        assert lp.ppc.controller.rearms > 1000 and not lp.ppc.controller.latched
+        assert e_tail[0] > 1.0
     else:                                                           # keeps controlling
         assert lp.ppc.controller.rearms == 0 and not lp.ppc.controller.latched
         assert np.count_nonzero(after[:, IDX['u_m']]) > 0.9 * len(after)
+        assert e_tail[0] > 0.05                                     # clamped law: lost
+    assert np.all(np.isfinite(rows)) and np.max(np.abs(u)) <= PAPER_10KHZ[1]
 
 
-@pytest.mark.parametrize('std, holds', [(1e-5, True), (1e-4, False)])
+@pytest.mark.parametrize('std, holds', [(1e-6, True), (1e-5, False)])
 def test_seeded_sensor_noise_funnels_hold_or_the_violation_is_reported(std, holds):
     """Noise std on positions [rad] and 10x on velocities [rad/s], seed 7, the paper's
-    gains at 10 kHz / 1000 V: 1e-5 rad keeps every funnel; 1e-4 rad violates the inner
-    v_theta funnel (its demand differentiates theta noise through the theta loop), which is
-    reported, while the output funnels still hold (on_violation=continue)."""
+    gains at 10 kHz with 24 V. The cascade multiplies measurement noise into u_m: offline
+    (law alone, no limit) ~7.7e6 V per rad of q noise and ~2.9e5 V/rad of theta noise at
+    0.2-0.5 s, the product of the loop gains (v_q ~ 1e2 1/s per rad, theta_r ~ 0.2 rad per
+    rad/s, v_theta ~ 1.1e3 1/s, u_m ~ 2e2 V s/rad). So 1e-6 rad keeps every funnel while the
+    24 V limit clips the demand on ~12 % of the steps; 1e-5 rad clips it most of the time and
+    every funnel breaks, output funnels included (on_violation=continue): reported."""
     rate, vlim, ppc, _ = PAPER_10KHZ
     noise = [std, 10 * std] * 3
     with loop(sim={'rate_hz': rate, 'voltage_limit': vlim, 'sensor_noise_std': noise,
@@ -634,15 +715,21 @@ def test_seeded_sensor_noise_funnels_hold_or_the_violation_is_reported(std, hold
         total = sum(lp.ppc.stats['violations'].values())
         if not holds:
             assert lp.spin_until(lambda: int(lp.monitor.diag_of('PPC').get(
-                'violations_v_theta', 0)) > 0, 5.0)
+                'violations_total', 0)) > 0, 5.0)
             assert lp.monitor.warnings('vsj_ppc', 'funnel violation')
-    print(f'\nnoise {std:g} rad: violations {lp.ppc.stats["violations"]}; outputs '
-          f'{max_abs_ratio(rows)}')
+    clipped = np.mean(np.abs(rows[:, IDX['u_m_demand']]) > vlim)
+    first = int(np.argmax(rows[:, IDX['violations_total']] > 0)) if total else None
+    print(f'\nnoise {std:g} rad: violations {lp.ppc.stats["violations"]}; first at '
+          f'{None if first is None else first / rate} s; outputs {max_abs_ratio(rows)}; '
+          f'u_m demand clipped on {clipped:.1%} of the steps')
     if holds:
         assert total == 0
+        assert max_abs_ratio(rows)['q'] < 1.0 and max_abs_ratio(rows)['theta_k'] < 1.0
+        assert clipped == pytest.approx(0.12, abs=0.03)
     else:
-        assert lp.ppc.stats['violations']['v_theta'] > 0
-    assert max_abs_ratio(rows)['q'] < 1.0 and max_abs_ratio(rows)['theta_k'] < 1.0
+        assert all(lp.ppc.stats['violations'][lp_] > 0 for lp_ in contract.PPC_LOOPS)
+        assert max_abs_ratio(rows)['q'] > 1.0
+        assert clipped > 0.5
     # The published state is noisy (the measurement), the controller saw exactly that.
     assert np.std(np.diff(x[:, 4])) > 0.5 * std
 
@@ -676,6 +763,9 @@ def test_message_loss_10pct_lockstep_hold_the_funnels_hold(config):
     if config == 'paper_10khz' or not reported:
         assert rows[-1, IDX['violations_total']] == 0, label
         assert max_abs_ratio(rows)['q'] < 1.0 and max_abs_ratio(rows)['theta_k'] < 1.0
+    if config == 'paper_10khz':     # the loss barely shows in the outputs (NOTES: 0.65, 0.06)
+        assert max_abs_ratio(rows)['q'] == pytest.approx(0.654, abs=0.002)
+        assert max_abs_ratio(rows)['theta_k'] == pytest.approx(0.0594, abs=0.0005)
     assert np.max(np.abs(u)) <= vlim
 
 

@@ -104,13 +104,21 @@ def _ppc_params_file(tmp_path, params):
 
 
 # --- 2. the controller dies and a new one starts -------------------------------------------------
-def test_controller_killed_lockstep_simulator_holds_new_controller_activates_bumpless(
+def test_controller_killed_lockstep_simulator_holds_new_controller_activates_and_rearms(
         tmp_path, watcher):
-    """Lockstep, the paper's gains at 10 kHz / 1000 V. SIGKILL of vsj-ppc mid-run: the
+    """Lockstep, the paper's gains at 10 kHz with 24 V. SIGKILL of vsj-ppc mid-run: the
     simulator holds its state (no command, no step: nothing is integrated with a stale
-    voltage) and republishes it; a new vsj-ppc activates from that state with funnels
-    re-initialized around the current errors; its output errors stay inside them and meet
-    the Table II spec; no command beyond the voltage limit."""
+    voltage) and republishes it; a new vsj-ppc (on_violation=rearm) activates from that
+    state with funnels re-initialized around the current errors (theta at its neutral
+    point), no command beyond the voltage limit.
+
+    The new controller restarts the reference (start on receipt: q_d, theta_kd jump back to
+    their t = 0 values, e_q ~ 0.03 rad, e_thk ~ 0.016 rad), which the 24 V link motor cannot
+    follow within the v_theta funnel: it breaks ~4 ms after activation, whatever the held
+    state within 0.3-0.4 s (measured offline, law + model). With on_violation=continue the
+    outputs are then lost (|e_q| ~ 0.7 rad after 1 s; with a 1000 V supply it holds); with
+    rearm (here) that one violation re-arms the law, nothing violates afterwards and the
+    outputs meet the Table II spec from ~0.6 s on (|e_q| <= 0.0058 rad after 1 s)."""
     rate, vlim, _, _ = PAPER_10KHZ
     ppc_file = _ppc_params_file(tmp_path, {})
     mon = watcher.monitor
@@ -134,32 +142,48 @@ def test_controller_killed_lockstep_simulator_holds_new_controller_activates_bum
         assert watcher.spin_until(lambda: mon.diag_of('simulator').get('republished', '0')
                                   != '0', 5.0)
         x_wait = mon.states[-1][1]
-        procs.append(_start(tmp_path, 'ppc2', _ppc_cmd(ppc_file, vlim, True)))
-        assert watcher.spin_until(lambda: len(mon.signals) > n_sig and
-                                  mon.signals[-1][IDX['t']] >= 1.5, 120.0), \
+        procs.append(_start(tmp_path, 'ppc2', _ppc_cmd(ppc_file, vlim, True,
+                                                       ['-p', 'on_violation:=rearm'])))
+        assert watcher.spin_until(lambda: len(mon.signals) > n_sig + 1.5 * rate, 120.0), \
             'second controller did not take over'
         rows = mon.signal_array()
         u = np.array([c[1:] for c in mon.commands])
     finally:
         stop(procs)
     runs = _rows_of_runs(rows)
-    assert len(runs) == 2
-    first, second = runs
-    late = second[second[:, IDX['t']] >= 1.0]
+    assert len(runs) == 3                    # first controller, second, its one re-arm
+    first, second, rearmed = runs
+    both = rows[len(first):]                 # the second controller, one row per step
+    tau = np.arange(len(both)) / rate        # time since its activation
+    late = both[tau >= 1.0]
     print(f'\ncontroller restart (lockstep): held at stamp {stamp_kill:.4f} s for 1.2 s wall; '
-          f'new run from e_q = {second[0, IDX["e_q"]]:.4f} rad, max |e/rho| '
-          f'{max_abs_ratio(second)}, max |e_q| after 1 s {np.max(np.abs(late[:, IDX["e_q"]])):.5f}'
-          f' rad, max |u| {np.max(np.abs(u)):.1f} V')
+          f'new run from e_q = {second[0, IDX["e_q"]]:.4f} rad, {len(second)} steps to its '
+          f'violation, then re-armed; max |e/rho| of the re-armed run {max_abs_ratio(rearmed)}, '
+          f'max |e_q| after 1 s {np.max(np.abs(late[:, IDX["e_q"]])):.5f} rad, u(0) '
+          f'{second[0, IDX["u_m_demand"]]:.2f} V demand, max |u| {np.max(np.abs(u)):.1f} V')
     assert first[-1, IDX['violations_total']] == 0
-    # Bumpless: activated at the waiting state, every e_i/rho_i strictly inside its funnel
-    # (a funnel that would not contain e_i(t0) is widened to |e/rho| = 1 - widen_margin).
+    # Activated at the waiting state, every e_i/rho_i strictly inside its funnel; theta at
+    # its band's neutral point (M = 0: e/rho = 1/2, eps = 0, so v_theta(0) = 0).
     row0 = second[0]
     assert row0[IDX['e_q']] + row0[IDX['q_d']] == pytest.approx(x_wait[0], abs=1e-12)
     assert all(abs(row0[IDX[f'ratio_{lp}']]) < 1.0 for lp in contract.PPC_LOOPS)
+    assert row0[IDX['ratio_theta']] == pytest.approx(0.5, abs=1e-12)
+    assert row0[IDX['v_theta']] == pytest.approx(0.0, abs=1e-9)
+    # u_m(0) by hand from the row's e_vtheta = dtheta(held) (eqs 5, 14, 15; M = 1, a = 12,
+    # kappa = 16.88): eps = a ln((1 + x)/(1 - x)), vT = 2 a / (rho (1 - x^2)).
+    x, rho = row0[IDX['ratio_v_theta']], row0[IDX['rho_v_theta']]
+    eps, vt = 12.0 * math.log((1 + x) / (1 - x)), 2 * 12.0 / (rho * (1 - x * x))
+    assert row0[IDX['e_v_theta']] == pytest.approx(x_wait[3], abs=1e-9)
+    assert row0[IDX['u_m_demand']] == pytest.approx(-16.88 * (vt + 1 / vt) * eps, rel=1e-9)
+    # One violation (v_theta, ~4 ms after activation), one re-arm, none afterwards (the row
+    # of the violating step is the re-armed law's, with the violation's flags).
+    assert rearmed[0, IDX['violated_v_theta']] == 1.0 and rearmed[0, IDX['t']] == 0.0
+    assert 0.003 <= len(second) / rate <= 0.006
     assert second[-1, IDX['violations_total']] == 0
-    assert max_abs_ratio(second)['q'] < 1.0 and max_abs_ratio(second)['theta_k'] < 1.0
-    assert np.max(np.abs(late[:, IDX['e_q']])) <= 0.01
-    assert np.max(np.abs(late[:, IDX['e_theta_k']])) <= 0.01
+    assert rearmed[0, IDX['violations_total']] == 1 == rearmed[-1, IDX['violations_total']]
+    assert max_abs_ratio(rearmed)['q'] < 1.0 and max_abs_ratio(rearmed)['theta_k'] < 1.0
+    assert np.max(np.abs(late[:, IDX['e_q']])) == pytest.approx(0.0058, abs=0.0003)
+    assert np.max(np.abs(late[:, IDX['e_theta_k']])) <= 0.001
     assert np.all(np.isfinite(u)) and np.max(np.abs(u)) <= vlim
     # The new run continues from the held stamp: no state was integrated in between.
     assert stamp_kill == pytest.approx(round(stamp_kill * rate) / rate, abs=1e-9)
@@ -237,7 +261,7 @@ def test_controller_killed_realtime_watchdog_keeps_the_plant_safe_and_a_new_one_
 
 # --- 3. the simulator dies and a new one starts ---------------------------------------------------
 def test_simulator_killed_lockstep_restart_stamp_back_zero_volts_then_rearm(tmp_path, watcher):
-    """Lockstep 10 kHz. A new vsj-sim starts at time 0: the controller answers its first
+    """Lockstep 10 kHz, 24 V. A new vsj-sim starts at time 0: the controller answers its first
     state with 0 V (the new run's first step carries zero torques), reports the stamp going
     backwards, re-arms from the next state and keeps the funnels."""
     rate, vlim, _, _ = PAPER_10KHZ
@@ -277,6 +301,10 @@ def test_simulator_killed_lockstep_restart_stamp_back_zero_volts_then_rearm(tmp_
     assert len(runs) == 2
     assert all(r[-1, IDX['violations_total']] == 0 for r in runs)
     assert max_abs_ratio(runs[1])['q'] < 1.0 and max_abs_ratio(runs[1])['theta_k'] < 1.0
+    # Re-armed within 20 steps of the new run's x(0): the paper's scenario again, with its
+    # figures (NOTES item 4: 0.65 and 0.06).
+    assert max_abs_ratio(runs[1])['q'] == pytest.approx(0.654, abs=0.005)
+    assert max_abs_ratio(runs[1])['theta_k'] == pytest.approx(0.0594, abs=0.002)
 
 
 def test_simulator_killed_realtime_restart_stamp_jump_zero_volts_then_rearm(tmp_path, watcher):
@@ -336,7 +364,8 @@ START_CASES = [
     ('vsj-ppc', PPC_FILE, 'vsj_ppc', 'reference_theta_k_limits', [0.3, 2.6],
      '0.015/0.006 = 2.5 rad'),                                                     # > Delta/n
     ('vsj-ppc', PPC_FILE, 'vsj_ppc', 'stiffness_map.n', 0.007, '0.015/0.007 = 2.14286 rad'),
-    ('vsj-ppc', PPC_FILE, 'vsj_ppc', 'funnel_init', 'loose', 'one of widen | strict'),
+    ('vsj-ppc', PPC_FILE, 'vsj_ppc', 'funnel_init', 'loose',
+     'one of neutral | widen | strict'),
     ('vsj-ppc', PPC_FILE, 'vsj_ppc', 'on_violation', 'explode',
      'one of continue | zero_output | rearm'),
     ('vsj-ppc', PPC_FILE, 'vsj_ppc', 'voltage_limit', -24.0, 'allowed (0, 1000]'),

@@ -315,6 +315,72 @@ def test_theta_k_hard_stop(u_k, substeps):
         assert abs(x[2] - x[0]) < 0.05
 
 
+def test_constant_holding_voltages_from_the_papers_x0_run_theta_k_into_the_upper_stop():
+    """README: at constant voltage the stiffness motor is statically unstable under gravity
+    load, so an open-loop holding voltage lets theta_k run into a hard stop within ~2 s.
+
+    Pinned: from the paper's x(0) with the holding voltages of the equilibrium at q = 1,
+    theta_k = 2.15 (u_m = 3.503 V, u_k = 0.788 V) held, theta_k reaches theta_k_max = 2.4 rad
+    at t = 1.5836 s by solve_ivp (DOP853, rtol 1e-11) of the paper's equations (`_f_direct`,
+    no stop), and the simulator's RK4 at 1 kHz sits at the stop from the step after that.
+    The time scale by hand: linearizing (6)-(8) at that equilibrium (Jacobian of
+    `_f_direct`) gives one positive eigenvalue, 3.40 1/s (the quasi-static estimate from
+    J_k s^2 + B_k s + d tau_R/d theta_k = 0 with the link and motor at rest, d tau_R/d theta_k
+    = -2.02 Nm/rad, is 3.67 1/s). x(0) has theta - q = 0.0248 rad instead of the 0.0292 of
+    the equilibrium, so tau_R starts 28 % below k_k u_k and theta_k is pushed up: after the
+    transient (~0.5 s, the slow stable mode) theta_k - 2.15 ~ 1.3 mrad e^{3.40 t}, and
+    ln(0.25 rad / 1.3 mrad) / 3.40 1/s = 1.55 s to the stop.
+    """
+    from scipy.integrate import solve_ivp
+
+    x_eq, u_eq = model.gravity_equilibrium(1.0, 2.15)
+    assert u_eq == pytest.approx([3.503, 0.788], abs=5e-4)
+
+    def at_stop(t, x):
+        return x[4] - P.theta_k_max
+    at_stop.terminal = True
+    sol = solve_ivp(lambda t, x: _f_direct(x, u_eq), (0.0, 5.0), X0, method='DOP853',
+                    rtol=1e-11, atol=1e-12, events=at_stop)
+    t_stop = float(sol.t_events[0][0])
+    assert t_stop == pytest.approx(1.5836, abs=5e-4) and t_stop < 2.0
+    # The simulator's RK4 (1 kHz, ZOH of the same voltages): first at the stop at the first
+    # step after t_stop, and held there (no velocity into the stop).
+    x = X0.copy()
+    k_stop = None
+    theta_k = [x[4]]
+    for k in range(1, 2001):
+        x = model.rk4_step(x, u_eq, DT)
+        theta_k.append(x[4])
+        if k_stop is None and x[4] == P.theta_k_max:
+            k_stop = k
+        if k_stop is not None:
+            assert x[4] == P.theta_k_max and x[5] <= 0.0
+    assert k_stop == math.ceil(t_stop / DT)
+    # The linearization behind the time scale.
+    h = 1e-7
+    jac = np.column_stack([(_f_direct(x_eq + h * e, u_eq) - _f_direct(x_eq - h * e, u_eq))
+                           / (2 * h) for e in np.eye(6)])
+    eig = np.linalg.eigvals(jac)
+    unstable = eig[eig.real > 0]
+    assert len(unstable) == 1 and unstable[0].imag == 0.0
+    assert unstable[0].real == pytest.approx(3.40, abs=0.01)
+    # ... and the RK4 growth of a small theta_k offset at the equilibrium follows it.
+    x = x_eq.copy()
+    x[4] += 1e-6
+    dev = []
+    for _ in range(2000):
+        x = model.rk4_step(x, u_eq, DT)
+        dev.append(x[4] - 2.15)
+    lam = unstable[0].real
+    assert math.log(dev[1999] / dev[999]) == pytest.approx(lam, rel=0.01)
+    # From x(0): theta_k - 2.15 = A e^{lam t} with A = 1.3 mrad (+-5 %) from 0.6 s to 1.2 s,
+    # and the stop 0.25 rad away is reached after ln(0.25 / A) / lam, within 3 % of
+    # solve_ivp's time.
+    amp = [(theta_k[k] - 2.15) * math.exp(-lam * k * DT) for k in (600, 1000, 1200)]
+    assert np.all(np.abs(np.array(amp) - 1.3e-3) < 0.065e-3), amp
+    assert math.log(0.25 / amp[1]) / lam == pytest.approx(t_stop, rel=0.03)
+
+
 def test_theta_k_leaves_the_stop_when_driven_back():
     x, u_eq = model.gravity_equilibrium(1.0, 2.15)
     for _ in range(100):

@@ -25,17 +25,19 @@ from vsj_ppc_ros.ppc_node import VsjPpcNode
 from vsj_ppc_ros.profiles import paper_reference
 
 X0 = (1.0, 0.0, 1.0248, 0.0, 2.15, 0.0)
-UNLIMITED = 1000.0      # [V] the paper's claim needs > 24 V during the first ~10 ms
+SUPPLY = 24.0           # [V] the CompAct-VSA's supply (Section IV), the nodes' default
 
 
 def table2_rho(t, rho_0=0.1, rho_inf=0.01, l=4.0):
     return (rho_0 - rho_inf) * np.exp(-l * t) + rho_inf
 
 
-def test_paper_scenario_10khz_holds_both_output_funnels():
-    """Section IV at 10 kHz for 10 s, paper gains, no voltage limit (NOTES item 4)."""
-    with closed_loop(sim={'rate_hz': 10000.0, 'voltage_limit': UNLIMITED},
-                     ppc={'voltage_limit': UNLIMITED}) as loop:
+def test_paper_scenario_10khz_24v_holds_every_funnel_from_a_neutral_start():
+    """Section IV at 10 kHz for 10 s, the paper's gains, the 24 V supply, default activation
+    (funnel_init neutral). Against the paper and NOTES items 1, 4, 7."""
+    with closed_loop(sim={'rate_hz': 10000.0}, ppc={}) as loop:
+        assert loop.sim._plant.voltage_limit == SUPPLY
+        assert loop.ppc.controller.params.voltage_limit == SUPPLY
         run = loop.run(seconds=10.0, timeout_s=600.0)
     s = run.signals
     assert len(run.t) == 100001 and len(run.u) == 100000 == len(s['t'])
@@ -44,31 +46,71 @@ def test_paper_scenario_10khz_holds_both_output_funnels():
     e_q = run.x[:-1, 0] - q_d                          # independent of the law's signals
     e_tk = run.x[:-1, 4] - tk_d
     np.testing.assert_allclose(s['e_q'], e_q, atol=1e-9)   # reference interpolation O(dt^4)
-    # Both output funnels of Table II hold; the v_theta funnel was widened at t0 only.
+    # Activation at the neutral point of the theta band (M = 0: x = 1/2, NOTES item 7):
+    # rho_theta(0) = 2 e_theta(0) = 2 * 1.0248, so eps_theta = v_theta = e_vtheta = 0 and
+    # nothing is widened (rho_vtheta(0) = 9 as printed, rho_q(0) = 0.1).
+    assert s['rho_theta'][0] == pytest.approx(2 * 1.0248, rel=1e-12)
+    assert s['ratio_theta'][0] == pytest.approx(0.5, rel=1e-12)
+    assert s['eps_theta'][0] == pytest.approx(0.0, abs=1e-12)
+    assert s['v_theta'][0] == pytest.approx(0.0, abs=1e-10)
+    assert s['e_v_theta'][0] == pytest.approx(0.0, abs=1e-10)
+    assert (s['rho_v_theta'][0], s['rho_q'][0], s['rho_theta_k'][0]) == (9.0, 0.1, 0.1)
+    # u(0): u_m = 0 (eps_vtheta = 0); u_k by hand from e_thk(0) = 2.15 - theta_kd(0) through
+    # (20) and (19): v_thk(0) = 0.0242 rad/s, u_k(0) = 0.248 V.
+    assert run.u[0, 0] == pytest.approx(0.0, abs=1e-9)
+    assert run.u[0, 1] == pytest.approx(0.248, abs=0.001)
+    # Both output funnels of Table II hold (paper Fig. 6), and every inner one.
     assert np.max(np.abs(e_q) / table2_rho(t)) < 1.0
     assert np.max(np.abs(e_tk) / table2_rho(t)) < 1.0
-    assert np.max(np.abs(s['ratio_q'])) < 1.0 and np.max(np.abs(s['ratio_theta_k'])) < 1.0
-    after2 = t >= 2.0
-    assert np.max(np.abs(e_q[after2])) <= 0.01 and np.max(np.abs(e_tk[after2])) <= 0.01
-    after01 = t >= 0.1
-    assert np.max(np.abs(run.u[after01])) <= 24.0
-    assert np.max(np.abs(run.u[~after01])) > 24.0      # the early demand the paper omits
     assert s['violations_total'][-1] == 0 and run.ppc_stats['activations'] == 1
-    # NOTES item 4 figures, as measured here (pinned loosely: they are the finding).
-    assert 0.6 < np.max(np.abs(s['ratio_q'])) < 0.7
-    assert 0.04 < np.max(np.abs(s['ratio_theta_k'])) < 0.08
+    assert all(np.max(np.abs(s[f'ratio_{lp}'])) < 1.0 for lp in contract.PPC_LOOPS)
+    # NOTES item 4 (another implementation): max |e_q|/rho_q ~ 0.65, |e_thk|/rho_thk ~ 0.06.
+    assert np.max(np.abs(s['ratio_q'])) == pytest.approx(0.654, abs=0.002)
+    assert np.max(np.abs(s['ratio_theta_k'])) == pytest.approx(0.0594, abs=0.0005)
+    # Steady state after 2 s: the paper's 0.01 rad, met with margin (0.0048, 0.00021 rad).
+    after2 = t >= 2.0
+    assert np.max(np.abs(e_q[after2])) == pytest.approx(0.00476, abs=0.0001)
+    assert np.max(np.abs(e_tk[after2])) == pytest.approx(0.000212, abs=0.000005)
+    # Voltages (paper Fig. 7, "well beneath ... 24V"): the link motor touches the limit
+    # only at 0.5-0.7 ms (3 steps, demand just above 24 V, as rho_theta shrinks from
+    # 2.05 towards 1.7 at 16.26 1/s); from 20 ms on |u_m| <= 5.0 V (NOTES: about 5 V),
+    # |u_k| <= 1.31 V over the whole run.
+    saturated = np.flatnonzero(np.abs(run.u[:, 0]) >= SUPPLY)
+    np.testing.assert_array_equal(saturated, [5, 6, 7])
+    assert np.all(np.abs(s['u_m_demand'][saturated]) < 1.1 * SUPPLY)
+    assert np.max(np.abs(run.u[t >= 0.02, 0])) == pytest.approx(4.99, abs=0.01)
+    assert np.max(np.abs(run.u[:, 1])) == pytest.approx(1.30, abs=0.01)
+    # "a desired stiffness ... between the values of 170 and 582 Nm/rad": eq (9) by hand on
+    # the paper's theta_kd formula (a fine grid, not the controller's reference) peaks at
+    # theta_kd = 2.2981 rad (t = 0.653 s; the steps overlap, 2.3 is never reached) with
+    # 583.1 Nm/rad and bottoms at 2.15 rad with 169.8: both within 0.3 % of the paper.
+    tt = np.linspace(0.0, 10.0, 100001)
+    sigmas = (-0.3, 0.4, 0.906, 3.526, 4.032, 6.652, 7.158)
+    tk = 2.3 + sum((-1) ** i * 0.15 / (1 + np.exp(-20 * (tt - si)))
+                   for i, si in enumerate(sigmas, 1))
+    by_hand = 1.62e-4 * tk ** 2 / (0.015 - 0.006 * tk) ** 2
+    assert np.max(by_hand) == pytest.approx(582.0, rel=0.003)
+    assert np.min(by_hand) == pytest.approx(170.0, rel=0.003)
+    desired = contract.stiffness(s['theta_k_d'])
+    assert np.max(desired) == pytest.approx(np.max(by_hand), rel=1e-6)
+    assert np.min(desired) == pytest.approx(np.min(by_hand), rel=1e-6)
+    actual = contract.stiffness(run.x[:, 4])       # tracks it within e_thk <= 0.0018 rad
+    assert np.max(actual) == pytest.approx(np.max(by_hand), rel=0.002)
 
 
 def test_paper_gains_at_1khz_with_24v_report_the_violation_and_stay_finite():
+    """At 1 kHz the neutral start does not save the paper's gains: v_theta breaks first, at
+    tau ~ 0.41-0.48 s (NOTES item 4), reported and counted, nothing non-finite."""
     with closed_loop(sim={'rate_hz': 1000.0}, ppc={}, reference_duration=2.0) as loop:
         run = loop.run(seconds=2.0)
         diag = loop.ppc.stats
     s = run.signals
     assert np.all(np.isfinite(run.signal_array)) and np.all(np.isfinite(run.x))
-    assert np.max(np.abs(run.u)) <= 24.0
+    assert np.max(np.abs(run.u)) == SUPPLY
     assert s['violations_total'][-1] > 0 and diag['violations']['v_theta'] > 0
     first = int(np.argmax(s['violations_total'] > 0))
-    assert s['t'][first] < 0.1 and s['violated_v_theta'][first] == 1.0
+    assert 0.41 <= s['t'][first] <= 0.49 and s['violated_v_theta'][first] == 1.0
+    assert s['violations_total'][first] == 1.0                    # v_theta alone first
 
 
 class FakePlant(Node):
@@ -157,6 +199,8 @@ def test_no_command_before_activation_then_one_command_per_distinct_state():
 
 
 def test_strict_funnel_init_refuses_the_paper_start_naming_v_theta():
+    """strict keeps rho_theta(0) = 2 as printed: e_vtheta(0) = 19.93 rad/s = 2.21 rho_vtheta(0)
+    (NOTES item 1), so the paper's start is refused, with those numbers."""
     with ppc_and_plant(funnel_init='strict') as (executor, ppc, plant):
         plant.ref_pub.publish(paper_trajectory_msg(1.0))
         plant.state(0.0)
@@ -165,6 +209,7 @@ def test_strict_funnel_init_refuses_the_paper_start_naming_v_theta():
         assert not ppc.controller.active
         res = _call(executor, ppc, '/vsj_ppc/activate')
         assert not res.success and 'v_theta' in res.message
+        assert 'e(t0) = 19.93' in res.message and 'e/rho_0 = 2.21' in res.message
         assert spin_until(executor, lambda: plant.ppc_diag()[0] is not None and
                           plant.ppc_diag()[0].level == DiagnosticStatus.ERROR, 5.0)
         assert 'v_theta' in plant.ppc_diag()[0].message
@@ -279,10 +324,9 @@ def test_three_processes_sim_ppc_reference(tmp_path):
     bindir = os.path.dirname(sys.executable)
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     cmds = [[f'{bindir}/vsj-sim', '--ros-args', '-p', 'mode:=lockstep', '-p',
-             'rate_hz:=10000', '-p', f'voltage_limit:={UNLIMITED}'],
+             'rate_hz:=10000'],                                   # default supply, 24 V
             [f'{bindir}/vsj-ppc', '--ros-args', '--params-file',
-             f'{root}/config/ppc_paper.yaml', '-p', f'voltage_limit:={UNLIMITED}', '-p',
-             'use_sim_time:=true'],
+             f'{root}/config/ppc_paper.yaml', '-p', 'use_sim_time:=true'],
             [f'{bindir}/vsj-reference', '--ros-args', '-p', 'duration:=2.0']]
     procs = [subprocess.Popen(c, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
              for c in cmds]
@@ -305,8 +349,10 @@ def test_three_processes_sim_ppc_reference(tmp_path):
     assert np.all(np.abs(rows[:, idx['ratio_q']]) < 1.0)
     assert np.all(np.abs(rows[:, idx['ratio_theta_k']]) < 1.0)
     assert rows[-1, idx['violations_total']] == 0
-    # The controller tracks the paper's moving reference from t = 0 (e_q = q - q_d(t)).
     t = rows[:, idx['t']]
+    u = rows[:, [idx['u_m'], idx['u_k']]]
+    assert np.max(np.abs(u)) <= SUPPLY and np.max(np.abs(u[t >= 0.02])) <= 5.0
+    # The controller tracks the paper's moving reference from t = 0 (e_q = q - q_d(t)).
     np.testing.assert_allclose(rows[:, idx['q_d']], paper_reference(t)[0], atol=1e-9)
     # The listener may discover the simulator after the loop started: compare where it has
     # the states.

@@ -1,5 +1,6 @@
 """The public pytest helper, used as a user would: their own reference node against our loop."""
 import numpy as np
+import pytest
 from rclpy.node import Node
 from trajectory_msgs.msg import JointTrajectory
 
@@ -27,13 +28,18 @@ class MyReference(Node):
 
 
 def test_my_reference_keeps_the_funnels(vsj_loop):
-    with vsj_loop(sim={'rate_hz': 10000.0, 'voltage_limit': 1000.0},
-                  ppc={'voltage_limit': 1000.0}, reference=None) as loop:
+    # The paper's gains at 10 kHz with the default 24 V supply.
+    with vsj_loop(sim={'rate_hz': 10000.0}, ppc={}, reference=None) as loop:
         loop.add_node(MyReference(context=loop.context))
         run = loop.run(seconds=0.5)
     s = run.signals
+    print(f'\nmy reference: max |e/rho| q {np.abs(s["ratio_q"]).max():.4f}, theta_k '
+          f'{np.abs(s["ratio_theta_k"]).max():.4f}, max |u| {np.abs(run.u).max(axis=0)} V')
     assert s['violations_total'][-1] == 0
     assert np.abs(s['ratio_q']).max() < 1.0 and np.abs(s['ratio_theta_k']).max() < 1.0
+    assert np.abs(run.u).max() <= 24.0
+    # theta_k starts 2.2 - 2.15 = 0.05 rad off the user's setpoint: half of rho_thk(0) = 0.1.
+    assert s['ratio_theta_k'][0] == pytest.approx(-0.5, abs=1e-9)
     # The recorded reference is the user's sine (cubic Hermite of the 10 ms samples).
     np.testing.assert_allclose(run.reference[:, 0], 1.0 + 0.05 * np.sin(2 * s['t']), atol=1e-7)
     assert run.x.shape == (5001, 6) and run.u.shape == (5000, 2)

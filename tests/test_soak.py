@@ -55,7 +55,9 @@ SOAK_GAINS = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'data',
 def soak_config():
     """The tuned 1 kHz gains (config/ppc_1khz.yaml) with 24 V; without them the soak's own
     1 kHz / 24 V gains (tests/data/ppc_soak_1khz.yaml: hold this reference, nominal plant,
-    nothing more). The paper's gains would need 5 kHz and 1000 V: 5x the steps."""
+    nothing more). The paper's gains are verified on the paper's scenario at 2 and 10 kHz with
+    24 V (NOTES item 4), not on this reference, and at 2 kHz they broke on other references
+    (NOTES item 6); at 10 kHz the soak would take 10x the steps."""
     if os.path.exists(TUNED_1KHZ):
         return holding_config()
     params = {k: v for k, v in load_params_file(SOAK_GAINS, 'vsj_ppc').items()}

@@ -14,8 +14,19 @@ signals are read by the labels they carry (`layout.dim[0].label`), so older or n
 sets work. A bag without signals (simulator only) gives null for the metrics that need
 them, with a note, and only the figures that can be drawn.
 
+Extra keys (after the contract's): per-loop violations and maxima, the first violation,
+`max_ratio_e_q_table_ii` / `max_ratio_e_theta_k_table_ii` (|e| over Table II's rho(t) =
+0.09 exp(-4 t) + 0.01 rad, whatever funnels the controller chose), `saturation` (per voltage:
+steps where the demand exceeded the applied value, and the last such t), the desired
+stiffness sigma(theta_kd) range and the stiffness at the first controlled state.
+
+`--paper-claims` (and `vsj-demo` on the paper's reference) also prints the run beside the
+claims of the paper's Section IV for Fig. 5-7 (`paper_claims`, `format_paper_claims`): one
+column measured, one the paper's, one whether it holds.
+
 Functions for other tools: `load_bag(path)`, `compute_metrics(data, wall_time_s=None)`,
-`make_figures(data, out_dir)`, `write_csv(data, out_dir)`, `analyze(bag, out_dir, ...)`.
+`make_figures(data, out_dir)`, `write_csv(data, out_dir)`, `analyze(bag, out_dir, ...)`,
+`paper_claims(metrics)`, `format_paper_claims(rows)`.
 """
 import argparse
 import json
@@ -41,6 +52,14 @@ CONTRACT_KEYS = (
     'stiffness_min_nm_per_rad', 'stiffness_max_nm_per_rad')
 ERROR_SETTLE_S = 2.0          # the *_after_2s window [s since activation]
 VOLTAGE_SETTLE_S = 0.1        # the *_after_0_1s window [s since activation]
+# Table II rows of the outputs (rho_0, rho_inf [rad], l [1/s]): the paper's prescribed
+# performance, eq (2), written here from the paper (not read from the controller).
+TABLE_II_OUTPUTS = {'q': (0.1, 0.01, 4.0), 'theta_k': (0.1, 0.01, 4.0)}
+PAPER_SUPPLY_V = 24.0         # "the maximum motor power supply voltage ... is 24V" (Sec. IV)
+PAPER_STEADY_STATE_RAD = 0.01     # "a steady state of no more than 0.01 rad" (Sec. IV)
+PAPER_DESIRED_STIFFNESS = (170.0, 582.0)   # [Nm/rad] "between the values of 170 and 582"
+PAPER_INITIAL_STIFFNESS = 200.0   # [Nm/rad] "The initial value of theta_k corresponds to ..."
+STIFFNESS_RTOL = 0.01         # a stiffness figure of the paper holds within 1 %
 _LOOP_UNITS = {'q': 'rad', 'v_q': 'rad/s', 'theta': 'rad', 'v_theta': 'rad/s',
                'theta_k': 'rad', 'v_k': 'rad/s'}
 _TOPICS = (contract.TOPIC_JOINT_STATES, contract.TOPIC_STIFFNESS, contract.TOPIC_PPC_SIGNALS,
@@ -267,6 +286,12 @@ def _max_abs(values):
     return float(np.max(np.abs(values))) if len(values) else None
 
 
+def _min(values):
+    values = np.asarray(values, dtype=float)
+    values = values[np.isfinite(values)]
+    return float(np.min(values)) if len(values) else None
+
+
 def _median_step(t):
     d = np.diff(np.asarray(t, dtype=float))
     d = d[d > 0]
@@ -354,10 +379,24 @@ def compute_metrics(data, wall_time_s=None):
             if ratio is None and f'rho_{out}' in sig:
                 ratio = e / sig[f'rho_{out}']
             m[f'max_ratio_e_{out}'] = _max_abs(ratio) if ratio is not None else None
+        for out, (rho_0, rho_inf, rate) in TABLE_II_OUTPUTS.items():
+            if f'e_{out}' in sig:
+                rho = (rho_0 - rho_inf) * np.exp(-rate * t) + rho_inf
+                m[f'max_ratio_e_{out}_table_ii'] = _max_abs(sig[f'e_{out}'] / rho)
+        saturation = {}
         for u in ('u_m', 'u_k'):
             if u in sig:
                 m[f'max_abs_{u}'] = _max_abs(sig[u])
                 m[f'max_abs_{u}_after_0_1s'] = _max_abs(sig[u][late_u])
+            if u in sig and f'{u}_demand' in sig:
+                clipped = np.abs(sig[f'{u}_demand']) > np.abs(sig[u])
+                saturation[u] = {'steps': int(np.sum(clipped)),
+                                 'last_t': float(t[clipped][-1]) if clipped.any() else None}
+        m['saturation'] = saturation or None
+        if 'theta_k_d' in sig:
+            desired = contract.stiffness(sig['theta_k_d'])
+            m['desired_stiffness_min_nm_per_rad'] = _min(desired)
+            m['desired_stiffness_max_nm_per_rad'] = _max_abs(desired)
         m['violations_per_loop'] = per_loop
         m['first_violation'] = first
         m['max_ratio_per_loop'] = {loop: _max_abs(sig[f'ratio_{loop}'])
@@ -367,6 +406,8 @@ def compute_metrics(data, wall_time_s=None):
         m['signals_matched_to_states'] = int(len(matched))
         if len(matched):
             stiff = stiff[matched]                 # over the controlled run only
+            if np.isfinite(stiff[0]):
+                m['stiffness_initial_nm_per_rad'] = float(stiff[0])
     stiff = stiff[np.isfinite(stiff)]
     if len(stiff):
         m['stiffness_min_nm_per_rad'] = float(np.min(stiff))
@@ -578,6 +619,87 @@ def format_table(metrics):
     return '\n'.join(lines)
 
 
+def _num(value, digits=3):
+    return 'null' if value is None else f'{value:.{digits}g}'
+
+
+def paper_claims(metrics, supply_v=PAPER_SUPPLY_V):
+    """The run beside the claims of the paper's Section IV (Figs. 5-7).
+
+    Returns rows {'claim', 'measured', 'paper', 'holds'}; holds is True / False, or None
+    where the run cannot tell (e.g. shorter than the 2 s of the steady-state window).
+    Criteria: output ratios over Table II's rho(t) < 1 (Fig. 6); no violation of any of the
+    six funnels (Theorem 1); max |e| after 2 s <= 0.01 rad; voltages strictly below the
+    24 V supply (Fig. 7, "well beneath"), over the whole run and after 0.1 s; the stiffness
+    figures within 1 % (STIFFNESS_RTOL) of the paper's.
+    """
+    m = metrics
+    rows = []
+
+    def add(claim, measured, paper, holds, note=''):
+        rows.append({'claim': claim, 'measured': measured, 'paper': paper,
+                     'holds': holds, 'note': note})
+
+    def below(value, bound, strict=True):
+        if value is None:
+            return None
+        return value < bound if strict else value <= bound
+
+    first = m.get('first_violation')
+    for out, sym, fig in (('q', 'e_q', 'Fig. 6'), ('theta_k', 'e_theta_k', 'Fig. 6')):
+        ratio = m.get(f'max_ratio_e_{out}_table_ii')
+        add(f'{sym} inside its Table II funnel ({fig}): max |{sym}|/rho', _num(ratio), '< 1',
+            below(ratio, 1.0))
+    v = m.get('funnel_violations')
+    add('every funnel of the cascade (Theorem 1): violating steps', _num(v), '0',
+        None if v is None else v == 0,
+        '' if not first else f'first: {first["loop"]} at {first["t"]:.4g} s')
+    for out, sym in (('q', 'e_q'), ('theta_k', 'e_theta_k')):
+        value = m.get(f'max_abs_e_{out}_after_2s')
+        add(f'steady state: max |{sym}| after 2 s [rad]', _num(value),
+            f'<= {PAPER_STEADY_STATE_RAD:g}', below(value, PAPER_STEADY_STATE_RAD, False),
+            '' if value is not None else 'run shorter than 2 s')
+    sat = m.get('saturation') or {}
+    for u in ('u_m', 'u_k'):
+        value = m.get(f'max_abs_{u}')
+        s_u = sat.get(u) or {}
+        note = (f'at the supply limit: demand clipped on {s_u["steps"]} steps, the last at '
+                f't = {s_u["last_t"]:.4g} s' if s_u.get('steps') else '')
+        add(f'control effort (Fig. 7): max |{u}| [V]', _num(value),
+            f'well beneath {supply_v:g}', below(value, supply_v), note)
+    for u in ('u_m', 'u_k'):
+        value = m.get(f'max_abs_{u}_after_0_1s')
+        add(f'control effort (Fig. 7): max |{u}| after 0.1 s [V]', _num(value),
+            f'well beneath {supply_v:g}', below(value, supply_v))
+    lo, hi = m.get('desired_stiffness_min_nm_per_rad'), m.get('desired_stiffness_max_nm_per_rad')
+    p_lo, p_hi = PAPER_DESIRED_STIFFNESS
+    holds = None
+    if lo is not None and hi is not None:
+        holds = (abs(lo - p_lo) <= STIFFNESS_RTOL * p_lo
+                 and abs(hi - p_hi) <= STIFFNESS_RTOL * p_hi)
+    add('desired stiffness sigma(theta_kd), eq (9) [Nm/rad]',
+        f'{_num(lo, 4)} .. {_num(hi, 4)}', f'{p_lo:g} .. {p_hi:g}', holds)
+    first_sigma = m.get('stiffness_initial_nm_per_rad')
+    add('stiffness at x(0), eq (9) [Nm/rad]', _num(first_sigma, 4),
+        f'{PAPER_INITIAL_STIFFNESS:g}',
+        None if first_sigma is None else
+        abs(first_sigma - PAPER_INITIAL_STIFFNESS) <= STIFFNESS_RTOL * PAPER_INITIAL_STIFFNESS,
+        '' if first_sigma is None else
+        f'eq (9), Table I: sigma(2.15 rad) = {contract.stiffness(2.15):.1f}')
+    return rows
+
+
+def format_paper_claims(rows):
+    """paper_claims rows as an aligned text table: claim | measured | paper | holds."""
+    head = ('claim (paper, Section IV)', 'measured', 'paper', 'holds')
+    text = {True: 'holds', False: 'does not hold', None: 'n/a'}
+    table = [head] + [(r['claim'], r['measured'], r['paper'], text[r['holds']]
+                       + (f' ({r["note"]})' if r['note'] else '')) for r in rows]
+    widths = [max(len(row[i]) for row in table) for i in range(3)]
+    return '\n'.join(f'  {a:<{widths[0]}}  {b:<{widths[1]}}  {c:<{widths[2]}}  {d}'
+                     for a, b, c, d in table)
+
+
 def main(args=None):
     """Entry point; `args` are the command-line arguments without the program name."""
     parser = argparse.ArgumentParser(prog='vsj-analyze', description='Metrics and figures '
@@ -588,6 +710,8 @@ def main(args=None):
                         help='also export the time series as CSV')
     parser.add_argument('--wall-time', type=float, metavar='S',
                         help='wall time of the run [s], if measured outside the bag')
+    parser.add_argument('--paper-claims', action='store_true',
+                        help="also print the run beside the paper's Section IV claims")
     opts = parser.parse_args(args)
     try:
         metrics = analyze(opts.bag, opts.out, csv=opts.csv, wall_time_s=opts.wall_time)
@@ -597,6 +721,8 @@ def main(args=None):
     print(f'vsj-analyze: {opts.out}/metrics.json, {len(metrics["figures"])} figures in '
           f'{opts.out}/figures/')
     print(format_table(metrics))
+    if opts.paper_claims:
+        print(format_paper_claims(paper_claims(metrics)))
     for note in metrics['notes']:
         print(f'  note: {note}')
     return 0

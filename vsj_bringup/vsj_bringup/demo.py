@@ -6,11 +6,15 @@
 Simulator, controller, reference and recorder run as nodes in one executor: lockstep by
 default (as fast as the machine allows, bit-reproducible), `--realtime` for wall-clock
 pacing. The run is recorded to DIR/bag (MCAP), analysed into DIR/metrics.json and
-DIR/figures/*.png, and the metrics are printed as a table. A progress bar is shown for runs
-longer than a few seconds. An existing DIR/bag is refused unless --overwrite (then DIR/bag,
-DIR/metrics.json and DIR/figures are replaced).
+DIR/figures/*.png, and the metrics are printed as a table. A scenario on the paper's
+reference (`reference: profile: paper`, or `paper_claims: true`) also prints the run beside the
+paper's Section IV claims (analyze.paper_claims: measured, paper, holds or not) and stores those
+rows in metrics.json under `paper_claims`. A progress bar is shown for runs longer than a few
+seconds. An existing DIR/bag is refused unless --overwrite (then DIR/bag, DIR/metrics.json and
+DIR/figures are replaced).
 """
 import argparse
+import json
 import os
 import shutil
 import sys
@@ -18,7 +22,7 @@ import time
 
 import yaml
 
-from vsj_bringup.analyze import analyze, format_table
+from vsj_bringup.analyze import analyze, format_paper_claims, format_table, paper_claims
 from vsj_msgs_py.env import EXECUTORS, make_executor, use_localhost_discovery
 from vsj_msgs_py.params import load_params_file
 
@@ -36,6 +40,7 @@ def load_scenario(path):
     sc.setdefault('duration', 10.0)
     sc.setdefault('rate_hz', 1000.0)
     sc.setdefault('reference', {'profile': 'paper'})
+    sc.setdefault('paper_claims', (sc['reference'] or {}).get('profile', 'paper') == 'paper')
     return sc
 
 
@@ -145,9 +150,23 @@ def main(args=None):
     mode = 'real time' if opts.realtime else 'lockstep'
     print(f'vsj-demo: scenario {sc["name"]}: {sc["duration"]:g} s at {sc["rate_hz"]:g} Hz '
           f'({mode}), voltage limit {sc.get("voltage_limit", "from the parameter files")} V')
+    t_start = time.perf_counter()
     metrics = run_scenario(sc, opts.out, opts.realtime, opts.executor)
+    if sc['paper_claims']:
+        rows = paper_claims(metrics)
+        metrics['paper_claims'] = rows
+        with open(os.path.join(opts.out, 'metrics.json'), 'w', encoding='utf-8') as fh:
+            json.dump(metrics, fh, indent=2)
+            fh.write('\n')
     print(f'vsj-demo: wrote {bag_dir}, {opts.out}/metrics.json, {opts.out}/figures/')
     print(format_table(metrics))
+    if sc['paper_claims']:
+        print(f'vsj-demo: the run beside the paper (Section IV, Figs. 5-7; '
+              f'{sc["rate_hz"]:g} Hz, supply {sc.get("voltage_limit", "from the parameter files")}'
+              ' V):')
+        print(format_paper_claims(rows))
+    print(f'vsj-demo: {time.perf_counter() - t_start:.1f} s wall time in all (loop, recording, '
+          'analysis, figures)')
     return 0
 
 
