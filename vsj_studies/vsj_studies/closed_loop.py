@@ -89,8 +89,11 @@ class ClosedLoop:
         self.r = self.reference_at(t)
         return self.law.update(x, self.r, t)
 
-    def advance(self, x, u, periods=1):
+    def advance(self, x, u, periods=1, u_before=None, arrival=0.0):
         """The plant state after `periods` sample periods with u [V] held (zero-order hold).
+
+        With `u_before`, u arrives `arrival` [s] into the first period (hardware timing):
+        u_before acts up to then (model.period_step), u after it.
 
         Parameters
         ----------
@@ -106,6 +109,10 @@ class ClosedLoop:
         model.NonFiniteStateError
             When the state leaves the finite numbers.
         """
+        if u_before is not None and periods:
+            step = model.period_step if self.law.vectorized else model.period_step_scalar
+            x = step(x, u_before, u, arrival, self.dt, self.plant, self.substeps)
+            periods -= 1
         if self.law.vectorized:
             for _ in range(periods):
                 x = model.rk4_step(x, u, self.dt, self.plant, self.substeps)

@@ -134,6 +134,10 @@ class BatchLoop:
             spec.late_seed, self.runs, streams.LATE, 2, 'random', self.steps))
         self.burst = np.zeros(m, dtype=bool)
         self.u_prev = None
+        delay = spec.command_delay
+        self.delay = (None if delay is None else float(delay) if np.ndim(delay) == 0
+                      else np.asarray(delay, dtype=float)[self.runs])      # [s]
+        self.u_held = np.zeros((m, 2))               # in force before each command arrives
         # Compaction re-activates the survivors, which reproduces them only while the law has
         # no state beyond its activation (a velocity filter has).
         self.can_compact = (subset_reference(reference, np.arange(m)) is not None
@@ -188,7 +192,12 @@ class BatchLoop:
             if spec.late_commands is not None:
                 U = self._late(U)
             try:
-                X = loop.advance(X, U)
+                if self.delay is None:
+                    X = loop.advance(X, U)
+                else:
+                    d = self.delay if np.ndim(self.delay) == 0 else self.delay[self.act]
+                    X = loop.advance(X, U, u_before=self.u_held, arrival=d)
+                    self.u_held = np.array(U, dtype=float)
             except model.NonFiniteStateError:
                 X, bad = _step_isolating(X, U, loop.dt, loop.plant, spec.substeps)
                 rows = np.flatnonzero(bad & ~self.dead)
@@ -313,6 +322,7 @@ class BatchLoop:
                 draws.keep(keep)
         self.burst = self.burst[keep]
         self.u_prev = None if self.u_prev is None else self.u_prev[keep]
+        self.u_held = self.u_held[keep]
         self.x_act, self.r_act = self.x_act[keep], self.r_act[keep]
         loop = self._loop(self.act)
         loop.activate(self.x_act, loop.stamp(0), r=self.r_act)

@@ -56,6 +56,11 @@ class BatchSpec:
         Late real-time commands; None: every command in time.
     late_seed : int
         Seed of the late-command streams (one per run).
+    command_delay : float or (N,) array, optional
+        Hardware command timing [s]: the command computed from the state of t_k arrives at
+        t_k + delay and acts from then (model.period_step: the previous command up to the
+        arrival, this one after it; clipped into one period). None: every command acts from
+        t_k, the lockstep protocol.
     early_stop : bool
         Stop a run at its first violation of a loop in `stop_loops`.
     stop_output_ratio : float, optional
@@ -92,6 +97,7 @@ class BatchSpec:
     noise_seed: int = 0
     late_commands: object = None
     late_seed: int = 0
+    command_delay: object = None            # [s]
     early_stop: bool = False
     stop_output_ratio: float = None
     stop_loops: tuple = PPC_LOOPS

@@ -1,0 +1,61 @@
+"""Hardware command timing in the batch (BatchSpec.command_delay): the command computed from
+the state of t_k acts from t_k + d, against hand-built loops and an independent implementation."""
+import os
+
+import numpy as np
+import pytest
+
+from vsj_ppc_ros.law import PPC, PPCParams
+from vsj_ppc_ros.profiles import paper_reference
+from vsj_sim_ros import model
+from vsj_studies import batch
+from vsj_studies.closed_loop import ClosedLoop
+
+DATA = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'data')
+X0 = model.PAPER_INITIAL_STATE
+
+
+def test_zero_delay_is_the_lockstep_protocol_bit_for_bit():
+    kw = dict(rate_hz=2000.0, duration=0.2, trace=('q', 'dtheta', 'u_m'))
+    a = batch.simulate(PPCParams.paper(), model.TABLE_I, 'paper', **kw)
+    b = batch.simulate(PPCParams.paper(), model.TABLE_I, 'paper', command_delay=0.0, **kw)
+    for name in kw['trace']:
+        np.testing.assert_array_equal(a.trace[name], b.trace[name])
+
+
+@pytest.mark.parametrize('delay_periods', [0.35, 1.0])
+def test_delay_equals_a_hand_built_loop_of_piecewise_periods(delay_periods):
+    rate = 2000.0
+    dt = 1.0 / rate
+    steps = 150       # numpy and math round differently; the loop amplifies it to ~1e-9
+    res = batch.simulate(PPCParams.paper(), model.TABLE_I, 'paper', rate_hz=rate,
+                         duration=steps * dt, command_delay=delay_periods * dt,
+                         trace=('q', 'theta', 'dtheta', 'theta_k'))
+    loop = ClosedLoop(PPC(PPCParams.paper()), paper_reference, rate)
+    x = X0
+    loop.activate(x)
+    held = (0.0, 0.0)                     # before the first command arrives: 0 V
+    for k in range(steps):
+        assert np.allclose([res.trace[n][k, 0] for n in ('q', 'theta', 'dtheta', 'theta_k')],
+                           [x[0], x[2], x[3], x[4]], rtol=0, atol=1e-7), k
+        u = tuple(loop.command(x, loop.stamp(k)))
+        if delay_periods >= 1.0:          # arrives at the end: the held command all period
+            x = model.rk4_step_scalar(x, held[0], held[1], dt)
+        else:
+            x = model.rk4_step_scalar(x, held[0], held[1], delay_periods * dt)
+            x = model.rk4_step_scalar(x, u[0], u[1], (1.0 - delay_periods) * dt)
+        held = u
+
+
+def test_tuned_1khz_set_meets_the_delays_an_independent_implementation_measured():
+    # tests/data/ppc_1khz_widen_tuned.yaml header: holds at d = 0, v_theta breaks at 0.48 s
+    # with d = 0.2 ms, v_k at 0.09 s with a full period (its own activation: widen).
+    p = PPCParams.from_yaml(os.path.join(DATA, 'ppc_1khz_widen_tuned.yaml'))
+    delays = np.array([0.0, 0.2e-3, 1e-3])
+    res = batch.simulate(p, model.TABLE_I, 'paper', rate_hz=1000.0, duration=1.0,
+                         n=3, command_delay=delays)
+    assert res.first(0) == (None, pytest.approx(np.nan, nan_ok=True))
+    loop, tau = res.first(1)
+    assert loop == 'v_theta' and tau == pytest.approx(0.48, abs=0.01)
+    loop, tau = res.first(2)
+    assert loop == 'v_k' and tau == pytest.approx(0.09, abs=0.01)
