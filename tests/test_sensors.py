@@ -101,3 +101,26 @@ def test_lockstep_node_publishes_the_sensor_model_of_its_true_state():
     # The true state is the model's: RK4 of the policy's voltages.
     x = model.PAPER_INITIAL_STATE
     assert truth[0] == tuple(x)
+
+
+def test_batch_runs_the_same_sensor_model_as_a_hand_built_loop():
+    from vsj_ppc_ros.law import PPC, PPCParams
+    from vsj_ppc_ros.profiles import paper_reference
+    from vsj_studies import batch
+    from vsj_studies.closed_loop import ClosedLoop
+
+    rate, steps = 10000.0, 400
+    res = batch.simulate(PPCParams.paper(), model.TABLE_I, 'paper', rate_hz=rate,
+                         duration=steps / rate, encoder_resolution=[RES14] * 3,
+                         velocity_source='difference', trace=('q', 'e_v_q', 'u_m'))
+    loop = ClosedLoop(PPC(PPCParams.paper()), paper_reference, rate)
+    sensor = SensorModel([RES14] * 3, velocity_source='difference', dt=1.0 / rate)
+    x = model.PAPER_INITIAL_STATE
+    y = tuple(sensor.measure(x))             # the law sees the measurement at k = 0 too
+    loop.activate(y)
+    for k in range(steps):
+        if k:
+            y = tuple(sensor.measure(x))
+        u, x = loop.step(x, k, measured=y)
+        assert res.trace['e_v_q'][k, 0] == pytest.approx(loop.law.snapshot.e_v_q, abs=1e-9)
+        assert res.trace['u_m'][k, 0] == pytest.approx(u[0], abs=1e-9)

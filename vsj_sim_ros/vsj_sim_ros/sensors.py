@@ -12,8 +12,9 @@ Per sample k of period dt, from the true state x = (q, dq, theta, dtheta, theta_
                              sample); it lags the true velocity by dt / 2 on average.
 
 `SensorModel` works on one joint (6 floats) or N joints ((N, 6) arrays, one random stream
-per joint when given a list of generators) with the same code; the simulator node and the
-batch studies both use it.
+per joint when given a list of generators, or the caller's draws) with the same code; the
+simulator node and the batch studies (vsj_studies, `BatchSpec.encoder_resolution`,
+`velocity_source`, `noise_std`) both use it.
 """
 import numpy as np
 
@@ -55,18 +56,29 @@ class SensorModel:
     def reset(self):
         self._previous = None
 
+    def keep(self, rows):
+        """N joints: keep the difference memory of `rows` only (the others stopped)."""
+        if self._previous is not None:
+            self._previous = self._previous[rows]
+        if isinstance(self.rng, (list, tuple)):
+            self.rng = [self.rng[i] for i in rows]
+
     def _noise(self, shape):
         if isinstance(self.rng, (list, tuple)):
             return np.stack([g.standard_normal(shape[-1]) for g in self.rng])
         return self.rng.standard_normal(shape)
 
-    def measure(self, x):
+    def measure(self, x, normal=None):
         """The published measurement of state x ((6,) or (N, 6)); advances the difference
-        memory, so call it once per sample."""
+        memory, so call it once per sample. `normal`: standard normal draws of x's shape to
+        use for the noise (the batch's per-run streams) instead of the model's own rng."""
         x = np.asarray(x, dtype=float)
         if self.ideal:
             return x.copy()
-        y = x + self.noise_std * self._noise(x.shape) if self._noisy else x.copy()
+        if self._noisy:
+            y = x + self.noise_std * (self._noise(x.shape) if normal is None else normal)
+        else:
+            y = x.copy()
         if self._quantized:
             res = np.broadcast_to(self.resolution, x.shape[:-1] + (3,))
             pos = y[..., POSITIONS]

@@ -20,6 +20,7 @@ import numpy as np
 from vsj_msgs_py.contract import PPC_LOOPS, PPC_SIGNAL_INDEX, STATE_LABELS
 from vsj_ppc_ros.law import PPC
 from vsj_sim_ros import model
+from vsj_sim_ros.sensors import SensorModel
 from vsj_studies import streams
 from vsj_studies.closed_loop import ClosedLoop
 from vsj_studies.controllers import applied_limit, subset_ppc
@@ -134,6 +135,13 @@ class BatchLoop:
             spec.late_seed, self.runs, streams.LATE, 2, 'random', self.steps))
         self.burst = np.zeros(m, dtype=bool)
         self.u_prev = None
+        res = spec.encoder_resolution
+        quantized = res is not None and np.any(res)
+        self.sensor = (None if noise_std is None and not quantized
+                       and spec.velocity_source == 'model' else SensorModel(
+                           (0.0, 0.0, 0.0) if res is None else res,
+                           (0.0,) * 6 if noise_std is None else np.max(noise_std, axis=0),
+                           spec.velocity_source, 1.0 / spec.rate_hz))
         delay = spec.command_delay
         self.delay = (None if delay is None else float(delay) if np.ndim(delay) == 0
                       else np.asarray(delay, dtype=float)[self.runs])      # [s]
@@ -156,9 +164,11 @@ class BatchLoop:
                           self.spec.rate_hz, plant, self.spec.substeps)
 
     def _measured(self, X):
-        if self.noise is None:
+        if self.sensor is None:
             return X
-        return X + self.noise[self.act] * self.noise_draws.next()
+        if self.noise is not None:
+            self.sensor.noise_std = self.noise[self.act]
+        return self.sensor.measure(X, None if self.noise is None else self.noise_draws.next())
 
     # -- the run ---------------------------------------------------------------------------
     def run(self, progress=False):
@@ -323,6 +333,8 @@ class BatchLoop:
         self.burst = self.burst[keep]
         self.u_prev = None if self.u_prev is None else self.u_prev[keep]
         self.u_held = self.u_held[keep]
+        if self.sensor is not None:
+            self.sensor.keep(keep)
         self.x_act, self.r_act = self.x_act[keep], self.r_act[keep]
         loop = self._loop(self.act)
         loop.activate(self.x_act, loop.stamp(0), r=self.r_act)

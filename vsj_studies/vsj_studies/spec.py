@@ -52,6 +52,12 @@ class BatchSpec:
         Std of the Gaussian sensor noise seen by the law [rad, rad/s]; None: none.
     noise_seed : int
         Seed of the noise streams (`streams`: one per run).
+    encoder_resolution : array_like (3,), optional
+        Encoder resolution of q, theta, theta_k [rad] (vsj_sim_ros.sensors; 0 or None:
+        continuous).
+    velocity_source : str
+        'model' (the state's velocities plus noise) or 'difference' (backward difference of
+        the measured positions), as the simulator's parameter of that name.
     late_commands : LateCommands or (p, p_burst, burst_steps, p_in_burst), optional
         Late real-time commands; None: every command in time.
     late_seed : int
@@ -95,6 +101,8 @@ class BatchSpec:
     substeps: int = 1
     noise_std: object = None                # [rad, rad/s]
     noise_seed: int = 0
+    encoder_resolution: object = None       # [rad]
+    velocity_source: str = 'model'
     late_commands: object = None
     late_seed: int = 0
     command_delay: object = None            # [s]
