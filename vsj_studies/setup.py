@@ -23,6 +23,7 @@ setup(
             'vsj-tune = vsj_studies.tune:main',
             'vsj-montecarlo = vsj_studies.montecarlo:main',
             'vsj-batch-bench = vsj_studies.bench:main',
+            'vsj-noise-study = vsj_studies.noise_study:main',
         ],
     },
 )

@@ -1,0 +1,190 @@
+"""`vsj-noise-study`: do the funnels hold with real sensors and real command timing?
+
+    vsj-noise-study --configs config/ppc_1khz.yaml,config/ppc_1khz_robust.yaml --rate 1000 \
+        [--filters none,lowpass,differentiator] [--filter-hz 100] [--delays 0,0.1e-3,...] \
+        [--duration 10] [--out DIR] [--workers 1]
+
+For each configuration, each velocity filter of the controller (vsj_ppc_ros.filters) and
+each sensor setting of SENSORS (vsj_sim_ros.sensors: ideal; Gaussian noise 1e-6, 1e-5,
+1e-4 rad on the angles, 10x that in rad/s on the velocities; encoders of 14, 16 and 18 bits
+on all three angles with velocities by backward difference), the batch simulator (the
+node's law, model and sensor code) runs the paper scenario and the 48-member reference
+family 'standard' on the nominal plant at --rate with the +-24 V supply, and reports the
+share of runs that hold every funnel. With --delays, it also runs the paper scenario with
+each constant command delay (hardware timing, BatchSpec.command_delay) and reports the
+largest delay that holds. Written: DIR/noise_study.json, DIR/noise_study.md (the tables),
+DIR/noise_study.png.
+"""
+import argparse
+import json
+import math
+import os
+import sys
+from dataclasses import replace
+
+import numpy as np
+
+from vsj_ppc_ros.law import PPCParams
+from vsj_studies import batch
+from vsj_studies.report import json_safe, machine_info
+
+# name -> (noise std on the angles [rad] or 0, encoder bits or None, velocity source)
+SENSORS = {
+    'ideal': (0.0, None, 'model'),
+    'noise 1e-6': (1e-6, None, 'model'),
+    'noise 1e-5': (1e-5, None, 'model'),
+    'noise 1e-4': (1e-4, None, 'model'),
+    'enc18 diff': (0.0, 18, 'difference'),
+    'enc16 diff': (0.0, 16, 'difference'),
+    'enc14 diff': (0.0, 14, 'difference'),
+}
+VELOCITY_NOISE_RATIO = 10.0      # [rad/s per rad] velocity noise relative to the angles'
+
+
+def sensor_fields(name):
+    """BatchSpec fields of a sensor setting of SENSORS."""
+    std, bits, source = SENSORS[name]
+    fields = {'velocity_source': source}
+    if std:
+        r = VELOCITY_NOISE_RATIO
+        fields['noise_std'] = np.array([std, r * std, std, r * std, std, r * std])
+    if bits:
+        fields['encoder_resolution'] = [2.0 * math.pi / 2 ** bits] * 3
+    return fields
+
+
+def scenario_set():
+    """The paper scenario (run 0) and the reference family 'standard', with their x(0)."""
+    fam = batch.reference_family('standard')
+    refs = batch.References.concat([batch.References.paper(), fam])
+    return refs, batch.scenario_states(refs)
+
+
+def with_filter(ppc, kind, cutoff_hz):
+    return replace(ppc, velocity_filter=kind, velocity_filter_hz=cutoff_hz)
+
+
+def study(configs, rate_hz=1000.0, filters=('none',), filter_hz=100.0, sensors=tuple(SENSORS),
+          duration=10.0, voltage_limit=24.0, delays=(), workers=1, progress=False):
+    """Rows {config, filter, sensor, paper_held, family_held, family_n} and delay rows."""
+    refs, x0 = scenario_set()
+    rows, delay_rows = [], []
+    for path in configs:
+        base = PPCParams.from_yaml(path)
+        for kind in filters:
+            ppc = with_filter(base, kind, filter_hz)
+            for name in sensors:
+                res = batch.simulate(ppc, batch.model.TABLE_I, refs, rate_hz=rate_hz,
+                                     duration=duration, x0=x0, voltage_limit=voltage_limit,
+                                     early_stop=True, workers=workers, progress=progress,
+                                     desc=f'{os.path.basename(path)} {kind} {name}',
+                                     **sensor_fields(name))
+                ok = np.asarray(res.ok)
+                rows.append({'config': os.path.basename(path), 'filter': kind, 'sensor': name,
+                             'paper_held': bool(ok[0]), 'family_held': int(ok[1:].sum()),
+                             'family_n': int(len(ok) - 1),
+                             'paper_first_violation': list(res.first(0))})
+        if delays:
+            d = np.asarray(delays, dtype=float)
+            res = batch.simulate(base, batch.model.TABLE_I, 'paper', rate_hz=rate_hz,
+                                 duration=duration, voltage_limit=voltage_limit, n=len(d),
+                                 command_delay=d, early_stop=True, workers=workers)
+            held = [float(v) for v, ok in zip(d, res.ok) if ok]
+            margin = 0.0
+            for v, ok in zip(d, res.ok):         # the largest delay below the first failure
+                if not ok:
+                    break
+                margin = float(v)
+            delay_rows.append({'config': os.path.basename(path), 'delays_s': d.tolist(),
+                               'held': [bool(v) for v in res.ok], 'margin_s': margin,
+                               'held_s': held,
+                               'first_violation': [list(res.first(i)) for i in range(len(d))]})
+    return rows, delay_rows
+
+
+def _groups(rows):
+    """(config, filter) pairs in the order of the rows."""
+    return list(dict.fromkeys((r['config'], r['filter']) for r in rows))
+
+
+def markdown(rows, delay_rows, sensors):
+    configs = _groups(rows)
+    head = '| config | velocity filter | ' + ' | '.join(sensors) + ' |'
+    lines = [head, '|' + ' --- |' * (2 + len(sensors))]
+    for cfg, kind in configs:
+        cells = []
+        for name in sensors:
+            r = next(r for r in rows if (r['config'], r['filter'], r['sensor']) ==
+                     (cfg, kind, name))
+            cells.append(f"{'held' if r['paper_held'] else 'broken'}, "
+                         f"{r['family_held']}/{r['family_n']}")
+        lines.append(f'| {cfg} | {kind} | ' + ' | '.join(cells) + ' |')
+    if delay_rows:
+        lines += ['', '| config | largest constant command delay held (paper scenario) |',
+                  '| --- | --- |']
+        lines += [f"| {r['config']} | {r['margin_s'] * 1e3:.3g} ms |" for r in delay_rows]
+    return '\n'.join(lines) + '\n'
+
+
+def figure(rows, sensors, path):
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    groups = _groups(rows)
+    fig, ax = plt.subplots(figsize=(10, 4))
+    width = 0.8 / max(1, len(groups))
+    for j, (cfg, kind) in enumerate(groups):
+        share = [next(r['family_held'] / r['family_n'] for r in rows
+                      if (r['config'], r['filter'], r['sensor']) == (cfg, kind, s))
+                 for s in sensors]
+        ax.bar(np.arange(len(sensors)) + j * width, share, width, label=f'{cfg} ({kind})')
+    ax.set_xticks(np.arange(len(sensors)) + 0.4 - width / 2, sensors, rotation=20, fontsize=8)
+    ax.set_ylabel('share of the 48 references held')
+    ax.set_ylim(0, 1.05)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(args=None):
+    ap = argparse.ArgumentParser(prog='vsj-noise-study', description=__doc__.split('\n')[0])
+    ap.add_argument('--configs', required=True, help='comma-separated PPC params files')
+    ap.add_argument('--rate', type=float, default=1000.0)
+    ap.add_argument('--filters', default='none')
+    ap.add_argument('--filter-hz', type=float, default=100.0)
+    ap.add_argument('--sensors', default=','.join(SENSORS))
+    ap.add_argument('--delays', default='', help='comma-separated constant delays [s]')
+    ap.add_argument('--duration', type=float, default=10.0)
+    ap.add_argument('--voltage-limit', type=float, default=24.0)
+    ap.add_argument('--workers', type=int, default=1)
+    ap.add_argument('--out', default=None)
+    ap.add_argument('--progress', action='store_true')
+    a = ap.parse_args(args)
+    sensors = [s.strip() for s in a.sensors.split(',') if s.strip()]
+    unknown = [s for s in sensors if s not in SENSORS]
+    if unknown:
+        print(f'vsj-noise-study: unknown sensors {unknown}; known: {list(SENSORS)}',
+              file=sys.stderr)
+        return 2
+    delays = [float(v) for v in a.delays.split(',') if v.strip()]
+    rows, delay_rows = study(a.configs.split(','), a.rate, a.filters.split(','), a.filter_hz,
+                             sensors, a.duration, a.voltage_limit, delays, a.workers,
+                             a.progress)
+    text = markdown(rows, delay_rows, sensors)
+    print(text)
+    if a.out:
+        os.makedirs(a.out, exist_ok=True)
+        with open(os.path.join(a.out, 'noise_study.json'), 'w', encoding='utf-8') as fh:
+            json.dump(json_safe({'machine': machine_info(), 'args': vars(a), 'rows': rows,
+                                 'delays': delay_rows}), fh, indent=1)
+        with open(os.path.join(a.out, 'noise_study.md'), 'w', encoding='utf-8') as fh:
+            fh.write(text)
+        figure(rows, sensors, os.path.join(a.out, 'noise_study.png'))
+        print(f'written: {a.out}/noise_study.json, noise_study.md, noise_study.png')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
