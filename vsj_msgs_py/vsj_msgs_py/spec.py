@@ -71,6 +71,12 @@ class ParamSpec:
         return finite & above & below
 
 
+# Every managed node of the package set (vsj_msgs_py.managed) declares this.
+AUTOSTART_SPEC = ParamSpec('autostart', True, 'lifecycle: come up configured and active on '
+                           'its own; false: wait in unconfigured for lifecycle_msgs/srv/'
+                           'ChangeState (configure, activate)', read_only=True)
+
+
 def load_params_file(path, node_name):
     """The `ros__parameters` of `node_name` in a ROS 2 params file, flattened to dotted names.
 

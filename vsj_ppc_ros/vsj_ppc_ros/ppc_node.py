@@ -30,7 +30,6 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
@@ -38,6 +37,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from vsj_msgs_py import contract, qos
 from vsj_msgs_py.env import spin_node
+from vsj_msgs_py.managed import ManagedNode
 from vsj_msgs_py.params import ParamSet
 from vsj_msgs_py.throttle import Throttle
 from vsj_msgs_py.views import (MessageError, command_msg, diagnostic_array,
@@ -69,7 +69,7 @@ def _cross_check(values):
     return None
 
 
-class VsjPpcNode(Node):
+class VsjPpcNode(ManagedNode):
     """PPC controller node (see the module docstring)."""
 
     def __init__(self, node_name='vsj_ppc', **kwargs):
@@ -106,6 +106,7 @@ class VsjPpcNode(Node):
             f'on_violation={self._params["on_violation"]} '
             f'voltage_limit={self._params["voltage_limit"]:g} V; waiting for state and '
             f'reference')
+        self.autostart(self._params['autostart'])
 
     # --- read-only views for tests and tools ---------------------------------------------
     @property
@@ -222,8 +223,35 @@ class VsjPpcNode(Node):
             f'; switching at once would leave the funnel ({", ".join(outside)}): blending '
             f'from the current desired value over {duration:.3f} s')
 
+    # --- lifecycle (vsj_msgs_py.managed) ------------------------------------------------
+    def on_managed_configure(self):
+        return _cross_check(self._params.values)
+
+    def on_managed_activate(self):
+        # Back from inactive after the law ran: re-arm from the next state (bumpless).
+        if self._sup.ever_active and not self._ctl.active:
+            self._sup.rearm_pending = True
+        return None
+
+    def on_managed_deactivate(self):
+        self._sup.deactivate()          # 0 V at every state while inactive
+        return None
+
+    def on_managed_cleanup(self):
+        self._sup = Supervisor(law.PPC(_law_params(self._params.values)),
+                               self._params['state_timeout'], self._params['auto_activate'])
+        return None
+
     # --- activation ---------------------------------------------------------------------
     def _srv_activate(self, request, response):
+        """~/activate: the lifecycle's activate if inactive, then the law from the latest
+        state (bumpless re-activation)."""
+        if not self.managed_active:
+            state = self._state_machine.current_state[1]
+            if state == 'unconfigured':
+                self.trigger_configure()
+            self.trigger_activate()
+        self._sup.rearm_pending = False
         response.success, response.message, _ = self._sup.activate('service')
         self._log_note('activated' if response.success else 'activation_refused',
                        response.message)
@@ -233,6 +261,9 @@ class VsjPpcNode(Node):
         return response
 
     def _srv_deactivate(self, request, response):
+        """~/deactivate: the lifecycle's deactivate (0 V at every state)."""
+        if self.managed_active:
+            self.trigger_deactivate()
         self._sup.deactivate()
         response.success = True
         response.message = 'deactivated: 0 V at every state until ~/activate'
@@ -261,11 +292,11 @@ class VsjPpcNode(Node):
             return
         if stamp != self._sup.stamp_ns:
             self._last_state_steady_ns = time.monotonic_ns()
-        self._answer(self._sup.on_state(stamp, x, *self._now()))
+        self._answer(self._sup.on_state(stamp, x, *self._now(), self.managed_active))
 
     def _control_step(self):
         """Answer the latest state (once): the law's voltages, 0 V, or nothing."""
-        self._answer(self._sup.step(*self._now()))
+        self._answer(self._sup.step(*self._now(), self.managed_active))
 
     def _answer(self, step):
         """Send what the supervisor decided, publish the signals, then log (after the

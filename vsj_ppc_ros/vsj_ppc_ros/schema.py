@@ -11,7 +11,7 @@ a [-] of the transformation (5); kappa [-] of (15)-(20); widen_margin [-] of act
 (law module docstring). Defaults: Table II and the gains of Section IV.
 """
 from vsj_msgs_py.contract import DELTA_DEFAULT, K_E_DEFAULT, N_DEFAULT, PPC_LOOPS
-from vsj_msgs_py.spec import ParamSpec
+from vsj_msgs_py.spec import AUTOSTART_SPEC, ParamSpec
 from vsj_ppc_ros.filters import VELOCITY_FILTERS
 
 LOOP_FIELDS = ('rho_0', 'rho_inf', 'l', 'M', 'a', 'kappa', 'widen_margin')
@@ -91,6 +91,7 @@ NODE_SPECS = STIFFNESS_MAP_SPECS + (
     ParamSpec('state_timeout', 0.1, 'a state older than this gets 0 V', 's', lo=0.0,
               hi=10.0, lo_open=True),
     ParamSpec('auto_activate', True, 'activate when a state and a reference are present'),
+    AUTOSTART_SPEC,
     ParamSpec('diagnostics_period', 0.5, 'period of /diagnostics', 's', lo=0.1, hi=1.0),
     ParamSpec('reference_blend_rate', [0.5, 0.5], 'a new reference that would put an output '
               'error outside its funnel is entered by a C2 blend from the current desired '

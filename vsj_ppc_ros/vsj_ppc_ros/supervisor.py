@@ -111,14 +111,15 @@ class Supervisor:
             self.rearm_pending = True
 
     # --- per state ---------------------------------------------------------------------------
-    def on_state(self, stamp_ns, x, now_ns, sim_time=False):
+    def on_state(self, stamp_ns, x, now_ns, sim_time=False, enabled=True):
         """A valid state with header stamp `stamp_ns` [ns]; now_ns: the node clock [ns];
-        sim_time: that clock is /clock. Returns the Step to take."""
+        sim_time: that clock is /clock; enabled: False while the node is not in its active
+        lifecycle state (the state is kept, the law does not run). Returns the Step."""
         if stamp_ns == self.stamp_ns:
             if self.answered:
                 self.stats['repeated_stamps'] += 1
                 return Step(REPEAT)
-            return self.step(now_ns, sim_time)
+            return self.step(now_ns, sim_time, enabled)
         self.stats['states'] += 1
         last = self.stamp_ns
         gap_s = 0.0 if last is None else (stamp_ns - last) * 1e-9
@@ -137,7 +138,7 @@ class Supervisor:
                 'stamp_jumps', f'state stamp jumped forward by {jump_s:.3f} s (> '
                 f'state_timeout = {self.state_timeout} s: the state stream was interrupted, '
                 f'simulator restarted?)')
-        return self.step(now_ns, sim_time)
+        return self.step(now_ns, sim_time, enabled)
 
     def _discontinuity(self, kind, text):
         self.stats[kind] += 1
@@ -145,8 +146,14 @@ class Supervisor:
         self.answered = True
         return Step(ZERO, notes=((kind, f'{text}: 0 V, re-arming from the next state'),))
 
-    def step(self, now_ns, sim_time=False):
-        """Answer the latest state (see the module docstring)."""
+    def step(self, now_ns, sim_time=False, enabled=True):
+        """Answer the latest state (see the module docstring); not `enabled`: 0 V once ever
+        active, else nothing, and no activation."""
+        if not enabled:
+            if not self.ever_active:
+                return Step(SILENT)
+            self.answered = True
+            return Step(ZERO)
         notes = []
         age_s = (now_ns - self.stamp_ns) * 1e-9
         if not (sim_time or abs(age_s) < ON_CLOCK_WINDOW_S):

@@ -33,7 +33,6 @@ import time
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
@@ -41,7 +40,9 @@ from std_srvs.srv import Trigger
 
 from vsj_msgs_py import contract, qos
 from vsj_msgs_py.env import spin_node
+from vsj_msgs_py.managed import ManagedNode
 from vsj_msgs_py.params import ParamSet, ParamSpec
+from vsj_msgs_py.spec import AUTOSTART_SPEC
 from vsj_msgs_py.throttle import Throttle
 from vsj_msgs_py.views import (MessageError, command_from_msg, diagnostic_array,
                                joint_state_msg, ns_to_stamp)
@@ -93,6 +94,7 @@ SIM_PARAM_SPECS = [
     ParamSpec('hold_until_command', False, 'realtime: hold the joint at initial_state (as '
               'a brake would) until the first valid command, then integrate; stamps advance '
               'meanwhile. Lockstep always waits for the first command'),
+    AUTOSTART_SPEC,
     ParamSpec('republish_period', 0.5, 'lockstep: republish the waiting state this often',
               's', lo=0.01, hi=10.0),
     ParamSpec('diagnostics_period', 0.5, 'period of /diagnostics', 's', lo=0.1, hi=1.0),
@@ -188,7 +190,7 @@ class LoopTiming:
         }
 
 
-class VsjSimNode(Node):
+class VsjSimNode(ManagedNode):
     """CompAct-VSA simulator node (see the module docstring for the protocol)."""
 
     def __init__(self, node_name='vsj_sim', **kwargs):
@@ -225,7 +227,8 @@ class VsjSimNode(Node):
         self._delays = ArrivalDelays()
         self._timing_msg = Float64MultiArray()
         self._stats = {'commands_accepted': 0, 'watchdog_trips': 0, 'hard_stop_steps': 0,
-                       'republished': 0, 'disturbances_rejected': 0, 'caught_up_steps': 0}
+                       'republished': 0, 'disturbances_rejected': 0, 'caught_up_steps': 0,
+                       'commands_while_inactive': 0}
         self._rejected = {}                 # reason -> count
 
         # Preallocated messages (filled in place every step).
@@ -263,6 +266,7 @@ class VsjSimNode(Node):
             f'CompAct-VSA simulator: mode={self._params["mode"]} rate={self._rate_hz:g} Hz '
             f'substeps={self._params["substeps"]} voltage_limit={self._plant.voltage_limit:g} V'
             f' x0={list(self._x)}')
+        self.autostart(self._params['autostart'])
 
     # --- properties for tests and tools -------------------------------------------------
     @property
@@ -309,7 +313,10 @@ class VsjSimNode(Node):
             self._watchdog_tripped = False
             self.get_logger().info('valid voltage command received: watchdog released')
         if self._lockstep:
-            self._step(u)
+            if self.managed_active:
+                self._step(u)
+            else:
+                self._stats['commands_while_inactive'] += 1
             return
         self._periods.command(now, u)
         # Delay after the sampling instant of the latest published state (step k).
@@ -345,6 +352,11 @@ class VsjSimNode(Node):
         self.get_logger().info(response.message)
         return response
 
+    # --- lifecycle (vsj_msgs_py.managed): inactive holds the joint, cleanup resets it ------
+    def on_managed_cleanup(self):
+        self._on_reset(None, Trigger.Response())
+        return None
+
     # --- stepping ------------------------------------------------------------------------
     def _on_tick(self):
         """Realtime: the periods due by the wall clock with the latest command (0 V for the
@@ -368,7 +380,8 @@ class VsjSimNode(Node):
         self._stats['caught_up_steps'] += n - 1
         timeout_ns = self._params['command_timeout'] * 1e9
         dt_ns = 1e9 / self._rate_hz
-        if self._last_cmd_ns is None and self._params['hold_until_command']:
+        held = self._last_cmd_ns is None and self._params['hold_until_command']
+        if held or not self.managed_active:
             self._k += n                         # brake engaged: time runs, the state does not
             self._publish_state()
             return

@@ -1,0 +1,83 @@
+"""Managed (lifecycle) nodes that come up active on their own, as the package set's nodes do.
+
+`ManagedNode` is an rclpy LifecycleNode (the standard services ~/change_state, ~/get_state,
+~/get_available_states, ~/get_available_transitions, ~/get_transition_graph and the
+~/transition_event topic). A node builds everything in its constructor, as before, and then
+calls `autostart(enabled)`: with the `autostart` parameter (vsj_msgs_py.spec.AUTOSTART_SPEC)
+true (the default) it configures
+and activates itself, so that every command of the README keeps working; false leaves it
+unconfigured for a manager to drive. Subclasses say what each transition means through
+`on_managed_activate` / `on_managed_deactivate` / `on_managed_cleanup`; `managed_active`
+tells whether the node is in the active state.
+"""
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
+from rclpy.lifecycle.node import LifecycleNodeMixin
+
+
+class ManagedNode(LifecycleNode):
+    """LifecycleNode with autostart and plain hooks (see the module docstring)."""
+
+    def __init__(self, node_name, **kwargs):
+        super().__init__(node_name, **kwargs)
+        self.managed_active = False
+
+    def _LifecycleNodeMixin__change_state(self, transition_id):
+        # A transition that does not exist from the current state (e.g. activate while
+        # unconfigured) makes rclpy's state machine raise inside the service callback; it is
+        # a bad request, refused (success false) and reported, not an executor exception.
+        try:
+            return LifecycleNodeMixin._LifecycleNodeMixin__change_state(self, transition_id)
+        except _rclpy.RCLError as exc:
+            self.get_logger().warning(
+                f'lifecycle transition {transition_id} refused in state '
+                f'{self._state_machine.current_state[1]}: {exc}')
+            return TransitionCallbackReturn.FAILURE
+
+    def autostart(self, enabled):
+        if enabled:
+            self.trigger_configure()
+            self.trigger_activate()
+
+    # Hooks for the subclasses (return None to succeed, or a refusal message).
+    def on_managed_configure(self):
+        return None
+
+    def on_managed_activate(self):
+        return None
+
+    def on_managed_deactivate(self):
+        return None
+
+    def on_managed_cleanup(self):
+        return None
+
+    def _result(self, transition, message):
+        if message is None:
+            return TransitionCallbackReturn.SUCCESS
+        self.get_logger().error(f'{transition} refused: {message}')
+        return TransitionCallbackReturn.FAILURE
+
+    def on_configure(self, state):
+        return self._result('configure', self.on_managed_configure())
+
+    def on_activate(self, state):
+        result = self._result('activate', self.on_managed_activate())
+        if result == TransitionCallbackReturn.SUCCESS:
+            self.managed_active = True
+            self.get_logger().info('lifecycle: active')
+        return result
+
+    def on_deactivate(self, state):
+        self.managed_active = False
+        result = self._result('deactivate', self.on_managed_deactivate())
+        self.get_logger().info('lifecycle: inactive')
+        return result
+
+    def on_cleanup(self, state):
+        self.managed_active = False
+        return self._result('cleanup', self.on_managed_cleanup())
+
+    def on_shutdown(self, state):
+        self.managed_active = False
+        return TransitionCallbackReturn.SUCCESS
