@@ -309,7 +309,7 @@ def test_loop_params_validation_names_loop_field_and_range(field, value):
         with_loop(PPCParams.paper(), 'theta_k', **{field: value})
     msg = str(err.value)
     assert f'theta_k.{field} = {value!r}' in msg and 'allowed' in msg
-    with pytest.raises(ValueError, match=rf'^parameter v_q\.{field} '):
+    with pytest.raises(ValueError, match=rf'^parameters? (v_q\.rho_inf = .*, )?v_q\.{field} '):
         LoopParams(**{**vars(PPCParams.paper().loops['v_q']), field: value}).validate('v_q')
 
 

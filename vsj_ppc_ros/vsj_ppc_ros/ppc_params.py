@@ -61,8 +61,9 @@ class LoopParams:
         for name in LOOP_FIELDS:
             _check(schema.loop_spec(loop, name), getattr(self, name))
         if not np.all(np.asarray(self.rho_0) > np.asarray(self.rho_inf)):
-            raise ValueError(f'parameter {loop}.rho_0 = {self.rho_0!r} is out of range: allowed '
-                             f'{loop}.rho_0 > {loop}.rho_inf = {_fmt(self.rho_inf)} (eq 2)')
+            raise ValueError(f'parameters {loop}.rho_inf = {self.rho_inf!r}, {loop}.rho_0 = '
+                             f'{self.rho_0!r} refused: allowed 0 < {loop}.rho_inf < '
+                             f'{loop}.rho_0 (eq 2: rho decreases to rho_inf)')
         return self
 
 
