@@ -173,6 +173,21 @@ class ReferencePublisher(Node):
         return self.sent
 
 
+def spin_serving(executor, reference, condition, timeout_s):
+    """Spin `executor` until `condition()` holds (True) or `timeout_s` [s] has passed
+    (False), serving the reference of `reference` (a ReferencePublisher, or None) to any
+    new controller between turns."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        if reference is not None:
+            reference.poll()
+        if condition():
+            return True
+        if time.monotonic() > deadline:
+            return False
+        executor.spin_once(timeout_sec=0.01)
+
+
 class Loop:
     """Simulator + controller (+ relay) + monitor (+ reference) in one executor.
 
@@ -236,15 +251,7 @@ class Loop:
         return node
 
     def spin_until(self, condition, timeout_s):
-        deadline = time.monotonic() + timeout_s
-        while True:
-            if self.reference is not None:
-                self.reference.poll()
-            if condition():
-                return True
-            if time.monotonic() > deadline:
-                return False
-            self.executor.spin_once(timeout_sec=0.01)
+        return spin_serving(self.executor, self.reference, condition, timeout_s)
 
     def run_steps(self, steps, timeout_s=None):
         """Lockstep: until the simulator has made `steps` more steps (TimeoutError if not)."""

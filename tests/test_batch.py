@@ -121,6 +121,17 @@ def _mixed_batch():
     return ppcs, plants, refs
 
 
+def _mixed_batch_thrice(limits):
+    """The plants and references of `_mixed_batch` three times over (12 runs) with the
+    paper's gains, run i at the voltage limit limits[i] [V]: (references, gains, plants)."""
+    _, plants, refs = _mixed_batch()
+    fam = batch.References.concat(refs * 3)
+    ppc = PPCParams.paper(voltage_limit=limits)
+    stacked = model.VSAParams(**{**{f: np.array([getattr(p, f) for p in plants * 3])
+                                    for f in model.PARAM_SPECS}, 'voltage_limit': limits})
+    return fam, ppc, stacked
+
+
 def test_heterogeneous_batch_equals_each_run_alone():
     ppcs, plants, refs = _mixed_batch()
     fam = batch.References.concat(refs)
@@ -175,12 +186,8 @@ def test_early_stop_and_workers_do_not_change_the_surviving_runs():
     # 12 runs at 10 kHz, mixed plants and references: the paper's gains hold with the 24 V
     # supply (NOTES item 4) and break v_theta within 20 ms with 3 V or 1 V, less than the
     # g_l sin(1) / k_theta = 3.50 V the link motor needs to hold the link at q = 1.
-    _, plants, refs = _mixed_batch()
-    fam = batch.References.concat(refs * 3)
     limits = np.array([24.0, 3.0, 1.0] * 4)
-    ppc = PPCParams.paper(voltage_limit=limits)
-    stacked = model.VSAParams(**{**{f: np.array([getattr(p, f) for p in plants * 3])
-                                    for f in model.PARAM_SPECS}, 'voltage_limit': limits})
+    fam, ppc, stacked = _mixed_batch_thrice(limits)
     kw = dict(rate_hz=10000.0, duration=0.05, x0=batch.scenario_states(fam), t_converged=0.02)
     full = batch.simulate(ppc, stacked, fam, **kw)
     early = batch.simulate(ppc, stacked, fam, early_stop=True, **kw)
@@ -241,12 +248,7 @@ def _assert_identical(a, b):
 def test_results_are_the_same_bits_for_any_workers_and_shards():
     """Noise, late commands, early stops, envelope and trace: one run's draws come from its
     own streams, so 1 or 2 workers and any split of the runs give bit-identical results."""
-    _, plants, refs = _mixed_batch()
-    fam = batch.References.concat(refs * 3)
-    limits = np.array([24.0, 1000.0, 1000.0] * 4)
-    ppc = PPCParams.paper(voltage_limit=limits)
-    stacked = model.VSAParams(**{**{f: np.array([getattr(p, f) for p in plants * 3])
-                                    for f in model.PARAM_SPECS}, 'voltage_limit': limits})
+    fam, ppc, stacked = _mixed_batch_thrice(np.array([24.0, 1000.0, 1000.0] * 4))
     spec = batch.BatchSpec(rate_hz=2000.0, duration=0.1, x0=batch.scenario_states(fam),
                            t_converged=0.05, noise_std=[1e-4, 1e-3] * 3, noise_seed=4,
                            late_commands=(0.05, 0.02, 5.0, 0.5), late_seed=9, early_stop=True,

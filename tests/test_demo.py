@@ -6,13 +6,7 @@ import re
 import pytest
 
 from vsj_bringup import demo
-
-CONTRACT_KEYS = (
-    'duration_s', 'control_rate_hz', 'steps', 'wall_time_s', 'real_time_factor',
-    'funnel_violations', 'max_abs_e_q', 'max_abs_e_theta_k', 'max_abs_e_q_after_2s',
-    'max_abs_e_theta_k_after_2s', 'max_ratio_e_q', 'max_ratio_e_theta_k', 'max_abs_u_m',
-    'max_abs_u_k', 'max_abs_u_m_after_0_1s', 'max_abs_u_k_after_0_1s',
-    'stiffness_min_nm_per_rad', 'stiffness_max_nm_per_rad')
+from vsj_bringup.analyze import CONTRACT_KEYS
 
 
 def test_scenario_paper_is_the_paper_gains_at_10khz_with_the_24v_supply():

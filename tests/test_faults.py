@@ -209,15 +209,27 @@ def _ppc_plant(executor, context, **params):
     return ppc, plant, mon
 
 
+def _reference_received(executor, ppc, plant):
+    """Publish the constant reference (q_d = 1 rad, theta_kd = 2.1505 rad); the controller
+    has it."""
+    plant.ref_pub.publish(trajectory_msg([0.0], [1.0], [2.1505]))
+    assert spin_until(executor, lambda: ppc.stats['references'] == 1, 5.0)
+
+
+def _states_answered(executor, plant, stamps, answered=0):
+    """Publish a state at each of `stamps` [s]; after each one the controller has sent
+    `answered` + 1, + 2, ... commands in all (one command a state)."""
+    for total, stamp in enumerate(stamps, start=answered + 1):
+        plant.state(stamp)
+        assert spin_until(executor, lambda: len(plant.commands) == total, 5.0)
+
+
 def test_stale_state_gets_zero_volts_is_reported_and_the_law_rearms_from_the_next_valid_one():
     with ros_executor() as (executor, context):
         ppc, plant, mon = _ppc_plant(executor, context, state_timeout=0.05)
         now = ppc.get_clock().now().nanoseconds * 1e-9          # real-time stamps
-        plant.ref_pub.publish(trajectory_msg([0.0], [1.0], [2.1505]))
-        assert spin_until(executor, lambda: ppc.stats['references'] == 1, 5.0)
-        for k in range(3):
-            plant.state(now + k * 1e-3)
-            assert spin_until(executor, lambda: len(plant.commands) == k + 1, 5.0)
+        _reference_received(executor, ppc, plant)
+        _states_answered(executor, plant, [now + k * 1e-3 for k in range(3)])
         assert plant.commands[-1] != (0.0, 0.0) and ppc.stats['activations'] == 1
         # A state that arrives 0.2 s after its stamp (a stalled sensor path): stale.
         assert not spin_until(executor, lambda: False, 0.2)
@@ -247,15 +259,10 @@ def test_state_stream_interrupted_forward_jump_gives_zero_volts_then_rearms():
     """A real-time simulator restarted: its stamps jump forward (new origin)."""
     with ros_executor() as (executor, context):
         ppc, plant, mon = _ppc_plant(executor, context)
-        plant.ref_pub.publish(trajectory_msg([0.0], [1.0], [2.1505]))
-        assert spin_until(executor, lambda: ppc.stats['references'] == 1, 5.0)
+        _reference_received(executor, ppc, plant)
         # A slow but regular stream is not a jump (stamps 0.2 s apart, > state_timeout).
-        for k in range(4):
-            plant.state(99.0 + 0.2 * k)
-            assert spin_until(executor, lambda: len(plant.commands) == k + 1, 5.0)
-        for k in range(5):
-            plant.state(100.0 + k * 1e-3)
-            assert spin_until(executor, lambda: len(plant.commands) == k + 5, 5.0)
+        _states_answered(executor, plant, [99.0 + 0.2 * k for k in range(4)])
+        _states_answered(executor, plant, [100.0 + k * 1e-3 for k in range(5)], answered=4)
         assert ppc.stats['stamp_jumps'] == 0 and ppc.stats['activations'] == 1
         assert all(c != (0.0, 0.0) for c in plant.commands)
         plant.state(102.5)                                      # 2.5 s later: a new stream
@@ -362,11 +369,8 @@ BAD_STATES = [
 def test_malformed_states_are_rejected_counted_warned_and_the_controller_keeps_its_last_valid_state():
     with ros_executor() as (executor, context):
         ppc, plant, mon = _ppc_plant(executor, context)
-        plant.ref_pub.publish(trajectory_msg([0.0], [1.0], [2.1505]))
-        assert spin_until(executor, lambda: ppc.stats['references'] == 1, 5.0)
-        for k in range(2):
-            plant.state(1.0 + k * 1e-3)
-            assert spin_until(executor, lambda: len(plant.commands) == k + 1, 5.0)
+        _reference_received(executor, ppc, plant)
+        _states_answered(executor, plant, [1.0 + k * 1e-3 for k in range(2)])
         last_x, t0 = ppc.supervisor.x, ppc.controller.t0
         t_first = time.monotonic()
         n = 0

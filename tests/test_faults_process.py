@@ -19,7 +19,7 @@ from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 
 from faultutil import (CONFIG, IDX, PAPER_10KHZ, TUNED_1KHZ, Monitor, ReferencePublisher,
-                       max_abs_ratio, realtime_config, watchdog_delay)
+                       max_abs_ratio, realtime_config, spin_serving, watchdog_delay)
 from rosutil import ros_executor, spin_future
 from vsj_bringup.harness import paper_trajectory_msg
 from vsj_bringup.procs import bin_path, stop
@@ -62,14 +62,7 @@ class Watcher:
             self.executor.add_node(node)
 
     def spin_until(self, condition, timeout_s):
-        deadline = time.monotonic() + timeout_s
-        while True:
-            self.reference.poll()
-            if condition():
-                return True
-            if time.monotonic() > deadline:
-                return False
-            self.executor.spin_once(timeout_sec=0.01)
+        return spin_serving(self.executor, self.reference, condition, timeout_s)
 
     def close(self):
         close_executor(self.executor, self.context)

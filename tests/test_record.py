@@ -1,4 +1,5 @@
 """`vsj-record`: bags of a closed loop read back with rosbags, signals, SIGKILL recovery, errors."""
+import contextlib
 import os
 import signal
 import subprocess
@@ -158,6 +159,27 @@ def start_recorder(out, *extra):
                             stderr=subprocess.PIPE, text=True)
 
 
+@contextlib.contextmanager
+def recording_wire(out, storage):
+    """A vsj-record process writing `out` in `storage` and a WirePublisher whose every
+    publisher the recorder has acked; yields (process, executor, wire). The recorder is
+    killed on the way out if it is still running."""
+    proc = start_recorder(out, '--storage', storage)
+    try:
+        with ros_executor() as (executor, context):
+            wire = WirePublisher(context)
+            executor.add_node(wire)
+            assert spin_until(executor, wire.matched, 20.0)
+            wire.publish_step()                 # acked: the recorder's readers know us
+            for pub in (wire.state, wire.stiffness, wire.signals):
+                assert pub.wait_for_all_acked()
+            yield proc, executor, wire
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
 def stop(proc, sig, timeout=30.0):
     """Send `sig`, wait; returns (exit code, stdout, stderr)."""
     proc.send_signal(sig)
@@ -173,24 +195,12 @@ def stop(proc, sig, timeout=30.0):
 def test_sigint_and_sigterm_lose_nothing(tmp_path, sig, storage, capsys):
     """1 kHz contract traffic, then the signal right after the last message: all in the bag."""
     out = tmp_path / 'bag'
-    proc = start_recorder(out, '--storage', storage)
-    try:
-        with ros_executor() as (executor, context):
-            wire = WirePublisher(context)
-            executor.add_node(wire)
-            assert spin_until(executor, wire.matched, 20.0)
-            wire.publish_step()                 # acked: the recorder's readers know us
-            for pub in (wire.state, wire.stiffness, wire.signals):
-                assert pub.wait_for_all_acked()
-            timer = wire.create_timer(0.001, wire.publish_step)
-            start = time.monotonic()
-            spin_until(executor, lambda: time.monotonic() - start >= 0.5, 5.0)
-            timer.cancel()
-            rc, stdout, stderr = stop(proc, sig)     # at once: the last steps are in flight
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+    with recording_wire(out, storage) as (proc, executor, wire):
+        timer = wire.create_timer(0.001, wire.publish_step)
+        start = time.monotonic()
+        spin_until(executor, lambda: time.monotonic() - start >= 0.5, 5.0)
+        timer.cancel()
+        rc, stdout, stderr = stop(proc, sig)         # at once: the last steps are in flight
     assert rc == 0, stderr
     msgs, conns = read_bag(out, {contract.TOPIC_JOINT_STATES})
     n = len(wire.stamps)
@@ -209,25 +219,13 @@ def test_sigkill_loses_at_most_the_last_second_and_recover_restores_the_bag(tmp_
                                                                            capsys):
     """1 kHz contract traffic for 2.5 s, SIGKILL, `--recover`: what is lost is the tail."""
     out = tmp_path / 'bag'
-    proc = start_recorder(out, '--storage', storage)
-    try:
-        with ros_executor() as (executor, context):
-            wire = WirePublisher(context)
-            executor.add_node(wire)
-            assert spin_until(executor, wire.matched, 20.0)
-            wire.publish_step()                 # acked: the recorder's readers know us
-            for pub in (wire.state, wire.stiffness, wire.signals):
-                assert pub.wait_for_all_acked()
-            wire.create_timer(0.001, wire.publish_step)
-            start = time.monotonic()
-            spin_until(executor, lambda: time.monotonic() - start >= 2.5, 10.0)
-            t_kill = time.time_ns()
-            proc.kill()
-            proc.wait(timeout=10)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+    with recording_wire(out, storage) as (proc, executor, wire):
+        wire.create_timer(0.001, wire.publish_step)
+        start = time.monotonic()
+        spin_until(executor, lambda: time.monotonic() - start >= 2.5, 10.0)
+        t_kill = time.time_ns()
+        proc.kill()
+        proc.wait(timeout=10)
     assert not (out / 'metadata.yaml').exists()
     with pytest.raises(FileNotFoundError):
         read_bag(out)

@@ -142,25 +142,44 @@ def _lockstep_nodes(context, steps, with_sim=True):
     return nodes
 
 
-def lockstep(executor_kind, steps, processes):
-    """Closed-loop lockstep throughput [steps/s] at 1 kHz sim time, 1 or 2 processes."""
+def _throughput(executor_kind, steps, processes, sim_params, make_nodes, measure):
+    """Lockstep throughput of the nodes `make_nodes(context)` on one executor [steps/s].
+
+    With processes == 2, vsj-sim runs in its own process with `sim_params` (ROS `-p`
+    assignments). `measure(ex, nodes)` spins until the run is over and returns steps/s.
+    """
     import rclpy
 
     from vsj_msgs_py.env import make_executor
 
     procs = []
     if processes == 2:
+        params = [arg for p in sim_params for arg in ('-p', p)]
         procs.append(subprocess.Popen([bin_path('vsj-sim'), '--executor', executor_kind,
-                                       '--ros-args', '-p', 'mode:=lockstep', '-p',
-                                       'rate_hz:=1000.0'], stdout=subprocess.DEVNULL,
-                                      stderr=subprocess.DEVNULL))
+                                       '--ros-args', *params],
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
     context = rclpy.Context()
     rclpy.init(context=context)
     ex = make_executor(executor_kind, context)
-    nodes = _lockstep_nodes(context, steps, with_sim=processes == 1)
+    nodes = make_nodes(context)
     try:
         for node in nodes:
             ex.add_node(node)
+        sps = measure(ex, nodes)
+        return {'executor': executor_kind, 'processes': processes, 'steps': steps,
+                'steps_per_s': float(sps), 'real_time_factor_at_1khz': float(sps / 1000.0)}
+    finally:
+        ex.shutdown()
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)
+        stop(procs)
+
+
+def lockstep(executor_kind, steps, processes):
+    """Closed-loop lockstep throughput [steps/s] at 1 kHz sim time, 1 or 2 processes."""
+
+    def measure(ex, nodes):
         ppc, ref = nodes[0], nodes[1]
         deadline = time.monotonic() + 60.0
         while ppc.stats['states'] < 100 and time.monotonic() < deadline:
@@ -169,54 +188,36 @@ def lockstep(executor_kind, steps, processes):
         k0, t0 = ppc.stats['states'], time.perf_counter()
         while ppc.stats['states'] < k0 + steps and time.monotonic() < deadline + 600:
             ex.spin_once(timeout_sec=1.0)
-        sps = (ppc.stats['states'] - k0) / (time.perf_counter() - t0)
-        return {'executor': executor_kind, 'processes': processes, 'steps': steps,
-                'steps_per_s': float(sps), 'real_time_factor_at_1khz': float(sps / 1000.0)}
-    finally:
-        ex.shutdown()
-        for node in nodes:
-            node.destroy_node()
-        rclpy.try_shutdown(context=context)
-        stop(procs)
+        return (ppc.stats['states'] - k0) / (time.perf_counter() - t0)
+
+    return _throughput(executor_kind, steps, processes, ('mode:=lockstep', 'rate_hz:=1000.0'),
+                       lambda context: _lockstep_nodes(context, steps, with_sim=processes == 1),
+                       measure)
 
 
 def sim_only(executor_kind, steps, processes):
     """Simulator-only lockstep throughput: vsj-sim driven by a LockstepDriver (constant
     voltage), in one process or with the simulator in its own process [steps/s]."""
-    import rclpy
     from rclpy.parameter import Parameter
 
-    from vsj_msgs_py.env import make_executor
     from vsj_sim_ros.driver import LockstepDriver, constant_policy
     from vsj_sim_ros.sim_node import VsjSimNode
 
-    procs = []
-    if processes == 2:
-        procs.append(subprocess.Popen([bin_path('vsj-sim'), '--executor', executor_kind,
-                                       '--ros-args', '-p', 'mode:=lockstep'],
-                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    ex = make_executor(executor_kind, context)
-    nodes = [LockstepDriver(steps, constant_policy(3.503, 0.788), context=context)]
-    if processes == 1:
-        nodes.append(VsjSimNode(context=context, parameter_overrides=[
-            Parameter('mode', value='lockstep')]))
-    try:
-        for node in nodes:
-            ex.add_node(node)
+    def make_nodes(context):
+        nodes = [LockstepDriver(steps, constant_policy(3.503, 0.788), context=context)]
+        if processes == 1:
+            nodes.append(VsjSimNode(context=context, parameter_overrides=[
+                Parameter('mode', value='lockstep')]))
+        return nodes
+
+    def measure(ex, nodes):
         deadline = time.monotonic() + 60.0 + steps / 100.0
         while not nodes[0].done.done() and time.monotonic() < deadline:
             ex.spin_once(timeout_sec=0.1)
-        sps = nodes[0].steps_per_second()
-        return {'executor': executor_kind, 'processes': processes, 'steps': steps,
-                'steps_per_s': float(sps), 'real_time_factor_at_1khz': float(sps / 1000.0)}
-    finally:
-        ex.shutdown()
-        for node in nodes:
-            node.destroy_node()
-        rclpy.try_shutdown(context=context)
-        stop(procs)
+        return nodes[0].steps_per_second()
+
+    return _throughput(executor_kind, steps, processes, ('mode:=lockstep',), make_nodes,
+                       measure)
 
 
 # --- real time -----------------------------------------------------------------------------------
