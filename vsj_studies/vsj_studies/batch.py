@@ -59,7 +59,8 @@ __all__ = ['simulate', 'BatchSpec', 'LateCommands', 'BatchResult', 'References',
 
 
 def simulate(ppc=None, plant=model.TABLE_I, reference=None, spec=None, *, workers=1,
-             shards=None, progress=False, desc=None, **fields):
+             shards=None, progress=False, desc=None, backend='local', scheduler=None,
+             **fields):
     """Run N closed loops (see the module docstring).
 
     Parameters
@@ -75,9 +76,15 @@ def simulate(ppc=None, plant=model.TABLE_I, reference=None, spec=None, *, worker
     spec : BatchSpec, optional
         What is simulated (default BatchSpec()).
     workers : int
-        Processes (joblib, loky backend).
+        Processes (joblib, loky backend) with backend 'local'.
     shards : int, optional
-        Parts the runs are split into (default: workers).
+        Parts the runs are split into (default: workers; with 'dask' at least 2 per worker
+        of the cluster).
+    backend : 'local' or 'dask'
+        'dask': the shards run on a Dask distributed cluster (joblib's dask backend), the
+        scheduler at `scheduler` (e.g. 'tcp://10.0.0.5:8786', or a LocalCluster's
+        `scheduler_address`); None: the current dask Client. Results are the same bits as
+        'local' (one random stream per run).
     progress : bool
         A progress bar (of the first shard), labelled `desc`.
     desc : str, optional
@@ -106,6 +113,11 @@ def simulate(ppc=None, plant=model.TABLE_I, reference=None, spec=None, *, worker
     x0 = np.broadcast_to(np.asarray(spec.x0, dtype=float), (n, 6))
     noise = np.broadcast_to(np.asarray(spec.noise_std, dtype=float), (n, 6)) if noisy else None
     t_wall = time.perf_counter()
+    if backend not in ('local', 'dask'):
+        raise ValueError(f'backend {backend!r}: local or dask')
+    client, own = _dask_client(scheduler) if backend == 'dask' else (None, False)
+    if client is not None and shards is None:
+        shards = 2 * max(1, len(client.scheduler_info().get('workers', {})))
     count = max(1, min(int(shards or workers), n))
     if count > 1 and subset_reference(reference, [0]) is None:
         count = 1                               # a callable of (N,) arrays cannot be split
@@ -113,13 +125,32 @@ def simulate(ppc=None, plant=model.TABLE_I, reference=None, spec=None, *, worker
     jobs = [delayed(_run_shard)(spec, *_inputs(ids, n, ppc, plant, reference, x0, noise),
                                 ids, progress and i == 0, desc)
             for i, ids in enumerate(parts)]
-    if workers > 1 and count > 1:
+    if client is not None:
+        from joblib import parallel_config
+        try:
+            with parallel_config(backend='dask'):
+                results = Parallel(n_jobs=-1)(jobs)
+        finally:
+            if own:
+                client.close()
+    elif workers > 1 and count > 1:
         results = Parallel(n_jobs=min(int(workers), count), backend='loky')(jobs)
     else:
         results = [fn(*args, **kw) for fn, args, kw in jobs]
     result = results[0] if count == 1 else merge(results, np.concatenate(parts))
     result.wall_time_s = time.perf_counter() - t_wall
     return result
+
+
+def _dask_client(scheduler):
+    """(Client, created here) of the scheduler at `scheduler`; None: the current Client."""
+    try:
+        from dask.distributed import Client, default_client
+    except ImportError as exc:                      # an optional dependency
+        raise RuntimeError(f'backend dask needs dask[distributed] ({exc})') from None
+    if scheduler:
+        return Client(scheduler), True
+    return default_client(), False
 
 
 def _inputs(ids, n, ppc, plant, reference, x0, noise):
