@@ -2,7 +2,7 @@
 
     vsj-noise-study --configs config/ppc_1khz.yaml,config/ppc_1khz_robust.yaml --rate 1000 \
         [--filters none,lowpass,differentiator] [--filter-hz 100] [--delays 0,0.1e-3,...] \
-        [--duration 10] [--out DIR] [--workers 1]
+        [--duration 10] [--out DIR] [--workers N | --backend dask --scheduler ADDRESS]
 
 For each configuration, each velocity filter of the controller (vsj_ppc_ros.filters) and
 each sensor setting of SENSORS (vsj_sim_ros.sensors: ideal; Gaussian noise 1e-6, 1e-5,
@@ -26,7 +26,7 @@ import numpy as np
 
 from vsj_ppc_ros.law import PPCParams
 from vsj_studies import batch
-from vsj_studies.report import json_safe, machine_info
+from vsj_studies.report import add_run_arguments, json_safe, machine_info, run_options
 
 # name -> (noise std on the angles [rad] or 0, encoder bits or None, velocity source)
 SENSORS = {
@@ -65,8 +65,9 @@ def with_filter(ppc, kind, cutoff_hz):
 
 
 def study(configs, rate_hz=1000.0, filters=('none',), filter_hz=100.0, sensors=tuple(SENSORS),
-          duration=10.0, voltage_limit=24.0, delays=(), workers=1, progress=False):
-    """Rows {config, filter, sensor, paper_held, family_held, family_n} and delay rows."""
+          duration=10.0, voltage_limit=24.0, delays=(), progress=False, **where):
+    """Rows {config, filter, sensor, paper_held, family_held, family_n} and delay rows;
+    `where`: batch.simulate's workers / backend / scheduler."""
     refs, x0 = scenario_set()
     rows, delay_rows = [], []
     for path in configs:
@@ -76,7 +77,7 @@ def study(configs, rate_hz=1000.0, filters=('none',), filter_hz=100.0, sensors=t
             for name in sensors:
                 res = batch.simulate(ppc, batch.model.TABLE_I, refs, rate_hz=rate_hz,
                                      duration=duration, x0=x0, voltage_limit=voltage_limit,
-                                     early_stop=True, workers=workers, progress=progress,
+                                     early_stop=True, progress=progress, **where,
                                      desc=f'{os.path.basename(path)} {kind} {name}',
                                      **sensor_fields(name))
                 ok = np.asarray(res.ok)
@@ -88,7 +89,7 @@ def study(configs, rate_hz=1000.0, filters=('none',), filter_hz=100.0, sensors=t
             d = np.asarray(delays, dtype=float)
             res = batch.simulate(base, batch.model.TABLE_I, 'paper', rate_hz=rate_hz,
                                  duration=duration, voltage_limit=voltage_limit, n=len(d),
-                                 command_delay=d, early_stop=True, workers=workers)
+                                 command_delay=d, early_stop=True, **where)
             held = [float(v) for v, ok in zip(d, res.ok) if ok]
             margin = 0.0
             for v, ok in zip(d, res.ok):         # the largest delay below the first failure
@@ -156,11 +157,7 @@ def main(args=None):
     ap.add_argument('--filter-hz', type=float, default=100.0)
     ap.add_argument('--sensors', default=','.join(SENSORS))
     ap.add_argument('--delays', default='', help='comma-separated constant delays [s]')
-    ap.add_argument('--duration', type=float, default=10.0)
-    ap.add_argument('--voltage-limit', type=float, default=24.0)
-    ap.add_argument('--workers', type=int, default=1)
-    ap.add_argument('--out', default=None)
-    ap.add_argument('--progress', action='store_true')
+    add_run_arguments(ap)
     a = ap.parse_args(args)
     sensors = [s.strip() for s in a.sensors.split(',') if s.strip()]
     unknown = [s for s in sensors if s not in SENSORS]
@@ -170,8 +167,8 @@ def main(args=None):
         return 2
     delays = [float(v) for v in a.delays.split(',') if v.strip()]
     rows, delay_rows = study(a.configs.split(','), a.rate, a.filters.split(','), a.filter_hz,
-                             sensors, a.duration, a.voltage_limit, delays, a.workers,
-                             a.progress)
+                             sensors, a.duration, a.voltage_limit, delays, a.progress,
+                             **run_options(a))
     text = markdown(rows, delay_rows, sensors)
     print(text)
     if a.out:
