@@ -62,7 +62,7 @@ vsj_ppc:
       M: 1.0
       a: 1.0408479242741528
       kappa: 5.724551408234819
-    funnel_init: widen
+    funnel_init: neutral
     on_violation: continue
     voltage_limit: 24.0
     state_timeout: 0.1

@@ -59,7 +59,7 @@ vsj_ppc:
       M: 1.0
       a: 4.8284870432396785
       kappa: 1.4709244378688386
-    funnel_init: widen
+    funnel_init: neutral
     on_violation: continue
     voltage_limit: 24.0
     state_timeout: 0.1

@@ -56,7 +56,7 @@ vsj_ppc:
       M: 1.0
       a: 0.25458981447306156
       kappa: 6.17721707444523
-    funnel_init: widen
+    funnel_init: neutral
     on_violation: continue
     voltage_limit: 24.0
     state_timeout: 0.1

@@ -101,10 +101,15 @@ class Space:
     rho_inf), rho_inf, ratio = rho_0/rho_inf, l, and optionally M; kappa = K / (1 + g^2),
     a = g (1 + M) rho_inf / 4. Values outside the box (e.g. the paper's gains, whose inner
     loops are unstable at 1 kHz) are clipped by `encode`.
+
+    widen_margin: {loop: widen_margin [-]} carried unchanged into every candidate (not
+    searched; loops not named keep the law's default). Candidates get the law's default
+    funnel_init (law.PPCParams).
     """
 
-    def __init__(self, search_m=(), base=None, rate_hz=1000.0):
+    def __init__(self, search_m=(), base=None, rate_hz=1000.0, widen_margin=None):
         self.base = {k: list(v) for k, v in (base or PAPER_LOOPS).items()}
+        self.widen_margin = dict(widen_margin or {})
         self.rate_hz = float(rate_hz)
         self.dims = list(space_bounds(rate_hz))
         for loop in search_m:
@@ -154,7 +159,9 @@ class Space:
     def params(self, z, voltage_limit=24.0):
         d = self.decode(z)
         loops = {loop: LoopParams(**{f: d[loop][f] for f in ('rho_0', 'rho_inf', 'l', 'M',
-                                                             'a', 'kappa')})
+                                                             'a', 'kappa')},
+                                  **({'widen_margin': self.widen_margin[loop]}
+                                     if loop in self.widen_margin else {}))
                  for loop in PPC_LOOPS}
         return PPCParams(loops, voltage_limit=voltage_limit)
 
@@ -414,7 +421,7 @@ def tune(rate_hz, voltage_limit=24.0, duration=10.0, spread=0.2, train_plants=4,
          verify_plants=6, popsize=60, maxiter=80, rounds=3, seed=0, workers=1, search_m=(),
          x0=None, log=print, verify_kind='standard', train_kind='small', init_scale=0.3,
          checkpoint=None, stages='1234', patience=20, corners=False, noise_std=None,
-         late_commands=None):
+         late_commands=None, widen_margin=None):
     """The search of the module docstring. Returns a dict with the best params and reports.
 
     Curriculum (each stage a differential evolution from the previous stage's result):
@@ -428,8 +435,10 @@ def tune(rate_hz, voltage_limit=24.0, duration=10.0, spread=0.2, train_plants=4,
       4. all 24 numbers together, from a population around the result;
       then verification on the verification family x fresh plants; failing pairs are added
       to the training set and stage 4 repeats (at most `rounds` times).
+
+    widen_margin: {loop: value} kept in every candidate (`Space`), e.g. the start file's.
     """
-    space = Space(search_m, rate_hz=rate_hz)
+    space = Space(search_m, rate_hz=rate_hz, widen_margin=widen_margin)
     start = space.encode(bandwidth_start(rate_hz) if x0 is None else x0)
     pop = _population(space, start, popsize, init_scale, seed)
     paper = Scenarios.from_lists([batch.References.paper()], [batch.model.TABLE_I])
@@ -559,14 +568,20 @@ def main(args=None):
     if a.spread < 0.2:
         ap.error('--spread must be >= 0.2')
     x0 = None
+    widen_margin = None
     if a.start and a.start.endswith('.json'):
         with open(a.start, encoding='utf-8') as fh:
-            p = Space(tuple(s for s in a.search_M.split(',') if s), rate_hz=a.rate).params(
-                np.array(json.load(fh)['z']), a.voltage_limit)
+            doc = json.load(fh)
+        p = Space(tuple(s for s in a.search_M.split(',') if s), rate_hz=a.rate).params(
+            np.array(doc['z']), a.voltage_limit)
         x0 = {k: (lp.rho_0, lp.rho_inf, lp.l, lp.M, lp.a, lp.kappa) for k, lp in p.loops.items()}
+        flat = doc.get('params') or {}
+        widen_margin = {k: float(flat[f'{k}.widen_margin']) for k in PPC_LOOPS
+                        if f'{k}.widen_margin' in flat}
     elif a.start:
         p = PPCParams.from_yaml(a.start)
         x0 = {k: (lp.rho_0, lp.rho_inf, lp.l, lp.M, lp.a, lp.kappa) for k, lp in p.loops.items()}
+        widen_margin = {k: float(lp.widen_margin) for k, lp in p.loops.items()}
     search_m = tuple(s for s in a.search_M.split(',') if s)
     result = tune(a.rate, a.voltage_limit, a.duration, a.spread, a.train_plants,
                   a.verify_plants, a.popsize, a.maxiter, a.rounds, a.seed, a.workers,
@@ -575,7 +590,8 @@ def main(args=None):
                   corners=a.corners,
                   noise_std=noise_vector(a.noise) if a.noise > 0 else None,
                   late_commands=(tuple(float(v) for v in a.late.split(',')) if a.late
-                                 else None))
+                                 else None),
+                  widen_margin=widen_margin)
     command = 'vsj-tune ' + ' '.join(sys.argv[1:] if args is None else args)
     batch.write_ppc_yaml(result['params'], a.out,
                          header_text(a.rate, a.voltage_limit, result, command))
