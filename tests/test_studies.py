@@ -8,6 +8,7 @@ ROS lockstep loop (simulator and controller nodes).
 import json
 import math
 import os
+import re
 
 import numpy as np
 import pytest
@@ -32,36 +33,106 @@ SHIPPED = {name: d['rate'] for name, d in DOCUMENTED.items()
            if os.path.exists(os.path.join(CONFIG, name))}
 
 
-def test_rate_study_flags_the_paper_gains_at_1khz():
+def _k_small_signal(lp, rho):
+    """Small-signal gain kappa (1 + (2a/rho)^2) of an M = 1 loop at funnel width rho."""
+    return lp.kappa * (1.0 + (2.0 * lp.a / rho) ** 2)
+
+
+def _k_stab(rate_hz):
+    """ZOH stability bound of the motor velocity loop (tune.space_bounds, nominal plant)."""
+    return {(d[0], d[1]): d[3] for d in tune.space_bounds(rate_hz)}[('v_theta', 'K')]
+
+
+def test_rate_study_paper_gains_by_activation_mode_at_24v():
+    """Paper gains, +-24 V, 1 kHz, the three activation modes side by side.
+
+    strict is refused on v_theta: e_vtheta(0) = 19.93 rad/s against rho_0 = 9 (NOTES item
+    1: ratio 2.21). widen starts v_theta at x = 0.9 and breaks it at 13 ms; neutral starts
+    every loop at eps = 0 and breaks v_theta at 0.430 s (as measured by vsj-rate-study,
+    docs/studies.md)."""
     paper = PPCParams.paper()
-    (row,) = rate_study.study(paper, [1000.0], voltage_limit=24.0, duration=0.2)
-    assert not row['held']
-    assert row['first_violation_loop'] == 'v_theta'
-    assert row['first_violation_tau_s'] == pytest.approx(0.013, abs=1e-9)
-    assert row['max_abs_u_m_after_0_1s'] == 24.0
-    # Without the limit (1000 V): 1 kHz breaks v_theta at 0.13 s, 10 kHz holds.
-    rows = rate_study.study(paper, [1000.0, 10000.0], voltage_limit=rate_study.UNLIMITED_V,
-                            duration=0.4)
-    assert not rows[0]['held'] and rows[0]['first_violation_loop'] == 'v_theta'
-    assert 0.12 < rows[0]['first_violation_tau_s'] < 0.15
-    assert rows[1]['held'] and rows[1]['max_ratio_e_q'] < 1.0
-    assert rows[1]['max_abs_u_m_demand'] > 24.0          # the first ms need far more
+    neutral, widen, strict = rate_study.study(paper, [1000.0], voltage_limit=24.0,
+                                              duration=0.5,
+                                              funnel_init=('neutral', 'widen', 'strict'))
+    assert [r['funnel_init'] for r in (neutral, widen, strict)] == ['neutral', 'widen', 'strict']
+    assert strict['refused'] == ['v_theta'] and not strict['held']
+    ratio = float(re.search(r'e/rho_0 = ([0-9.]+)', strict['refused_message']).group(1))
+    assert ratio == pytest.approx(19.93 / 9.0, abs=2e-3)
+    assert (widen['first_violation_loop'], widen['first_violation_tau_s']) == (
+        'v_theta', pytest.approx(0.013, abs=1e-9))
+    assert (neutral['first_violation_loop'], neutral['first_violation_tau_s']) == (
+        'v_theta', pytest.approx(0.430, abs=1e-9))
+    assert neutral['max_abs_u_m_after_0_1s'] == 24.0     # saturated before it breaks
 
 
-def test_rate_study_cli_writes_json_and_figure(tmp_path, capsys):
+def test_rate_study_paper_gains_without_voltage_limit_follow_the_zoh_bound():
+    """Paper gains, 1000 V: the v_theta loop's small-signal gain kappa (1 + (2a/rho)^2) is
+    137 V/(rad/s) at rho_0 = 9 and 215 at rho_inf = 7; the ZOH bound B (1 + alpha) /
+    (k (1 - alpha)), alpha = exp(-B dt / J), is 81.46 at 1 kHz, 162.7 at 2 kHz and 813 at
+    10 kHz (Table I: B 7.7781, J 0.0575, k 1.4139). neutral (rho_vtheta(0) = 9) is unstable from t0 at 1 kHz
+    (breaks at 4 ms) and becomes unstable at 2 kHz once rho < 8.17 (t > 40 ms; breaks at
+    97.5 ms); widen starts at rho = 19.93/0.9 = 22.1 (gain 36.8, stable) and breaks at 1 kHz
+    after rho has shrunk (132 ms). 10 kHz holds with both."""
+    paper = PPCParams.paper()
+    vt = paper.loops['v_theta']
+    assert _k_stab(1000.0) == pytest.approx(81.46, abs=0.01)
+    assert _k_stab(2000.0) == pytest.approx(162.73, abs=0.01)
+    assert _k_stab(10000.0) == pytest.approx(813.4, abs=0.1)
+    assert _k_small_signal(vt, 9.0) == pytest.approx(137.0, abs=0.1)
+    assert _k_small_signal(vt, 9.0) > _k_stab(1000.0) > _k_small_signal(vt, 19.93 / 0.9)
+    assert _k_small_signal(vt, 9.0) < _k_stab(2000.0) < _k_small_signal(vt, 7.0) < _k_stab(
+        10000.0)
+    rows = rate_study.study(paper, [1000.0, 2000.0, 10000.0],
+                            voltage_limit=rate_study.UNLIMITED_V, duration=0.4,
+                            funnel_init=('neutral', 'widen'))
+    got = {(r['rate_hz'], r['funnel_init']): (r['first_violation_loop'],
+                                               r['first_violation_tau_s']) for r in rows}
+    assert got[(1000.0, 'neutral')] == ('v_theta', pytest.approx(0.004, abs=1e-9))
+    assert got[(1000.0, 'widen')] == ('v_theta', pytest.approx(0.132, abs=1e-9))
+    assert got[(2000.0, 'neutral')] == ('v_theta', pytest.approx(0.0975, abs=1e-9))
+    assert got[(2000.0, 'widen')] == ('v_theta', pytest.approx(0.256, abs=1e-9))
+    fast = [r for r in rows if r['rate_hz'] == 10000.0]
+    assert all(r['held'] for r in fast)
+    assert all(r['max_abs_u_m_demand'] > 24.0 for r in fast)   # the first ms need far more
+
+
+def test_rate_study_cli_runs_the_modes_side_by_side(tmp_path, capsys):
     out = tmp_path / 'rs'
     rc = rate_study.main(['--config', os.path.join(CONFIG, 'ppc_paper.yaml'), '--rates',
-                          '1000,2000', '--duration', '0.05', '--out', str(out)])
+                          '1000,2000', '--duration', '0.05', '--funnel-init',
+                          'neutral,widen,strict', '--out', str(out)])
     assert rc == 0
     text = capsys.readouterr().out
-    assert 'v_theta @ 13.0 ms' in text
+    assert text.count('v_theta @ 13.0 ms') == 2 and text.count('refused (v_theta)') == 2
     doc = json.loads((out / 'rate_study.json').read_text())
-    assert [r['rate_hz'] for r in doc['rows']] == [1000.0, 2000.0]
-    assert all(r['first_violation_loop'] == 'v_theta' for r in doc['rows'])
+    assert doc['funnel_init'] == ['neutral', 'widen', 'strict']
+    assert [(r['rate_hz'], r['funnel_init']) for r in doc['rows']] == [
+        (1000.0, 'neutral'), (1000.0, 'widen'), (1000.0, 'strict'),
+        (2000.0, 'neutral'), (2000.0, 'widen'), (2000.0, 'strict')]
+    assert [r['held'] for r in doc['rows']] == [True, False, False] * 2
+    assert [r['refused'] for r in doc['rows']] == [None, None, ['v_theta']] * 2
     assert (out / 'rate_study.png').stat().st_size > 10000
+    with pytest.raises(SystemExit):
+        rate_study.main(['--config', os.path.join(CONFIG, 'ppc_paper.yaml'),
+                         '--funnel-init', 'neutral,soft'])
+
+
+def test_smallest_supply_brackets_what_single_runs_give():
+    """rate_study.smallest_supply (batched grid bisection) against independent single runs
+    at the two supplies it reports (paper gains, neutral, 5 kHz, 0.2 s)."""
+    paper = PPCParams.paper()
+    r = rate_study.smallest_supply(paper, 5000.0, 1.0, 24.0, 0.5, duration=0.2)
+    assert r['monotone'] and 0.0 < r['held_V'] - r['failed_V'] <= 0.5
+    (held,) = rate_study.study(paper, [5000.0], voltage_limit=r['held_V'], duration=0.2)
+    (failed,) = rate_study.study(paper, [5000.0], voltage_limit=r['failed_V'], duration=0.2)
+    assert held['held'] and not failed['held']
+    assert failed['first_violation_loop'] == 'v_theta'
 
 
 def test_montecarlo_cli_reports_fractions_per_noise_level(tmp_path, capsys):
+    """Paper gains, 1 kHz, 6 plants at +-30 %, 0.05 s: with neutral activation (the file's)
+    5 of 6 runs hold, the same as an independent batch run of those plants; widen breaks
+    v_theta in all 6 (13 ms on the nominal plant)."""
     out = tmp_path / 'mc'
     rc = montecarlo.main(['--config', os.path.join(CONFIG, 'ppc_paper.yaml'), '--rate',
                           '1000', '--n', '6', '--spread', '0.3', '--duration', '0.05',
@@ -69,10 +140,24 @@ def test_montecarlo_cli_reports_fractions_per_noise_level(tmp_path, capsys):
     assert rc == 0
     doc = json.loads((out / 'montecarlo.json').read_text())
     assert len(doc['levels']) == 2 and doc['levels'][1]['noise_std'][0] == 1e-4
-    for level in doc['levels']:          # the paper's gains at 24 V break at 13 ms
-        assert level['fraction_held'] == 0.0 and level['runs'] == 6
-        assert level['first_violated_loop_counts'] == {'v_theta': 6}
+    plants, _ = batch.perturbed_plants(6, 0.3, 0)
+    direct = batch.simulate(PPCParams.paper(), plants, batch.References.paper(),
+                            rate_hz=1000.0, duration=0.05, voltage_limit=24.0)
+    assert int(np.sum(direct.ok)) == 5
+    for level in doc['levels']:
+        assert level['runs'] == 6 and level['fraction_held'] == pytest.approx(5 / 6)
+        assert level['first_violated_loop_counts'] == {'v_theta': 1}
+    assert doc['levels'][0]['worst_ratio_e_q'] == pytest.approx(
+        float(np.max(direct.max_ratio['q'])), rel=1e-12)
     assert (out / 'montecarlo.png').exists() and (out / 'montecarlo_noise1.png').exists()
+    widen = tmp_path / 'widen.yaml'
+    widen.write_text(open(os.path.join(CONFIG, 'ppc_paper.yaml')).read().replace(
+        'funnel_init: neutral', 'funnel_init: widen'))
+    montecarlo.main(['--config', str(widen), '--rate', '1000', '--n', '6', '--spread', '0.3',
+                     '--duration', '0.05', '--out', str(tmp_path / 'mcw')])
+    level = json.loads((tmp_path / 'mcw' / 'montecarlo.json').read_text())['levels'][0]
+    assert level['fraction_held'] == 0.0 and level['first_violated_loop_counts'] == {
+        'v_theta': 6}
 
 
 def test_tuner_space_round_trip_and_scores():
@@ -100,36 +185,73 @@ def test_tuner_space_round_trip_and_scores():
                    if loop in ('q', 'theta_k'))
     with pytest.raises(ValueError):
         tune.Space(search_m=('q',))
-    # Scores: an earlier violation scores worse; a pass is <= 1 iff the margins hold.
+    # Scores: a run violated at t_v scores 2 + (1 - ln(t_v/1 ms)/ln(T/1 ms)); a pass scores
+    # max(out/0.8, inter/0.95). Paper gains, 1 kHz, 0.3 s, neutral: at 1000 V v_theta
+    # breaks at 4 ms (unstable from t0, see the rate-study test); at 24 V it holds 0.3 s.
     res = batch.simulate(PPCParams.paper(), batch.model.TABLE_I, 'paper', rate_hz=1000.0,
                          duration=0.3, voltage_limit=np.array([24.0, 1000.0]))
     s = tune.run_scores(res, 0.3)
-    assert s[0] > s[1] > 2.0                  # 13 ms vs 134 ms
+    assert res.first(1) == ('v_theta', pytest.approx(0.004, abs=1e-9))
+    assert s[1] == pytest.approx(3.0 - math.log(4.0) / math.log(300.0), rel=1e-12)
+    assert res.ok[0]
+    out = max(res.max_ratio['q'][0], res.max_ratio['theta_k'][0])
+    inter = max(res.max_ratio[k][0] for k in ('v_q', 'theta', 'v_theta', 'v_k'))
+    assert s[0] == pytest.approx(max(out / 0.8, inter / 0.95), rel=1e-12)
     assert tune.candidate_score(np.array([[0.5, 0.9], [0.5, 2.5]])).tolist() == [0.9, 2.5]
 
 
 def test_tuner_writes_a_loadable_params_file(tmp_path):
+    """A one-generation search (0.02 s runs) from tune.bandwidth_start at 1 kHz: every
+    stage-1 candidate activates neutral, so the theta loop (M = 0) starts at x = 0.5 of its
+    band and the best score is the intermediate margin 0.5/0.95; the 11 runs of family
+    'small' hold, so vsj-tune reports verified and exits 0."""
     rc_path = tmp_path / 'tuned.yaml'
     rep = tmp_path / 'report.json'
     rc = tune.main(['--rate', '1000', '--out', str(rc_path), '--duration', '0.02',
                     '--popsize', '24', '--maxiter', '1', '--rounds', '1', '--train-plants',
                     '0', '--verify-plants', '0', '--verify-family', 'small', '--report',
                     str(rep)])
-    assert rc in (0, 1)
+    assert rc == 0
+    report = json.loads(rep.read_text())
+    assert report['verified'] is True
+    assert report['history'][0]['score'] == pytest.approx(0.5 / 0.95, rel=1e-12)
+    assert (report['history'][-1]['verify_runs'], report['history'][-1]['verify_held']) == (
+        11, 11)
     doc = yaml.safe_load(rc_path.read_text())
     params = doc['vsj_ppc']['ros__parameters']
     ref = yaml.safe_load(open(os.path.join(CONFIG, 'ppc_paper.yaml')))['vsj_ppc'][
         'ros__parameters']
     assert set(params) == set(ref)
     for loop in PPC_LOOPS:
-        assert set(params[loop]) == set(ref[loop])
+        assert set(params[loop]) == set(ref[loop]) | {'widen_margin'}
         assert all(isinstance(v, float) for v in params[loop].values())
     for loop in ('q', 'theta_k'):             # Table II output funnels untouched
         assert (params[loop]['rho_0'], params[loop]['rho_inf'], params[loop]['l'],
                 params[loop]['M']) == (0.1, 0.01, 4.0, 1.0)
     assert params['voltage_limit'] == 24.0
+    assert params['funnel_init'] == 'neutral'             # the law's default
     PPCParams.from_yaml(str(rc_path))
-    assert json.loads(rep.read_text())['history']
+
+
+def test_tuner_start_file_carries_its_widen_margin(tmp_path):
+    """--start: the start file's per-loop widen_margin is in every candidate and in the
+    written file (it is not searched); funnel_init is the law's default (neutral)."""
+    start = tmp_path / 'start.yaml'
+    text = open(os.path.join(CONFIG, 'ppc_1khz.yaml')).read()
+    start.write_text(text.replace('    v_theta:\n', '    v_theta:\n      widen_margin: 0.25\n'))
+    assert PPCParams.from_yaml(str(start)).loops['v_theta'].widen_margin == 0.25
+    out = tmp_path / 'tuned.yaml'
+    tune.main(['--rate', '1000', '--out', str(out), '--start', str(start), '--stages', '4',
+               '--duration', '0.02', '--popsize', '24', '--maxiter', '1', '--rounds', '1',
+               '--train-plants', '0', '--verify-plants', '0', '--verify-family', 'paper'])
+    p = PPCParams.from_yaml(str(out))
+    assert {k: lp.widen_margin for k, lp in p.loops.items()} == {
+        k: (0.25 if k == 'v_theta' else 0.1) for k in PPC_LOOPS}
+    assert p.funnel_init == 'neutral'
+    space = tune.Space(rate_hz=1000.0, widen_margin={'v_theta': 0.25})
+    cand = space.params(np.full((space.n, 3), 0.5))
+    assert np.all(cand.loops['v_theta'].widen_margin == 0.25)
+    assert cand.loops['q'].widen_margin == 0.1 and cand.funnel_init == 'neutral'
 
 
 def _shipped_params(name):

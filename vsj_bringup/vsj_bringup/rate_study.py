@@ -13,8 +13,16 @@ activates (law.PPC.activate) with the configuration's `funnel_init`, or with eac
 activation that the law refuses (law.FunnelInitError) is a row "refused (<loop>)" with no
 run. Printed and written (DIR/rate_study.json, DIR/rate_study.png) per row: funnels held, or
 the first violating loop and its time; max |e|/rho of both outputs; max |u| after 0.1 s
-(applied and the law's unsaturated demand). With a reference family (--reference
-small|standard) each rate runs every member and reports the worst.
+(applied and the law's unsaturated demand); in the JSON also max |e| of both outputs after
+2 s [rad] and the number of members that hold every funnel with max |e|/rho <= 0.8 for both
+outputs. With a reference family (--reference small|standard) each rate runs every member
+and reports the worst.
+
+    vsj-rate-study --config config/ppc_paper.yaml --rates 10000 --funnel-init neutral \
+        --smallest-supply 1,24,0.25 [--out DIR]
+
+prints instead, per rate and mode, the smallest supply [V] in [LO, HI] at which every funnel
+holds on the paper's scenario (`smallest_supply`, to TOL V; DIR/smallest_supply.json).
 """
 import argparse
 import json
@@ -217,6 +225,48 @@ def plot(rows, path, title):
     plt.close(fig)
 
 
+def smallest_supply(ppc, rate, lo=1.0, hi=24.0, tol=1.0, points=8, duration=10.0,
+                    plant=batch.model.TABLE_I, workers=1):
+    """Smallest supply [V] at which every funnel holds on the paper's scenario at `rate` [Hz].
+
+    Grid bisection: each round runs `points` supplies evenly spaced in [lo, hi] as one batch
+    (the voltage limit on law and plant, as `study`), keeps the interval between the largest
+    failing supply below the smallest supply from which every grid supply upwards holds,
+    and stops when it is shorter than `tol` [V]. Returns {'held_V': smallest holding supply
+    found (None if `hi` fails), 'failed_V': largest failing supply below it (None if `lo`
+    holds), 'monotone': False if some grid supply held below a failing one, 'grid': [[V,
+    held, first loop or None, tau or None], ...] over all rounds}. Raises FunnelInitError
+    if the activation is refused.
+    """
+    grid, monotone = [], True
+    held_v = failed_v = None
+    while True:
+        v = np.linspace(lo, hi, points)
+        res = batch.simulate(ppc, plant, 'paper', rate_hz=rate, duration=duration,
+                             x0=batch.X0_PAPER, voltage_limit=v, workers=workers)
+        ok = np.asarray(res.ok, dtype=bool)
+        for i in range(points):
+            loop, tau = res.first(i)
+            grid.append([float(v[i]), bool(ok[i]), loop,
+                         None if loop is None else float(tau)])
+        # smallest index from which every supply upwards holds
+        up = np.flatnonzero(~ok)
+        j = 0 if len(up) == 0 else int(up[-1]) + 1
+        if j < points and np.any(ok[:j]):
+            monotone = False
+        if j == points:                       # hi fails
+            failed_v = float(v[-1])
+            break
+        held_v = float(v[j])
+        if j == 0:                            # lo holds
+            break
+        failed_v = float(v[j - 1])
+        if held_v - failed_v <= tol:
+            break
+        lo, hi = failed_v, held_v
+    return {'held_V': held_v, 'failed_V': failed_v, 'monotone': monotone, 'grid': grid}
+
+
 def main(args=None):
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--config', required=True, help='PPC params YAML (vsj_ppc: ros__parameters)')
@@ -227,6 +277,9 @@ def main(args=None):
     ap.add_argument('--funnel-init', default=None, metavar='MODES',
                     help=f'comma list of {",".join(FUNNEL_INIT_MODES)}: one row per rate and '
                     'mode (default: the config\'s funnel_init)')
+    ap.add_argument('--smallest-supply', default=None, metavar='LO,HI,TOL',
+                    help='instead of the table: per rate and mode the smallest supply in '
+                    '[LO, HI] V at which every funnel holds (paper reference, to TOL V)')
     ap.add_argument('--workers', type=int, default=1)
     ap.add_argument('--out', default=None, help='directory for rate_study.json/.png')
     ap.add_argument('--progress', action='store_true')
@@ -238,6 +291,8 @@ def main(args=None):
         modes = parse_modes(a.funnel_init)
     except ValueError as exc:
         ap.error(str(exc))
+    if a.smallest_supply:
+        return _main_supply(a, ppc, rates, modes, args)
     rows = study(ppc, rates, limit, a.duration, a.reference, a.workers, progress=a.progress,
                  funnel_init=modes)
     for r in rows:
@@ -258,6 +313,40 @@ def main(args=None):
                        'rows': rows}), fh, indent=2)
         plot(rows, os.path.join(a.out, 'rate_study.png'), title)
         print(f'wrote {a.out}/rate_study.json, rate_study.png')
+    return 0
+
+
+def _main_supply(a, ppc, rates, modes, args):
+    lo, hi, tol = (float(v) for v in a.smallest_supply.split(','))
+    out = []
+    print(f'# {os.path.basename(a.config)}, paper reference, {a.duration:g} s: smallest supply '
+          f'in [{lo:g}, {hi:g}] V holding every funnel (to {tol:g} V)')
+    print(f'{"rate [Hz]":>9} {"funnel_init":>11} {"held at [V]":>11} {"fails at [V]":>12} '
+          f'{"monotone":>8}')
+    for rate in rates:
+        for mode in modes or (ppc.funnel_init,):
+            try:
+                r = smallest_supply(replace(ppc, funnel_init=mode), rate, lo, hi, tol,
+                                    duration=a.duration, workers=a.workers)
+            except FunnelInitError as exc:
+                r = {'held_V': None, 'failed_V': None, 'monotone': None, 'grid': [],
+                     'refused': list(exc.loops)}
+            r.update(rate_hz=rate, funnel_init=mode)
+            out.append(r)
+            fmt = (lambda v: '-' if v is None else f'{v:.3f}')
+            what = fmt(r['held_V']) if not r.get('refused') else (
+                f'refused ({",".join(r["refused"])})')
+            print(f'{rate:>9g} {mode:>11} {what:>11} {fmt(r["failed_V"]):>12} '
+                  f'{str(r["monotone"]):>8}', flush=True)
+    if a.out:
+        os.makedirs(a.out, exist_ok=True)
+        with open(os.path.join(a.out, 'smallest_supply.json'), 'w', encoding='utf-8') as fh:
+            json.dump(batch.json_safe({'config': a.config, 'duration_s': a.duration,
+                                       'machine': batch.machine_info(),
+                                       'command': 'vsj-rate-study ' + ' '.join(
+                                           sys.argv[1:] if args is None else args),
+                                       'supply': out}), fh, indent=2)
+        print(f'wrote {a.out}/smallest_supply.json')
     return 0
 
 

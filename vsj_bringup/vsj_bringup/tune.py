@@ -562,6 +562,9 @@ def main(args=None):
     ap.add_argument('--late', default=None, metavar='P,P_BURST,BURST_STEPS,P_IN_BURST',
                     help='late real-time commands in training and verification '
                     '(batch.simulate late_commands), e.g. 0.005,0.002,30,0.3')
+    ap.add_argument('--init-scale', type=float, default=0.3,
+                    help='width of the initial population around the start point, as a '
+                    'fraction of the unit search box (1: the whole box)')
     ap.add_argument('--patience', type=int, default=20,
                     help='stop a stage after this many generations without improvement')
     a = ap.parse_args(args)
@@ -587,6 +590,7 @@ def main(args=None):
                   a.verify_plants, a.popsize, a.maxiter, a.rounds, a.seed, a.workers,
                   search_m, x0, verify_kind=a.verify_family, train_kind=a.train_family,
                   checkpoint=a.checkpoint, stages=a.stages, patience=a.patience,
+                  init_scale=a.init_scale,
                   corners=a.corners,
                   noise_std=noise_vector(a.noise) if a.noise > 0 else None,
                   late_commands=(tuple(float(v) for v in a.late.split(',')) if a.late
