@@ -28,6 +28,8 @@ number of workers and any split, and a shard's draws cost what its own runs need
 This module is also the batch API in one namespace: besides `simulate`, the names the
 studies use are imported here from the modules that own them.
 """
+import contextlib
+import contextvars
 import time
 from dataclasses import replace
 
@@ -59,7 +61,7 @@ __all__ = ['simulate', 'BatchSpec', 'LateCommands', 'BatchResult', 'References',
 
 
 def simulate(ppc=None, plant=model.TABLE_I, reference=None, spec=None, *, workers=1,
-             shards=None, progress=False, desc=None, backend='local', scheduler=None,
+             shards=None, progress=False, desc=None, backend=None, scheduler=None,
              **fields):
     """Run N closed loops (see the module docstring).
 
@@ -80,8 +82,8 @@ def simulate(ppc=None, plant=model.TABLE_I, reference=None, spec=None, *, worker
     shards : int, optional
         Parts the runs are split into (default: workers; with 'dask' at least 2 per worker
         of the cluster).
-    backend : 'local' or 'dask'
-        'dask': the shards run on a Dask distributed cluster (joblib's dask backend), the
+    backend : 'local', 'dask' or None
+        None: as the enclosing `running_on` says (default 'local'). 'dask': the shards run on a Dask distributed cluster (joblib's dask backend), the
         scheduler at `scheduler` (e.g. 'tcp://10.0.0.5:8786', or a LocalCluster's
         `scheduler_address`); None: the current dask Client. Results are the same bits as
         'local' (one random stream per run).
@@ -113,6 +115,8 @@ def simulate(ppc=None, plant=model.TABLE_I, reference=None, spec=None, *, worker
     x0 = np.broadcast_to(np.asarray(spec.x0, dtype=float), (n, 6))
     noise = np.broadcast_to(np.asarray(spec.noise_std, dtype=float), (n, 6)) if noisy else None
     t_wall = time.perf_counter()
+    if backend is None:
+        backend, scheduler = _WHERE.get()
     if backend not in ('local', 'dask'):
         raise ValueError(f'backend {backend!r}: local or dask')
     client, own = _dask_client(scheduler) if backend == 'dask' else (None, False)
@@ -140,6 +144,22 @@ def simulate(ppc=None, plant=model.TABLE_I, reference=None, spec=None, *, worker
     result = results[0] if count == 1 else merge(results, np.concatenate(parts))
     result.wall_time_s = time.perf_counter() - t_wall
     return result
+
+
+_WHERE = contextvars.ContextVar('vsj_studies_backend', default=('local', None))
+
+
+@contextlib.contextmanager
+def running_on(backend='local', scheduler=None):
+    """Every `simulate` inside runs its shards on `backend` ('local' processes, or 'dask' at
+    the scheduler address `scheduler`), as joblib's parallel_config does for Parallel."""
+    if backend not in ('local', 'dask'):
+        raise ValueError(f'backend {backend!r}: local or dask')
+    token = _WHERE.set((backend, scheduler))
+    try:
+        yield
+    finally:
+        _WHERE.reset(token)
 
 
 def _dask_client(scheduler):

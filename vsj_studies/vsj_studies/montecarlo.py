@@ -27,6 +27,7 @@ import sys
 import numpy as np
 
 from vsj_studies import batch
+from vsj_studies.report import add_run_arguments
 from vsj_msgs_py.contract import PPC_LOOPS
 from vsj_ppc_ros.law import PPCParams, performance
 
@@ -141,12 +142,13 @@ def main(args=None):
     ap.add_argument('--velocity-noise-ratio', type=float, default=10.0)
     ap.add_argument('--reference', default='paper', choices=('paper', 'small', 'standard'),
                     help='paper, or a family (run i gets member i mod size)')
-    ap.add_argument('--duration', type=float, default=10.0)
-    ap.add_argument('--voltage-limit', type=float, default=24.0)
-    ap.add_argument('--workers', type=int, default=1)
-    ap.add_argument('--out', default=None)
-    ap.add_argument('--progress', action='store_true')
+    add_run_arguments(ap)
     a = ap.parse_args(args)
+    with batch.running_on(a.backend, a.scheduler):
+        return _main(a, args)
+
+
+def _main(a, args):
     ppc = PPCParams.from_yaml(a.config)
     levels = [None] + [noise_vector(s, a.velocity_noise_ratio) for s in a.noise]
     report = {'config': a.config, 'rate_hz': a.rate, 'n': a.n, 'spread': a.spread,

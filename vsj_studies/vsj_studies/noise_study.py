@@ -26,7 +26,7 @@ import numpy as np
 
 from vsj_ppc_ros.law import PPCParams
 from vsj_studies import batch
-from vsj_studies.report import add_run_arguments, json_safe, machine_info, run_options
+from vsj_studies.report import add_run_arguments, json_safe, machine_info
 
 # name -> (noise std on the angles [rad] or 0, encoder bits or None, velocity source)
 SENSORS = {
@@ -65,9 +65,8 @@ def with_filter(ppc, kind, cutoff_hz):
 
 
 def study(configs, rate_hz=1000.0, filters=('none',), filter_hz=100.0, sensors=tuple(SENSORS),
-          duration=10.0, voltage_limit=24.0, delays=(), progress=False, **where):
-    """Rows {config, filter, sensor, paper_held, family_held, family_n} and delay rows;
-    `where`: batch.simulate's workers / backend / scheduler."""
+          duration=10.0, voltage_limit=24.0, delays=(), workers=1, progress=False):
+    """Rows {config, filter, sensor, paper_held, family_held, family_n} and delay rows."""
     refs, x0 = scenario_set()
     rows, delay_rows = [], []
     for path in configs:
@@ -77,7 +76,7 @@ def study(configs, rate_hz=1000.0, filters=('none',), filter_hz=100.0, sensors=t
             for name in sensors:
                 res = batch.simulate(ppc, batch.model.TABLE_I, refs, rate_hz=rate_hz,
                                      duration=duration, x0=x0, voltage_limit=voltage_limit,
-                                     early_stop=True, progress=progress, **where,
+                                     early_stop=True, workers=workers, progress=progress,
                                      desc=f'{os.path.basename(path)} {kind} {name}',
                                      **sensor_fields(name))
                 ok = np.asarray(res.ok)
@@ -89,7 +88,7 @@ def study(configs, rate_hz=1000.0, filters=('none',), filter_hz=100.0, sensors=t
             d = np.asarray(delays, dtype=float)
             res = batch.simulate(base, batch.model.TABLE_I, 'paper', rate_hz=rate_hz,
                                  duration=duration, voltage_limit=voltage_limit, n=len(d),
-                                 command_delay=d, early_stop=True, **where)
+                                 command_delay=d, early_stop=True, workers=workers)
             held = [float(v) for v, ok in zip(d, res.ok) if ok]
             margin = 0.0
             for v, ok in zip(d, res.ok):         # the largest delay below the first failure
@@ -166,9 +165,10 @@ def main(args=None):
               file=sys.stderr)
         return 2
     delays = [float(v) for v in a.delays.split(',') if v.strip()]
-    rows, delay_rows = study(a.configs.split(','), a.rate, a.filters.split(','), a.filter_hz,
-                             sensors, a.duration, a.voltage_limit, delays, a.progress,
-                             **run_options(a))
+    with batch.running_on(a.backend, a.scheduler):
+        rows, delay_rows = study(a.configs.split(','), a.rate, a.filters.split(','),
+                                 a.filter_hz, sensors, a.duration, a.voltage_limit, delays,
+                                 a.workers, a.progress)
     text = markdown(rows, delay_rows, sensors)
     print(text)
     if a.out:

@@ -34,6 +34,7 @@ from dataclasses import replace
 import numpy as np
 
 from vsj_studies import batch
+from vsj_studies.report import add_run_arguments
 from vsj_msgs_py.contract import PPC_LOOPS
 from vsj_ppc_ros.law import FUNNEL_INIT_MODES, FunnelInitError, PPCParams
 
@@ -271,8 +272,8 @@ def main(args=None):
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--config', required=True, help='PPC params YAML (vsj_ppc: ros__parameters)')
     ap.add_argument('--rates', default='250,500,1000,2000,5000,10000')
-    ap.add_argument('--voltage-limit', default='24', help='[V], or none (= 1000 V)')
-    ap.add_argument('--duration', type=float, default=10.0)
+    add_run_arguments(ap, voltage_limit='24', voltage_type=str,
+                      voltage_help='[V], or none (= 1000 V)')
     ap.add_argument('--reference', default='paper', choices=('paper', 'small', 'standard'))
     ap.add_argument('--funnel-init', default=None, metavar='MODES',
                     help=f'comma list of {",".join(FUNNEL_INIT_MODES)}: one row per rate and '
@@ -280,10 +281,12 @@ def main(args=None):
     ap.add_argument('--smallest-supply', default=None, metavar='LO,HI,TOL',
                     help='instead of the table: per rate and mode the smallest supply in '
                     '[LO, HI] V at which every funnel holds (paper reference, to TOL V)')
-    ap.add_argument('--workers', type=int, default=1)
-    ap.add_argument('--out', default=None, help='directory for rate_study.json/.png')
-    ap.add_argument('--progress', action='store_true')
     a = ap.parse_args(args)
+    with batch.running_on(a.backend, a.scheduler):
+        return _main(ap, a, args)
+
+
+def _main(ap, a, args):
     ppc = PPCParams.from_yaml(a.config)
     rates = [float(v) for v in a.rates.split(',') if v]
     limit = parse_limit(a.voltage_limit)

@@ -64,20 +64,23 @@ def _yaml_float(v):
     return text if ('.' in text or 'e' in text or 'inf' in text or 'nan' in text) else text + '.0'
 
 
-def add_run_arguments(parser, duration=10.0, voltage_limit=24.0):
+def add_run_arguments(parser, duration=10.0, voltage_limit=24.0, voltage_type=float,
+                      voltage_help='[V]'):
     """The options every study command shares: simulated time, supply, where the runs go
-    (local processes or a Dask cluster), output directory, progress bar."""
+    (local processes or a Dask cluster: use `batch.running_on(args.backend,
+    args.scheduler)` around the study), output directory, progress bar."""
     parser.add_argument('--duration', type=float, default=duration, help='[s] simulated')
-    parser.add_argument('--voltage-limit', type=float, default=voltage_limit, help='[V]')
-    parser.add_argument('--workers', type=int, default=1, help='local processes')
-    parser.add_argument('--backend', choices=('local', 'dask'), default='local',
-                        help='local processes, or a Dask distributed cluster')
-    parser.add_argument('--scheduler', default=None, metavar='ADDRESS',
-                        help="Dask scheduler, e.g. tcp://host:8786 (with --backend dask)")
+    parser.add_argument('--voltage-limit', type=voltage_type, default=voltage_limit,
+                        help=voltage_help)
+    add_backend_arguments(parser)
     parser.add_argument('--out', default=None, help='directory for the JSON and figures')
     parser.add_argument('--progress', action='store_true')
 
 
-def run_options(args):
-    """batch.simulate keywords of the options of `add_run_arguments`."""
-    return {'workers': args.workers, 'backend': args.backend, 'scheduler': args.scheduler}
+def add_backend_arguments(parser):
+    """--workers (local processes), --backend local|dask and --scheduler ADDRESS."""
+    parser.add_argument('--workers', type=int, default=1, help='local processes')
+    parser.add_argument('--backend', choices=('local', 'dask'), default='local',
+                        help='local processes, or a Dask distributed cluster')
+    parser.add_argument('--scheduler', default=None, metavar='ADDRESS',
+                        help='Dask scheduler, e.g. tcp://host:8786 (with --backend dask)')

@@ -37,6 +37,7 @@ import numpy as np
 from scipy.optimize import differential_evolution
 
 from vsj_studies import batch
+from vsj_studies.report import add_backend_arguments
 from vsj_studies.montecarlo import noise_vector
 from vsj_msgs_py.contract import stiffness as _stiffness
 from vsj_msgs_py.contract import PPC_LOOPS
@@ -225,7 +226,7 @@ class Scenarios:
 
 def evaluate(ppc, scen, rate_hz, duration, voltage_limit, workers=1, early_stop=True,
              desc=None, progress=False, loops=PPC_LOOPS, noise_std=None, noise_seed=0,
-             late_commands=None):
+             late_commands=None, command_delay=None):
     """Simulate candidates ppc (fields float or (P,)) on every scenario.
 
     Returns (BatchResult over P*S runs, candidate-major, scores (P, S)) judged on `loops`;
@@ -241,7 +242,8 @@ def evaluate(ppc, scen, rate_hz, duration, voltage_limit, workers=1, early_stop=
                          voltage_limit=voltage_limit, early_stop=early_stop, workers=workers,
                          desc=desc, progress=progress, stop_loops=loops,
                          noise_std=noise_std, noise_seed=noise_seed,
-                         late_commands=late_commands, late_seed=noise_seed)
+                         late_commands=late_commands, late_seed=noise_seed,
+                         command_delay=command_delay)
     return res, run_scores(res, duration, loops).reshape(p_count, s)
 
 
@@ -354,7 +356,7 @@ CHAINS = {'stiffness': ('theta_k', 'v_k'), 'link': ('q', 'v_q', 'theta', 'v_thet
 
 def _de(space, scen, rate_hz, duration, voltage_limit, workers, init, maxiter, seed,
         target, desc, loops=PPC_LOOPS, base=None, patience=20, on_best=None, noise_std=None,
-        late_commands=None):
+        late_commands=None, command_delay=None):
     """One differential evolution run over the dimensions of `loops` (the others fixed at
     `base`), from population `init` (rows: points in those dimensions); scores judged on
     `loops`. Stops at `target`, after `maxiter` generations, or when the best score has not
@@ -377,7 +379,7 @@ def _de(space, scen, rate_hz, duration, voltage_limit, workers, init, maxiter, s
             zs = zs.T
         _, sc = evaluate(space.params(full(zs), voltage_limit), scen, rate_hz, duration,
                          voltage_limit, workers, loops=loops, noise_std=noise_std,
-                         late_commands=late_commands)
+                         late_commands=late_commands, command_delay=command_delay)
         f = candidate_score(sc)
         i = int(np.argmin(f))
         if f[i] < state['best']:
@@ -421,7 +423,7 @@ def tune(rate_hz, voltage_limit=24.0, duration=10.0, spread=0.2, train_plants=4,
          verify_plants=6, popsize=60, maxiter=80, rounds=3, seed=0, workers=1, search_m=(),
          x0=None, log=print, verify_kind='standard', train_kind='small', init_scale=0.3,
          checkpoint=None, stages='1234', patience=20, corners=False, noise_std=None,
-         late_commands=None, widen_margin=None):
+         late_commands=None, widen_margin=None, command_delay=None):
     """The search of the module docstring. Returns a dict with the best params and reports.
 
     Curriculum (each stage a differential evolution from the previous stage's result):
@@ -466,7 +468,8 @@ def tune(rate_hz, voltage_limit=24.0, duration=10.0, spread=0.2, train_plants=4,
         z, _, f, nit = _de(space, paper, rate_hz, duration, voltage_limit, workers, pop,
                            maxiter, seed, 0.8, f'DE {rate_hz:g} Hz 1/4 paper reference',
                            patience=patience, on_best=lambda zb, fb: save(zb, 'running 1', fb),
-                           noise_std=noise_std, late_commands=late_commands)
+                           noise_std=noise_std, late_commands=late_commands,
+                           command_delay=command_delay)
         record('1 paper reference, nominal plant, all loops', f, nit)
     for k, (name, loops) in enumerate((('link', CHAINS['link']),
                                        ('stiffness', CHAINS['stiffness']))):
@@ -478,7 +481,8 @@ def tune(rate_hz, voltage_limit=24.0, duration=10.0, spread=0.2, train_plants=4,
                            maxiter, seed + 1 + k, 0.85, f'DE {rate_hz:g} Hz {2 + k}/4 {name} '
                            f'chain', loops=loops, base=z, patience=patience,
                            on_best=lambda zb, fb: save(zb, f'running {2 + k}', fb),
-                           noise_std=noise_std, late_commands=late_commands)
+                           noise_std=noise_std, late_commands=late_commands,
+                           command_delay=command_delay)
         record(f'{2 + k} training family x plants, {name} chain', f, nit,
                train_scenarios=train.n)
     for rnd in range(rounds if '4' in stages else 0):
@@ -487,10 +491,12 @@ def tune(rate_hz, voltage_limit=24.0, duration=10.0, spread=0.2, train_plants=4,
                            maxiter, seed + 10 + rnd, 0.8, f'DE {rate_hz:g} Hz 4/4 all loops, '
                            f'round {rnd + 1}', base=z, patience=patience,
                            on_best=lambda zb, fb: save(zb, 'running 4', fb),
-                           noise_std=noise_std, late_commands=late_commands)
+                           noise_std=noise_std, late_commands=late_commands,
+                           command_delay=command_delay)
         vres, vsc = evaluate(space.params(z, voltage_limit), verify, rate_hz, duration,
                              voltage_limit, workers, early_stop=False, noise_std=noise_std,
-                             noise_seed=seed + 1000, late_commands=late_commands)
+                             noise_seed=seed + 1000, late_commands=late_commands,
+                             command_delay=command_delay)
         meets = vres.meets(RATIO_OUT)
         record(f'4 training family x plants, all loops, round {rnd + 1}', f, nit,
                train_scenarios=train.n, verify_runs=int(vres.n),
@@ -546,7 +552,7 @@ def main(args=None):
     ap.add_argument('--verify-family', default='standard', choices=FAMILIES)
     ap.add_argument('--rounds', type=int, default=3)
     ap.add_argument('--seed', type=int, default=0)
-    ap.add_argument('--workers', type=int, default=1)
+    add_backend_arguments(ap)
     ap.add_argument('--search-M', default='', help='comma list of intermediate loops whose M '
                     'is searched too (default none: Table II M)')
     ap.add_argument('--start', default=None, help='params YAML to put in the initial '
@@ -562,6 +568,9 @@ def main(args=None):
     ap.add_argument('--late', default=None, metavar='P,P_BURST,BURST_STEPS,P_IN_BURST',
                     help='late real-time commands in training and verification '
                     '(batch.simulate late_commands), e.g. 0.005,0.002,30,0.3')
+    ap.add_argument('--command-delay', type=float, default=None, metavar='SECONDS',
+                    help='hardware command timing in training and verification: every '
+                    'command acts this long after its sample (BatchSpec.command_delay)')
     ap.add_argument('--init-scale', type=float, default=0.3,
                     help='width of the initial population around the start point, as a '
                     'fraction of the unit search box (1: the whole box)')
@@ -586,17 +595,25 @@ def main(args=None):
         x0 = {k: (lp.rho_0, lp.rho_inf, lp.l, lp.M, lp.a, lp.kappa) for k, lp in p.loops.items()}
         widen_margin = {k: float(lp.widen_margin) for k, lp in p.loops.items()}
     search_m = tuple(s for s in a.search_M.split(',') if s)
-    result = tune(a.rate, a.voltage_limit, a.duration, a.spread, a.train_plants,
-                  a.verify_plants, a.popsize, a.maxiter, a.rounds, a.seed, a.workers,
-                  search_m, x0, verify_kind=a.verify_family, train_kind=a.train_family,
-                  checkpoint=a.checkpoint, stages=a.stages, patience=a.patience,
-                  init_scale=a.init_scale,
-                  corners=a.corners,
-                  noise_std=noise_vector(a.noise) if a.noise > 0 else None,
-                  late_commands=(tuple(float(v) for v in a.late.split(',')) if a.late
-                                 else None),
-                  widen_margin=widen_margin)
+    with batch.running_on(a.backend, a.scheduler):
+        result = _tune_from_args(a, search_m, x0, widen_margin)
     command = 'vsj-tune ' + ' '.join(sys.argv[1:] if args is None else args)
+    return _write_result(a, result, command)
+
+
+def _tune_from_args(a, search_m, x0, widen_margin):
+    return tune(a.rate, a.voltage_limit, a.duration, a.spread, a.train_plants,
+                a.verify_plants, a.popsize, a.maxiter, a.rounds, a.seed, a.workers,
+                search_m, x0, verify_kind=a.verify_family, train_kind=a.train_family,
+                checkpoint=a.checkpoint, stages=a.stages, patience=a.patience,
+                init_scale=a.init_scale, corners=a.corners,
+                noise_std=noise_vector(a.noise) if a.noise > 0 else None,
+                late_commands=(tuple(float(v) for v in a.late.split(',')) if a.late
+                               else None),
+                widen_margin=widen_margin, command_delay=a.command_delay)
+
+
+def _write_result(a, result, command):
     batch.write_ppc_yaml(result['params'], a.out,
                          header_text(a.rate, a.voltage_limit, result, command))
     print(f'wrote {a.out} (verified: {result["verified"]})')
