@@ -21,6 +21,7 @@
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-pytest</exec_depend>
+  <exec_depend>python3-foxglove-sdk-pip</exec_depend>
 
 
   <export>

@@ -11,7 +11,7 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/config', sorted(glob('config/*.yaml'))),
+        ('share/' + package_name + '/config', sorted(glob('config/*.yaml') + glob('config/*.json'))),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
@@ -27,6 +27,7 @@ setup(
             'vsj-analyze = vsj_bringup.analyze:main',
             'vsj-bench = vsj_bringup.bench:main',
             'vsj-loop = vsj_bringup.loop:main',
+            'vsj-live = vsj_bringup.live:main',
         ],
         'pytest11': ['vsj_loop = vsj_bringup.pytest_plugin'],
     },
