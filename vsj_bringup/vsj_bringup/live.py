@@ -66,7 +66,16 @@ from vsj_bringup.live_fields import (
     signal_field_names, signals_fields, split_labels, stamp_fields, stiffness_fields,
     thin_indices, trajectory_fields)
 
-__all__ = ['ARM_LENGTH_M', 'ARM_WIDTH_M', 'BODIES', 'CHANNELS', 'CH_DESIRED', 'CH_JOINT_STATES', 'CH_REFERENCE', 'CH_SCENE', 'CH_SIGNALS', 'CH_STATUS', 'CH_STIFFNESS', 'CH_TF', 'CH_VOLTAGE_COMMAND', 'ConversionError', 'DEFAULT_HOST', 'DEFAULT_MAX_RATE_HZ', 'DEFAULT_PORT', 'DEFAULT_REFERENCE_POINTS', 'EFFORT_FIELDS', 'HUB_DIAMETER_M', 'HUB_LENGTH_M', 'SCHEMAS', 'STATE_FIELDS', 'STATUS_PERIOD_S', 'SUBPROTOCOL', 'WARN_PERIOD_S', 'WORLD_FRAME', 'command_fields', 'desired_fields', 'finite_or_none', 'frame_transforms_fields', 'joint_state_fields', 'quaternion_about_y', 'scene_fields', 'signal_field_names', 'signals_fields', 'split_labels', 'stamp_fields', 'stiffness_fields', 'thin_indices', 'trajectory_fields', 'LiveNode', 'RateLimiter', 'main']
+__all__ = [
+    'ARM_LENGTH_M', 'ARM_WIDTH_M', 'BODIES', 'CHANNELS', 'CH_DESIRED', 'CH_JOINT_STATES',
+    'CH_REFERENCE', 'CH_SCENE', 'CH_SIGNALS', 'CH_STATUS', 'CH_STIFFNESS', 'CH_TF',
+    'CH_VOLTAGE_COMMAND', 'ConversionError', 'DEFAULT_HOST', 'DEFAULT_MAX_RATE_HZ',
+    'DEFAULT_PORT', 'DEFAULT_REFERENCE_POINTS', 'EFFORT_FIELDS', 'HUB_DIAMETER_M',
+    'HUB_LENGTH_M', 'SCHEMAS', 'STATE_FIELDS', 'STATUS_PERIOD_S', 'SUBPROTOCOL',
+    'WARN_PERIOD_S', 'WORLD_FRAME', 'command_fields', 'desired_fields', 'finite_or_none',
+    'frame_transforms_fields', 'joint_state_fields', 'quaternion_about_y', 'scene_fields',
+    'signal_field_names', 'signals_fields', 'split_labels', 'stamp_fields', 'stiffness_fields',
+    'thin_indices', 'trajectory_fields', 'LiveNode', 'RateLimiter', 'main']
 
 
 # --- foxglove message objects from the dicts above -------------------------------------------
