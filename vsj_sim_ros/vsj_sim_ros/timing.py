@@ -16,7 +16,9 @@ a later window. Three semantics, one parameter:
 
 `PeriodIntegrator` does this for one joint on plain numbers (ns on the monotonic clock), so
 that it is tested with made-up times; the node feeds it the commands' arrival instants.
+`ArrivalDelays` and `LoopTiming` are the statistics of /diagnostics and `timing_log`.
 """
+import time
 from collections import deque
 
 import numpy as np
@@ -118,3 +120,69 @@ class ArrivalDelays:
         p50, p99 = np.percentile(a, [50, 99]) * 1e6
         return {'p50_us': float(p50), 'p99_us': float(p99), 'max_us': float(a.max() * 1e6),
                 'over_one_period_fraction': float(np.mean(a >= dt_s))}
+
+
+class LoopTiming:
+    """Real-time loop timing on the monotonic clock, in preallocated arrays (no per-step
+    allocation): tick periods, and per published state the delay until the first command
+    after it (state-to-command latency as the simulator sees it)."""
+
+    SIZE = 1 << 20                     # ~17 min at 1 kHz; later samples are not recorded
+
+    def __init__(self):
+        self.periods_ns = np.zeros(self.SIZE, dtype=np.int64)
+        self.latency_ns = np.zeros(self.SIZE, dtype=np.int64)
+        self.n_ticks = self.n_lat = self.n_states = 0
+        # States published once commands flow (after the first command, n_lat > 0), and those
+        # of them that got no command before the next state went out (the next tick held the
+        # old one).
+        self.n_controlled = self.n_missed = 0
+        self._last_tick = self._pub = None
+        self._answered = True
+
+    def tick(self):
+        now = time.monotonic_ns()
+        if self._last_tick is not None and self.n_ticks < self.SIZE:
+            self.periods_ns[self.n_ticks] = now - self._last_tick
+            self.n_ticks += 1
+        self._last_tick = now
+
+    def published(self):
+        if self.n_lat:
+            self.n_controlled += 1
+            if not self._answered:
+                self.n_missed += 1
+        self._pub = time.monotonic_ns()
+        self.n_states += 1
+        self._answered = False
+
+    def command(self):
+        if self._answered or self._pub is None:
+            return
+        self._answered = True
+        if self.n_lat < self.SIZE:
+            self.latency_ns[self.n_lat] = time.monotonic_ns() - self._pub
+            self.n_lat += 1
+
+    def summary(self, dt_s):
+        def pct(a):
+            if len(a) == 0:
+                return {}
+            p50, p99 = np.percentile(a, [50, 99])
+            return {'p50_us': p50 / 1e3, 'p99_us': p99 / 1e3, 'max_us': a.max() / 1e3}
+        periods = self.periods_ns[:self.n_ticks]
+        lat = self.latency_ns[:self.n_lat]
+        return {
+            'ticks': int(self.n_ticks), 'states': int(self.n_states),
+            'achieved_rate_hz': float(1e9 / periods.mean()) if len(periods) else None,
+            'period': pct(periods), 'jitter': pct(np.abs(periods - dt_s * 1e9)),
+            'latency': pct(lat),
+            # In time: a command arrived before the next state went out (the next tick applies
+            # it), counted over the states published after the first command (before that
+            # the controller was starting: discovery, reference, activation).
+            'states_before_first_command': int(self.n_states - self.n_controlled),
+            'commands_in_time_fraction': (1.0 - self.n_missed / self.n_controlled
+                                          if self.n_controlled else 0.0),
+            'latency_under_period_fraction': float(np.mean(lat < dt_s * 1e9)) if len(lat)
+            else 0.0,
+        }
