@@ -173,7 +173,8 @@ def test_simulator_time_going_back_gives_zero_volts_report_then_bumpless_rearm(h
         assert 0.0 < lp.ppc.controller.t0 <= 20.0 / RATE
         assert lp.spin_until(lambda: int(lp.monitor.diag_of('PPC').get('stamp_backwards', 0))
                              == 1 and lp.monitor.diag_of('PPC')['_level'] >= 1, 5.0)
-        assert lp.monitor.warnings('vsj_ppc', 'stamp went backwards')
+        assert lp.spin_until(lambda: lp.monitor.warnings('vsj_ppc', 'stamp went backwards'),
+                             5.0)                     # /rosout may lag on a loaded machine
         assert any('re-arm' in m.msg for m in lp.monitor.logs if m.name == 'vsj_ppc')
     # Rows of the re-armed law: from the (second) row with t = 0 on.
     starts = np.flatnonzero(rows[:, IDX['t']] == 0.0)
@@ -338,6 +339,8 @@ def test_malformed_commands_and_disturbances_are_rejected_counted_warned_and_the
         assert all(s[2][1:] == good_eff for s in mon.states[i_good:])
         assert sim._tau_ext == 1.0 and sim.stats['watchdog_trips'] == 0
         assert all(math.isfinite(v) for v in sim.state)
+        spin_until(executor, lambda: mon.warnings('vsj_sim', 'rejected voltage command') and
+                   mon.warnings('vsj_sim', 'rejected non-finite disturbance'), 5.0)
         spin_until(executor, lambda: False, 0.2)         # let /rosout arrive
         assert _throttled(mon.warnings('vsj_sim', 'rejected voltage command'), t_first, t_last)
         assert _throttled(mon.warnings('vsj_sim', 'rejected non-finite disturbance'),
@@ -395,6 +398,7 @@ def test_malformed_states_are_rejected_counted_warned_and_the_controller_keeps_i
         assert spin_until(executor, lambda: all(mon.diag_of('PPC').get(
             f'rejected_state_{r}') == str(c) for r, c in expected.items()), 5.0)
         assert mon.diag_of('PPC')['_level'] == 1
+        spin_until(executor, lambda: mon.warnings('vsj_ppc', 'rejected state'), 5.0)
         spin_until(executor, lambda: False, 0.2)
         assert _throttled(mon.warnings('vsj_ppc', 'rejected state'), t_first, t_last)
 
@@ -460,6 +464,8 @@ def test_malformed_references_are_rejected_counted_warned_and_the_last_valid_one
         assert ppc.controller.active and ppc.stats['activations'] == 1
         assert spin_until(executor, lambda: all(mon.diag_of('PPC').get(
             f'rejected_reference_{r}') == str(c) for r, c in expected.items()), 5.0)
+        # /rosout may lag on a loaded machine: wait for the first warning to arrive.
+        spin_until(executor, lambda: mon.warnings('vsj_ppc', 'rejected reference'), 5.0)
         spin_until(executor, lambda: False, 0.2)
         assert _throttled(mon.warnings('vsj_ppc', 'rejected reference'), t_first, t_last)
 
@@ -611,7 +617,8 @@ def _pulse_run(cfg, torque, on_violation='continue', seconds=0.8, start=0.5, wid
         if sum(lp.ppc.stats['violations'].values()):
             assert lp.spin_until(lambda: int(lp.monitor.diag_of('PPC').get(
                 'violations_total', 0)) > 0 and lp.monitor.diag_of('PPC')['_level'] >= 1, 5.0)
-            assert lp.monitor.warnings('vsj_ppc', f'on_violation={on_violation}')
+            assert lp.spin_until(lambda: lp.monitor.warnings(
+                'vsj_ppc', f'on_violation={on_violation}'), 5.0)   # /rosout may lag
         return lp, pulse, t, x, rows, u
 
 
@@ -720,7 +727,8 @@ def test_seeded_sensor_noise_funnels_hold_or_the_violation_is_reported(std, hold
         if not holds:
             assert lp.spin_until(lambda: int(lp.monitor.diag_of('PPC').get(
                 'violations_total', 0)) > 0, 5.0)
-            assert lp.monitor.warnings('vsj_ppc', 'funnel violation')
+            assert lp.spin_until(lambda: lp.monitor.warnings('vsj_ppc', 'funnel violation'),
+                                 5.0)                 # /rosout may lag on a loaded machine
     clipped = np.mean(np.abs(rows[:, IDX['u_m_demand']]) > vlim)
     first = int(np.argmax(rows[:, IDX['violations_total']] > 0)) if total else None
     print(f'\nnoise {std:g} rad: violations {lp.ppc.stats["violations"]}; first at '
