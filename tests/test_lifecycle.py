@@ -96,11 +96,12 @@ def test_change_state_from_another_process(tmp_path):
     log = open(tmp_path / 'ppc.log', 'w')
     proc = subprocess.Popen([bin_path('vsj-ppc')], stdout=log, stderr=subprocess.STDOUT)
     context = rclpy.Context()
-    rclpy.init(context=context)
-    executor = make_executor('single', context)
-    manager = Manager(context)
-    executor.add_node(manager)
+    executor = None
     try:
+        rclpy.init(context=context)
+        executor = make_executor('single', context)
+        manager = Manager(context)
+        executor.add_node(manager)
         assert manager.state(executor, 'vsj_ppc') == 'active'
         assert manager.change(executor, 'vsj_ppc', Transition.TRANSITION_DEACTIVATE)
         assert manager.state(executor, 'vsj_ppc') == 'inactive'
@@ -108,6 +109,9 @@ def test_change_state_from_another_process(tmp_path):
         assert manager.state(executor, 'vsj_ppc') == 'unconfigured'
         assert not manager.change(executor, 'vsj_ppc', Transition.TRANSITION_ACTIVATE)
     finally:
-        close_executor(executor, context)
         stop([proc])
-    assert 'lifecycle: inactive' in (tmp_path / 'ppc.log').read_text()
+        if executor is not None:
+            close_executor(executor, context)
+        rclpy.try_shutdown(context=context)
+    text = (tmp_path / 'ppc.log').read_text()
+    assert 'lifecycle: inactive' in text and 'transition 3 refused in state unconfigured' in text
