@@ -2,21 +2,36 @@
 # batch simulator: the nodes' own law and model code, zero-order hold, 10 s per run).
 # Output funnels q, theta_k: exactly Table II (rho_0 0.1, rho_inf 0.01, l 4, M 1); M of every
 # loop as Table II. Searched: kappa, a of all six loops; rho_0, rho_inf, l of v_q, theta,
-# v_theta, v_k.
-# Last search (the start point was the best of earlier vsj-tune runs, which were started from
-# tune.bandwidth_start; those intermediate files are not kept):
+# v_theta, v_k; widen_margin 0.1 in every loop (not searched).
+# Search (run with funnel_init widen; its start was the best of earlier vsj-tune runs from
+# tune.bandwidth_start, those files are not kept):
 #   vsj-tune --rate 1000 --out config/ppc_1khz.yaml --start <previous best> --stages 4
 #     --rounds 2 --train-family mixed-small --train-plants 30 --corners
 #     --verify-family mixed-standard --verify-plants 300 --popsize 40 --maxiter 60
 #     --patience 20 --seed 11
-# Verified (README "Discrete time and the voltage limit"; tests/test_studies.py):
-#   * paper scenario, nominal plant, 1 kHz, 24 V: every funnel held, max |e_q|/rho 0.236,
-#     max |e_thetak|/rho 0.054 (vsj-demo --config config/scenario_1khz.yaml);
-#   * Monte Carlo of plants, paper reference (vsj-montecarlo --n 1000 --seed 0):
-#     +-20 %: 1000/1000 hold every funnel, worst output ratio 0.26; +-30 %: 95.2 %;
-#   * reference family 'standard', nominal plant: 33 of 48 members hold; the others
-#     (q_off 0.4-0.6 rad, stiffness near the hard stop 2.35 rad, fast stiffness sweeps)
-#     break the v_theta funnel after 1-7 s. Not a guarantee outside what was simulated.
+# Three vsj-tune searches under funnel_init neutral from this file (--stages 4, --corners,
+# --popsize 40 --maxiter 60; (a) --rounds 2 --train-family mixed-small --train-plants 30
+# --verify-family mixed-standard --verify-plants 300 --patience 20 --seed 11; (b) the same
+# with --train-plants 10 --verify-plants 100 --patience 15 --seed 12; (c) --rounds 1
+# --train-family small --train-plants 0 --verify-family mixed-standard --verify-plants 100
+# --patience 15 --seed 13) moved the best training score only from 1.777 to 1.750, 1.886 to
+# 1.843 and 2.028 to 1.963 (a score <= 1 passes every training run) and were stopped after
+# 19, 24 and 51 generations; the gains here are kept.
+# funnel_init neutral. Verified with it (docs/studies.md section 3; tests/test_studies.py),
+# paper reference and x(0), 1 kHz, +-24 V, 10 s:
+#   * nominal plant (vsj-rate-study --config config/ppc_1khz.yaml --rates 1000): every funnel
+#     held, max |e_q|/rho 0.2372, max |e_thetak|/rho 0.0540; after 2 s |e_q| <= 2.30e-3 rad,
+#     |e_thetak| <= 5.12e-4 rad; after 0.1 s |u_m| <= 5.60 V, |u_k| <= 1.31 V;
+#   * Monte Carlo of plants (vsj-montecarlo --config config/ppc_1khz.yaml --rate 1000 --n 1000
+#     --spread S --seed 0): +-20 %: 100 % hold every funnel (worst output ratio 0.261);
+#     +-30 %: 95.3 % (first violations: v_theta 46, v_k 1);
+#   * reference family 'standard', nominal plant (vsj-rate-study ... --rates 1000 --reference
+#     standard): 33 of 48 members hold with max output |e|/rho <= 0.8;
+#   * sensor noise, nominal plant, 200 runs (vsj-montecarlo ... --n 200 --spread 0 --seed 0
+#     --noise 1e-7 1e-6 3e-6 1e-5; std on q, theta, theta_k, 10x on the velocities):
+#     1e-7 rad: 100 %; 1e-6, 3e-6, 1e-5: 0 %.
+# With funnel_init widen the same gains give 0.2358 / 0.0540, +-20 %: 100 %, +-30 %: 95.2 %,
+# 33 of 48, the same noise fractions. Not a guarantee outside what was simulated.
 # Every number is a float so that ROS 2 types the parameters as double.
 vsj_ppc:
   ros__parameters:

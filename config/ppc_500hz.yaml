@@ -1,16 +1,34 @@
-# PPC gains for 500 Hz control under +-24 V, found by vsj-tune (as config/ppc_1khz.yaml).
-# Output funnels q, theta_k: exactly Table II; M of every loop as Table II.
-#   vsj-tune --rate 500 --out config/ppc_500hz.yaml --start <the 1 kHz search's start>
-#     --stages 14 --rounds 2 --train-family paper --train-plants 30 --corners
-#     --verify-family paper --verify-plants 300 --popsize 40 --maxiter 60 --patience 20 --seed 5
-# Verified (README; tests/test_studies.py):
-#   * paper scenario, nominal plant, 500 Hz, 24 V: every funnel held, max |e_q|/rho 0.513,
-#     max |e_thetak|/rho 0.505;
-#   * Monte Carlo of plants, paper reference (--n 1000 --seed 0): +-20 %: 94.0 % hold every
-#     funnel (the failures break v_theta); +-30 %: 76.4 %. This does NOT meet the tuner's
-#     spec (robust at +-20 %): 500 Hz is reached for the nominal plant, not with margin;
-#   * reference family 'standard', nominal plant: 13 of 48 members hold.
-# 250 Hz was not reached: no candidate held even the paper scenario on the nominal plant.
+# PPC gains for 500 Hz control under +-24 V, found by vsj-tune under funnel_init neutral in
+# two searches, the first started from the gains of config/ppc_1khz_robust.yaml (as shipped
+# with this file):
+#   vsj-tune --rate 500 --out 500_b.yaml --start config/ppc_1khz_robust.yaml --stages 14
+#     --rounds 2 --train-family paper --train-plants 10 --corners --verify-family paper
+#     --verify-plants 300 --popsize 40 --maxiter 60 --patience 20 --seed 6 --workers 1
+#   vsj-tune --rate 500 --out config/ppc_500hz.yaml --start 500_b.yaml --stages 4 --rounds 2
+#     --train-family paper --train-plants 30 --corners --verify-family paper --verify-plants 300
+#     --popsize 40 --maxiter 60 --patience 20 --seed 7 --workers 1
+#   (last search: 301 of 301 verification runs, paper reference x nominal + 300 plants at
+#   +-20 %, hold with output ratio <= 0.8.)
+# Output funnels q, theta_k: exactly Table II; M of every loop as Table II; widen_margin 0.1 in
+# every loop (not searched).
+# funnel_init neutral. Verified with it (docs/studies.md section 3; tests/test_studies.py),
+# paper reference and x(0), 500 Hz, +-24 V, 10 s:
+#   * nominal plant (vsj-rate-study --config config/ppc_500hz.yaml --rates 500): every funnel
+#     held, max |e_q|/rho 0.5965, max |e_thetak|/rho 0.3677; after 2 s |e_q| <= 5.96e-03 rad,
+#     |e_thetak| <= 2.39e-03 rad; after 0.1 s |u_m| <= 8.34 V, |u_k| <= 1.47 V;
+#   * Monte Carlo of plants (vsj-montecarlo --config config/ppc_500hz.yaml --rate 500
+#     --n 1000 --spread S --seed 0): +-20 %: 99.7 % (first violations: v_theta 3);
+#     +-30 %: 92.2 % (first violations: v_theta 78);
+#   * reference family 'standard', nominal plant (vsj-rate-study ... --rates 500 --reference
+#     standard): 13 of 48 members hold with max output |e|/rho <= 0.8;
+#   * sensor noise, nominal plant, 200 runs (vsj-montecarlo ... --n 200 --spread 0 --seed 0
+#     --noise 1e-7 1e-6 3e-6 1e-5; std on q, theta, theta_k, 10x on the velocities):
+#     1e-07 rad: 100.0 %; 1e-06 rad: 100.0 %; 3e-06 rad: 93.0 %; 1e-05 rad: 0.0 %.
+# This does not meet the tuner's spec (every run at +-20 % holds) by 3 plants of 1000.
+# The gains of commit 289f2ee, verified the same way: 0.5140 / 0.5054; +-20 %: 94.0 %,
+# +-30 %: 75.6 %; 13 of 48; noise 1e-6: 44 %, 3e-6: 0 %.
+# 250 Hz is not reached (docs/studies.md section 4).
+# Not a guarantee outside what was simulated.
 # Every number is a float so that ROS 2 types the parameters as double.
 vsj_ppc:
   ros__parameters:
@@ -19,43 +37,49 @@ vsj_ppc:
       rho_inf: 0.01
       l: 4.0
       M: 1.0
-      a: 0.005436934618457674
-      kappa: 223.9822164210349
+      a: 0.002826476288031306
+      kappa: 446.5067367258223
+      widen_margin: 0.1
     v_q:
-      rho_0: 22.32735240759503
-      rho_inf: 9.577076966876357
-      l: 16.383385659983638
+      rho_0: 29.53771247434459
+      rho_inf: 11.631759596461167
+      l: 4.353278867317158
       M: 1.0
-      a: 6.470210365856179
-      kappa: 0.021842783871551835
+      a: 24.8614168313447
+      kappa: 0.002471089394838094
+      widen_margin: 0.1
     theta:
-      rho_0: 2.064143190279963
-      rho_inf: 2.011070265764003
-      l: 1.8557298271279565
+      rho_0: 3.151951495368739
+      rho_inf: 2.0269495595133757
+      l: 4.511085055414562
       M: 0.0
-      a: 6.177698235587493
-      kappa: 6.4502001792666315
+      a: 0.3757161472825084
+      kappa: 635.0838956803112
+      widen_margin: 0.1
     v_theta:
-      rho_0: 58.794224213002856
-      rho_inf: 17.081730783495654
-      l: 20.446123224134507
+      rho_0: 65.60877135823017
+      rho_inf: 31.6791863254148
+      l: 4.091007941403664
       M: 1.0
-      a: 11.61476957531487
-      kappa: 9.670991594718263
+      a: 4.0539464352890375
+      kappa: 25.293313447307856
+      widen_margin: 0.1
     theta_k:
       rho_0: 0.1
       rho_inf: 0.01
       l: 4.0
       M: 1.0
-      a: 0.008350967068365366
-      kappa: 50.9086571660877
+      a: 0.012627919245354152
+      kappa: 56.73530234978358
+      widen_margin: 0.1
     v_k:
-      rho_0: 3.6341493252805215
-      rho_inf: 1.8498974118345992
-      l: 4.336956933536768
+      rho_0: 57.46898923524031
+      rho_inf: 19.4411602024883
+      l: 24.08895157496085
       M: 1.0
-      a: 0.25458981447306156
-      kappa: 6.17721707444523
+      a: 26.69350006491833
+      kappa: 0.4713984324092127
+      widen_margin: 0.1
     funnel_init: neutral
     on_violation: continue
     voltage_limit: 24.0

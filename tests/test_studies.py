@@ -1,9 +1,12 @@
-"""The discrete-time studies: rate study, tuner, Monte Carlo, and the shipped tuned configs.
+"""The discrete-time studies: rate study, supply search, tuner, Monte Carlo, and the shipped
+tuned configs.
 
-The shipped configs (config/ppc_<rate>.yaml, written by vsj-tune) must pass their own spec
-at their rate under +-24 V: no funnel violation in any loop and max |e|/rho <= 0.8 for both
-outputs, in the batch simulator (reference family x perturbed plants) and in the in-process
-ROS lockstep loop (simulator and controller nodes).
+The rate-study facts are pinned against hand-derived bounds (the zero-order-hold stability
+limit of the motor velocity loop, NOTES item 1's e_vtheta(0)) and against independent runs;
+the shipped configs (config/ppc_<rate>.yaml) against what their headers and
+docs/studies.md document, measured under their own funnel_init (neutral): the paper
+scenario in the batch simulator and in the in-process ROS lockstep loop, the Monte Carlo of
+plants, the reference family and sensor noise.
 """
 import json
 import math
@@ -20,15 +23,33 @@ from vsj_ppc_ros.law import PAPER_LOOPS, PPCParams
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CONFIG = os.path.join(ROOT, 'config')
-# What each shipped config (config/ppc_<rate>.yaml, written by vsj-tune) is documented to meet
-# in its header and the README, as measured: the fraction of a +-20 % Monte Carlo of plants on
-# the paper's reference (vsj-montecarlo --n 1000 --seed 0) that holds every funnel, and the
-# members of the reference family 'standard' that hold on the nominal plant. A change in the
-# law, the model or the file that loses any of it fails here.
-DOCUMENTED = {'ppc_1khz.yaml': {'rate': 1000.0, 'mc20_held': 1.0, 'family_held': 33},
-              'ppc_1khz_robust.yaml': {'rate': 1000.0, 'mc20_held': 1.0, 'family_held': 16,
-                                       'mc30_held': 1.0, 'noise_1e-6_held': 1.0},
-              'ppc_500hz.yaml': {'rate': 500.0, 'mc20_held': 0.94, 'family_held': 13}}
+# What each shipped config (config/ppc_<rate>.yaml, written by vsj-tune) meets under its own
+# funnel_init (neutral), as measured with the commands in its header and docs/studies.md:
+#   ratio_q, ratio_theta_k, e_after_2s: paper scenario, nominal plant, its rate, +-24 V,
+#     10 s: max |e|/rho of both outputs and max |e_q|, |e_theta_k| after 2 s [rad];
+#   mc20 / mc30: fraction of vsj-montecarlo --n 1000 --spread 0.2 / 0.3 --seed 0 that holds
+#     every funnel, and (where all hold) the worst output |e|/rho;
+#   family_held: members of the reference family 'standard' (48) on the nominal plant that
+#     hold every funnel with max |e|/rho <= 0.8 for both outputs;
+#   noise: {std [rad]: fraction of vsj-montecarlo --n 200 --spread 0 --seed 0 --noise std}.
+# The numbers are deterministic (seeded); a change in the law, the model or the file that
+# moves any of them fails here.
+DOCUMENTED = {
+    'ppc_1khz.yaml': {'rate': 1000.0, 'ratio_q': 0.23719, 'ratio_theta_k': 0.053987,
+                      'e_after_2s': (0.0023035, 0.00051224), 'mc20': (1.0, 0.26131),
+                      'mc30': (0.953, None), 'family_held': 33, 'noise': {1e-6: 0.0}},
+    'ppc_1khz_robust.yaml': {'rate': 1000.0, 'ratio_q': 0.60419, 'ratio_theta_k': 0.11301,
+                             'e_after_2s': (0.0060419, 0.0011301), 'mc20': (1.0, 0.64673),
+                             'mc30': (1.0, 0.67227), 'family_held': 16,
+                             'noise': {3e-6: 1.0, 1e-5: 0.555}},
+    'ppc_500hz.yaml': {'rate': 500.0, 'ratio_q': 0.59648, 'ratio_theta_k': 0.36769,
+                       'e_after_2s': (0.0059634, 0.0023888), 'mc20': (0.997, None),
+                       'family_held': 13, 'noise': {3e-6: 0.93}},
+}
+RTOL = 1e-3          # relative tolerance on a documented ratio (they are printed to 4 digits)
+# The paper's gains at the shipped rates, +-24 V, neutral activation: v_theta breaks at
+# (vsj-rate-study, docs/studies.md).
+PAPER_GAINS_BREAK_S = {250.0: 0.032, 500.0: 0.020, 1000.0: 0.430}
 SHIPPED = {name: d['rate'] for name, d in DOCUMENTED.items()
            if os.path.exists(os.path.join(CONFIG, name))}
 
@@ -264,53 +285,61 @@ def test_shipped_config_is_tuned_as_documented(name):
     for loop in ('q', 'theta_k'):
         lp = p.loops[loop]
         assert (lp.rho_0, lp.rho_inf, lp.l, lp.M) == (0.1, 0.01, 4.0, 1.0)
-    assert p.voltage_limit == 24.0 and p.funnel_init == 'widen'
+    assert p.voltage_limit == 24.0 and p.funnel_init == 'neutral'
     assert p.loops['theta'].M == 0.0          # Table II M kept for every loop
     assert all(p.loops[k].M == 1.0 for k in ('v_q', 'v_theta', 'v_k'))
+    header = open(os.path.join(CONFIG, name)).read().split('vsj_ppc:')[0]
+    assert 'funnel_init neutral' in header and 'vsj-tune ' in header
 
 
-def test_both_tuned_configs_are_shipped():
+def test_every_documented_config_is_shipped():
     assert sorted(SHIPPED) == sorted(DOCUMENTED)
 
 
 @pytest.mark.parametrize('name', sorted(SHIPPED))
 def test_shipped_config_holds_the_paper_scenario_in_the_batch_simulator(name):
     """Paper's x(0) and reference, nominal plant, 10 s at the config's rate, +-24 V."""
-    rate = SHIPPED[name]
-    res = batch.simulate(_shipped_params(name), batch.model.TABLE_I, 'paper', rate_hz=rate,
-                         duration=10.0, voltage_limit=24.0)
+    rate, doc = SHIPPED[name], DOCUMENTED[name]
+    res = batch.simulate(_shipped_params(name), batch.model.TABLE_I, batch.References.paper(),
+                         rate_hz=rate, duration=10.0, voltage_limit=24.0)
     assert res.ok[0], res.first(0)
-    assert res.worst_output_ratio[0] <= 0.8
-    assert res.worst_intermediate_ratio[0] < 1.0
-    assert np.nanmax(res.max_abs_e_after[0]) <= 0.01          # e <= rho_inf after 2 s
-    # The paper's gains fail the same run at this rate (13 ms, v_theta).
-    paper = batch.simulate(PPCParams.paper(), batch.model.TABLE_I, 'paper', rate_hz=rate,
-                           duration=0.05, voltage_limit=24.0)
-    assert not paper.ok[0] and paper.first(0)[0] == 'v_theta'
+    assert res.max_ratio['q'][0] == pytest.approx(doc['ratio_q'], rel=RTOL)
+    assert res.max_ratio['theta_k'][0] == pytest.approx(doc['ratio_theta_k'], rel=RTOL)
+    assert res.max_abs_e_after[0].tolist() == pytest.approx(doc['e_after_2s'], rel=RTOL)
+    # neutral activation starts the theta loop (M = 0) at x = 0.5 of its band; no other
+    # intermediate loop gets further out
+    assert res.worst_intermediate_ratio[0] == pytest.approx(0.5, abs=2e-3)
+    # The paper's gains fail the same run at this rate (v_theta, PAPER_GAINS_BREAK_S).
+    paper = batch.simulate(PPCParams.paper(), batch.model.TABLE_I, batch.References.paper(),
+                           rate_hz=rate, duration=PAPER_GAINS_BREAK_S[rate] + 0.05,
+                           voltage_limit=24.0)
+    assert paper.first(0) == ('v_theta', pytest.approx(PAPER_GAINS_BREAK_S[rate], abs=1e-9))
 
 
 @pytest.mark.parametrize('name', sorted(SHIPPED))
 def test_shipped_config_monte_carlo_of_plants_as_documented(name):
     """vsj-montecarlo --n 1000 --spread 0.2 --seed 0 (paper reference): the documented share
-    holds every funnel, and every run that holds meets the output margin 0.8."""
+    holds every funnel, with the documented worst output ratio among the runs that hold."""
     rate = SHIPPED[name]
+    held, worst = DOCUMENTED[name]['mc20']
     res, _ = montecarlo.run(_shipped_params(name), rate, 1000, 0.2, 0, workers=2)
-    assert np.mean(res.ok) >= DOCUMENTED[name]['mc20_held']
-    assert np.all(res.worst_output_ratio[res.ok] <= 0.8)
+    assert np.mean(res.ok) == pytest.approx(held, abs=1e-9)
+    if worst is not None:
+        assert np.max(res.worst_output_ratio[res.ok]) == pytest.approx(worst, rel=RTOL)
 
 
 @pytest.mark.parametrize('name', sorted(SHIPPED))
 def test_shipped_config_reference_family_coverage_as_documented(name):
-    """Reference family 'standard' (48 members), nominal plant: at least the documented
-    number of members hold every funnel with the output margin."""
+    """Reference family 'standard' (48 members), nominal plant: the documented number of
+    members hold every funnel with the output margin, member 0 (the paper's) among them."""
     rate = SHIPPED[name]
     fam = batch.reference_family('standard')
     res = batch.simulate(_shipped_params(name), batch.model.TABLE_I, fam, rate_hz=rate,
                          duration=10.0, x0=batch.scenario_states(fam), voltage_limit=24.0,
                          workers=2)
     assert res.n == 48
-    assert int(np.sum(res.meets(0.8))) >= DOCUMENTED[name]['family_held']
-    assert res.meets(0.8)[0]                                  # member 0: the paper's
+    assert int(np.sum(res.meets(0.8))) == DOCUMENTED[name]['family_held']
+    assert res.meets(0.8)[0]
 
 
 @pytest.mark.parametrize('name', sorted(SHIPPED))
@@ -355,19 +384,34 @@ def test_tuner_noise_reaches_the_simulated_controller_and_is_seeded():
     assert a.max_ratio['q'][0] == b.max_ratio['q'][0]
 
 
-def test_robust_1khz_config_holds_at_30_percent_and_with_1e_6_rad_noise():
-    """ppc_1khz_robust.yaml, as its header documents: +-30 % plants (1000, seed 0) and seeded
-    sensor noise of 1e-6 rad / 1e-5 rad/s on the nominal plant (50 runs) hold every funnel;
-    ppc_1khz.yaml loses every run at that noise (the README's noise finding)."""
-    doc = DOCUMENTED['ppc_1khz_robust.yaml']
-    robust = _shipped_params('ppc_1khz_robust.yaml')
-    res, _ = montecarlo.run(robust, 1000.0, 1000, 0.3, 0, workers=2)
-    assert np.mean(res.ok) >= doc['mc30_held']
-    noise = montecarlo.noise_vector('1e-6')
-    n = 50
-    runs = dict(plant=batch.broadcast_plant(batch.model.TABLE_I, n),
-                reference=batch.References.paper().tile(n), rate_hz=1000.0, duration=10.0,
-                x0=np.tile(batch.X0_PAPER, (n, 1)), voltage_limit=24.0, noise_std=noise,
-                noise_seed=0, workers=2)
-    assert np.mean(batch.simulate(robust, **runs).ok) >= doc['noise_1e-6_held']
-    assert not np.any(batch.simulate(_shipped_params('ppc_1khz.yaml'), **runs).ok)
+@pytest.mark.parametrize('name', sorted(n for n in SHIPPED if 'mc30' in DOCUMENTED[n]))
+def test_shipped_config_monte_carlo_at_30_percent_as_documented(name):
+    """vsj-montecarlo --n 1000 --spread 0.3 --seed 0, where the header documents it."""
+    held, worst = DOCUMENTED[name]['mc30']
+    res, _ = montecarlo.run(_shipped_params(name), SHIPPED[name], 1000, 0.3, 0, workers=2)
+    assert np.mean(res.ok) == pytest.approx(held, abs=1e-9)
+    if worst is not None:
+        assert np.max(res.worst_output_ratio[res.ok]) == pytest.approx(worst, rel=RTOL)
+
+
+@pytest.mark.parametrize('name', sorted(n for n in SHIPPED if 'noise' in DOCUMENTED[n]))
+def test_shipped_config_sensor_noise_as_documented(name):
+    """vsj-montecarlo --n 200 --spread 0 --seed 0 --noise STD (nominal plant, std on the
+    positions, 10x on the velocities): the documented fraction holds every funnel."""
+    for std, held in DOCUMENTED[name]['noise'].items():
+        res, _ = montecarlo.run(_shipped_params(name), SHIPPED[name], 200, 0.0, 0,
+                                noise=montecarlo.noise_vector(str(std)), workers=2)
+        assert np.mean(res.ok) == pytest.approx(held, abs=1e-9), std
+
+
+def test_paper_gains_smallest_supply_at_2khz_as_documented():
+    """vsj-rate-study --rates 10000,2000 --funnel-init neutral --smallest-supply 1,24,0.25
+    (docs/studies.md): at 2 kHz every tested supply from 8.91 V to 24 V holds, 8.85 V breaks
+    v_theta, and the outcome is not monotone below (8.04 V holds, 8.51 V breaks). The
+    supplies are grid points of the search, run here again in a batch of their own."""
+    v = np.array([8.040816326530612, 8.510204081632653, 8.845481049562682, 8.912536443148689,
+                  24.0])
+    res = batch.simulate(PPCParams.paper(), batch.model.TABLE_I, batch.References.paper(),
+                         rate_hz=2000.0, duration=10.0, voltage_limit=v)
+    assert res.ok.tolist() == [True, False, False, True, True]
+    assert [res.first(i)[0] for i in (1, 2)] == ['v_theta', 'v_theta']
