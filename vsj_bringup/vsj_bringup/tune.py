@@ -16,6 +16,10 @@ batch simulator (vsj_bringup.batch: the node's law and model code), for 10 s:
     the reference family of NOTES item 6 (`batch.reference_family`) times plants with
     every Table I parameter except Delta, n perturbed uniformly by +-spread (>= 0.2).
 
+Every candidate is activated as the node activates it, with the law's default funnel_init
+(law.PPCParams: 'neutral') and the start file's per-loop widen_margin (`--start`; else the
+law's default 0.1); neither is searched.
+
 Search: scipy.optimize.differential_evolution (best1bin, deferred updating) with a
 vectorized objective: one generation = one batch simulation of (population x scenarios)
 closed loops with early stop (a run stops at its first violation, so bad candidates cost
@@ -521,6 +525,7 @@ def header_text(rate_hz, voltage_limit, result, command):
     return (f'PPC gains tuned by vsj-tune for {rate_hz:g} Hz under +-{voltage_limit:g} V.\n'
             f'Command: {command}\n'
             f'Output funnels q, theta_k: exactly Table II (rho_0 0.1, rho_inf 0.01, l 4, M 1).\n'
+            f'Activation: funnel_init {result["params"].funnel_init}.\n'
             f'Verification (batch simulator, 10 s, family x perturbed plants): '
             f'{h.get("verify_meet_spec")}/{h.get("verify_runs")} runs meet the spec '
             f'(no violation, max |e|/rho of outputs <= 0.8); worst output ratio '
