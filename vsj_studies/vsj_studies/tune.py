@@ -43,132 +43,19 @@ from scipy.optimize import differential_evolution
 from vsj_studies import batch
 from vsj_studies.report import add_backend_arguments
 from vsj_studies.montecarlo import noise_vector
-from vsj_msgs_py.contract import stiffness as _stiffness
 from vsj_msgs_py.contract import PPC_LOOPS
-from vsj_ppc_ros.law import PAPER_LOOPS, LoopParams, PPCParams
+from vsj_ppc_ros.law import PPCParams
+from vsj_studies.tune_space import (INTERMEDIATE, OUTPUT_LOOPS, Space, bandwidth_start,
+                                    space_bounds)
 
-OUTPUT_LOOPS = ('q', 'theta_k')
-INTERMEDIATE = ('v_q', 'theta', 'v_theta', 'v_k')
-# (loop, quantity, lo, hi): quantities kappa, a, rho_inf, ratio = rho_0/rho_inf, l, M.
-def space_bounds(rate_hz, plant=None):
-    """Search box per (loop, quantity), scaled to the control rate.
-
-    Each loop is searched through its small-signal gain K and the slope g of its
-    transformation at the centre of its funnel, at rho_inf (a bijection with kappa, a):
-    near the centre the loop outputs -K e with K = kappa (1 + g^2), g = dT/de =
-    4 a / ((1 + M) rho_inf) (2a/rho for M = 1, 4a/rho for M = 0). The boxes encode what a
-    discrete loop at this rate can do at all:
-      * motor velocity loops (v_theta, v_k): first order J w' = -B w + k u under
-        zero-order hold has the pole p = alpha - (k K / B)(1 - alpha), alpha = exp(-B dt/J),
-        stable for K < K_stab = B (1 + alpha) / (k (1 - alpha)) (nominal plant): the box
-        stops there (the search may still find designs that live off saturation);
-      * position loops (theta, theta_k): K <= 2 rate [1/s];
-      * q: K <= 2 rate; v_q: K <= 3 rad/(rad/s).
-    Funnel sizes: rho_inf and rho_0/rho_inf, decay l, of the intermediate loops.
-    """
-    p = batch.model.TABLE_I if plant is None else plant
-    dt = 1.0 / rate_hz
-
-    def k_stab(J, B, k):
-        alpha = math.exp(-B * dt / J)
-        return B * (1.0 + alpha) / (k * (1.0 - alpha))
-
-    kv = k_stab(p.J_theta, p.B_theta, p.k_theta)
-    kk = k_stab(p.J_k, p.B_k, p.k_k)
-    return (
-        ('q', 'K', 2.0, 2.0 * rate_hz), ('q', 'g', 0.05, 50.0),
-        ('theta_k', 'K', 1.0, 2.0 * rate_hz), ('theta_k', 'g', 0.05, 50.0),
-        ('v_q', 'K', 0.003, 3.0), ('v_q', 'g', 0.05, 50.0), ('v_q', 'rho_inf', 0.5, 40.0),
-        ('v_q', 'ratio', 1.02, 4.0), ('v_q', 'l', 0.5, 40.0),
-        ('theta', 'K', 1.0, 2.0 * rate_hz), ('theta', 'g', 0.05, 50.0),
-        ('theta', 'rho_inf', 0.5, 5.0), ('theta', 'ratio', 1.02, 3.0), ('theta', 'l', 0.5, 40.0),
-        ('v_theta', 'K', kv / 100.0, kv), ('v_theta', 'g', 0.05, 50.0),
-        ('v_theta', 'rho_inf', 1.0, 40.0), ('v_theta', 'ratio', 1.02, 4.0),
-        ('v_theta', 'l', 0.5, 40.0),
-        ('v_k', 'K', kk / 100.0, kk), ('v_k', 'g', 0.05, 50.0), ('v_k', 'rho_inf', 1.0, 40.0),
-        ('v_k', 'ratio', 1.02, 4.0), ('v_k', 'l', 0.5, 40.0),
-    )
-
+__all__ = ['tune', 'main', 'evaluate', 'Scenarios', 'Space', 'space_bounds',
+           'bandwidth_start', 'training_set', 'verification_set', 'corner_plant',
+           'run_scores', 'candidate_score', 'header_text', 'OUTPUT_LOOPS', 'INTERMEDIATE',
+           'FAMILIES', 'CORNERS', 'CHAINS']
 
 FAMILIES = ('paper', 'small', 'standard', 'mixed-small', 'mixed-standard')
 RATIO_OUT = 0.8          # spec: max |e|/rho of both outputs
 RATIO_INTER = 0.95       # soft margin of the intermediate loops in the score
-
-
-def _centre_slope(a, M, rho):
-    return 4.0 * a / ((1.0 + M) * rho)
-
-
-class Space:
-    """Maps a vector z in [0, 1]^D (log-uniform per quantity, linear for M) to PPCParams.
-
-    Quantities per loop (see `space_bounds`): K (small-signal gain), g (centre slope of T at
-    rho_inf), rho_inf, ratio = rho_0/rho_inf, l, and optionally M; kappa = K / (1 + g^2),
-    a = g (1 + M) rho_inf / 4. Values outside the box (e.g. the paper's gains, whose inner
-    loops are unstable at 1 kHz) are clipped by `encode`.
-
-    widen_margin: {loop: widen_margin [-]} carried unchanged into every candidate (not
-    searched; loops not named keep the law's default). Candidates get the law's default
-    funnel_init (law.PPCParams).
-    """
-
-    def __init__(self, search_m=(), base=None, rate_hz=1000.0, widen_margin=None):
-        self.base = {k: list(v) for k, v in (base or PAPER_LOOPS).items()}
-        self.widen_margin = dict(widen_margin or {})
-        self.rate_hz = float(rate_hz)
-        self.dims = list(space_bounds(rate_hz))
-        for loop in search_m:
-            if loop in OUTPUT_LOOPS:
-                raise ValueError(f'M of the output loop {loop} is the specification')
-            self.dims.append((loop, 'M', 0.0, 1.0))
-
-    @property
-    def n(self):
-        return len(self.dims)
-
-    def decode(self, z):
-        """z (D,) or (D, P) -> {loop: {field: value or (P,)}}."""
-        z = np.asarray(z, dtype=float)
-        out = {loop: dict(zip(('rho_0', 'rho_inf', 'l', 'M', 'a', 'kappa'), self.base[loop]))
-               for loop in PPC_LOOPS}
-        ratio, gain, slope = {}, {}, {}
-        for (loop, q, lo, hi), zi in zip(self.dims, z):
-            if q == 'M':
-                v = lo + (hi - lo) * zi
-            else:
-                v = np.exp(np.log(lo) + (np.log(hi) - np.log(lo)) * zi)
-            {'ratio': ratio, 'K': gain, 'g': slope}.get(q, out[loop])[
-                q if q not in ('ratio', 'K', 'g') else loop] = v
-        for loop, r in ratio.items():
-            out[loop]['rho_0'] = out[loop]['rho_inf'] * r
-        for loop in gain:
-            g = slope[loop]
-            out[loop]['kappa'] = gain[loop] / (1.0 + g * g)
-            out[loop]['a'] = g * (1.0 + out[loop]['M']) * out[loop]['rho_inf'] / 4.0
-        return out
-
-    def encode(self, loops):
-        """{loop: (rho_0, rho_inf, l, M, a, kappa)} -> z (D,) clipped into [0, 1]."""
-        z = []
-        for loop, q, lo, hi in self.dims:
-            rho_0, rho_inf, l, M, a, kappa = loops[loop]
-            g = _centre_slope(a, M, rho_inf)
-            v = {'K': kappa * (1.0 + g * g), 'g': g, 'rho_inf': rho_inf,
-                 'ratio': rho_0 / rho_inf, 'l': l, 'M': M}[q]
-            if q == 'M':
-                z.append((v - lo) / (hi - lo))
-            else:
-                z.append((np.log(v) - np.log(lo)) / (np.log(hi) - np.log(lo)))
-        return np.clip(np.array(z), 0.0, 1.0)
-
-    def params(self, z, voltage_limit=24.0):
-        d = self.decode(z)
-        loops = {loop: LoopParams(**{f: d[loop][f] for f in ('rho_0', 'rho_inf', 'l', 'M',
-                                                             'a', 'kappa')},
-                                  **({'widen_margin': self.widen_margin[loop]}
-                                     if loop in self.widen_margin else {}))
-                 for loop in PPC_LOOPS}
-        return PPCParams(loops, voltage_limit=voltage_limit)
 
 
 T_MIN = 1e-3     # [s] survival times are compared on a log scale from here
@@ -302,47 +189,6 @@ def training_set(spread, n_plants, seed, kind='small', corners=False):
 def verification_set(spread, n_plants, seed, kind='standard'):
     """Family `kind` x (nominal plant + n_plants fresh random plants at +-spread)."""
     return training_set(spread, n_plants, seed + 1000, kind, corners=False)
-
-
-def bandwidth_start(rate_hz, plant=None):
-    """A starting point from discrete-time loop shaping at the nominal plant (the search
-    refines it; the controller itself never sees the model).
-
-    Near e = 0 a loop's output is -K e with K = kappa (1 + g^2), g = dT/de = 2a/rho (M = 1)
-    or 4a/rho (M = 0, at the band centre). The motor velocity loops are first order,
-    J w' = -B w + k u, so under zero-order hold at dt the closed-loop pole is
-    p = alpha - (k K / B)(1 - alpha), alpha = exp(-B dt / J): K is chosen for p = 0.2
-    (fast, not oscillating). The position loops (theta, theta_k) get a sixth of that
-    bandwidth, -ln(0.2)/dt / 6. The theta funnel is centred on the motor angle that holds
-    the link at q = 1 (rho_theta,inf = 2 theta*, so that theta_r ~ 0 there; theta has
-    M = 0). The v_theta funnel is widened to +-15 rad/s (the motor cannot exceed ~4.4 rad/s
-    at 24 V, and a funnel narrower than the commands it must follow is violated by
-    saturation, not by the law). The link loops keep the paper's q gains and a weaker v_q.
-    """
-    p = batch.model.TABLE_I if plant is None else plant
-    dt = 1.0 / rate_hz
-    pole = 0.2
-
-    def vel_gain(J, B, k):
-        alpha = math.exp(-B * dt / J)
-        return max(B * (alpha - pole) / (k * (1.0 - alpha)), 0.3)
-
-    omega = -math.log(pole) / dt / 6.0
-    k1 = vel_gain(p.J_theta, p.B_theta, p.k_theta)
-    kk = vel_gain(p.J_k, p.B_k, p.k_k)
-    theta_star = 1.0 + p.g_l * math.sin(1.0) / _stiffness(2.15, p.K_E, p.Delta, p.n)
-    loops = {k: list(v) for k, v in PAPER_LOOPS.items()}
-    rho_vt, a_vt = 15.0, 12.0
-    loops['v_theta'] = [20.0, rho_vt, 13.4, 1.0, a_vt, k1 / (1.0 + (2 * a_vt / rho_vt) ** 2)]
-    rho_vk, a_vk = 12.0, 3.0
-    loops['v_k'] = [14.0, rho_vk, 5.92, 1.0, a_vk, kk / (1.0 + (2 * a_vk / rho_vk) ** 2)]
-    rho_th, a_th = 2.0 * theta_star, 13.5
-    loops['theta'] = [1.12 * rho_th, rho_th, 16.26, 0.0, a_th,
-                      omega / (1.0 + (4 * a_th / rho_th) ** 2)]
-    a_tk = 0.02
-    loops['theta_k'] = [0.1, 0.01, 4.0, 1.0, a_tk, omega / (1.0 + (2 * a_tk / 0.01) ** 2)]
-    loops['v_q'][5] = 0.1
-    return {k: tuple(v) for k, v in loops.items()}
 
 
 def _population(space, start, size, scale, seed):
