@@ -4,12 +4,12 @@ Evaluated with scalar (`math`) or array (`numpy`) operations: `_ScalarOps` is th
 fast path for one joint, `_ArrayOps` the vectorized path for N joints; both run the same
 code. The cascade and its signal layout are documented in vsj_ppc_ros.law.
 """
-import math
 from collections import namedtuple
 
 import numpy as np
 
 from vsj_msgs_py.contract import PPC_SIGNAL_LABELS
+from vsj_msgs_py.numeric import ArrayOps, ScalarOps
 
 # Index of the reference component that is the setpoint of loop k; the other loops track
 # the output of loop k - 1.
@@ -17,27 +17,13 @@ _REFERENCE_OF_LOOP = {0: 0, 4: 1}
 CHAINS = ((0, 1, 2, 3), (4, 5))    # link chain -> u_m, stiffness chain -> u_k
 
 
-class _ScalarOps:
-    exp = staticmethod(math.exp)
-    log = staticmethod(math.log)
-
-    @staticmethod
-    def clip(v, lo, hi):
-        return lo if v < lo else (hi if v > hi else v)
-
+class _ScalarOps(ScalarOps):
     @staticmethod
     def outside(v, lo, hi):
         return v <= lo or v >= hi
 
 
-class _ArrayOps:
-    exp = staticmethod(np.exp)
-    log = staticmethod(np.log)
-
-    @staticmethod
-    def clip(v, lo, hi):
-        return np.minimum(np.maximum(v, lo), hi)
-
+class _ArrayOps(ArrayOps):
     @staticmethod
     def outside(v, lo, hi):
         return (v <= lo) | (v >= hi)

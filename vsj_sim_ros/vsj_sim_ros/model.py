@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vsj_msgs_py.contract import stiffness
+from vsj_msgs_py.numeric import ArrayOps, ScalarOps
 
 STATE_DIM = 6
 
@@ -166,13 +167,7 @@ def step_stamp_s(k, rate_hz):
 
 
 # --- operations on scalars and on arrays: the equations below are written once ----------
-class _ScalarOps:
-    sin = staticmethod(math.sin)
-
-    @staticmethod
-    def clip(v, lo, hi):
-        return lo if v < lo else (hi if v > hi else v)
-
+class _ScalarOps(ScalarOps):
     @staticmethod
     def stop_velocity(dtk, at_lower, at_upper):
         if at_upper and dtk > 0.0:
@@ -182,10 +177,7 @@ class _ScalarOps:
         return dtk
 
 
-class _ArrayOps:
-    sin = staticmethod(np.sin)
-    clip = staticmethod(np.clip)
-
+class _ArrayOps(ArrayOps):
     @staticmethod
     def stop_velocity(dtk, at_lower, at_upper):
         return np.where((at_upper & (dtk > 0.0)) | (at_lower & (dtk < 0.0)), 0.0, dtk)
