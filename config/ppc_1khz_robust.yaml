@@ -25,7 +25,7 @@
 #     standard): 16 of 48 members hold with max output |e|/rho <= 0.8;
 #   * sensor noise, nominal plant, 200 runs (vsj-montecarlo ... --n 200 --spread 0 --seed 0
 #     --noise 1e-7 1e-6 3e-6 1e-5; std on q, theta, theta_k, 10x on the velocities):
-#     1e-07 rad: 100.0 %; 1e-06 rad: 100.0 %; 3e-06 rad: 100.0 %; 1e-05 rad: 55.5 %.
+#     1e-07 rad: 100.0 %; 1e-06 rad: 100.0 %; 3e-06 rad: 100.0 %; 1e-05 rad: 61.0 %.
 # The gains of commit 289f2ee, verified the same way: 0.4556 / 0.1246; +-20 %: 100 %,
 # +-30 %: 100 %; 16 of 48; noise 1e-6: 100 %, 3e-6: 47.5 %, 1e-5: 0 %.
 # Not a guarantee outside what was simulated.

@@ -23,7 +23,7 @@
 #     standard): 13 of 48 members hold with max output |e|/rho <= 0.8;
 #   * sensor noise, nominal plant, 200 runs (vsj-montecarlo ... --n 200 --spread 0 --seed 0
 #     --noise 1e-7 1e-6 3e-6 1e-5; std on q, theta, theta_k, 10x on the velocities):
-#     1e-07 rad: 100.0 %; 1e-06 rad: 100.0 %; 3e-06 rad: 93.0 %; 1e-05 rad: 0.0 %.
+#     1e-07 rad: 100.0 %; 1e-06 rad: 100.0 %; 3e-06 rad: 94.0 %; 1e-05 rad: 0.0 %.
 # This does not meet the tuner's spec (every run at +-20 % holds) by 3 plants of 1000.
 # The gains of commit 289f2ee, verified the same way: 0.5140 / 0.5054; +-20 %: 94.0 %,
 # +-30 %: 75.6 %; 13 of 48; noise 1e-6: 44 %, 3e-6: 0 %.

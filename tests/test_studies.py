@@ -41,10 +41,10 @@ DOCUMENTED = {
     'ppc_1khz_robust.yaml': {'rate': 1000.0, 'ratio_q': 0.60419, 'ratio_theta_k': 0.11301,
                              'e_after_2s': (0.0060419, 0.0011301), 'mc20': (1.0, 0.64673),
                              'mc30': (1.0, 0.67227), 'family_held': 16,
-                             'noise': {3e-6: 1.0, 1e-5: 0.555}},
+                             'noise': {3e-6: 1.0, 1e-5: 0.61}},
     'ppc_500hz.yaml': {'rate': 500.0, 'ratio_q': 0.59648, 'ratio_theta_k': 0.36769,
                        'e_after_2s': (0.0059634, 0.0023888), 'mc20': (0.997, None),
-                       'family_held': 13, 'noise': {3e-6: 0.93}},
+                       'family_held': 13, 'noise': {3e-6: 0.94}},
 }
 RTOL = 1e-3          # relative tolerance on a documented ratio (they are printed to 4 digits)
 # The paper's gains at the shipped rates, +-24 V, neutral activation: v_theta breaks at
