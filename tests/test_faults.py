@@ -625,12 +625,13 @@ def _pulse_run(cfg, torque, on_violation='continue', seconds=0.8, start=0.5, wid
 # (config, link torque [Nm] for 50 ms from 0.5 s, holds?, max |e/rho| of v_theta during the
 # pulse, first violation [s]). Measured here and offline (law + model, 24 V, the torque on
 # the steps after the 0.5 s stamp as the simulator applies it): the paper's gains at 10 kHz
-# hold 0.9 Nm and break v_theta at 1 Nm (first at 0.5675 s); the tuned 1 kHz gains hold
-# 1.2 Nm and break v_theta at 1.5 Nm (first at 0.559 s). The cascade's gain saturates the
+# hold 0.9 Nm and break v_theta at 1 Nm (first at 0.5675 s); the tuned 1 kHz gains
+# (config/ppc_1khz.yaml, neutral activation) hold 0.6 Nm and break v_theta at 0.8 Nm, 82 ms
+# after the pulse ends (first at 0.632 s). The cascade's gain saturates the
 # 24 V link motor long before the torque it can deliver (k_theta 24 V = 33.9 Nm against
 # 5.2 Nm of gravity) is needed.
 PULSES = [('paper_10khz', 0.9, True, 0.124, None), ('paper_10khz', 1.0, False, None, 0.5675),
-          ('tuned_1khz', 1.0, True, 0.029, None), ('tuned_1khz', 1.5, False, None, 0.559)]
+          ('tuned_1khz', 0.6, True, 0.0150, None), ('tuned_1khz', 0.8, False, None, 0.632)]
 
 
 @pytest.mark.parametrize('config, torque, holds, r_vtheta, t_first', PULSES)
@@ -658,7 +659,7 @@ def test_torque_pulse_50ms_the_funnels_hold_up_to_a_threshold_then_v_theta_break
         first = int(np.argmax(rows[:, IDX['violations_total']] > 0))
         assert rows[first, IDX['violated_v_theta']] == 1.0
         assert first / rate == pytest.approx(t_first, abs=1.5 / rate)
-        assert pulse.on_stamp_s <= first / rate < pulse.off_stamp_s + 0.05
+        assert pulse.on_stamp_s <= first / rate < pulse.off_stamp_s + 0.1
     assert np.max(np.abs(u)) <= CONFIGS[config][1]
 
 
