@@ -390,13 +390,7 @@ def scene_fields(q, theta, theta_k, stamp_ns):
 
     Each body turns about the y axis by its angle: the arm, `ARM_LENGTH_M` long, points
     along +x at angle 0. Poses are in the `world` frame, so the scene needs no transforms.
-
-    Parameters
-    ----------
-    q, theta, theta_k : float
-        Link, motor and stiffness-motor angles [rad].
-    stamp_ns : int
-        Timestamp of the entities [ns].
+    The arguments are those of `frame_transforms_fields` (angles [rad], stamp [ns]).
 
     Returns
     -------

@@ -8,21 +8,17 @@ import math
 import numpy as np
 
 
-class ScalarOps:
-    exp = staticmethod(math.exp)
-    log = staticmethod(math.log)
-    sin = staticmethod(math.sin)
+def _clip_scalar(v, lo, hi):
+    return lo if v < lo else (hi if v > hi else v)
 
-    @staticmethod
-    def clip(v, lo, hi):
-        return lo if v < lo else (hi if v > hi else v)
+
+def _clip_array(v, lo, hi):
+    return np.minimum(np.maximum(v, lo), hi)
+
+
+class ScalarOps:
+    exp, log, sin, clip = map(staticmethod, (math.exp, math.log, math.sin, _clip_scalar))
 
 
 class ArrayOps:
-    exp = staticmethod(np.exp)
-    log = staticmethod(np.log)
-    sin = staticmethod(np.sin)
-
-    @staticmethod
-    def clip(v, lo, hi):
-        return np.minimum(np.maximum(v, lo), hi)
+    exp, log, sin, clip = map(staticmethod, (np.exp, np.log, np.sin, _clip_array))
