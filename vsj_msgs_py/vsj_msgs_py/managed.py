@@ -34,6 +34,15 @@ class ManagedNode(LifecycleNode):
                 f'{self._state_machine.current_state[1]}: {exc}')
             return TransitionCallbackReturn.FAILURE
 
+    def destroy_node(self):
+        # The lifecycle state machine holds the rcl node: release it first, or the node (and
+        # its /rosout publisher, registered by node name) outlives destroy_node, and the
+        # next node of that name in the process logs to nowhere.
+        state_machine = getattr(self, '_state_machine', None)
+        if state_machine is not None:
+            state_machine.destroy_when_not_in_use()
+        super().destroy_node()
+
     def autostart(self, enabled):
         if enabled:
             self.trigger_configure()
