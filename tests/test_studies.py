@@ -242,7 +242,10 @@ def test_tuner_writes_a_loadable_params_file(tmp_path):
     params = doc['vsj_ppc']['ros__parameters']
     ref = yaml.safe_load(open(os.path.join(CONFIG, 'ppc_paper.yaml')))['vsj_ppc'][
         'ros__parameters']
-    assert set(params) == set(ref)
+    # Every law parameter (the shipped file leaves the defaulted ones out), read back exactly.
+    assert set(params) == set(ref) | {'violation_margin', 'velocity_filter',
+                                      'velocity_filter_hz'}
+    assert PPCParams.from_yaml(rc_path).to_flat_dict() == report['params']
     for loop in PPC_LOOPS:
         assert set(params[loop]) == set(ref[loop]) | {'widen_margin'}
         assert all(isinstance(v, float) for v in params[loop].values())

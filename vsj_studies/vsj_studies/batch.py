@@ -45,7 +45,7 @@ from vsj_studies.controllers import stack_ppc, subset_ppc, tile_ppc, with_voltag
 from vsj_studies.loop import BatchLoop, signal_getter
 from vsj_studies.plants import (broadcast_plant, feasible_theta_k_range, perturbed_plants,
                                 subset_plant)
-from vsj_studies.report import json_safe, machine_info, write_ppc_yaml
+from vsj_studies.report import json_safe, machine_info
 from vsj_studies.results import BatchResult, merge
 from vsj_studies.scenarios import (References, as_callable_reference, cross,
                                    initial_states, is_paper_member, reference_family,
@@ -56,7 +56,7 @@ __all__ = ['simulate', 'BatchSpec', 'LateCommands', 'BatchResult', 'References',
            'reference_family', 'scenario_states', 'initial_states', 'is_paper_member',
            'cross', 'perturbed_plants', 'subset_plant', 'broadcast_plant',
            'feasible_theta_k_range', 'subset_ppc', 'stack_ppc', 'tile_ppc',
-           'with_voltage_limit', 'json_safe', 'machine_info', 'write_ppc_yaml', 'model',
+           'with_voltage_limit', 'json_safe', 'machine_info', 'model',
            'PAPER_INITIAL_STATE', 'X0_PAPER']
 
 

@@ -1,13 +1,10 @@
 """What the studies write: strict JSON (`json_safe`), the machine a number was measured on
-(`machine_info`), and ROS params files of tuned gains (`write_ppc_yaml`)."""
+(`machine_info`), and the options the study commands share."""
 import math
 import os
 import platform
 
 import numpy as np
-
-from vsj_msgs_py.contract import PPC_LOOPS
-from vsj_ppc_ros.law import LOOP_FIELDS
 
 
 def json_safe(obj):
@@ -39,29 +36,6 @@ def machine_info():
         pass
     return {'cpu': cpu, 'cpus': os.cpu_count(), 'python': platform.python_version(),
             'platform': platform.platform(), 'numpy': np.__version__}
-
-
-def write_ppc_yaml(params, path, header=''):
-    """A ROS params file in the format of config/ppc_paper.yaml (floats, vsj_ppc section)."""
-    flat = params.to_flat_dict()
-    lines = [f'# {line}' if line else '#' for line in header.strip('\n').split('\n')] \
-        if header else []
-    lines += ['vsj_ppc:', '  ros__parameters:']
-    for loop in PPC_LOOPS:
-        lines.append(f'    {loop}:')
-        for f in LOOP_FIELDS:
-            lines.append(f'      {f}: {_yaml_float(flat[f"{loop}.{f}"])}')
-    lines.append(f'    funnel_init: {flat["funnel_init"]}')
-    lines.append(f'    on_violation: {flat["on_violation"]}')
-    lines.append(f'    voltage_limit: {_yaml_float(flat["voltage_limit"])}')
-    lines.append('    state_timeout: 0.1')
-    with open(path, 'w', encoding='utf-8') as fh:
-        fh.write('\n'.join(lines) + '\n')
-
-
-def _yaml_float(v):
-    text = repr(float(v))
-    return text if ('.' in text or 'e' in text or 'inf' in text or 'nan' in text) else text + '.0'
 
 
 def add_run_arguments(parser, duration=10.0, voltage_limit=24.0, voltage_type=float,

@@ -465,8 +465,9 @@ def _tune_from_args(a, search_m, x0, widen_margin):
 
 
 def _write_result(a, result, command):
-    batch.write_ppc_yaml(result['params'], a.out,
-                         header_text(a.rate, a.voltage_limit, result, command))
+    # The one params-file writer (PPCParams.to_yaml): every law parameter, read back exactly.
+    result['params'].to_yaml(a.out, header_text(a.rate, a.voltage_limit, result, command),
+                             node_values={'state_timeout': 0.1})
     print(f'wrote {a.out} (verified: {result["verified"]})')
     if a.report:
         with open(a.report, 'w', encoding='utf-8') as fh:
