@@ -189,16 +189,13 @@ def duration_to_s(d):
     return d.sec + d.nanosec * 1e-9
 
 
-def trajectory_from_msg(msg):
-    """JointTrajectory -> (stamp_ns, joint_names, times (K,), positions (K, J), velocities).
+def check_trajectory_arrays(names, times, positions, velocities):
+    """The contract checks of a reference on its arrays (raises MessageError).
 
-    `velocities` is (K, J) when every point carries them, else None. Checks the contract:
-    joints among vsj_link, vsj_stiffness_motor [rad], vsj_stiffness [Nm/rad] (not both of the
-    last two), vsj_link and one stiffness joint present, at least one point, per-point lengths,
-    finite values. Raises MessageError ('unknown_joint', 'missing_joint', 'empty',
-    'length_mismatch', 'non_finite'). Time ordering is checked by the trajectory itself.
+    Joints among vsj_link, vsj_stiffness_motor [rad], vsj_stiffness [Nm/rad] (not both of the
+    last two), vsj_link and one stiffness joint present ('unknown_joint', 'missing_joint'), at
+    least one point ('empty'), finite values ('non_finite').
     """
-    names = list(msg.joint_names)
     unknown = [n for n in names if n not in REFERENCE_JOINTS]
     if unknown or len(set(names)) != len(names):
         raise MessageError('unknown_joint', f'joints {names}: allowed {list(REFERENCE_JOINTS)}'
@@ -208,13 +205,28 @@ def trajectory_from_msg(msg):
         raise MessageError('missing_joint', f'joints {names}: need {contract.JOINT_LINK} and '
                            f'one of {contract.JOINT_STIFFNESS_MOTOR} (rad) or '
                            f'{contract.JOINT_STIFFNESS} (Nm/rad)')
-    points = msg.points
-    if not points:
+    if len(times) == 0:
         raise MessageError('empty', 'trajectory without points')
+    if not (np.all(np.isfinite(positions)) and
+            (velocities is None or np.all(np.isfinite(velocities)))):
+        raise MessageError('non_finite', 'non-finite position or velocity in trajectory')
+
+
+def trajectory_from_msg(msg):
+    """JointTrajectory -> (stamp_ns, joint_names, times (K,), positions (K, J), velocities).
+
+    `velocities` is (K, J) when every point carries them, else None. Checks the contract
+    (`check_trajectory_arrays`) and per-point lengths ('length_mismatch'). Time ordering is
+    checked by the trajectory itself. `trajectory_cdr.trajectory_arrays_from_cdr` does the
+    same from the serialized bytes, without building message objects.
+    """
+    names = list(msg.joint_names)
+    check_trajectory_arrays(names, [0.0], np.zeros(0), None)       # joints first
+    points = msg.points
     n = len(names)
     times = np.empty(len(points))
     positions = np.empty((len(points), n))
-    with_vel = all(len(p.velocities) == n for p in points)
+    with_vel = bool(points) and all(len(p.velocities) == n for p in points)
     velocities = np.empty((len(points), n)) if with_vel else None
     for k, p in enumerate(points):
         if len(p.positions) != n or (len(p.velocities) not in (0, n)):
@@ -224,9 +236,7 @@ def trajectory_from_msg(msg):
         positions[k] = p.positions
         if with_vel:
             velocities[k] = p.velocities
-    if not (np.all(np.isfinite(positions)) and
-            (velocities is None or np.all(np.isfinite(velocities)))):
-        raise MessageError('non_finite', 'non-finite position or velocity in trajectory')
+    check_trajectory_arrays(names, times, positions, velocities)
     return stamp_ns(msg), names, times, positions, velocities
 
 

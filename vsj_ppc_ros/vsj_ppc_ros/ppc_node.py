@@ -28,6 +28,8 @@ import math
 import sys
 import time
 
+import numpy as np
+
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
@@ -40,10 +42,11 @@ from vsj_msgs_py.env import spin_node
 from vsj_msgs_py.managed import ManagedNode
 from vsj_msgs_py.params import ParamSet
 from vsj_msgs_py.throttle import Throttle
+from vsj_msgs_py.trajectory_cdr import trajectory_arrays_from_cdr
 from vsj_msgs_py.views import (MessageError, command_msg, diagnostic_array,
-                               joint_state_to_arrays, signals_msg, stamp_ns,
-                               trajectory_from_msg)
+                               joint_state_to_arrays, signals_msg, stamp_ns)
 from vsj_ppc_ros import law, schema
+from vsj_ppc_ros.intake import ReferenceIntake
 from vsj_ppc_ros.reference import Blended, Trajectory, TrajectoryError, blend_duration
 from vsj_ppc_ros.supervisor import LAW, ZERO, Supervisor
 
@@ -95,8 +98,10 @@ class VsjPpcNode(ManagedNode):
                                                qos.DIAGNOSTICS_QOS)
         self.create_subscription(JointState, contract.TOPIC_JOINT_STATES, self._on_state,
                                  qos.STATE_QOS)
-        self.create_subscription(JointTrajectory, contract.TOPIC_REFERENCE, self._on_reference,
-                                 qos.REFERENCE_QOS)
+        self._stats_f = {'reference_loop_cpu_max_s': 0.0}
+        self._intake = ReferenceIntake(self._parse_reference, name=f'{node_name}_reference')
+        self.create_subscription(JointTrajectory, contract.TOPIC_REFERENCE,
+                                 self._on_reference_raw, qos.REFERENCE_QOS, raw=True)
         self.create_service(Trigger, '~/activate', self._srv_activate)
         self.create_service(Trigger, '~/deactivate', self._srv_deactivate)
         self._diag_timer = self.create_timer(self._params['diagnostics_period'],
@@ -123,7 +128,9 @@ class VsjPpcNode(ManagedNode):
 
     @property
     def stats(self):
-        return dict(self._stats, **self._sup.stats, rejected_states=dict(self._rejected_states),
+        return dict(self._stats, **self._sup.stats, **self._stats_f,
+                    reference_parse_max_s=self._intake.max_parse_s,
+                    rejected_states=dict(self._rejected_states),
                     rejected_references=dict(self._rejected_refs),
                     violations=dict(self._ctl.violations))
 
@@ -141,14 +148,57 @@ class VsjPpcNode(ManagedNode):
             self._diag_timer.timer_period_ns = int(changed['diagnostics_period'] * 1e9)
 
     # --- reference ----------------------------------------------------------------------
-    def _on_reference(self, msg):
-        try:
-            traj = self._trajectory_from(msg)
-        except (MessageError, TrajectoryError) as exc:
-            self._rejected_refs[exc.reason] = self._rejected_refs.get(exc.reason, 0) + 1
-            if self._throttle('reference_rejected'):
-                self.get_logger().warning(f'rejected reference ({exc.reason}): {exc.detail}')
+    def _on_reference_raw(self, raw):
+        """The subscription's callback (raw CDR bytes). While the law runs, the bytes go to
+        the intake's worker and the result is applied between two states (nothing slow on
+        the loop's path); otherwise (no command to hold back) it is parsed here at once, so
+        that a waiting lockstep loop starts without waiting for the next state."""
+        if self._ctl.active or self._intake.in_flight:
+            t0 = time.thread_time()
+            self._intake.submit(raw)
+            self._note_loop_cost(t0)
             return
+        try:
+            parsed = (self._parse_reference(raw), None)
+        except (MessageError, TrajectoryError) as exc:
+            parsed = (None, exc)
+        self._apply_reference(*parsed)
+
+    def _note_loop_cost(self, t0):
+        """The largest CPU time [s] the loop's thread spent on a reference while the law
+        ran (queueing it, then applying it), since t0 = time.thread_time()."""
+        cost = time.thread_time() - t0
+        if cost > self._stats_f['reference_loop_cpu_max_s']:
+            self._stats_f['reference_loop_cpu_max_s'] = cost
+
+    def _take_references(self):
+        """Apply the references the intake finished (on the loop's thread)."""
+        if not self._intake.ready:
+            return
+        t0 = time.thread_time()
+        for item in self._intake.take():
+            self._apply_reference(*item)
+        self._note_loop_cost(t0)
+
+    def _apply_reference(self, parsed, exc):
+        if exc is not None:
+            reason = getattr(exc, 'reason', 'internal')
+            detail = getattr(exc, 'detail', repr(exc))
+            self._rejected_refs[reason] = self._rejected_refs.get(reason, 0) + 1
+            if self._throttle('reference_rejected'):
+                self.get_logger().warning(f'rejected reference ({reason}): {detail}')
+            return
+        stamp, traj = parsed
+        # "Start on receipt": now on the controller's clock. While the law runs that is the
+        # latest state stamp; otherwise (before any state, or idle, when the latest state may
+        # be old: queued while this node started, or a stream that stopped) the start is
+        # fixed by the next fresh state (`_control_step`), so that scenario time 0 is
+        # activation as in lockstep.
+        if stamp != 0:
+            traj.start_s = stamp * 1e-9
+        else:
+            traj.start_s = (self._sup.t if (self._ctl.active and self._sup.t is not None)
+                            else math.nan)
         blend = ''
         if self._ctl.active and self._sup.trajectory is not None:
             traj, blend = self._bumpless(traj)
@@ -160,8 +210,10 @@ class VsjPpcNode(ManagedNode):
         if self._sup.waiting:
             self._control_step()            # lockstep: the waiting state gets its command
 
-    def _trajectory_from(self, msg):
-        stamp, names, times, pos, vel = trajectory_from_msg(msg)
+    def _parse_reference(self, raw):
+        """Serialized JointTrajectory -> (stamp [ns], Trajectory with start NaN). Runs on
+        the intake's worker thread while the law runs (reads parameters only)."""
+        stamp, names, times, pos, vel = trajectory_arrays_from_cdr(raw)
         i_link = names.index(contract.JOINT_LINK)
         i_k = 1 - i_link
         q_d, tk_d = pos[:, i_link], pos[:, i_k]
@@ -182,17 +234,8 @@ class VsjPpcNode(ManagedNode):
                                f'{tk_d.max():.4f}] rad; the actuator allows [{lo}, {hi}] rad '
                                f'(stiffness {contract.stiffness(lo):.3g} .. '
                                f'{contract.stiffness(hi):.4g} Nm/rad)')
-        # "Start on receipt": now on the controller's clock. While the law runs that is the
-        # latest state stamp; otherwise (before any state, or idle, when the latest state may
-        # be old: queued while this node started, or a stream that stopped) the start is
-        # fixed by the next fresh state (`_control_step`), so that scenario time 0 is
-        # activation as in lockstep.
-        if stamp != 0:
-            start = stamp * 1e-9
-        else:
-            start = self._sup.t if (self._ctl.active and self._sup.t is not None) else math.nan
-        vel2 = None if vel is None else list(zip(dq_d, dtk_d))
-        return Trajectory(start, times, list(zip(q_d, tk_d)), vel2)
+        vel2 = None if vel is None else np.column_stack([dq_d, dtk_d])
+        return stamp, Trajectory(math.nan, times, np.column_stack([q_d, tk_d]), vel2)
 
     def _bumpless(self, traj):
         """Blend into `traj` if switching now would put an output error outside its funnel.
@@ -284,6 +327,7 @@ class VsjPpcNode(ManagedNode):
         stamp = stamp_ns(msg)
         if stamp == self._sup.stamp_ns and self._sup.answered:
             self._sup.on_state(stamp, None, 0)         # counted as a repeat, nothing sent
+            self._take_references()
             return
         try:
             x, _ = joint_state_to_arrays(msg)
@@ -293,6 +337,7 @@ class VsjPpcNode(ManagedNode):
         if stamp != self._sup.stamp_ns:
             self._last_state_steady_ns = time.monotonic_ns()
         self._answer(self._sup.on_state(stamp, x, *self._now(), self.managed_active))
+        self._take_references()             # after the command: from the next state on
 
     def _control_step(self):
         """Answer the latest state (once): the law's voltages, 0 V, or nothing."""
@@ -343,6 +388,7 @@ class VsjPpcNode(ManagedNode):
 
     # --- diagnostics ------------------------------------------------------------------------
     def _publish_diagnostics(self):
+        self._take_references()             # also when no state arrives
         ctl = self._ctl
         total = self._total_violations()
         sup = self._sup
@@ -371,6 +417,8 @@ class VsjPpcNode(ManagedNode):
             ev = ctl.violation_events[-1]
             values['last_violation'] = f'{ev.loop} tau={ev.tau:.4f} s ratio={ev.ratio:.4g}'
         values.update({k: v for k, v in stats.items() if isinstance(v, int)})
+        values['reference_loop_cpu_max_us'] = stats['reference_loop_cpu_max_s'] * 1e6
+        values['reference_parse_max_ms'] = stats['reference_parse_max_s'] * 1e3
         values.update({f'rejected_state_{k}': v for k, v in self._rejected_states.items()})
         values.update({f'rejected_reference_{k}': v for k, v in self._rejected_refs.items()})
         if self._last_state_steady_ns is not None:
@@ -379,6 +427,11 @@ class VsjPpcNode(ManagedNode):
         self._pub_diag.publish(diagnostic_array(
             f'{self.get_name()}: PPC controller', 'vsj_ppc', level, text, values,
             self.get_clock().now().to_msg()))
+
+
+    def destroy_node(self):
+        self._intake.close()
+        super().destroy_node()
 
 
 def main(args=None):

@@ -140,20 +140,28 @@ class Trajectory:
         return np.array([self.sample(float(t)) for t in np.asarray(t_s).reshape(-1)])
 
 
-def sampled(profile, duration_s, dt_s, start_s=0.0):
-    """Sample a vectorized profile(t) -> (q_d, theta_kd) into a Trajectory with velocities.
+def sample_points(profile, t):
+    """Positions (K, 2) and velocities (K, 2) of a vectorized profile(t) -> (q_d, theta_kd)
+    at the times t (K,) [s] >= 0.
 
-    Velocities are central differences of the profile (one-sided at the ends) with a step
-    much smaller than dt_s, so the Hermite interpolant reproduces the profile to O(dt^4).
+    Velocities are central differences of the profile (one-sided at t = 0) with a step much
+    smaller than any sampling, so the Hermite interpolant reproduces the profile to O(dt^4).
     """
-    t = np.arange(int(round(duration_s / dt_s)) + 1) * dt_s
+    t = np.asarray(t, dtype=float)
     q, tk = profile(t)
     eps = 1e-6
     qp, tkp = profile(t + eps)
     qm, tkm = profile(np.maximum(t - eps, 0.0))
     span = (t + eps) - np.maximum(t - eps, 0.0)
-    vel = np.column_stack([(qp - qm) / span, (tkp - tkm) / span])
-    return Trajectory(start_s, t, np.column_stack([q, tk]), vel)
+    return (np.column_stack([q, tk]),
+            np.column_stack([(qp - qm) / span, (tkp - tkm) / span]))
+
+
+def sampled(profile, duration_s, dt_s, start_s=0.0):
+    """Sample a vectorized profile(t) -> (q_d, theta_kd) every dt_s over [0, duration_s]
+    into a Trajectory with velocities (`sample_points`)."""
+    t = np.arange(int(round(duration_s / dt_s)) + 1) * dt_s
+    return Trajectory(start_s, t, *sample_points(profile, t))
 
 
 class Blended:

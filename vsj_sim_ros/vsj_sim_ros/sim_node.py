@@ -73,8 +73,8 @@ SIM_PARAM_SPECS = [
               'on hardware), from the next period, or over the whole period it arrived in',
               choices=COMMAND_TIMINGS, read_only=True),
     ParamSpec('publish_command_timing', True, 'realtime: publish [stamp of the latest state '
-              's, arrival delay s, latency after its publication s] per command on '
-              '/vsj/sim/command_timing', read_only=True),
+              's, arrival delay s, latency after its publication s, u_m V, u_k V] per command '
+              'on /vsj/sim/command_timing', read_only=True),
     ParamSpec('command_timeout', 0.05, 'realtime watchdog: 0 V after this long without a '
               'valid command', 's', lo=0.0, hi=10.0, lo_open=True),
     ParamSpec('initial_state', list(model.PAPER_INITIAL_STATE),
@@ -259,7 +259,7 @@ class VsjSimNode(ManagedNode):
         if self._pub_timing is not None:
             stamp_ns = self._t_origin_ns + model.step_stamp_ns(self._k, self._rate_hz)
             self._timing_msg.data = [stamp_ns * 1e-9, delay_s,
-                                     (now - self._last_pub_ns) * 1e-9]
+                                     (now - self._last_pub_ns) * 1e-9, u[0], u[1]]
             self._pub_timing.publish(self._timing_msg)
 
     def _on_disturbance(self, msg):

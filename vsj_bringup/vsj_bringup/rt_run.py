@@ -1,0 +1,301 @@
+"""Real-time runs of the loop as a user starts it, measured from a third process.
+
+    from vsj_bringup import rt_run
+    res = rt_run.run(60.0, layout='two-process', ppc_params='config/ppc_1khz.yaml')
+
+Layouts: `two-process` (vsj-sim and vsj-ppc, each its own process) and `composed`
+(vsj-loop: both nodes in one process on one executor). The simulator runs at `rate_hz` in
+real time with `hold_until_command` and the chosen `command_timing`; the paper reference
+is published from this process (sampled every 10 ms, long enough for the run). With
+`long_reference_at`, the same reference is published again at that time as a 10 s stretch
+sampled at 1 kHz (10,001 points) followed by the rest of the run: identical values, so the
+loop is not disturbed, only the cost of taking a long reference mid-run is measured.
+
+This process only queues raw messages while the loop runs (`raw=True` subscriptions, a few
+microseconds each); they are decoded after the run. Measured (`run` returns a dict):
+  * the simulator's timing log: periods on time, state-to-command latency, arrival delays;
+  * per command (/vsj/sim/command_timing): arrival delay after the sampling instant of the
+    latest state, latency after its publication, voltages;
+  * per controller step (/vsj/ppc/signals): violations of every loop, time to the first;
+    the delay after its sampling instant with which each answered state's command arrived
+    (`answer_delays`: the input of `vsj_studies` delay sequences);
+  * the controller's diagnostics (references, CPU time its loop thread spent on them).
+"""
+import json
+import os
+import subprocess
+import tempfile
+import threading
+import time
+
+import numpy as np
+
+from vsj_bringup.procs import bin_path, stop
+from vsj_msgs_py import contract
+
+LAYOUTS = ('two-process', 'composed')
+CONFIG_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(
+    os.path.abspath(__file__)))), 'config')
+REFERENCE_DT = 0.01          # [s] spacing of the run's reference points
+LONG_DT = 0.001              # [s] spacing of the mid-run reference's first 10 s
+LONG_SPAN = 10.0             # [s]
+
+
+def _commands(layout, ppc_params, rate_hz, command_timing, log, executor, rt_priority,
+              extra_sim=()):
+    rt = ['--rt-priority', str(rt_priority)] if rt_priority else []
+    sim_args = ['-p', 'mode:=realtime', '-p', f'rate_hz:={float(rate_hz)}', '-p',
+                'hold_until_command:=true', '-p', f'command_timing:={command_timing}', '-p',
+                f'timing_log:={log}', *extra_sim]
+    if layout == 'two-process':
+        return [[bin_path('vsj-sim'), '--executor', executor, *rt, '--ros-args', *sim_args],
+                [bin_path('vsj-ppc'), '--executor', executor, *rt, '--ros-args',
+                 '--params-file', ppc_params]]
+    if layout == 'composed':
+        return [[bin_path('vsj-loop'), '--executor', executor, *rt, '--ppc-params', ppc_params,
+                 '--ros-args', *sim_args]]
+    raise ValueError(f'layout {layout!r}: one of {LAYOUTS}')
+
+
+def _reference_msg(tau_from, tau_to, stamp_ns=0, dense_s=0.0):
+    """The paper reference on [tau_from, tau_to] [s] of controller time (times from start
+    = tau), every LONG_DT over the first dense_s, then every REFERENCE_DT."""
+    from vsj_msgs_py.views import trajectory_msg
+    from vsj_ppc_ros.profiles import paper_reference
+    from vsj_ppc_ros.reference import sample_points
+
+    dense = np.arange(tau_from, min(tau_from + dense_s, tau_to), LONG_DT) if dense_s else []
+    start = dense[-1] + LONG_DT if len(dense) else tau_from
+    t = np.concatenate([dense, np.arange(start, tau_to + REFERENCE_DT, REFERENCE_DT)])
+    pos, vel = sample_points(paper_reference, t)
+    return trajectory_msg(t, pos[:, 0], pos[:, 1], vel[:, 0], vel[:, 1], stamp_ns_=stamp_ns)
+
+
+class _Collector:
+    """Raw subscriptions and the reference publisher, spun on a thread of this process."""
+
+    def __init__(self, context, want_states):
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.node import Node
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64MultiArray
+        from trajectory_msgs.msg import JointTrajectory
+
+        from vsj_msgs_py import qos
+
+        self.node = Node('vsj_rt_run', context=context)
+        self.raw = {'timing': [], 'signals': [], 'states': [], 'diag': []}
+        subs = [('timing', Float64MultiArray, contract.TOPIC_COMMAND_TIMING),
+                ('signals', Float64MultiArray, contract.TOPIC_PPC_SIGNALS),
+                ('diag', DiagnosticArray, contract.TOPIC_DIAGNOSTICS)]
+        if want_states:
+            subs.append(('states', JointState, contract.TOPIC_JOINT_STATES))
+        for key, typ, topic in subs:
+            sink = self.raw[key]
+            self.node.create_subscription(typ, topic, lambda raw, s=sink: s.append(raw),
+                                          qos.TOPIC_QOS[topic], raw=True)
+        self.pub_ref = self.node.create_publisher(JointTrajectory, contract.TOPIC_REFERENCE,
+                                                  qos.REFERENCE_QOS)
+
+
+def _decode(raw, typ):
+    from rclpy.serialization import deserialize_message
+    return [deserialize_message(r, typ) for r in raw]
+
+
+def _ppc_diag(diag_msgs):
+    """Latest key/values of the controller's diagnostics status."""
+    values = {}
+    for m in diag_msgs:
+        for st in m.status:
+            if st.hardware_id == 'vsj_ppc':
+                values = {kv.key: kv.value for kv in st.values}
+    return values
+
+
+def _signals_arrays(msgs):
+    if not msgs:
+        return np.zeros((0, len(contract.PPC_SIGNAL_LABELS))), list(contract.PPC_SIGNAL_LABELS)
+    labels = [d.label for d in msgs[0].layout.dim] or list(contract.PPC_SIGNAL_LABELS)
+    labels = labels if len(labels) == len(msgs[0].data) else list(contract.PPC_SIGNAL_LABELS)
+    return np.array([m.data for m in msgs if len(m.data) == len(labels)]), labels
+
+
+def answer_delays(signals, labels, timing, t0_s, dt_s, lookahead=50):
+    """Per controller step, the delay [s] after its state's sampling instant with which its
+    command reached the simulator (inf: not found).
+
+    signals: (S, L) rows of /vsj/ppc/signals in order (t = tau since activation, u_m, u_k);
+    timing: (C, 5) rows of /vsj/sim/command_timing in arrival order; t0_s: the activation
+    stamp [s]. Both streams are in the controller's order (one publisher each, reliable), so
+    they are matched in order: step i takes the next timing row, within `lookahead` rows,
+    that carries its voltages (exact floats: the command is the step's output; rows of
+    commands without a step, such as 0 V ones, are skipped). The step's stamp is
+    t0 + tau, the arrival stamp + delay of the timing row.
+
+    Returns (k (S,) step index since activation, delay (S,) [s]).
+    """
+    i_t, i_m, i_k = (labels.index(x) for x in ('t', 'u_m', 'u_k'))
+    k = np.round(signals[:, i_t] / dt_s).astype(np.int64)
+    delay = np.full(len(signals), np.inf)
+    um, uk, arrival = timing[:, 3], timing[:, 4], timing[:, 0] + timing[:, 1]
+    j = 0
+    for i in range(len(signals)):
+        a, b = signals[i, i_m], signals[i, i_k]
+        for jj in range(j, min(j + lookahead, len(timing))):
+            if um[jj] == a and uk[jj] == b:
+                delay[i] = arrival[jj] - (t0_s + k[i] * dt_s)
+                j = jj + 1
+                break
+    return k, delay
+
+
+def _first_violations(signals, labels):
+    """Per loop, tau [s] of its first violation (None: held)."""
+    i_t = labels.index('t')
+    out = {}
+    for loop in contract.PPC_LOOPS:
+        col = labels.index(f'violated_{loop}')
+        hit = np.flatnonzero(signals[:, col] > 0.5) if len(signals) else []
+        out[loop] = float(signals[hit[0], i_t]) if len(hit) else None
+    return out
+
+
+def run(seconds, layout='two-process', ppc_params=None, rate_hz=1000.0,
+        command_timing='arrival', long_reference_at=None, executor='events', rt_priority=0,
+        want_states=False, settle_s=3.0):
+    """One real-time run; see the module docstring. Returns a dict (JSON-able) and, under
+    the key 'arrays', the per-step arrays (not JSON-able; pop it before dumping)."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.executors import SingleThreadedExecutor
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    ppc_params = ppc_params or os.path.join(CONFIG_DIR, 'ppc_1khz.yaml')
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    log = tempfile.NamedTemporaryFile(suffix='.json', delete=False).name
+    errlog = tempfile.TemporaryFile()
+    procs = [subprocess.Popen(c, stdout=subprocess.DEVNULL, stderr=errlog) for c in
+             _commands(layout, ppc_params, rate_hz, command_timing, log, executor,
+                       rt_priority)]
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    col = _Collector(context, want_states)
+    ex = SingleThreadedExecutor(context=context)
+    ex.add_node(col.node)
+    stop_spin = threading.Event()
+
+    def spin():
+        while not stop_spin.is_set():
+            ex.spin_once(timeout_sec=0.05)
+    th = threading.Thread(target=spin, daemon=True)
+    th.start()
+    dt = 1.0 / rate_hz
+    res = {'layout': layout, 'seconds': seconds, 'rate_hz': rate_hz,
+           'command_timing': command_timing, 'ppc_config': os.path.basename(ppc_params),
+           'executor': executor, 'rt_priority': rt_priority}
+    try:
+        # Wait for the controller to subscribe, publish the run's reference.
+        deadline = time.monotonic() + 30.0
+        while col.pub_ref.get_subscription_count() == 0 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        col.pub_ref.publish(_reference_msg(0.0, seconds + settle_s + 5.0))
+        t_start = time.monotonic()
+        while not col.raw['signals'] and time.monotonic() - t_start < 30.0:
+            time.sleep(0.01)
+        res['activated'] = bool(col.raw['signals'])
+        t_act = time.monotonic()
+        if long_reference_at is not None:
+            time.sleep(max(0.0, long_reference_at - (time.monotonic() - t_act)))
+            t0 = float(_ppc_diag(_decode(col.raw['diag'][-3:], DiagnosticArray))
+                       .get('t0_s', 'nan'))
+            tau = time.monotonic() - t_act
+            msg = _reference_msg(tau, seconds + settle_s + 5.0, stamp_ns=int(round(t0 * 1e9)),
+                                 dense_s=LONG_SPAN)
+            res['long_reference'] = {'at_s': tau, 'points': len(msg.points)}
+            col.pub_ref.publish(msg)
+        time.sleep(max(0.0, seconds - (time.monotonic() - t_act)))
+    finally:
+        stop(procs)
+        stop_spin.set()
+        th.join(2.0)
+    try:
+        with open(log, encoding='utf-8') as fh:
+            res['sim_timing'] = json.load(fh)
+    except (OSError, ValueError) as exc:
+        res['sim_timing'] = {'error': str(exc)}
+    finally:
+        if os.path.exists(log):
+            os.unlink(log)
+    errlog.seek(0)
+    res['stderr_tail'] = errlog.read().decode('utf-8', 'replace')[-2000:]
+    timing = np.array([m.data for m in _decode(col.raw['timing'], Float64MultiArray)
+                       if len(m.data) == 5]).reshape(-1, 5)
+    signals, labels = _signals_arrays(_decode(col.raw['signals'], Float64MultiArray))
+    diag = _ppc_diag(_decode(col.raw['diag'], DiagnosticArray))
+    ex.shutdown()
+    col.node.destroy_node()
+    rclpy.try_shutdown(context=context)
+    res['ppc'] = {k: diag.get(k) for k in ('references', 'reference_loop_cpu_max_us',
+                                             'reference_parse_max_ms', 'violations_total',
+                                             'stale_states', 't0_s')}
+    res.update(summary(signals, labels, timing, float(diag.get('t0_s', 'nan')), dt))
+    arrays = {'timing': timing, 'signals': signals, 'labels': np.array(labels)}
+    if want_states:
+        from vsj_msgs_py.views import joint_state_to_arrays, stamp_ns
+        st = _decode(col.raw['states'], JointState)
+        arrays['state_stamp'] = np.array([stamp_ns(m) * 1e-9 for m in st])
+        arrays['x'] = np.array([joint_state_to_arrays(m)[0] for m in st]).reshape(-1, 6)
+        arrays['effort'] = np.array([joint_state_to_arrays(m)[1] for m in st]).reshape(-1, 3)
+    arrays['t0_s'] = float(diag.get('t0_s', 'nan'))
+    res['arrays'] = arrays
+    return res
+
+
+def summary(signals, labels, timing, t0_s, dt_s):
+    """Item-6 figures of one run from its arrays."""
+    out = {'steps': int(len(signals))}
+    if len(timing):
+        d = timing[:, 1]
+        lat = timing[:, 2]
+        out['arrival_delay_us'] = {f'p{p}': float(np.percentile(d, p) * 1e6)
+                                   for p in (50, 90, 99, 99.9)}
+        out['arrival_delay_us']['max'] = float(d.max() * 1e6)
+        out['arrival_delay_hist'] = _hist(d * 1e6)
+        out['latency_us'] = {'p50': float(np.percentile(lat, 50) * 1e6),
+                             'p99': float(np.percentile(lat, 99) * 1e6),
+                             'max': float(lat.max() * 1e6)}
+    if len(signals):
+        minutes = max(len(signals) * dt_s / 60.0, 1e-9)
+        viol_steps = {loop: int(np.sum(signals[:, labels.index(f'violated_{loop}')] > 0.5))
+                      for loop in contract.PPC_LOOPS}
+        out['violation_steps'] = viol_steps
+        out['violations_per_minute'] = sum(viol_steps.values()) / minutes
+        out['first_violation_s'] = _first_violations(signals, labels)
+        held = [v for k, v in out['first_violation_s'].items() if v is not None]
+        out['time_to_first_violation_s'] = min(held) if held else None
+        out['outputs_held'] = all(out['first_violation_s'][k] is None
+                                  for k in ('q', 'theta_k'))
+        if len(timing) and np.isfinite(t0_s):
+            k, d = answer_delays(signals, labels, timing, t0_s, dt_s)
+            fin = np.isfinite(d)
+            out['answered_fraction'] = float(fin.mean())
+            out['on_time_fraction'] = float(np.mean(d < dt_s))
+            if fin.any():
+                out['answer_delay_us'] = {f'p{p}': float(np.percentile(d[fin], p) * 1e6)
+                                          for p in (50, 99, 99.9)}
+                out['answer_delay_us']['max'] = float(d[fin].max() * 1e6)
+    return out
+
+
+def _hist(values_us, edges_us=(0, 100, 200, 300, 400, 500, 600, 800, 1000, 2000, 5000,
+                               10000, 1e12)):
+    counts, _ = np.histogram(values_us, bins=np.asarray(edges_us, dtype=float))
+    return {'edges_us': [float(e) for e in edges_us[:-1]] + ['inf'],
+            'counts': counts.tolist()}
+
+
+def save_arrays(res, path):
+    """Write the run's per-step arrays (res['arrays']) to an .npz for the studies."""
+    np.savez_compressed(path, **res['arrays'])
