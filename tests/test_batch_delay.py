@@ -59,3 +59,74 @@ def test_tuned_1khz_set_meets_the_delays_an_independent_implementation_measured(
     assert loop == 'v_theta' and tau == pytest.approx(0.48, abs=0.01)
     loop, tau = res.first(2)
     assert loop == 'v_k' and tau == pytest.approx(0.09, abs=0.01)
+
+
+def _hand_built_fifo_loop(delays, rate, steps):
+    """Law + model with per-period delays, one run, from the definition: the command of
+    t_j arrives at A_j = max(t_j + d_j, earlier arrivals) (inf: never) and acts from then."""
+    dt = 1.0 / rate
+    loop = ClosedLoop(PPC(PPCParams.paper()), paper_reference, rate)
+    x = X0
+    loop.activate(x)
+    u, cmds, latest, xs = (0.0, 0.0), [], -np.inf, []
+    for k in range(steps):
+        xs.append(x)
+        a = k * dt + delays[k]
+        if np.isfinite(a):
+            a = latest = max(a, latest)
+        cmds.append((a, tuple(loop.command(x, loop.stamp(k)))))
+        done = 0.0
+        for a_j, u_j in cmds:                      # in sending order = arrival order
+            if k * dt <= a_j < (k + 1) * dt:
+                x = model.rk4_step_scalar(x, u[0], u[1], a_j - k * dt - done) \
+                    if a_j - k * dt > done else x
+                done, u = max(done, a_j - k * dt), u_j
+        x = model.rk4_step_scalar(x, u[0], u[1], dt - done)
+    return np.array(xs)
+
+
+def test_per_period_delays_beyond_a_period_lost_and_reordered_equal_the_definition():
+    rate, steps = 2000.0, 160
+    dt = 1.0 / rate
+    rng = np.random.default_rng(3)
+    seqs = np.array([
+        np.full(steps, 2.5 * dt),                                    # multi-period
+        rng.uniform(0.0, 3.2 * dt, steps),                           # jitter, reordering
+        np.where(rng.random(steps) < 0.2, np.inf, rng.uniform(0, 0.9 * dt, steps)),  # lost
+    ])
+    seqs[1, 40:47] = [6 * dt, 5 * dt, 4 * dt, 3 * dt, 2 * dt, dt, 0.0]           # a stall
+    res = batch.simulate(PPCParams.paper(), model.TABLE_I, 'paper', rate_hz=rate,
+                         duration=steps * dt, command_delay=seqs, n=3,
+                         trace=('q', 'dq', 'theta', 'dtheta', 'theta_k', 'dtheta_k'))
+    for i, seq in enumerate(seqs):
+        ref = _hand_built_fifo_loop(seq, rate, steps)
+        got = np.column_stack([res.trace[s][:, i] for s in ('q', 'dq', 'theta', 'dtheta',
+                                                            'theta_k', 'dtheta_k')])
+        np.testing.assert_allclose(got, ref, rtol=0, atol=1e-6, err_msg=f'run {i}')
+    # A sequence equal to a constant is that constant (the existing semantics).
+    same = batch.simulate(PPCParams.paper(), model.TABLE_I, 'paper', rate_hz=rate,
+                          duration=steps * dt, command_delay=0.4 * dt, trace=('q',))
+    seq = batch.simulate(PPCParams.paper(), model.TABLE_I, 'paper', rate_hz=rate,
+                         duration=steps * dt, command_delay=np.full((1, steps), 0.4 * dt),
+                         trace=('q',))
+    np.testing.assert_array_equal(same.trace['q'], seq.trace['q'])
+
+
+def test_a_delay_model_draws_each_runs_sequence_from_its_own_stream():
+    from vsj_studies.delays import DelayModel
+
+    rate = 1000.0
+    rec = [np.r_[np.full(300, 0.3e-3), np.full(20, 4e-3), np.full(300, 0.5e-3)],
+           np.full(500, 0.2e-3)]
+    mdl = DelayModel(rec, rate, block_s=0.1)
+    kw = dict(rate_hz=rate, duration=0.3, trace=('q',), command_delay=mdl)
+    a = batch.simulate(PPCParams.paper(), model.TABLE_I, 'paper', n=4, **kw)
+    b = batch.simulate(PPCParams.paper(), model.TABLE_I, 'paper', n=2, **kw)
+    np.testing.assert_array_equal(a.trace['q'][:, :2], b.trace['q'])   # run i's own draws
+    assert not np.array_equal(a.trace['q'][:, 0], a.trace['q'][:, 1])
+    st = mdl.stats()
+    assert st['periods'] == 1120 and st['late_bursts'] == 1
+    assert st['longest_late_burst_periods'] == 20 and st['max_us'] == pytest.approx(4000.0)
+    with pytest.raises(ValueError, match='DelayModel of 1000 Hz for a batch at 2000 Hz'):
+        batch.simulate(PPCParams.paper(), model.TABLE_I, 'paper', rate_hz=2000.0,
+                       duration=0.01, command_delay=mdl)

@@ -24,6 +24,7 @@ from vsj_sim_ros.sensors import SensorModel
 from vsj_studies import streams
 from vsj_studies.closed_loop import ClosedLoop
 from vsj_studies.controllers import applied_limit, subset_ppc
+from vsj_studies.delays import DelayLine, DelayModel, constant_delays
 from vsj_studies.plants import subset_plant
 from vsj_studies.results import BatchResult
 from vsj_studies.scenarios import subset_reference
@@ -142,14 +143,37 @@ class BatchLoop:
                            (0.0, 0.0, 0.0) if res is None else res,
                            (0.0,) * 6 if noise_std is None else np.max(noise_std, axis=0),
                            spec.velocity_source, 1.0 / spec.rate_hz))
-        delay = spec.command_delay
-        self.delay = (None if delay is None else float(delay) if np.ndim(delay) == 0
-                      else np.asarray(delay, dtype=float)[self.runs])      # [s]
-        self.u_held = np.zeros((m, 2))               # in force before each command arrives
+        self.delay_line = self._delay_line(spec.command_delay, m)
         # Compaction re-activates the survivors, which reproduces them only while the law has
         # no state beyond its activation (a velocity filter has).
         self.can_compact = (subset_reference(reference, np.arange(m)) is not None
                             and ppc.velocity_filter == 'none')
+
+    def _delay_line(self, delay, m):
+        """The DelayLine of the runs (None: every command acts from its sample)."""
+        if delay is None:
+            return None
+        steps = self.steps
+        if isinstance(delay, DelayModel):
+            if abs(delay.rate_hz - self.spec.rate_hz) > 1e-9 * delay.rate_hz:
+                raise ValueError(f'command_delay: a DelayModel of {delay.rate_hz:g} Hz for a '
+                                 f'batch at {self.spec.rate_hz:g} Hz')
+            d = np.array([delay.draw(streams.run_generator(self.spec.late_seed, i,
+                                                           streams.DELAY), steps)
+                          for i in self.runs.tolist()]).reshape(m, steps)
+        elif np.ndim(delay) == 2:
+            d = np.asarray(delay, dtype=float)
+            if d.shape[1] < steps:
+                raise ValueError(f'command_delay: sequences of {d.shape[1]} periods for a '
+                                 f'batch of {steps}')
+            d = d[self.runs, :steps]
+        else:
+            d = np.asarray(delay, dtype=float)
+            d = constant_delays(np.full(m, float(d)) if d.ndim == 0 else d[self.runs], m,
+                                steps)
+        if np.any(d < 0.0) or np.any(np.isnan(d)):
+            raise ValueError('command_delay: delays must be >= 0 s (inf: lost)')
+        return DelayLine(d, 1.0 / self.spec.rate_hz, np.zeros((m, 2)))
 
     # -- the law for the active rows ---------------------------------------------------------
     def _loop(self, rows):
@@ -202,12 +226,12 @@ class BatchLoop:
             if spec.late_commands is not None:
                 U = self._late(U)
             try:
-                if self.delay is None:
+                if self.delay_line is None:
                     X = loop.advance(X, U)
                 else:
-                    d = self.delay if np.ndim(self.delay) == 0 else self.delay[self.act]
-                    X = loop.advance(X, U, u_before=self.u_held, arrival=d)
-                    self.u_held = np.array(U, dtype=float)
+                    X = self.delay_line.period(
+                        k, X, np.array(U, dtype=float),
+                        lambda x, u, h: model.rk4_step(x, u, h, loop.plant, spec.substeps))
             except model.NonFiniteStateError:
                 X, bad = _step_isolating(X, U, loop.dt, loop.plant, spec.substeps)
                 rows = np.flatnonzero(bad & ~self.dead)
@@ -332,7 +356,8 @@ class BatchLoop:
                 draws.keep(keep)
         self.burst = self.burst[keep]
         self.u_prev = None if self.u_prev is None else self.u_prev[keep]
-        self.u_held = self.u_held[keep]
+        if self.delay_line is not None:
+            self.delay_line.keep(keep)
         if self.sensor is not None:
             self.sensor.keep(keep)
         self.x_act, self.r_act = self.x_act[keep], self.r_act[keep]

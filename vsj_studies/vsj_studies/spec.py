@@ -62,11 +62,14 @@ class BatchSpec:
         Late real-time commands; None: every command in time.
     late_seed : int
         Seed of the late-command streams (one per run).
-    command_delay : float or (N,) array, optional
-        Hardware command timing [s]: the command computed from the state of t_k arrives at
-        t_k + delay and acts from then (model.period_step: the previous command up to the
-        arrival, this one after it; clipped into one period). None: every command acts from
-        t_k, the lockstep protocol.
+    command_delay : float, (N,) array, (N, steps) array or delays.DelayModel, optional
+        Hardware command timing [s] (vsj_studies.delays): the command computed from the
+        state of t_k arrives at t_k + d_k and acts from then until the next one arrives (the
+        voltage in force before, this one after; d_k may exceed a period, inf = never
+        arrives; arrivals keep their sending order). A constant per run, a sequence per run
+        (a replay of a recorded run), or a model each run draws its own sequence from (its
+        stream `streams.DELAY` of `late_seed`). None: every command acts from t_k, the
+        lockstep protocol.
     early_stop : bool
         Stop a run at its first violation of a loop in `stop_loops`.
     stop_output_ratio : float, optional

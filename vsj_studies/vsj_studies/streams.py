@@ -1,6 +1,6 @@
 """One random stream per run of a batch, so that a run's draws are its own.
 
-Run i of a batch seeded with `seed` draws `purpose` (NOISE, LATE) from
+Run i of a batch seeded with `seed` draws `purpose` (NOISE, LATE, DELAY) from
 
     numpy.random.default_rng(SeedSequence(seed, spawn_key=(i, purpose)))
 
@@ -11,7 +11,7 @@ of the draws grows with its own share of the runs.
 """
 import numpy as np
 
-NOISE, LATE = 0, 1          # purposes (the second spawn level)
+NOISE, LATE, DELAY = 0, 1, 2   # purposes (the second spawn level)
 BLOCK_VALUES = 1 << 22      # values drawn per refill, over all runs (32 MB of float64)
 
 
