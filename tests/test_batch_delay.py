@@ -61,9 +61,10 @@ def test_tuned_1khz_set_meets_the_delays_an_independent_implementation_measured(
     assert loop == 'v_k' and tau == pytest.approx(0.09, abs=0.01)
 
 
-def _hand_built_fifo_loop(delays, rate, steps):
+def _hand_built_fifo_loop(delays, rate, steps, hold=False):
     """Law + model with per-period delays, one run, from the definition: the command of
-    t_j arrives at A_j = max(t_j + d_j, earlier arrivals) (inf: never) and acts from then."""
+    t_j arrives at A_j = max(t_j + d_j, earlier arrivals) (inf: never) and acts from then;
+    with `hold` the state does not move before the period of the first arrival."""
     dt = 1.0 / rate
     loop = ClosedLoop(PPC(PPCParams.paper()), paper_reference, rate)
     x = X0
@@ -75,6 +76,8 @@ def _hand_built_fifo_loop(delays, rate, steps):
         if np.isfinite(a):
             a = latest = max(a, latest)
         cmds.append((a, tuple(loop.command(x, loop.stamp(k)))))
+        if hold and not any(a_j < (k + 1) * dt for a_j, _ in cmds):
+            continue                               # the brake holds x
         done = 0.0
         for a_j, u_j in cmds:                      # in sending order = arrival order
             if k * dt <= a_j < (k + 1) * dt:
@@ -110,6 +113,23 @@ def test_per_period_delays_beyond_a_period_lost_and_reordered_equal_the_definiti
                          duration=steps * dt, command_delay=np.full((1, steps), 0.4 * dt),
                          trace=('q',))
     np.testing.assert_array_equal(same.trace['q'], seq.trace['q'])
+
+
+def test_hold_until_command_keeps_the_state_until_the_first_arrival():
+    rate, steps = 1000.0, 60
+    dt = 1.0 / rate
+    seq = np.full(steps, 0.4 * dt)
+    seq[:9] = [9.6 * dt - k * dt for k in range(9)]     # the first command after 9.6 periods
+    res = batch.simulate(PPCParams.paper(), model.TABLE_I, 'paper', rate_hz=rate,
+                         duration=steps * dt, command_delay=seq[None], n=1,
+                         hold_until_command=True,
+                         trace=('q', 'dq', 'theta', 'dtheta', 'theta_k', 'dtheta_k'))
+    got = np.column_stack([res.trace[s][:, 0] for s in ('q', 'dq', 'theta', 'dtheta',
+                                                        'theta_k', 'dtheta_k')])
+    assert np.array_equal(got[:10], np.tile(X0, (10, 1)))       # braked through period 8
+    assert not np.array_equal(got[10], X0)                      # 0 V, then u_0 in period 9
+    np.testing.assert_allclose(got, _hand_built_fifo_loop(seq, rate, steps, hold=True),
+                               rtol=0, atol=1e-6)
 
 
 def test_a_delay_model_draws_each_runs_sequence_from_its_own_stream():

@@ -24,6 +24,7 @@ setup(
             'vsj-montecarlo = vsj_studies.montecarlo:main',
             'vsj-batch-bench = vsj_studies.bench:main',
             'vsj-noise-study = vsj_studies.noise_study:main',
+            'vsj-delay-study = vsj_studies.delay_study:main',
         ],
     },
 )

@@ -8,23 +8,24 @@ Measured in one run (JSON to stdout or --out, and a human table on stderr):
   * lockstep closed loop (vsj-sim + vsj-ppc on the paper reference at 1 kHz sim time):
     one process (one executor) and two processes (simulator in its own process):
     steps/s, real-time factor at 1 kHz, ratio to the ping-pong baseline;
-  * real time at 1 kHz, simulator and controller in two processes, for --realtime-seconds:
-    achieved rate, period jitter, state-to-command latency (as the simulator sees it), the
-    share of states whose command arrived before the next period, CPU per process;
+  * real time at 1 kHz (vsj_bringup.rt_run), for each of --layouts (two processes, and
+    composed in vsj-loop), --runs times for --realtime-seconds: periods on time (the
+    command arrived within the period of its state), state-to-command latency p50/p99/max,
+    arrival-delay distribution, violations per minute and the time to the first, the
+    controller's loop-thread CPU on the long reference sent half way;
   * machine info.
 `--quick` shortens every part so the whole run takes under a minute.
 """
 import argparse
 import json
 import os
-import re
 import subprocess
 import sys
-import tempfile
 import time
 
 import numpy as np
 
+from vsj_bringup import rt_run
 from vsj_bringup.procs import bin_path, stop
 from vsj_studies import report
 
@@ -36,13 +37,6 @@ def _ppc_config():
     """The 1 kHz tuned gains when shipped, else the paper's."""
     tuned = os.path.join(CONFIG_DIR, 'ppc_1khz.yaml')
     return tuned if os.path.exists(tuned) else os.path.join(CONFIG_DIR, 'ppc_paper.yaml')
-
-
-def _cpu_s(pid):
-    """utime + stime of a process [s] from /proc."""
-    with open(f'/proc/{pid}/stat') as fh:
-        fields = fh.read().rsplit(')', 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
 # --- ping-pong baseline ------------------------------------------------------------------------
@@ -221,45 +215,25 @@ def sim_only(executor_kind, steps, processes):
 
 
 # --- real time -----------------------------------------------------------------------------------
-def realtime(executor_kind, seconds, rt_priority=0):
-    """1 kHz real time, simulator and controller in two processes (reference as a third)."""
-    log = tempfile.NamedTemporaryFile(suffix='.json', delete=False).name
-    rt = ['--rt-priority', str(rt_priority)] if rt_priority else []
-    cmds = [[bin_path('vsj-sim'), '--executor', executor_kind, *rt, '--ros-args', '-p',
-             'mode:=realtime', '-p', 'rate_hz:=1000.0', '-p', 'hold_until_command:=true',
-             '-p', f'timing_log:={log}'],
-            [bin_path('vsj-ppc'), '--executor', executor_kind, *rt, '--ros-args', '--params-file',
-             _ppc_config()],
-            [bin_path('vsj-reference'), '--ros-args', '-p', f'duration:={seconds + 5.0}']]
-    ppc_log = tempfile.NamedTemporaryFile(suffix='.log', delete=False)
-    procs = [subprocess.Popen(c, stdout=subprocess.DEVNULL,
-                              stderr=ppc_log if i == 1 else subprocess.DEVNULL)
-             for i, c in enumerate(cmds)]
-    try:
-        time.sleep(2.0)                          # discovery and activation (wall-clock run)
-        cpu0 = [_cpu_s(p.pid) for p in procs[:2]]
-        t0 = time.monotonic()
-        time.sleep(seconds)
-        cpu1 = [_cpu_s(p.pid) for p in procs[:2]]
-        wall = time.monotonic() - t0
-    finally:
-        stop(procs)
-    with open(log, encoding='utf-8') as fh:
-        timing = json.load(fh)
-    os.unlink(log)
-    ppc_log.close()
-    with open(ppc_log.name, encoding='utf-8', errors='replace') as fh:
-        text = fh.read()
-    os.unlink(ppc_log.name)
-    # The controller logs "funnel violation #N" (throttled, N = the running total).
-    totals = [int(m) for m in re.findall(r'funnel violation #(\d+)', text)]
-    timing.update({'executor': executor_kind, 'seconds': seconds,
-                   'cpu_sim_percent': 100.0 * (cpu1[0] - cpu0[0]) / wall,
-                   'cpu_ppc_percent': 100.0 * (cpu1[1] - cpu0[1]) / wall,
-                   'ppc_config': os.path.basename(_ppc_config()),
-                   'funnel_violations': max(totals, default=0),
-                   'controller_activated': 'activated' in text})
-    return timing
+def realtime(executor_kind, seconds, rt_priority=0, layout='two-process', save=None,
+             command_timing='arrival', ppc_params=None):
+    """1 kHz real time (vsj_bringup.rt_run): the simulator and the controller as two
+    processes or composed (vsj-loop), the paper reference from this process and, half way,
+    the same reference again as 10,001 points at 1 kHz (the cost of a long reference)."""
+    res = rt_run.run(seconds, layout=layout, ppc_params=ppc_params or _ppc_config(),
+                     command_timing=command_timing, long_reference_at=seconds / 2.0,
+                     executor=executor_kind, rt_priority=rt_priority)
+    if save:
+        rt_run.save_arrays(res, save)
+        res['saved'] = save
+    res.pop('arrays')
+    timing = res.pop('sim_timing')
+    res.update({k: timing.get(k) for k in ('achieved_rate_hz', 'jitter', 'states',
+                                           'states_before_first_command',
+                                           'commands_in_time_fraction')})
+    res['sim_latency'] = timing.get('latency')
+    res['funnel_violations'] = int(float(res['ppc'].get('violations_total') or 0))
+    return res
 
 
 def machine_info():
@@ -269,13 +243,15 @@ def machine_info():
             'rmw': os.environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp (default)')}
 
 
-def run(quick=False, executors=('events', 'single'), realtime_seconds=None, rt_priority=0):
+def run(quick=False, executors=('events', 'single'), realtime_seconds=None, rt_priority=0,
+        layouts=('two-process', 'composed'), runs=1, realtime_only=False, save_dir=None,
+        command_timing='arrival', ppc_params=None):
     n_ping = 2000 if quick else 20000
     n_lock = 3000 if quick else 30000
     rt_s = realtime_seconds or (5.0 if quick else 60.0)
     out = {'machine': machine_info(), 'quick': quick, 'pingpong': [], 'sim_only': [],
            'lockstep': [], 'realtime': []}
-    for kind in executors:
+    for kind in () if realtime_only else executors:
         out['pingpong'].append(pingpong(kind, n_ping))
         base = out['pingpong'][-1]['round_trips_per_s']
         for processes in (1, 2):
@@ -283,8 +259,30 @@ def run(quick=False, executors=('events', 'single'), realtime_seconds=None, rt_p
                 res = fn(kind, n_lock, processes)
                 res['ratio_to_pingpong'] = res['steps_per_s'] / base
                 out[key].append(res)
-    out['realtime'].append(realtime(executors[0], rt_s, rt_priority))
+    if save_dir:
+        os.makedirs(save_dir, exist_ok=True)
+    for layout in layouts:
+        for i in range(runs):
+            save = (os.path.join(save_dir, f'{layout}_{i}.npz') if save_dir else None)
+            out['realtime'].append(realtime(executors[0], rt_s, rt_priority, layout, save,
+                                            command_timing, ppc_params))
+            print(_realtime_line(out['realtime'][-1]), file=sys.stderr, flush=True)
     return out
+
+
+def _realtime_line(r):
+    lat, d = r.get('latency_us') or {}, r.get('arrival_delay_us') or {}
+    first = r.get('time_to_first_violation_s')
+    return (f"real time  {r['layout']:>11} {r['rate_hz']:g} Hz {r['seconds']:g} s "
+            f"({r['ppc_config']}, {r['command_timing']}): periods on time "
+            f"{100 * (r.get('on_time_fraction') or 0):.2f} %, latency p50/p99/max "
+            f"{lat.get('p50', float('nan')):.0f}/{lat.get('p99', float('nan')):.0f}/"
+            f"{lat.get('max', float('nan')):.0f} us, arrival delay p50/p99/max "
+            f"{d.get('p50', float('nan')):.0f}/{d.get('p99', float('nan')):.0f}/"
+            f"{d.get('max', float('nan')):.0f} us, violations/min "
+            f"{r.get('violations_per_minute', float('nan')):.0f}, first violation "
+            f"{'none' if first is None else f'{first:.3f} s'}, reference loop CPU "
+            f"{r['ppc'].get('reference_loop_cpu_max_us')} us")
 
 
 def table(res):
@@ -300,16 +298,7 @@ def table(res):
                          f"{r['steps_per_s']:8.0f} steps/s  RTF@1kHz "
                          f"{r['real_time_factor_at_1khz']:.2f}  x{r['ratio_to_pingpong']:.2f} "
                          "ping-pong")
-    for r in res['realtime']:
-        lines.append(
-            f"real time  {r['executor']:>6} 1 kHz, {r['seconds']:g} s: rate "
-            f"{r['achieved_rate_hz']:.1f} Hz, jitter p50/p99/max {r['jitter']['p50_us']:.0f}/"
-            f"{r['jitter']['p99_us']:.0f}/{r['jitter']['max_us']:.0f} us, latency "
-            f"p50/p99/max {r['latency']['p50_us']:.0f}/{r['latency']['p99_us']:.0f}/"
-            f"{r['latency']['max_us']:.0f} us, in time {100 * r['commands_in_time_fraction']:.2f}"
-            f" % of {r['states'] - r['states_before_first_command']} states after the first "
-            f"command, CPU sim {r['cpu_sim_percent']:.0f} % ppc {r['cpu_ppc_percent']:.0f} %, "
-            f"funnel violations {r['funnel_violations']} ({r['ppc_config']})")
+    lines += [_realtime_line(r) for r in res['realtime']]
     return '\n'.join(lines)
 
 
@@ -321,6 +310,17 @@ def main(args=None):
     parser.add_argument('--realtime-seconds', type=float, help='default 60 (5 with --quick)')
     parser.add_argument('--rt-priority', type=int, default=0,
                         help='real-time part: SCHED_FIFO priority of simulator and controller')
+    parser.add_argument('--layouts', default='two-process,composed',
+                        help='real-time layouts, comma list of two-process, composed')
+    parser.add_argument('--runs', type=int, default=1, help='real-time runs per layout')
+    parser.add_argument('--realtime-only', action='store_true',
+                        help='only the real-time part')
+    parser.add_argument('--save-dir', help='write each real-time run\'s arrays (.npz: '
+                        'per-command timing, signals, answer delays) here')
+    parser.add_argument('--command-timing', default='arrival',
+                        choices=('arrival', 'next_period', 'retroactive'))
+    parser.add_argument('--ppc-params', help='controller params file (default '
+                        'config/ppc_1khz.yaml)')
     parser.add_argument('--pong', action='store_true', help=argparse.SUPPRESS)
     opts = parser.parse_args(args)
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
@@ -328,7 +328,13 @@ def main(args=None):
         _pong(opts.executor)
         return 0
     executors = ('events', 'single') if opts.executor == 'both' else (opts.executor,)
-    res = run(opts.quick, executors, opts.realtime_seconds, opts.rt_priority)
+    layouts = tuple(x for x in opts.layouts.split(',') if x)
+    bad = [x for x in layouts if x not in rt_run.LAYOUTS]
+    if bad:
+        parser.error(f'--layouts {opts.layouts}: each one of {", ".join(rt_run.LAYOUTS)}')
+    res = run(opts.quick, executors, opts.realtime_seconds, opts.rt_priority, layouts,
+              opts.runs, opts.realtime_only, opts.save_dir, opts.command_timing,
+              opts.ppc_params)
     print(table(res), file=sys.stderr)
     text = json.dumps(res, indent=2)
     if opts.out:

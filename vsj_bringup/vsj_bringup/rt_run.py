@@ -297,5 +297,16 @@ def _hist(values_us, edges_us=(0, 100, 200, 300, 400, 500, 600, 800, 1000, 2000,
 
 
 def save_arrays(res, path):
-    """Write the run's per-step arrays (res['arrays']) to an .npz for the studies."""
-    np.savez_compressed(path, **res['arrays'])
+    """Write the run's arrays (res['arrays']) to an .npz for the studies, with
+    `answer_delay` (per step since activation, inf where no command matched: the input of
+    vsj_studies.delays.DelayModel) and `rate_hz`."""
+    a = dict(res['arrays'])
+    labels = [str(x) for x in a['labels']]
+    dt = 1.0 / res['rate_hz']
+    if len(a['signals']) and len(a['timing']) and np.isfinite(a['t0_s']):
+        k, d = answer_delays(a['signals'], labels, a['timing'], a['t0_s'], dt)
+        seq = np.full(int(k.max()) + 1, np.inf)
+        seq[k] = d                                  # steps the controller skipped: inf
+    else:
+        seq = np.zeros(0)
+    np.savez_compressed(path, answer_delay=seq, rate_hz=res['rate_hz'], **a)

@@ -11,8 +11,16 @@ applying one is a few assignments.
 """
 import collections
 import queue
+import sys
 import threading
 import time
+
+LOOP_SWITCH_INTERVAL_S = 2e-4      # [s] the GIL switch interval of a process with a loop
+
+
+def bound_gil_wait(interval_s=LOOP_SWITCH_INTERVAL_S):
+    """Lower the interpreter's GIL switch interval to `interval_s` (never raise it)."""
+    sys.setswitchinterval(min(sys.getswitchinterval(), interval_s))
 
 
 class ReferenceIntake:
@@ -57,6 +65,12 @@ class ReferenceIntake:
         self.submitted += 1
         self._inbox.put(raw)
 
+    def defer(self, fn, *args):
+        """Run fn(*args) on the worker, after what was submitted before (its result and
+        exceptions are dropped). Passing an object here also hands its last reference over,
+        so that it is freed there."""
+        self._inbox.put((fn, args))
+
     def take(self):
         """The results finished so far, oldest first: a list of (result, exception)."""
         out = []
@@ -70,6 +84,14 @@ class ReferenceIntake:
             raw = self._inbox.get()
             if raw is None:
                 return
+            if isinstance(raw, tuple):
+                fn, args = raw
+                try:
+                    fn(*args)
+                except Exception:         # a deferred call must not stop the worker
+                    pass
+                del raw, fn, args         # freed here, not on the loop's thread
+                continue
             t0 = time.perf_counter()
             try:
                 item = (self._parse(raw), None)

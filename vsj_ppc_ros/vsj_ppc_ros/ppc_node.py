@@ -46,7 +46,7 @@ from vsj_msgs_py.trajectory_cdr import trajectory_arrays_from_cdr
 from vsj_msgs_py.views import (MessageError, command_msg, diagnostic_array,
                                joint_state_to_arrays, signals_msg, stamp_ns)
 from vsj_ppc_ros import law, schema
-from vsj_ppc_ros.intake import ReferenceIntake
+from vsj_ppc_ros.intake import ReferenceIntake, bound_gil_wait
 from vsj_ppc_ros.reference import Blended, Trajectory, TrajectoryError, blend_duration
 from vsj_ppc_ros.supervisor import LAW, ZERO, Supervisor
 
@@ -100,6 +100,7 @@ class VsjPpcNode(ManagedNode):
                                  qos.STATE_QOS)
         self._stats_f = {'reference_loop_cpu_max_s': 0.0}
         self._intake = ReferenceIntake(self._parse_reference, name=f'{node_name}_reference')
+        bound_gil_wait()          # the worker yields the GIL to the loop within 0.2 ms
         self.create_subscription(JointTrajectory, contract.TOPIC_REFERENCE,
                                  self._on_reference_raw, qos.REFERENCE_QOS, raw=True)
         self.create_service(Trigger, '~/activate', self._srv_activate)
@@ -202,13 +203,22 @@ class VsjPpcNode(ManagedNode):
         blend = ''
         if self._ctl.active and self._sup.trajectory is not None:
             traj, blend = self._bumpless(traj)
+        old = self._sup.trajectory
         self._sup.set_reference(traj)
         self._stats['references'] += 1
         new = traj.new if blend else traj
-        self.get_logger().info(f'reference accepted: {len(new.times)} points, '
-                               f'{new.times[-1]:.3f} s, start at {new.start_s:.4f} s{blend}')
+        text = (f'reference accepted: {len(new.times)} points, {new.times[-1]:.3f} s, start '
+                f'at {new.start_s:.4f} s{blend}')
+        if self._ctl.active:        # off the loop's thread: the old one is freed there too
+            self._intake.defer(self._log_info, text, old)
+        else:
+            self.get_logger().info(text)
+        del old
         if self._sup.waiting:
             self._control_step()            # lockstep: the waiting state gets its command
+
+    def _log_info(self, text, *_dropped):
+        self.get_logger().info(text)
 
     def _parse_reference(self, raw):
         """Serialized JointTrajectory -> (stamp [ns], Trajectory with start NaN). Runs on
@@ -364,9 +374,9 @@ class VsjPpcNode(ManagedNode):
             ev = self._ctl.violation_events[-1] if self._ctl.violation_events else None
             detail = (f'loop {ev.loop} at tau = {ev.tau:.4f} s, e/rho = {ev.ratio:.4g}'
                       if ev else '')
-            if self._throttle('violation'):
-                self.get_logger().warning(f'funnel violation #{total}: {detail} '
-                                          f'(on_violation={self._params["on_violation"]})')
+            if self._throttle('violation'):         # logged off the loop's thread
+                self._intake.defer(self.get_logger().warning, f'funnel violation #{total}: '
+                                   f'{detail} (on_violation={self._params["on_violation"]})')
 
     def _log_note(self, kind, text):
         log = self.get_logger()

@@ -101,9 +101,12 @@ class DelayLine:
         The period T [s].
     u0 : (m, 2) array
         Voltage in force before the first command arrives [V].
+    hold_until_first : bool
+        The simulator's `hold_until_command`: a run's state does not move (a brake holds it)
+        until the period in which its first command arrives.
     """
 
-    def __init__(self, delays, dt, u0):
+    def __init__(self, delays, dt, u0, hold_until_first=False):
         d = np.asarray(delays, dtype=float)
         self.dt = float(dt)
         steps = d.shape[1]
@@ -120,8 +123,11 @@ class DelayLine:
         self.u_ring = np.zeros((self.window, m, 2))
         self.a_ring = np.full((self.window, m), np.inf)
         self.u = np.array(u0, dtype=float).reshape(m, 2)
+        self.hold = bool(hold_until_first)
+        self.released = np.zeros(m, dtype=bool)
 
     def keep(self, rows):
+        self.released = self.released[rows]
         self.arrival = self.arrival[rows]
         self.u_ring = self.u_ring[:, rows]
         self.a_ring = self.a_ring[:, rows]
@@ -135,7 +141,17 @@ class DelayLine:
         self.a_ring[w] = self.arrival[:, k]
         start, end = k * self.dt, (k + 1) * self.dt
         inside = (self.a_ring >= start) & (self.a_ring < end)          # (window, m)
-        done = np.zeros(len(U))                                         # [s] into the period
+        if self.hold and not self.released.all():
+            braked = ~self.released & ~inside.any(axis=0)
+            self.released |= inside.any(axis=0)
+            if braked.any():
+                x_held = np.array(x, dtype=float)
+                return np.where(braked[:, None], x_held,
+                                self._integrate(k, x, inside, start, step))
+        return self._integrate(k, x, inside, start, step)
+
+    def _integrate(self, k, x, inside, start, step):
+        done = np.zeros(inside.shape[1])                                # [s] into the period
         if inside.any():
             # Oldest first: the slots from k - window + 1 to k.
             for lag in range(self.window - 1, -1, -1):

@@ -173,7 +173,8 @@ class BatchLoop:
                                 steps)
         if np.any(d < 0.0) or np.any(np.isnan(d)):
             raise ValueError('command_delay: delays must be >= 0 s (inf: lost)')
-        return DelayLine(d, 1.0 / self.spec.rate_hz, np.zeros((m, 2)))
+        return DelayLine(d, 1.0 / self.spec.rate_hz, np.zeros((m, 2)),
+                         self.spec.hold_until_command)
 
     # -- the law for the active rows ---------------------------------------------------------
     def _loop(self, rows):

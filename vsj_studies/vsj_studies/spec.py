@@ -70,6 +70,10 @@ class BatchSpec:
         (a replay of a recorded run), or a model each run draws its own sequence from (its
         stream `streams.DELAY` of `late_seed`). None: every command acts from t_k, the
         lockstep protocol.
+    hold_until_command : bool
+        With command_delay: a run's state is held (the simulator's `hold_until_command`
+        brake) until the period its first command arrives in, as a real-time simulator
+        started with that parameter does.
     early_stop : bool
         Stop a run at its first violation of a loop in `stop_loops`.
     stop_output_ratio : float, optional
@@ -109,6 +113,7 @@ class BatchSpec:
     late_commands: object = None
     late_seed: int = 0
     command_delay: object = None            # [s]
+    hold_until_command: bool = False
     early_stop: bool = False
     stop_output_ratio: float = None
     stop_loops: tuple = PPC_LOOPS
