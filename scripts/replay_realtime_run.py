@@ -9,14 +9,16 @@ controller with CONFIG.
       fed with every recorded command at its recorded arrival instant, from the state where
       the brake released: reproduces the simulator's arithmetic;
   (2) closed loop: the batch (law + model, vsj_studies) from the activation state with the
-      run's per-step answer delays (BatchSpec.command_delay, hold_until_command): the
-      emulation the delay studies use.
+      run's per-step answer delays (BatchSpec.command_delay, hold_until_command) and the
+      reference as the controller held it (its first one: compared up to the replay's first
+      violation or the second reference): the emulation the delay studies use.
 Prints the largest state error of each over the run's published states.
 """
 import argparse
 
 import numpy as np
 
+from vsj_bringup import rt_run
 from vsj_ppc_ros.law import PPCParams
 from vsj_sim_ros import model
 from vsj_sim_ros.timing import PeriodIntegrator
@@ -39,8 +41,10 @@ def plant_replay(z, dt):
         return float('nan'), 0
     j0 = int(moved[0]) - 1                         # last published state before the release
     timing = z['timing']
-    arrival_ns = np.round((timing[:, 0] + timing[:, 1] - t0) * 1e9).astype(np.int64)
     dt_ns = round(dt * 1e9)
+    # On the step grid, as the simulator takes them: k_latest dt + delay [ns].
+    arrival_ns = (np.round((timing[:, 0] - t0) / dt).astype(np.int64) * dt_ns
+                  + np.round(timing[:, 1] * 1e9).astype(np.int64))
     integ = PeriodIntegrator('arrival', dt_ns)
     xx = tuple(x[j0])
     ci = 0
@@ -63,15 +67,24 @@ def loop_replay(z, params, dt, seconds):
     """(2): the batch with the run's answer delays; max |x - recorded| over its states."""
     seq = z['answer_delay']
     steps = min(len(seq), int(round(seconds / dt)))
-    res = batch.simulate(params, model.TABLE_I, 'paper', rate_hz=1.0 / dt,
+    traj = rt_run.node_reference(float(z['reference_until_s']))
+
+    def reference(t):                    # the node's trajectory, sampled as the node does
+        t = np.atleast_1d(t)
+        return tuple(np.array(v) for v in zip(*(traj.sample(ti) for ti in t)))
+
+    res = batch.simulate(params, model.TABLE_I, reference, rate_hz=1.0 / dt,
                          duration=steps * dt, command_delay=seq[None, :steps], n=1,
                          hold_until_command=True, trace=STATES)
     sim = np.column_stack([res.trace[s][:, 0] for s in STATES])
     stamps, x = z['state_stamp'], z['x']
     k = np.round((stamps - float(z['t0_s'])) / dt).astype(np.int64)
     ok = (k >= 0) & (k < steps)
-    err = np.abs(sim[k[ok]] - x[ok])
-    return float(err.max()), int(ok.sum()), res.first(0)
+    err = np.max(np.abs(sim[k[ok]] - x[ok]), axis=1)
+    loop, tau = res.first(0)
+    before = k[ok] * dt < (tau if loop is not None else np.inf)
+    return (float(err.max()), float(err[before].max()) if before.any() else float('nan'),
+            int(ok.sum()), int(before.sum()), (loop, tau))
 
 
 def main():
@@ -85,9 +98,17 @@ def main():
     worst, n = plant_replay(z, dt)
     print(f'(1) simulator integrator with the recorded commands: max state error '
           f'{worst:.3g} over {n} published states')
-    worst, n, first = loop_replay(z, PPCParams.from_yaml(a.config), dt, a.seconds)
+    worst, before, n, n_before, first = loop_replay(z, PPCParams.from_yaml(a.config), dt,
+                                                    a.seconds)
+    sig, labels = z['signals'], [str(v) for v in z['labels']]
+    t = sig[:, labels.index('t')]
+    obs = [(float(t[np.argmax(sig[:, labels.index(f'violated_{lp}')] > 0.5)]), lp)
+           for lp in ('q', 'v_q', 'theta', 'v_theta', 'theta_k', 'v_k')
+           if np.any(sig[:, labels.index(f'violated_{lp}')] > 0.5)]
     print(f'(2) batch law + model with the recorded answer delays: max state error '
-          f'{worst:.3g} over {n} states; first violation {first}')
+          f'{before:.3g} over the {n_before} states before its first violation, {worst:.3g} '
+          f'over all {n}; first violation replayed {first}, observed '
+          f'{min(obs)[::-1] if obs else None}')
 
 
 if __name__ == '__main__':

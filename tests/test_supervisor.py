@@ -38,8 +38,8 @@ def test_first_state_without_reference_is_silent_then_auto_activation_answers():
     sup.set_reference(setpoint())
     step = sup.step(T0 + MS)
     assert step.action == LAW and kinds(step) == ['activated'] and not sup.waiting
-    assert sup.ctl.t0 == T0 * 1e-9 and sup.trajectory.start_s == T0 * 1e-9
-    assert 'activated (auto) at t0 = 1000.0000 s' in step.notes[0][1]
+    assert sup.stamp_of(sup.ctl.t0) == T0 and sup.trajectory.start_s == sup.ctl.t0
+    assert 'activated (auto) at t0 = 1000.0000 s (stamp)' in step.notes[0][1]
     assert step.u == (sup.ctl.snapshot.u_m, sup.ctl.snapshot.u_k) and step.u != (0.0, 0.0)
     assert sup.stats['activations'] == 1 and sup.stats['states'] == 1
 
@@ -60,7 +60,7 @@ def test_stale_state_gives_zero_and_the_next_fresh_state_re_arms_there():
     assert not sup.ctl.active and sup.rearm_pending and sup.stats['stale_states'] == 1
     step = sup.on_state(T0 + 3 * MS, X_IN, T0 + 3 * MS + 50 * MS)     # 0.05 s: fresh
     assert step.action == LAW and 're-arm after a stale' in step.notes[0][1]
-    assert sup.ctl.t0 == pytest.approx((T0 + 3 * MS) * 1e-9)
+    assert sup.stamp_of(sup.ctl.t0) == T0 + 3 * MS
     assert sup.stats['activations'] == 2
 
 
@@ -69,7 +69,8 @@ def test_stale_state_before_any_activation_is_silent_and_does_not_anchor_the_ref
     step = sup.on_state(T0, X_IN, T0 + 500 * MS)                    # queued while starting
     assert step.action == SILENT and math.isnan(sup.trajectory.start_s)
     assert sup.on_state(T0 + MS, X_IN, T0 + MS).action == LAW
-    assert sup.trajectory.start_s == (T0 + MS) * 1e-9 == sup.ctl.t0
+    assert sup.stamp_of(sup.trajectory.start_s) == T0 + MS
+    assert sup.trajectory.start_s == sup.ctl.t0
 
 
 def test_backwards_stamp_after_activation_gives_zero_and_re_arms_from_the_next_state():
@@ -80,7 +81,7 @@ def test_backwards_stamp_after_activation_gives_zero_and_re_arms_from_the_next_s
     assert step.action == ZERO and kinds(step) == ['stamp_backwards']
     assert sup.stats['stamp_backwards'] == 1 and not sup.ctl.active
     step = sup.on_state(T0 - 9 * MS, X_IN, T0 + 4 * MS)
-    assert step.action == LAW and sup.ctl.t0 == pytest.approx((T0 - 9 * MS) * 1e-9)
+    assert step.action == LAW and sup.stamp_of(sup.ctl.t0) == T0 - 9 * MS
 
 
 def test_forward_jump_beyond_timeout_and_ten_periods_re_arms_but_a_slow_stream_does_not():
@@ -142,3 +143,14 @@ def test_parameter_change_while_active_waits_for_the_next_activation():
     assert sup.replace_law(new) is True and sup.ctl is not new
     sup.activate('service')
     assert sup.ctl is new and sup.ctl.active
+
+
+def test_wall_clock_stamps_keep_sub_microsecond_time_on_the_controllers_axis():
+    # A real-time simulator stamps with the system clock (~1.8e9 s): as float seconds a
+    # stamp resolves only 0.24 us, on the controller's axis (seconds since its epoch) 1 ns.
+    sup = make()
+    wall = 1_797_349_969_959_411_437                       # [ns]
+    assert (wall + 1) * 1e-9 - wall * 1e-9 == 0.0          # what float seconds would give
+    sup.on_state(wall, X_IN, wall)
+    assert sup.epoch_ns == 1_797_349_000_000_000_000 and sup.stamp_of(sup.t) == wall
+    assert sup.time_of(wall + 1) - sup.time_of(wall) == pytest.approx(1e-9, rel=1e-3)

@@ -71,6 +71,21 @@ def _reference_msg(tau_from, tau_to, stamp_ns=0, dense_s=0.0):
     return trajectory_msg(t, pos[:, 0], pos[:, 1], vel[:, 0], vel[:, 1], stamp_ns_=stamp_ns)
 
 
+def node_reference(until_s):
+    """The run's first reference as the controller holds it: the message `run` publishes,
+    serialized and read back by the controller's own reader (a C1 Hermite Trajectory,
+    start 0) -- what an offline replay must follow to reproduce the run."""
+    from rclpy.serialization import serialize_message
+
+    from vsj_msgs_py.trajectory_cdr import trajectory_arrays_from_cdr
+    from vsj_ppc_ros.reference import Trajectory
+
+    _, names, times, pos, vel = trajectory_arrays_from_cdr(
+        serialize_message(_reference_msg(0.0, until_s)))
+    i = names.index(contract.JOINT_LINK)
+    return Trajectory(0.0, times, pos[:, [i, 1 - i]], vel[:, [i, 1 - i]])
+
+
 class _Collector:
     """Raw subscriptions and the reference publisher, spun on a thread of this process."""
 
@@ -138,13 +153,16 @@ def answer_delays(signals, labels, timing, t0_s, dt_s, lookahead=50):
     i_t, i_m, i_k = (labels.index(x) for x in ('t', 'u_m', 'u_k'))
     k = np.round(signals[:, i_t] / dt_s).astype(np.int64)
     delay = np.full(len(signals), np.inf)
-    um, uk, arrival = timing[:, 3], timing[:, 4], timing[:, 0] + timing[:, 1]
+    # On the step grid (stamps are ~1e9 s: as floats they resolve only 0.2 us): the arrival
+    # is k_latest dt + its delay after state k_latest, the step's sample k dt.
+    um, uk = timing[:, 3], timing[:, 4]
+    k_latest = np.round((timing[:, 0] - t0_s) / dt_s).astype(np.int64)
     j = 0
     for i in range(len(signals)):
         a, b = signals[i, i_m], signals[i, i_k]
         for jj in range(j, min(j + lookahead, len(timing))):
             if um[jj] == a and uk[jj] == b:
-                delay[i] = arrival[jj] - (t0_s + k[i] * dt_s)
+                delay[i] = (k_latest[jj] - k[i]) * dt_s + timing[jj, 1]
                 j = jj + 1
                 break
     return k, delay
@@ -168,7 +186,7 @@ def run(seconds, layout='two-process', ppc_params=None, rate_hz=1000.0,
     the key 'arrays', the per-step arrays (not JSON-able; pop it before dumping)."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
-    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.experimental import EventsExecutor
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
@@ -182,7 +200,7 @@ def run(seconds, layout='two-process', ppc_params=None, rate_hz=1000.0,
     context = rclpy.Context()
     rclpy.init(context=context)
     col = _Collector(context, want_states)
-    ex = SingleThreadedExecutor(context=context)
+    ex = EventsExecutor(context=context)     # ~4x the Python executor's throughput
     ex.add_node(col.node)
     stop_spin = threading.Event()
 
@@ -201,6 +219,7 @@ def run(seconds, layout='two-process', ppc_params=None, rate_hz=1000.0,
         while col.pub_ref.get_subscription_count() == 0 and time.monotonic() < deadline:
             time.sleep(0.05)
         col.pub_ref.publish(_reference_msg(0.0, seconds + settle_s + 5.0))
+        res['reference_until_s'] = seconds + settle_s + 5.0
         t_start = time.monotonic()
         while not col.raw['signals'] and time.monotonic() - t_start < 30.0:
             time.sleep(0.01)
@@ -208,10 +227,10 @@ def run(seconds, layout='two-process', ppc_params=None, rate_hz=1000.0,
         t_act = time.monotonic()
         if long_reference_at is not None:
             time.sleep(max(0.0, long_reference_at - (time.monotonic() - t_act)))
-            t0 = float(_ppc_diag(_decode(col.raw['diag'][-3:], DiagnosticArray))
-                       .get('t0_s', 'nan'))
+            t0_text = _ppc_diag(_decode(col.raw['diag'][-3:], DiagnosticArray)).get('t0_ns')
+            t0_ns = int(t0_text) if t0_text not in (None, 'None') else 0
             tau = time.monotonic() - t_act
-            msg = _reference_msg(tau, seconds + settle_s + 5.0, stamp_ns=int(round(t0 * 1e9)),
+            msg = _reference_msg(tau, seconds + settle_s + 5.0, stamp_ns=t0_ns,
                                  dense_s=LONG_SPAN)
             res['long_reference'] = {'at_s': tau, 'points': len(msg.points)}
             col.pub_ref.publish(msg)
@@ -239,7 +258,7 @@ def run(seconds, layout='two-process', ppc_params=None, rate_hz=1000.0,
     rclpy.try_shutdown(context=context)
     res['ppc'] = {k: diag.get(k) for k in ('references', 'reference_loop_cpu_max_us',
                                              'reference_parse_max_ms', 'violations_total',
-                                             'stale_states', 't0_s')}
+                                             'stale_states', 't0_s', 't0_ns')}
     res.update(summary(signals, labels, timing, float(diag.get('t0_s', 'nan')), dt))
     arrays = {'timing': timing, 'signals': signals, 'labels': np.array(labels)}
     if want_states:
@@ -249,6 +268,7 @@ def run(seconds, layout='two-process', ppc_params=None, rate_hz=1000.0,
         arrays['x'] = np.array([joint_state_to_arrays(m)[0] for m in st]).reshape(-1, 6)
         arrays['effort'] = np.array([joint_state_to_arrays(m)[1] for m in st]).reshape(-1, 3)
     arrays['t0_s'] = float(diag.get('t0_s', 'nan'))
+    arrays['reference_until_s'] = res.get('reference_until_s', float('nan'))
     res['arrays'] = arrays
     return res
 

@@ -196,7 +196,7 @@ class VsjPpcNode(ManagedNode):
         # fixed by the next fresh state (`_control_step`), so that scenario time 0 is
         # activation as in lockstep.
         if stamp != 0:
-            traj.start_s = stamp * 1e-9
+            traj.start_s = self._sup.time_of(stamp)
         else:
             traj.start_s = (self._sup.t if (self._ctl.active and self._sup.t is not None)
                             else math.nan)
@@ -415,7 +415,9 @@ class VsjPpcNode(ManagedNode):
             text = 'active' if ctl.active else (
                 'deactivated' if sup.ever_active else 'waiting for state and reference')
         values = {'active': ctl.active, 'ever_active': sup.ever_active,
-                  't0_s': ctl.t0, 'funnel_init': self._params['funnel_init'],
+                  't0_s': (sup.stamp_of(ctl.t0) * 1e-9 if ctl.t0 is not None else None),
+                  't0_ns': sup.stamp_of(ctl.t0) if ctl.t0 is not None else None,
+                  'funnel_init': self._params['funnel_init'],
                   'on_violation': self._params['on_violation'],
                   'violations_total': total,
                   'widened': str(ctl.report.widened) if ctl.report else '',

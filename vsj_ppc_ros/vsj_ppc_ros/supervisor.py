@@ -23,6 +23,7 @@ Every decision comes with `notes`: (kind, text) pairs for the node to log (throt
 from typing import NamedTuple
 
 REPEAT, LAW, ZERO, SILENT = 'repeat', 'law', 'zero', 'silent'
+EPOCH_NS = 10 ** 12          # [ns] granularity of the controller's time origin (1000 s)
 ON_CLOCK_WINDOW_S = 3600.0   # [s] stamps within this of the node clock are on that clock
 JUMP_PERIODS = 10.0          # a forward gap must exceed this many state periods to be a jump
 
@@ -50,8 +51,9 @@ class Supervisor:
         self.auto_activate = bool(auto_activate)
         self.trajectory = None
         self.x = None                  # latest valid state (6 floats)
-        self.t = None                  # its stamp [s]
+        self.t = None                  # its stamp [s] on the controller's time axis (time_of)
         self.stamp_ns = None
+        self.epoch_ns = None           # origin of that axis [ns]
         self.answered = False          # a command went out for the latest state
         self.ever_active = False
         self.activation_failed = None  # message of the last refused activation
@@ -98,7 +100,8 @@ class Supervisor:
         self.ever_active = True
         self.rearm_pending = False
         self.stats['activations'] += 1
-        return True, f'activated ({reason}) at t0 = {self.t:.4f} s; {report}', report
+        return (True, f'activated ({reason}) at t0 = {self.stamp_of(self.t) * 1e-9:.4f} s '
+                f'(stamp); {report}', report)
 
     def deactivate(self):
         """Deactivated by request: 0 V at every state, no automatic re-arm."""
@@ -109,6 +112,19 @@ class Supervisor:
         if self.ctl.active:
             self.ctl.deactivate()
             self.rearm_pending = True
+
+    def time_of(self, stamp_ns):
+        """A stamp [ns] on the controller's time axis [s]: seconds after `epoch_ns`, the
+        first stamp seen rounded down to a multiple of EPOCH_NS. The law computes with
+        these: a wall-clock stamp (~1.8e9 s) as a float resolves only 0.24 us, seconds since
+        the epoch resolve below a nanosecond for a day."""
+        if self.epoch_ns is None:
+            self.epoch_ns = (int(stamp_ns) // EPOCH_NS) * EPOCH_NS
+        return (int(stamp_ns) - self.epoch_ns) * 1e-9
+
+    def stamp_of(self, t):
+        """The stamp [ns] of a time t [s] on the controller's axis (inverse of time_of)."""
+        return self.epoch_ns + int(round(t * 1e9))
 
     # --- per state ---------------------------------------------------------------------------
     def on_state(self, stamp_ns, x, now_ns, sim_time=False, enabled=True):
@@ -127,7 +143,7 @@ class Supervisor:
         if gap_s > 0.0:
             self._period_s = gap_s
         self.stamp_ns = stamp_ns
-        self.x, self.t = tuple(x), stamp_ns * 1e-9
+        self.x, self.t = tuple(x), self.time_of(stamp_ns)
         self.answered = False
         # A discontinuity matters once the law has run (before, the state is the first one).
         if self.ever_active and last is not None and stamp_ns < last:

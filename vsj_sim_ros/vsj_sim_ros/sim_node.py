@@ -252,9 +252,12 @@ class VsjSimNode(ManagedNode):
             else:
                 self._stats['commands_while_inactive'] += 1
             return
-        self._periods.command(now, u)
-        # Delay after the sampling instant of the latest published state (step k).
-        delay_s = (now - self._steady_origin_ns - self._k * self._dt_ns) * 1e-9
+        # Delay after the sampling instant of the latest published state (step k). The
+        # integrator takes the arrival on the step grid (k dt + delay), so that what is
+        # reported is exactly what is applied, whatever later ticks say about the phase.
+        delay_ns = now - self._steady_origin_ns - self._k * self._dt_ns
+        self._periods.command(self._k * self._dt_ns + delay_ns, u)
+        delay_s = delay_ns * 1e-9
         self._delays.add(delay_s)
         if self._pub_timing is not None:
             stamp_ns = self._t_origin_ns + model.step_stamp_ns(self._k, self._rate_hz)
@@ -343,7 +346,7 @@ class VsjSimNode(ManagedNode):
         substeps = self._params['substeps']
         try:
             if u is None:
-                start_ns = self._steady_origin_ns + self._k * self._dt_ns
+                start_ns = self._k * self._dt_ns          # on the step grid, as the arrivals
                 x, self._u_applied = self._periods.period(self._x, start_ns, self._plant,
                                                           substeps, self._tau_ext, zero)
             else:

@@ -14,8 +14,9 @@ a later window. Three semantics, one parameter:
                period, from s_k (the command is treated as if it had been there at the
                sample: exact only for a controller with zero latency).
 
-`PeriodIntegrator` does this for one joint on plain numbers (ns on the monotonic clock), so
-that it is tested with made-up times; the node feeds it the commands' arrival instants.
+`PeriodIntegrator` does this for one joint on plain numbers (ns on the step grid: period k
+starts at k dt), so that it is tested with made-up times; the node feeds it each command's
+arrival as k dt + its delay after the sampling instant of state k, the latest published.
 `ArrivalDelays` and `LoopTiming` are the statistics of /diagnostics and `timing_log`.
 """
 import time
