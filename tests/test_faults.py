@@ -250,7 +250,8 @@ def test_stale_state_gets_zero_volts_is_reported_and_the_law_rearms_from_the_nex
         assert spin_until(executor, lambda: len(plant.commands) == 6, 5.0)
         assert plant.commands[-1] != (0.0, 0.0)
         assert ppc.controller.active and ppc.stats['activations'] == 2
-        assert ppc.controller.t0 == pytest.approx(fresh, abs=1e-6)   # via integer ns
+        sup = ppc.supervisor
+        assert sup.stamp_of(ppc.controller.t0) * 1e-9 == pytest.approx(fresh, abs=1e-6)
         assert spin_until(executor, lambda: mon.diag_of('PPC').get('stale_states') == '1', 5.0)
         assert mon.diag_of('PPC')['_level'] == 1                  # WARN
         assert mon.warnings('vsj_ppc', 'state_timeout')

@@ -297,7 +297,8 @@ def test_reference_before_activation_starts_at_the_first_fresh_state_not_a_stale
         plant.state(fresh)
         assert spin_until(executor, lambda: len(plant.commands) == 1, 5.0)
         assert ppc.controller.active
-        assert ppc.supervisor.trajectory.start_s == pytest.approx(fresh, abs=1e-6)
+        sup = ppc.supervisor
+        assert sup.stamp_of(sup.trajectory.start_s) * 1e-9 == pytest.approx(fresh, abs=1e-6)
 
 
 def test_controller_parameters_are_validated_at_start_and_at_runtime():
