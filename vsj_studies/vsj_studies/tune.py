@@ -40,7 +40,8 @@ import time
 import numpy as np
 from scipy.optimize import differential_evolution
 
-from vsj_studies import batch
+from vsj_studies import batch, streams
+from vsj_studies.delays import DelayModel
 from vsj_studies.report import add_backend_arguments
 from vsj_studies.montecarlo import noise_vector
 from vsj_msgs_py.contract import PPC_LOOPS
@@ -125,6 +126,13 @@ def evaluate(ppc, scen, rate_hz, duration, voltage_limit, workers=1, early_stop=
     p_count = max(np.size(getattr(lp, f)) for lp in ppc.loops.values()
                   for f in ('rho_0', 'rho_inf', 'l', 'M', 'a', 'kappa'))
     s = scen.n
+    if isinstance(command_delay, DelayModel):
+        # Common random numbers: every candidate meets the same delays on a scenario.
+        steps = int(round(duration * rate_hz))
+        command_delay = np.array([command_delay.draw(streams.run_generator(
+            noise_seed, j, streams.DELAY), steps) for j in range(s)])
+    if np.ndim(command_delay) == 2:
+        command_delay = np.tile(command_delay, (p_count, 1))
     ppc_runs = batch.tile_ppc(ppc, s)
     refs = scen.refs.repeat(p_count)
     plant = batch.subset_plant(scen.plants, np.tile(np.arange(s), p_count))
@@ -422,6 +430,10 @@ def main(args=None):
     ap.add_argument('--command-delay', type=float, default=None, metavar='SECONDS',
                     help='hardware command timing in training and verification: every '
                     'command acts this long after its sample (BatchSpec.command_delay)')
+    ap.add_argument('--delay-model', nargs='+', default=None, metavar='NPZ',
+                    help='tune against command delays drawn from the DelayModel of these '
+                    'recorded real-time runs (vsj-bench --save-dir); each scenario gets its '
+                    'own draw, the same for every candidate')
     ap.add_argument('--init-scale', type=float, default=0.3,
                     help='width of the initial population around the start point, as a '
                     'fraction of the unit search box (1: the whole box)')
@@ -461,7 +473,9 @@ def _tune_from_args(a, search_m, x0, widen_margin):
                 noise_std=noise_vector(a.noise) if a.noise > 0 else None,
                 late_commands=(tuple(float(v) for v in a.late.split(',')) if a.late
                                else None),
-                widen_margin=widen_margin, command_delay=a.command_delay)
+                widen_margin=widen_margin,
+                command_delay=(DelayModel.from_recordings(a.delay_model) if a.delay_model
+                               else a.command_delay))
 
 
 def _write_result(a, result, command):
