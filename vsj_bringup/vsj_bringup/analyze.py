@@ -1,20 +1,22 @@
 """`vsj-analyze BAG --out DIR [--csv]`: metrics.json and figures from a bag of the contract topics.
 
-    vsj-analyze runs/paper/bag --out runs/paper [--csv] [--wall-time S]
+    vsj-analyze runs/paper/bag --out runs/paper [--csv] [--wall-time S] [--ppc-params FILE]
 
 Works on any rosbag2 bag (MCAP or sqlite3, from vsj-record, vsj-demo or `ros2 bag record`)
 holding the contract topics, whether the nodes ran in one process or several. Writes
 DIR/metrics.json (the CONTRACT.md keys, SI units, plus extra keys), DIR/figures/*.png and with
 --csv DIR/states.csv, DIR/signals.csv, DIR/commands.csv. A bag without signals (simulator
 only) gives null for the metrics that need them, with a note, and only the figures that can
-be drawn.
+be drawn. The funnels of the figures take M of each loop from --ppc-params (the controller's
+params file; default Table II). The last lines name what was written (`data: ...`,
+`figures: ...`, on stderr).
 
 `--paper-claims` (and `vsj-demo` on the paper's reference) also prints the run beside the
 claims of the paper's Section IV for Fig. 5-7: one column measured, one the paper's, one
 whether it holds.
 
 Functions for other tools, all importable from this module: `load_bag(path)`,
-`compute_metrics(data, wall_time_s=None)`, `make_figures(data, out_dir)`,
+`compute_metrics(data, wall_time_s=None)`, `make_figures(data, out_dir, ppc=None)`,
 `write_csv(data, out_dir)`, `analyze(bag, out_dir, ...)`, `format_table(metrics)`,
 `paper_claims(metrics)`, `format_paper_claims(rows)`.
 
@@ -37,10 +39,12 @@ from vsj_bringup.bag_figures import make_figures
 from vsj_bringup.bag_metrics import CONTRACT_KEYS, compute_metrics, format_table
 from vsj_bringup.claims import format_paper_claims, paper_claims
 from vsj_msgs_py import contract
+from vsj_ppc_ros.law import PPCParams
+from vsj_studies.report import add_progress_argument, print_written, progress_bar
 
 __all__ = ['AnalyzeError', 'CONTRACT_KEYS', 'activation_segments', 'analyze',
            'compute_metrics', 'format_paper_claims', 'format_table', 'load_bag', 'main',
-           'make_figures', 'paper_claims', 'signal_columns', 'write_csv']
+           'make_figures', 'paper_claims', 'signal_columns', 'write_csv', 'written']
 
 
 def write_csv(data, out_dir):
@@ -71,19 +75,60 @@ def write_csv(data, out_dir):
     return paths
 
 
-def analyze(bag_path, out_dir, csv=False, wall_time_s=None):
-    """load_bag -> DIR/metrics.json, DIR/figures/*.png (and CSVs); returns the metrics."""
+def analyze(bag_path, out_dir, csv=False, wall_time_s=None, ppc=None, progress=False):
+    """load_bag -> DIR/metrics.json, DIR/figures/*.png (and CSVs); returns the metrics.
+
+    Parameters
+    ----------
+    bag_path : str or Path
+        The bag (directory, or a single .mcap / .db3 file).
+    out_dir : str or Path
+        Output directory (created).
+    csv : bool
+        Also write states.csv, signals.csv, commands.csv.
+    wall_time_s : float, optional
+        [s] wall time of the run, when measured outside the bag.
+    ppc : PPCParams, optional
+        The controller's parameters: M of each loop for the funnels (default Table II).
+    progress : bool
+        One progress line on stderr (reading, metrics, figures, CSV).
+
+    Returns
+    -------
+    dict
+        The metrics (metrics.json); `figures` and `csv` are file names.
+    """
     out_dir = Path(out_dir)
-    data = load_bag(bag_path)
-    metrics = compute_metrics(data, wall_time_s)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    metrics['figures'] = [Path(p).name for p in make_figures(data, out_dir / 'figures')]
-    if csv:
-        metrics['csv'] = [Path(p).name for p in write_csv(data, out_dir)]
+    bar = progress_bar(4 if csv else 3, 'analysis: reading the bag', 'part', progress)
+    try:
+        data = load_bag(bag_path)
+        bar.update(1)
+        bar.set_description('analysis: metrics')
+        metrics = compute_metrics(data, wall_time_s)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        bar.update(1)
+        bar.set_description('analysis: figures')
+        metrics['figures'] = [Path(p).name for p in make_figures(data, out_dir / 'figures',
+                                                                  ppc)]
+        bar.update(1)
+        if csv:
+            bar.set_description('analysis: CSV')
+            metrics['csv'] = [Path(p).name for p in write_csv(data, out_dir)]
+            bar.update(1)
+    finally:
+        bar.close()
     with open(out_dir / 'metrics.json', 'w', encoding='utf-8') as fh:
         json.dump(metrics, fh, indent=2)
         fh.write('\n')
     return metrics
+
+
+def written(metrics, out_dir):
+    """(figure paths, data paths) an `analyze` into out_dir wrote, for `print_written`."""
+    out_dir = Path(out_dir)
+    return ([str(out_dir / 'figures' / name) for name in metrics['figures']],
+            [str(out_dir / 'metrics.json')] + [str(out_dir / name)
+                                               for name in metrics.get('csv', ())])
 
 
 def main(args=None):
@@ -98,19 +143,25 @@ def main(args=None):
                         help='wall time of the run [s], if measured outside the bag')
     parser.add_argument('--paper-claims', action='store_true',
                         help="also print the run beside the paper's Section IV claims")
+    parser.add_argument('--ppc-params', metavar='FILE',
+                        help="the controller's params file: M of each loop for the funnels "
+                        '(default Table II)')
+    add_progress_argument(parser)
     opts = parser.parse_args(args)
+    ppc = PPCParams.from_yaml(opts.ppc_params) if opts.ppc_params else None
     try:
-        metrics = analyze(opts.bag, opts.out, csv=opts.csv, wall_time_s=opts.wall_time)
+        metrics = analyze(opts.bag, opts.out, csv=opts.csv, wall_time_s=opts.wall_time,
+                          ppc=ppc, progress=opts.progress)
     except AnalyzeError as exc:
         print(f'vsj-analyze: {exc}', file=sys.stderr)
         return 2
-    print(f'vsj-analyze: {opts.out}/metrics.json, {len(metrics["figures"])} figures in '
-          f'{opts.out}/figures/')
     print(format_table(metrics))
     if opts.paper_claims:
         print(format_paper_claims(paper_claims(metrics)))
     for note in metrics['notes']:
         print(f'  note: {note}')
+    sys.stdout.flush()
+    print_written(*written(metrics, opts.out))
     return 0
 
 

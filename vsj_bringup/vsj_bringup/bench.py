@@ -12,7 +12,11 @@ Measured in one run (JSON to stdout or --out, and a human table on stderr):
     achieved rate, period jitter, state-to-command latency (as the simulator sees it), the
     share of states whose command arrived before the next period, CPU per process;
   * machine info.
-`--quick` shortens every part so the whole run takes under a minute.
+`--quick` shortens every part so the whole run takes under a minute. One progress line on
+stderr names the running part (`--no-progress` hides it). With --out FILE.json, beside it
+FILE.png (`plot`): the real-time period, jitter and state-to-command latency (p50, p99, max)
+against the 1 ms period, the ping-pong latencies, and the lockstep throughputs against real
+time at 1 kHz; the last lines (stderr) name both.
 """
 import argparse
 import json
@@ -27,6 +31,7 @@ import numpy as np
 
 from vsj_bringup.procs import bin_path, stop
 from vsj_studies import report
+from vsj_studies.report import new_figure, print_written, progress_bar, save_figure
 
 CONFIG_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(
     os.path.abspath(__file__)))), 'config')
@@ -269,22 +274,86 @@ def machine_info():
             'rmw': os.environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp (default)')}
 
 
-def run(quick=False, executors=('events', 'single'), realtime_seconds=None, rt_priority=0):
+def run(quick=False, executors=('events', 'single'), realtime_seconds=None, rt_priority=0,
+        progress=False):
+    """Every part of the module docstring; returns the JSON dict. `progress`: one line on
+    stderr naming the running part."""
     n_ping = 2000 if quick else 20000
     n_lock = 3000 if quick else 30000
     rt_s = realtime_seconds or (5.0 if quick else 60.0)
     out = {'machine': machine_info(), 'quick': quick, 'pingpong': [], 'sim_only': [],
            'lockstep': [], 'realtime': []}
-    for kind in executors:
-        out['pingpong'].append(pingpong(kind, n_ping))
-        base = out['pingpong'][-1]['round_trips_per_s']
-        for processes in (1, 2):
-            for key, fn in (('sim_only', sim_only), ('lockstep', lockstep)):
-                res = fn(kind, n_lock, processes)
-                res['ratio_to_pingpong'] = res['steps_per_s'] / base
-                out[key].append(res)
-    out['realtime'].append(realtime(executors[0], rt_s, rt_priority))
+    bar = progress_bar(5 * len(executors) + 1, 'vsj-bench', 'part', progress)
+    try:
+        for kind in executors:
+            bar.set_description(f'vsj-bench ping-pong {kind}')
+            out['pingpong'].append(pingpong(kind, n_ping))
+            bar.update(1)
+            base = out['pingpong'][-1]['round_trips_per_s']
+            for processes in (1, 2):
+                for key, fn in (('sim_only', sim_only), ('lockstep', lockstep)):
+                    bar.set_description(f'vsj-bench {key} {kind} {processes} proc')
+                    res = fn(kind, n_lock, processes)
+                    res['ratio_to_pingpong'] = res['steps_per_s'] / base
+                    out[key].append(res)
+                    bar.update(1)
+        bar.set_description(f'vsj-bench real time {rt_s:g} s')
+        out['realtime'].append(realtime(executors[0], rt_s, rt_priority))
+        bar.update(1)
+    finally:
+        bar.close()
     return out
+
+
+def figure_path(out):
+    """Where the figure of a run writing its JSON to `out` goes: beside it, FILE.png."""
+    return os.path.splitext(os.fspath(out))[0] + '.png'
+
+
+def plot(res, path):
+    """The distributions the JSON holds, as PNG at `path` (returns it): left, per real-time
+    run its tick period, period jitter and state-to-command latency as p50 / p99 / max [us]
+    against the 1 ms period; middle, the ping-pong round-trip latency p50 / p99 per executor
+    [us]; right, the lockstep throughputs [steps/s] against real time at 1 kHz."""
+    fig, axes = new_figure(1, 3, (14.0, 4.2))
+    ax = axes[0, 0]
+    names = ('period', 'jitter', 'latency')
+    for j, r in enumerate(res['realtime']):
+        for i, name in enumerate(names):
+            stats = r.get(name) or {}
+            ys = [stats.get(k) for k in ('p50_us', 'p99_us', 'max_us')]
+            for y, marker, label in zip(ys, ('o', 's', '^'), ('p50', 'p99', 'max')):
+                if y is not None:
+                    ax.plot(i + 0.15 * j, y, marker, color=f'C{("p50", "p99", "max").index(label)}',
+                            label=label if (i, j) == (0, 0) else None)
+    ax.axhline(1000.0, color='k', ls='--', lw=0.8, label='period 1 ms')
+    ax.set_xticks(range(len(names)), ['tick period', 'period jitter', 'state-to-command\nlatency'])
+    ax.set_yscale('log')
+    ax.set_ylabel('[us]')
+    rt = res['realtime'][0] if res['realtime'] else {}
+    ax.set_title(f'real time at 1 kHz, {rt.get("seconds", 0):g} s, '
+                 f'{100 * rt.get("commands_in_time_fraction", 0):.1f} % of commands in time',
+                 fontsize=9)
+    ax = axes[0, 1]
+    for i, p in enumerate(res['pingpong']):
+        ax.bar(i - 0.2, p['latency_p50_us'], 0.4, color='C0', label='p50' if i == 0 else None)
+        ax.bar(i + 0.2, p['latency_p99_us'], 0.4, color='C1', label='p99' if i == 0 else None)
+    ax.set_xticks(range(len(res['pingpong'])), [p['executor'] for p in res['pingpong']])
+    ax.set_ylabel('round-trip latency [us]')
+    ax.set_title('ping-pong baseline (two processes)', fontsize=9)
+    ax = axes[0, 2]
+    bars = [(f"{key.replace('_', ' ')}\n{r['executor']}, {r['processes']} proc", r['steps_per_s'])
+            for key in ('sim_only', 'lockstep') for r in res[key]]
+    ax.bar(range(len(bars)), [v for _, v in bars], color='C2')
+    ax.axhline(1000.0, color='k', ls='--', lw=0.8, label='real time at 1 kHz')
+    ax.set_xticks(range(len(bars)), [n for n, _ in bars], fontsize=7, rotation=30)
+    ax.set_ylabel('lockstep throughput [steps/s]')
+    ax.set_title('lockstep (1 kHz sim time)', fontsize=9)
+    for ax in axes[0]:
+        ax.grid(True, alpha=0.3, axis='y')
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7)
+    return save_figure(fig, path, dpi=110)
 
 
 def table(res):
@@ -322,20 +391,23 @@ def main(args=None):
     parser.add_argument('--rt-priority', type=int, default=0,
                         help='real-time part: SCHED_FIFO priority of simulator and controller')
     parser.add_argument('--pong', action='store_true', help=argparse.SUPPRESS)
+    report.add_progress_argument(parser)
     opts = parser.parse_args(args)
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     if opts.pong:
         _pong(opts.executor)
         return 0
     executors = ('events', 'single') if opts.executor == 'both' else (opts.executor,)
-    res = run(opts.quick, executors, opts.realtime_seconds, opts.rt_priority)
+    res = run(opts.quick, executors, opts.realtime_seconds, opts.rt_priority, opts.progress)
     print(table(res), file=sys.stderr)
     text = json.dumps(res, indent=2)
-    if opts.out:
-        with open(opts.out, 'w', encoding='utf-8') as fh:
-            fh.write(text)
-    else:
-        print(text)
+    if not opts.out:
+        print(text, flush=True)
+        print_written()
+        return 0
+    with open(opts.out, 'w', encoding='utf-8') as fh:
+        fh.write(text)
+    print_written([plot(res, figure_path(opts.out))], [opts.out])
     return 0
 
 

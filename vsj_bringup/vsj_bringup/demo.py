@@ -2,6 +2,7 @@
 
     vsj-demo --config config/scenario_paper.yaml --out runs/paper [--duration S] [--rate HZ]
              [--realtime] [--voltage-limit V] [--executor events|single] [--overwrite]
+             [--no-progress]
 
 Simulator, controller, reference and recorder run as nodes in one executor: lockstep by
 default (as fast as the machine allows, bit-reproducible), `--realtime` for wall-clock
@@ -9,9 +10,11 @@ pacing. The run is recorded to DIR/bag (MCAP), analysed into DIR/metrics.json an
 DIR/figures/*.png, and the metrics are printed as a table. A scenario on the paper's
 reference (`reference: profile: paper`, or `paper_claims: true`) also prints the run beside the
 paper's Section IV claims (analyze.paper_claims: measured, paper, holds or not) and stores those
-rows in metrics.json under `paper_claims`. A progress bar is shown for runs longer than a few
-seconds. An existing DIR/bag is refused unless --overwrite (then DIR/bag, DIR/metrics.json and
-DIR/figures are replaced).
+rows in metrics.json under `paper_claims`. One progress line on stderr follows the steps and
+the analysis (`--no-progress` hides it); the last lines (stderr) name the bag and
+metrics.json (`data: ...`) and every figure (`figures: ...`; the figures of
+`vsj_bringup.bag_figures`, funnels with M from the scenario's ppc_params). An existing DIR/bag
+is refused unless --overwrite (then DIR/bag, DIR/metrics.json and DIR/figures are replaced).
 """
 import argparse
 import json
@@ -22,9 +25,12 @@ import time
 
 import yaml
 
-from vsj_bringup.analyze import analyze, format_paper_claims, format_table, paper_claims
+from vsj_bringup.analyze import (analyze, format_paper_claims, format_table, paper_claims,
+                                 written)
 from vsj_msgs_py.env import EXECUTORS, make_executor, use_localhost_discovery
 from vsj_msgs_py.params import load_params_file
+from vsj_ppc_ros.law import PPCParams
+from vsj_studies.report import add_progress_argument, print_written, progress_bar
 
 
 def load_scenario(path):
@@ -84,11 +90,8 @@ def run_scenario(sc, out_dir, realtime=False, executor_kind='events', progress=T
                   VsjReferenceNode(context=context, parameter_overrides=_overrides(ref_values))]
         for node in nodes:
             executor.add_node(node)
-        bar = None
-        if progress and duration * rate > 5000:
-            from tqdm import tqdm
-            bar = tqdm(total=steps, unit='step', desc=f'{sc["name"]} ({duration:g} s @ '
-                       f'{rate:g} Hz)', file=sys.stderr, mininterval=0.5)
+        bar = progress_bar(steps, f'{sc["name"]} ({duration:g} s @ {rate:g} Hz)', 'step',
+                           progress)
         t0 = time.perf_counter()
         deadline = time.monotonic() + 120.0 + (duration * 3 if realtime else steps / 200.0)
         shown = 0
@@ -96,13 +99,12 @@ def run_scenario(sc, out_dir, realtime=False, executor_kind='events', progress=T
             if time.monotonic() > deadline:
                 raise RuntimeError(f'scenario stalled at step {sim.step_index} of {steps}')
             executor.spin_once(timeout_sec=0.1)
-            if bar is not None and sim.step_index - shown >= 1000:
+            if sim.step_index - shown >= 1000:
                 bar.update(sim.step_index - shown)
                 shown = sim.step_index
         wall = time.perf_counter() - t0
-        if bar is not None:
-            bar.update(steps - shown)
-            bar.close()
+        bar.update(steps - shown)
+        bar.close()
         # Stop the loop at the requested step (a lockstep loop would run on while the
         # recorder drains), then let the recorder take what is still in flight.
         executor.remove_node(sim)
@@ -115,7 +117,9 @@ def run_scenario(sc, out_dir, realtime=False, executor_kind='events', progress=T
             node.destroy_node()          # the recorder closes its bag here
         executor.shutdown()
         rclpy.try_shutdown(context=context)
-    return analyze(os.path.join(out_dir, 'bag'), out_dir, wall_time_s=wall)
+    ppc = PPCParams.from_yaml(sc['ppc_params']) if sc.get('ppc_params') else None
+    return analyze(os.path.join(out_dir, 'bag'), out_dir, wall_time_s=wall, ppc=ppc,
+                   progress=progress)
 
 
 def main(args=None):
@@ -129,6 +133,7 @@ def main(args=None):
     parser.add_argument('--executor', choices=EXECUTORS, default='events')
     parser.add_argument('--overwrite', action='store_true',
                         help='replace DIR/bag, DIR/metrics.json and DIR/figures')
+    add_progress_argument(parser)
     opts = parser.parse_args(args)
     sc = load_scenario(opts.config)
     for key, value in (('duration', opts.duration), ('rate_hz', opts.rate),
@@ -151,14 +156,13 @@ def main(args=None):
     print(f'vsj-demo: scenario {sc["name"]}: {sc["duration"]:g} s at {sc["rate_hz"]:g} Hz '
           f'({mode}), voltage limit {sc.get("voltage_limit", "from the parameter files")} V')
     t_start = time.perf_counter()
-    metrics = run_scenario(sc, opts.out, opts.realtime, opts.executor)
+    metrics = run_scenario(sc, opts.out, opts.realtime, opts.executor, opts.progress)
     if sc['paper_claims']:
         rows = paper_claims(metrics)
         metrics['paper_claims'] = rows
         with open(os.path.join(opts.out, 'metrics.json'), 'w', encoding='utf-8') as fh:
             json.dump(metrics, fh, indent=2)
             fh.write('\n')
-    print(f'vsj-demo: wrote {bag_dir}, {opts.out}/metrics.json, {opts.out}/figures/')
     print(format_table(metrics))
     if sc['paper_claims']:
         print(f'vsj-demo: the run beside the paper (Section IV, Figs. 5-7; '
@@ -166,7 +170,9 @@ def main(args=None):
               ' V):')
         print(format_paper_claims(rows))
     print(f'vsj-demo: {time.perf_counter() - t_start:.1f} s wall time in all (loop, recording, '
-          'analysis, figures)')
+          'analysis, figures)', flush=True)
+    figures, data = written(metrics, opts.out)
+    print_written(figures, [bag_dir, *data])
     return 0
 
 

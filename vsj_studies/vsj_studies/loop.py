@@ -25,6 +25,7 @@ from vsj_studies import streams
 from vsj_studies.closed_loop import ClosedLoop
 from vsj_studies.controllers import applied_limit, subset_ppc
 from vsj_studies.plants import subset_plant
+from vsj_studies.report import progress_bar
 from vsj_studies.results import BatchResult
 from vsj_studies.scenarios import subset_reference
 
@@ -182,9 +183,8 @@ class BatchLoop:
         self.last_total = 0.0
         bar = None
         if progress:
-            from tqdm import tqdm
-            bar = tqdm(total=self.steps, desc=self.desc or f'{self.m} loops @ '
-                       f'{spec.rate_hz:g} Hz', unit='step', mininterval=0.5, leave=False)
+            bar = progress_bar(self.steps, self.desc or f'{self.m} loops @ {spec.rate_hz:g} Hz',
+                               'step')
         for k in range(self.steps):
             t = loop.stamp(k)
             if k:

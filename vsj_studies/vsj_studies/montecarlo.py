@@ -12,12 +12,14 @@ reference).
 
 Reported per noise level (0 first, then each --noise): the fraction of runs that meet the
 output spec with no violation in any loop (`held`: every funnel held; `meet_0.8`: and max
-|e|/rho <= 0.8 for both outputs), the worst normalized errors, and a figure per level:
-histogram of each run's worst output |e|/rho, and the envelope (min/max over all runs) of
-e_q(t) against +-rho_q(t). --noise STD adds Gaussian noise (seeded by --seed) to what the
-controller sees: STD [rad] on q, theta, theta_k and --velocity-noise-ratio x STD [rad/s] on
-the velocities, or 6 comma-separated stds. With noise, e/rho is the controller's view
-(measured state); the envelope shows the true e_q.
+|e|/rho <= 0.8 for both outputs), the worst normalized errors, and with --out a figure per
+level (DIR/montecarlo.png, DIR/montecarlo_noise<j>.png; the numbers in DIR/montecarlo.json):
+histogram of each run's worst output |e|/rho with the 0.8 and 1.0 lines and the share that
+held, and the envelope (min/max over all runs) of e_q(t) against +-rho_q(t). --noise STD
+adds Gaussian noise (seeded by --seed) to what the controller sees: STD [rad] on q, theta,
+theta_k and --velocity-noise-ratio x STD [rad/s] on the velocities, or 6 comma-separated
+stds. With noise, e/rho is the controller's view (measured state); the envelope shows the
+true e_q.
 """
 import argparse
 import json
@@ -27,7 +29,7 @@ import sys
 import numpy as np
 
 from vsj_studies import batch
-from vsj_studies.report import add_run_arguments
+from vsj_studies.report import add_run_arguments, new_figure, print_written, save_figure
 from vsj_msgs_py.contract import PPC_LOOPS
 from vsj_ppc_ros.law import PPCParams, performance
 
@@ -98,37 +100,39 @@ def summarize(res, factors, noise):
 
 
 def plot(res, path, title, ppc):
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    ax = axes[0]
+    """Left: histogram of each run's worst output max |e|/rho (clipped at 2) with the 0.8
+    margin and the funnel edge 1.0, and the share of runs that hold every funnel. Right: the
+    envelope (min/max over the runs) of the true e_q(t) [rad] against +-rho_q(t) of the
+    configuration. Written as PNG to `path`; returns the path."""
+    fig, axes = new_figure(1, 2, (11.0, 4.0))
+    ax = axes[0, 0]
     worst = res.worst_output_ratio
+    held, meet = np.mean(res.ok) * 100.0, np.mean(res.meets(0.8)) * 100.0
     ax.hist(np.minimum(worst, 2.0), bins=40, color='C0')
     ax.axvline(0.8, color='gray', ls=':', label='margin 0.8')
-    ax.axvline(1.0, color='k', ls='--', label='funnel')
-    ax.set_xlabel('worst output max |e|/rho per run (clipped at 2)')
+    ax.axvline(1.0, color='k', ls='--', label='funnel edge 1.0')
+    ax.text(0.98, 0.95, f'every funnel held: {held:.1f} % of {res.n} runs\n'
+            f'outputs <= 0.8: {meet:.1f} %', transform=ax.transAxes, ha='right', va='top',
+            fontsize=8, bbox={'facecolor': 'white', 'alpha': 0.8, 'lw': 0})
+    ax.set_xlabel('worst output max |e|/rho per run [-] (clipped at 2)')
     ax.set_ylabel('runs')
-    ax.legend(fontsize=8)
-    ax.set_title(f'{np.mean(res.ok) * 100:.1f} % held, {np.mean(res.meets(0.8)) * 100:.1f} % '
-                 f'<= 0.8', fontsize=9)
-    ax = axes[1]
+    ax.legend(fontsize=8, loc='center right')
+    ax.set_title('worst output |e|/rho per run', fontsize=9)
+    ax = axes[0, 1]
     t = res.envelope_t
     lo, hi = res.envelope['e_q_true']
     lp = ppc.loops['q']
     rho = performance(t, lp.rho_0, lp.rho_inf, lp.l)
     ax.fill_between(t, lo, hi, color='C0', alpha=0.5, label='e_q envelope (all runs)')
-    ax.plot(t, rho, 'k--', lw=0.8, label='+-rho_q (Table II)')
+    ax.plot(t, rho, 'k--', lw=0.8, label='+-rho_q (configuration)')
     ax.plot(t, -rho, 'k--', lw=0.8)
     ax.set_ylim(-0.03, 0.03)
-    ax.set_xlabel('t [s]')
+    ax.set_xlabel('time [s]')
     ax.set_ylabel('e_q [rad]')
     ax.legend(fontsize=8, loc='upper right')
     ax.set_title('link error envelope (rho_0 may be widened at activation)', fontsize=9)
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return save_figure(fig, path, dpi=110)
 
 
 def main(args=None):
@@ -162,6 +166,7 @@ def _main(a, args):
           f'{"worst e_thk/rho":>15} {"first violated loops":>28} {"wall [s]":>8}')
     if a.out:
         os.makedirs(a.out, exist_ok=True)
+    figures = []
     for j, noise in enumerate(levels):
         res, factors = run(ppc, a.rate, a.n, a.spread, a.seed, noise, a.reference, a.duration,
                            a.voltage_limit, a.workers, a.progress)
@@ -174,14 +179,17 @@ def _main(a, args):
               flush=True)
         if a.out:
             name = 'montecarlo.png' if noise is None else f'montecarlo_noise{j}.png'
-            plot(res, os.path.join(a.out, name),
-                 f'{os.path.basename(a.config)} @ {a.rate:g} Hz, {a.n} plants +-{a.spread}, '
-                 f'noise {label}', ppc)
+            figures.append(plot(res, os.path.join(a.out, name),
+                                f'{os.path.basename(a.config)} @ {a.rate:g} Hz, {a.n} plants '
+                                f'+-{a.spread}, noise {label}', ppc))
             s['figure'] = name
-    if a.out:
-        with open(os.path.join(a.out, 'montecarlo.json'), 'w', encoding='utf-8') as fh:
-            json.dump(batch.json_safe(report), fh, indent=2)
-        print(f'wrote {a.out}/montecarlo.json and figures')
+    if not a.out:
+        print_written()
+        return 0
+    data = os.path.join(a.out, 'montecarlo.json')
+    with open(data, 'w', encoding='utf-8') as fh:
+        json.dump(batch.json_safe(report), fh, indent=2)
+    print_written(figures, [data])
     return 0
 
 

@@ -26,7 +26,8 @@ import numpy as np
 
 from vsj_ppc_ros.law import PPCParams
 from vsj_studies import batch
-from vsj_studies.report import add_run_arguments, json_safe, machine_info
+from vsj_studies.report import (add_run_arguments, json_safe, machine_info, new_figure,
+                                print_written, save_figure)
 
 # name -> (noise std on the angles [rad] or 0, encoder bits or None, velocity source)
 SENSORS = {
@@ -88,7 +89,8 @@ def study(configs, rate_hz=1000.0, filters=('none',), filter_hz=100.0, sensors=t
             d = np.asarray(delays, dtype=float)
             res = batch.simulate(base, batch.model.TABLE_I, 'paper', rate_hz=rate_hz,
                                  duration=duration, voltage_limit=voltage_limit, n=len(d),
-                                 command_delay=d, early_stop=True, workers=workers)
+                                 command_delay=d, early_stop=True, workers=workers,
+                                 progress=progress, desc=f'{os.path.basename(path)} delays')
             held = [float(v) for v, ok in zip(d, res.ok) if ok]
             margin = 0.0
             for v, ok in zip(d, res.ok):         # the largest delay below the first failure
@@ -127,12 +129,11 @@ def markdown(rows, delay_rows, sensors):
 
 
 def figure(rows, sensors, path):
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-
+    """Share of the reference family held per sensor setting, one bar per (configuration,
+    filter). Written as PNG to `path`; returns the path."""
     groups = _groups(rows)
-    fig, ax = plt.subplots(figsize=(10, 4))
+    fig, axes = new_figure(1, 1, (10.0, 4.0))
+    ax = axes[0, 0]
     width = 0.8 / max(1, len(groups))
     for j, (cfg, kind) in enumerate(groups):
         share = [next(r['family_held'] / r['family_n'] for r in rows
@@ -140,12 +141,10 @@ def figure(rows, sensors, path):
                  for s in sensors]
         ax.bar(np.arange(len(sensors)) + j * width, share, width, label=f'{cfg} ({kind})')
     ax.set_xticks(np.arange(len(sensors)) + 0.4 - width / 2, sensors, rotation=20, fontsize=8)
-    ax.set_ylabel('share of the 48 references held')
+    ax.set_ylabel(f'share of the {rows[0]["family_n"]} references held [-]')
     ax.set_ylim(0, 1.05)
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return save_figure(fig, path, dpi=110)
 
 
 def main(args=None):
@@ -171,15 +170,17 @@ def main(args=None):
                                  a.workers, a.progress)
     text = markdown(rows, delay_rows, sensors)
     print(text)
-    if a.out:
-        os.makedirs(a.out, exist_ok=True)
-        with open(os.path.join(a.out, 'noise_study.json'), 'w', encoding='utf-8') as fh:
-            json.dump(json_safe({'machine': machine_info(), 'args': vars(a), 'rows': rows,
-                                 'delays': delay_rows}), fh, indent=1)
-        with open(os.path.join(a.out, 'noise_study.md'), 'w', encoding='utf-8') as fh:
-            fh.write(text)
-        figure(rows, sensors, os.path.join(a.out, 'noise_study.png'))
-        print(f'written: {a.out}/noise_study.json, noise_study.md, noise_study.png')
+    if not a.out:
+        print_written()
+        return 0
+    os.makedirs(a.out, exist_ok=True)
+    data = [os.path.join(a.out, 'noise_study.json'), os.path.join(a.out, 'noise_study.md')]
+    with open(data[0], 'w', encoding='utf-8') as fh:
+        json.dump(json_safe({'machine': machine_info(), 'args': vars(a), 'rows': rows,
+                             'delays': delay_rows}), fh, indent=1)
+    with open(data[1], 'w', encoding='utf-8') as fh:
+        fh.write(text)
+    print_written([figure(rows, sensors, os.path.join(a.out, 'noise_study.png'))], data)
     return 0
 
 

@@ -22,7 +22,8 @@ and reports the worst.
         --smallest-supply 1,24,0.25 [--out DIR]
 
 prints instead, per rate and mode, the smallest supply [V] in [LO, HI] at which every funnel
-holds on the paper's scenario (`smallest_supply`, to TOL V; DIR/smallest_supply.json).
+holds on the paper's scenario (`smallest_supply`, to TOL V; DIR/smallest_supply.json,
+DIR/smallest_supply.png: every supply tried per rate).
 """
 import argparse
 import json
@@ -34,7 +35,8 @@ from dataclasses import replace
 import numpy as np
 
 from vsj_studies import batch
-from vsj_studies.report import add_run_arguments
+from vsj_studies.report import (add_run_arguments, new_figure, print_written, progress_bar,
+                                save_figure)
 from vsj_msgs_py.contract import PPC_LOOPS
 from vsj_ppc_ros.law import FUNNEL_INIT_MODES, FunnelInitError, PPCParams
 
@@ -177,13 +179,12 @@ def format_table(rows):
 
 def plot(rows, path, title):
     """Left: max |e|/rho of both outputs per rate, one line per mode (red x: some funnel
-    violated; refused activations are not drawn). Right: first violation time per rate."""
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
+    violated; refused activations are not drawn). Right: first violation time per rate.
+    Written as PNG to `path`; returns the path."""
     modes = list(dict.fromkeys(r['funnel_init'] for r in rows))
     dur = rows[0].get('duration_s', 10.0)
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    fig, axes = new_figure(1, 2, (11.0, 4.0))
+    axes = axes[0]
     for j, mode in enumerate(modes):
         sel = [r for r in rows if r['funnel_init'] == mode and not r.get('refused')]
         if not sel:
@@ -221,9 +222,7 @@ def plot(rows, path, title):
     ax.legend(fontsize=7)
     ax.set_title('first violated loop', fontsize=9)
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return save_figure(fig, path, dpi=110)
 
 
 def smallest_supply(ppc, rate, lo=1.0, hi=24.0, tol=1.0, points=8, duration=10.0,
@@ -304,52 +303,92 @@ def _main(ap, a, args):
              f'{a.duration:g} s')
     print(f'# {title}')
     print(format_table(rows))
-    if a.out:
-        os.makedirs(a.out, exist_ok=True)
-        with open(os.path.join(a.out, 'rate_study.json'), 'w', encoding='utf-8') as fh:
-            json.dump(batch.json_safe({'config': a.config, 'reference': a.reference,
-                       'voltage_limit': limit,
-                       'funnel_init': list(modes or (ppc.funnel_init,)),
-                       'duration_s': a.duration, 'machine': batch.machine_info(),
-                       'command': 'vsj-rate-study ' + ' '.join(
-                           sys.argv[1:] if args is None else args),
-                       'rows': rows}), fh, indent=2)
-        plot(rows, os.path.join(a.out, 'rate_study.png'), title)
-        print(f'wrote {a.out}/rate_study.json, rate_study.png')
+    if not a.out:
+        print_written()
+        return 0
+    os.makedirs(a.out, exist_ok=True)
+    data = os.path.join(a.out, 'rate_study.json')
+    with open(data, 'w', encoding='utf-8') as fh:
+        json.dump(batch.json_safe({'config': a.config, 'reference': a.reference,
+                   'voltage_limit': limit,
+                   'funnel_init': list(modes or (ppc.funnel_init,)),
+                   'duration_s': a.duration, 'machine': batch.machine_info(),
+                   'command': 'vsj-rate-study ' + ' '.join(
+                       sys.argv[1:] if args is None else args),
+                   'rows': rows}), fh, indent=2)
+    print_written([plot(rows, os.path.join(a.out, 'rate_study.png'), title)], [data])
     return 0
+
+
+def plot_supply(out, path, title):
+    """Every supply tried per rate and mode (o: every funnel held, x: some funnel broken)
+    and the smallest holding supply found (line). Written as PNG to `path`; returns it."""
+    fig, axes = new_figure(1, 1, (8.0, 4.0))
+    ax = axes[0, 0]
+    modes = list(dict.fromkeys(r['funnel_init'] for r in out))
+    for j, mode in enumerate(modes):
+        sel = [r for r in out if r['funnel_init'] == mode]
+        for r in sel:
+            grid = np.array([(v, ok) for v, ok, *_ in r['grid']], dtype=float).reshape(-1, 2)
+            held = grid[:, 1] > 0
+            ax.plot(np.full(held.sum(), r['rate_hz']), grid[held, 0], 'o', ms=4, mfc='none',
+                    color=f'C{j}')
+            ax.plot(np.full((~held).sum(), r['rate_hz']), grid[~held, 0], 'x', ms=4,
+                    color=f'C{j}')
+        found = [(r['rate_hz'], r['held_V']) for r in sel if r['held_V'] is not None]
+        if found:
+            ax.plot(*zip(*found), '*-', ms=10, color=f'C{j}',
+                    label=f'smallest supply held, {mode}')
+    ax.set_xscale('log')
+    ax.set_xlabel('control rate [Hz]')
+    ax.set_ylabel('supply [V]')
+    ax.set_title(f'{title}\n(o: every funnel held, x: some funnel broken)', fontsize=9)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7)
+    ax.grid(True, alpha=0.3)
+    return save_figure(fig, path, dpi=110)
 
 
 def _main_supply(a, ppc, rates, modes, args):
     lo, hi, tol = (float(v) for v in a.smallest_supply.split(','))
     out = []
-    print(f'# {os.path.basename(a.config)}, paper reference, {a.duration:g} s: smallest supply '
-          f'in [{lo:g}, {hi:g}] V holding every funnel (to {tol:g} V)')
+    title = (f'{os.path.basename(a.config)}, paper reference, {a.duration:g} s: smallest supply '
+             f'in [{lo:g}, {hi:g}] V holding every funnel (to {tol:g} V)')
+    print(f'# {title}')
     print(f'{"rate [Hz]":>9} {"funnel_init":>11} {"held at [V]":>11} {"fails at [V]":>12} '
           f'{"monotone":>8}')
+    modes = modes or (ppc.funnel_init,)
+    bar = progress_bar(len(rates) * len(modes), 'smallest supply', 'search', a.progress)
     for rate in rates:
-        for mode in modes or (ppc.funnel_init,):
+        for mode in modes:
+            bar.set_description(f'smallest supply {rate:g} Hz {mode}')
             try:
                 r = smallest_supply(replace(ppc, funnel_init=mode), rate, lo, hi, tol,
                                     duration=a.duration, workers=a.workers)
             except FunnelInitError as exc:
                 r = {'held_V': None, 'failed_V': None, 'monotone': None, 'grid': [],
                      'refused': list(exc.loops)}
+            bar.update(1)
             r.update(rate_hz=rate, funnel_init=mode)
             out.append(r)
             fmt = (lambda v: '-' if v is None else f'{v:.3f}')
             what = fmt(r['held_V']) if not r.get('refused') else (
                 f'refused ({",".join(r["refused"])})')
-            print(f'{rate:>9g} {mode:>11} {what:>11} {fmt(r["failed_V"]):>12} '
-                  f'{str(r["monotone"]):>8}', flush=True)
-    if a.out:
-        os.makedirs(a.out, exist_ok=True)
-        with open(os.path.join(a.out, 'smallest_supply.json'), 'w', encoding='utf-8') as fh:
-            json.dump(batch.json_safe({'config': a.config, 'duration_s': a.duration,
-                                       'machine': batch.machine_info(),
-                                       'command': 'vsj-rate-study ' + ' '.join(
-                                           sys.argv[1:] if args is None else args),
-                                       'supply': out}), fh, indent=2)
-        print(f'wrote {a.out}/smallest_supply.json')
+            bar.write(f'{rate:>9g} {mode:>11} {what:>11} {fmt(r["failed_V"]):>12} '
+                      f'{str(r["monotone"]):>8}', file=sys.stdout)
+    bar.close()
+    if not a.out:
+        print_written()
+        return 0
+    os.makedirs(a.out, exist_ok=True)
+    data = os.path.join(a.out, 'smallest_supply.json')
+    with open(data, 'w', encoding='utf-8') as fh:
+        json.dump(batch.json_safe({'config': a.config, 'duration_s': a.duration,
+                                   'machine': batch.machine_info(),
+                                   'command': 'vsj-rate-study ' + ' '.join(
+                                       sys.argv[1:] if args is None else args),
+                                   'supply': out}), fh, indent=2)
+    print_written([plot_supply(out, os.path.join(a.out, 'smallest_supply.png'), title)], [data])
     return 0
 
 

@@ -1,8 +1,20 @@
-"""What the studies write: strict JSON (`json_safe`), the machine a number was measured on
-(`machine_info`), and the options the study commands share."""
+"""What the long commands write and show: strict JSON (`json_safe`), the machine a number
+was measured on (`machine_info`), the options the study commands share, the progress bar
+(`progress_bar`), figures (`new_figure`, `save_figure`: matplotlib's Agg `Figure`, no pyplot
+state) and the closing lines that name what was written (`print_written`).
+
+Every long command (`vsj-rate-study`, `vsj-tune`, `vsj-montecarlo`, `vsj-noise-study`,
+`vsj-bench`, `vsj-demo`, `vsj-analyze`) shows one updating progress line on stderr
+(`--no-progress` hides it) and ends with, on stderr::
+
+    data: PATH[, PATH...]
+    figures: PATH[, PATH...]
+"""
+import argparse
 import math
 import os
 import platform
+import sys
 
 import numpy as np
 
@@ -48,7 +60,80 @@ def add_run_arguments(parser, duration=10.0, voltage_limit=24.0, voltage_type=fl
                         help=voltage_help)
     add_backend_arguments(parser)
     parser.add_argument('--out', default=None, help='directory for the JSON and figures')
-    parser.add_argument('--progress', action='store_true')
+    add_progress_argument(parser)
+
+
+def add_progress_argument(parser):
+    """--progress / --no-progress (default: shown) into `args.progress`."""
+    parser.add_argument('--progress', action=argparse.BooleanOptionalAction, default=True,
+                        help='one updating progress line on stderr (default: shown)')
+
+
+def progress_bar(total, desc=None, unit='it', enabled=True, **kwargs):
+    """A tqdm bar of `total` `unit`s on stderr: one line, updated in place and removed when
+    closed, shown whether or not stderr is a terminal; a disabled bar when not `enabled`.
+
+    Parameters
+    ----------
+    total : int
+        Units to reach.
+    desc : str, optional
+        Label in front of the bar.
+    unit : str
+        Name of one unit ('step', 'gen', 'part').
+    enabled : bool
+        False: a bar whose methods do nothing.
+    **kwargs
+        Further tqdm options.
+
+    Returns
+    -------
+    tqdm.tqdm
+    """
+    from tqdm import tqdm
+    options = {'file': sys.stderr, 'leave': False, 'mininterval': 0.5, 'dynamic_ncols': True,
+               'disable': not enabled, **kwargs}
+    return tqdm(total=total, desc=desc, unit=unit, **options)
+
+
+def new_figure(rows=1, cols=1, size_in=(8.0, 3.0), sharex=False):
+    """An Agg `Figure` (no pyplot state) of rows x cols axes, constrained layout.
+
+    Parameters
+    ----------
+    rows, cols : int
+        Grid of axes.
+    size_in : (float, float)
+        Figure width, height [in].
+    sharex : bool
+        One x axis for every panel.
+
+    Returns
+    -------
+    (matplotlib.figure.Figure, numpy.ndarray of Axes of shape (rows, cols))
+    """
+    from matplotlib.figure import Figure
+    fig = Figure(figsize=size_in, layout='constrained')
+    return fig, fig.subplots(rows, cols, sharex=sharex, squeeze=False)
+
+
+def save_figure(fig, path, dpi=120):
+    """Write `fig` as PNG to `path` (its directory created); returns str(path)."""
+    directory = os.path.dirname(os.fspath(path))
+    if directory:
+        os.makedirs(directory, exist_ok=True)
+    fig.savefig(path, dpi=dpi)
+    return os.fspath(path)
+
+
+def print_written(figures=(), data=(), file=None):
+    """The closing lines of a long command on stderr: `data: ...` (when any) and
+    `figures: ...` (`figures: none` when there are none, e.g. without --out)."""
+    file = sys.stderr if file is None else file
+    if data:
+        print('data: ' + ', '.join(os.fspath(p) for p in data), file=file, flush=True)
+    shown = ', '.join(os.fspath(p) for p in figures) if figures else 'none (no --out given)'
+    print(f'figures: {shown}', file=file, flush=True)
 
 
 def add_backend_arguments(parser):

@@ -2,6 +2,9 @@
 
     vsj-tune --rate 1000 --voltage-limit 24 --out config/ppc_1khz.yaml
 
+Writes the params file --out, beside it FILE_score.png (best score per generation over the
+stages; `plot_scores`), with --report the JSON report, and names them on stderr.
+
 What is searched (24 numbers, log-scaled): kappa and a of all six loops, and rho_0, rho_inf,
 l of the four intermediate loops (v_q, theta, v_theta, v_k). The output funnels q and
 theta_k stay exactly Table II (rho_0 0.1, rho_inf 0.01, l 4, M 1): they are the
@@ -34,6 +37,7 @@ the search continues from its last population (at most --rounds rounds).
 import argparse
 import json
 import math
+import os
 import sys
 import time
 
@@ -41,7 +45,8 @@ import numpy as np
 from scipy.optimize import differential_evolution
 
 from vsj_studies import batch
-from vsj_studies.report import add_backend_arguments
+from vsj_studies.report import (add_backend_arguments, add_progress_argument, new_figure,
+                                print_written, progress_bar, save_figure)
 from vsj_studies.montecarlo import noise_vector
 from vsj_msgs_py.contract import PPC_LOOPS
 from vsj_ppc_ros.law import PPCParams
@@ -50,8 +55,8 @@ from vsj_studies.tune_space import (INTERMEDIATE, OUTPUT_LOOPS, Space, bandwidth
 
 __all__ = ['tune', 'main', 'evaluate', 'Scenarios', 'Space', 'space_bounds',
            'bandwidth_start', 'training_set', 'verification_set', 'corner_plant',
-           'run_scores', 'candidate_score', 'header_text', 'OUTPUT_LOOPS', 'INTERMEDIATE',
-           'FAMILIES', 'CORNERS', 'CHAINS']
+           'run_scores', 'candidate_score', 'header_text', 'plot_scores', 'score_figure_path',
+           'OUTPUT_LOOPS', 'INTERMEDIATE', 'FAMILIES', 'CORNERS', 'CHAINS']
 
 FAMILIES = ('paper', 'small', 'standard', 'mixed-small', 'mixed-standard')
 RATIO_OUT = 0.8          # spec: max |e|/rho of both outputs
@@ -206,16 +211,17 @@ CHAINS = {'stiffness': ('theta_k', 'v_k'), 'link': ('q', 'v_q', 'theta', 'v_thet
 
 def _de(space, scen, rate_hz, duration, voltage_limit, workers, init, maxiter, seed,
         target, desc, loops=PPC_LOOPS, base=None, patience=20, on_best=None, noise_std=None,
-        late_commands=None, command_delay=None):
+        late_commands=None, command_delay=None, progress=True, trace=None):
     """One differential evolution run over the dimensions of `loops` (the others fixed at
     `base`), from population `init` (rows: points in those dimensions); scores judged on
     `loops`. Stops at `target`, after `maxiter` generations, or when the best score has not
     improved by 1e-3 in `patience` generations. `on_best(z_full, score)` is called when the
-    best improves. Returns (best full z, final population in those dims, best score, nit)."""
-    from tqdm import tqdm
+    best improves. `progress`: one progress line (generations, best score) on stderr;
+    `trace`: a list that gets the best score after every generation. Returns (best full z,
+    final population in those dims, best score, nit)."""
     dims = np.array([i for i, d in enumerate(space.dims) if d[0] in loops])
     base = np.zeros(space.n) if base is None else np.asarray(base, dtype=float)
-    bar = tqdm(total=maxiter, desc=desc, unit='gen')
+    bar = progress_bar(maxiter, desc, 'gen', progress)
     state = {'best': math.inf, 'z': None, 'gen': 0, 'improved_at': 0, 'mark': math.inf}
 
     def full(zs):
@@ -241,6 +247,8 @@ def _de(space, scen, rate_hz, duration, voltage_limit, workers, init, maxiter, s
 
     def callback(intermediate_result):
         state['gen'] += 1
+        if trace is not None:
+            trace.append(state['best'])
         if state['best'] < state['mark'] - 1e-3:
             state['mark'] = state['best']
             state['improved_at'] = state['gen']
@@ -273,8 +281,9 @@ def tune(rate_hz, voltage_limit=24.0, duration=10.0, spread=0.2, train_plants=4,
          verify_plants=6, popsize=60, maxiter=80, rounds=3, seed=0, workers=1, search_m=(),
          x0=None, log=print, verify_kind='standard', train_kind='small', init_scale=0.3,
          checkpoint=None, stages='1234', patience=20, corners=False, noise_std=None,
-         late_commands=None, widen_margin=None, command_delay=None):
-    """The search of the module docstring. Returns a dict with the best params and reports.
+         late_commands=None, widen_margin=None, command_delay=None, progress=True):
+    """The search of the module docstring. Returns a dict with the best params and reports
+    (`history`: one record per stage or round, with its `best_per_generation` scores).
 
     Curriculum (each stage a differential evolution from the previous stage's result):
       1. all 24 numbers on the paper's reference, nominal plant (one run per candidate),
@@ -289,6 +298,7 @@ def tune(rate_hz, voltage_limit=24.0, duration=10.0, spread=0.2, train_plants=4,
       to the training set and stage 4 repeats (at most `rounds` times).
 
     widen_margin: {loop: value} kept in every candidate (`Space`), e.g. the start file's.
+    progress: one progress line per stage on stderr.
     """
     space = Space(search_m, rate_hz=rate_hz, widen_margin=widen_margin)
     start = space.encode(bandwidth_start(rate_hz) if x0 is None else x0)
@@ -297,6 +307,7 @@ def tune(rate_hz, voltage_limit=24.0, duration=10.0, spread=0.2, train_plants=4,
     train = training_set(spread, train_plants, seed, train_kind, corners)
     verify = verification_set(spread, verify_plants, seed, verify_kind)
     history = []
+    trace = []                  # best score after each generation of the running stage
     t_start = time.perf_counter()
 
     def save(z_now, stage, score=None):
@@ -309,8 +320,10 @@ def tune(rate_hz, voltage_limit=24.0, duration=10.0, spread=0.2, train_plants=4,
 
     def record(stage, score, nit, **extra):
         history.append(batch.json_safe({'stage': stage, 'score': score, 'generations': nit,
-                                        'elapsed_s': time.perf_counter() - t_start, **extra}))
-        log(json.dumps(history[-1]))
+                                        'elapsed_s': time.perf_counter() - t_start, **extra,
+                                        'best_per_generation': list(trace)}))
+        trace.clear()
+        log(json.dumps({k: v for k, v in history[-1].items() if k != 'best_per_generation'}))
         save(z, stage, score)
 
     z = start
@@ -319,7 +332,7 @@ def tune(rate_hz, voltage_limit=24.0, duration=10.0, spread=0.2, train_plants=4,
                            maxiter, seed, 0.8, f'DE {rate_hz:g} Hz 1/4 paper reference',
                            patience=patience, on_best=lambda zb, fb: save(zb, 'running 1', fb),
                            noise_std=noise_std, late_commands=late_commands,
-                           command_delay=command_delay)
+                           command_delay=command_delay, progress=progress, trace=trace)
         record('1 paper reference, nominal plant, all loops', f, nit)
     for k, (name, loops) in enumerate((('link', CHAINS['link']),
                                        ('stiffness', CHAINS['stiffness']))):
@@ -332,7 +345,7 @@ def tune(rate_hz, voltage_limit=24.0, duration=10.0, spread=0.2, train_plants=4,
                            f'chain', loops=loops, base=z, patience=patience,
                            on_best=lambda zb, fb: save(zb, f'running {2 + k}', fb),
                            noise_std=noise_std, late_commands=late_commands,
-                           command_delay=command_delay)
+                           command_delay=command_delay, progress=progress, trace=trace)
         record(f'{2 + k} training family x plants, {name} chain', f, nit,
                train_scenarios=train.n)
     for rnd in range(rounds if '4' in stages else 0):
@@ -342,7 +355,7 @@ def tune(rate_hz, voltage_limit=24.0, duration=10.0, spread=0.2, train_plants=4,
                            f'round {rnd + 1}', base=z, patience=patience,
                            on_best=lambda zb, fb: save(zb, 'running 4', fb),
                            noise_std=noise_std, late_commands=late_commands,
-                           command_delay=command_delay)
+                           command_delay=command_delay, progress=progress, trace=trace)
         vres, vsc = evaluate(space.params(z, voltage_limit), verify, rate_hz, duration,
                              voltage_limit, workers, early_stop=False, noise_std=noise_std,
                              noise_seed=seed + 1000, late_commands=late_commands,
@@ -372,6 +385,38 @@ def tune(rate_hz, voltage_limit=24.0, duration=10.0, spread=0.2, train_plants=4,
             'verified': bool(last.get('verify_meet_spec', -1) == last.get('verify_runs'))}
 
 
+def score_figure_path(out):
+    """Where the score figure of a tuner run writing `out` goes: beside it, FILE_score.png."""
+    root, _ = os.path.splitext(os.fspath(out))
+    return root + '_score.png'
+
+
+def plot_scores(history, path, title):
+    """Best candidate score after every generation, stages and rounds one after the other
+    (log scale; <= 1 meets the spec with margin, `candidate_score`). Written as PNG to
+    `path`; returns the path."""
+    fig, axes = new_figure(1, 1, (9.0, 4.0))
+    ax = axes[0, 0]
+    start = 0
+    for j, h in enumerate(history):
+        scores = np.array([np.nan if v is None else v for v in h.get('best_per_generation')
+                           or ()], dtype=float)
+        gens = start + 1 + np.arange(len(scores))
+        if len(scores):
+            ax.plot(gens, scores, '.-', color=f'C{j % 10}', label=h['stage'])
+        if j:
+            ax.axvline(start + 0.5, color='gray', lw=0.6)
+        start += len(scores)
+    ax.axhline(1.0, color='k', ls='--', lw=0.8, label='spec met with margin (score 1)')
+    ax.set_yscale('log')
+    ax.set_xlabel('generation (all stages) [-]')
+    ax.set_ylabel('best candidate score [-]')
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=7)
+    ax.grid(True, alpha=0.3)
+    return save_figure(fig, path, dpi=110)
+
+
 def header_text(rate_hz, voltage_limit, result, command):
     h = result['history'][-1] if result['history'] else {}
     return (f'PPC gains tuned by vsj-tune for {rate_hz:g} Hz under +-{voltage_limit:g} V.\n'
@@ -390,7 +435,8 @@ def main(args=None):
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--rate', type=float, required=True, help='control rate [Hz]')
     ap.add_argument('--voltage-limit', type=float, default=24.0)
-    ap.add_argument('--out', required=True, help='ROS params YAML to write')
+    ap.add_argument('--out', required=True, help='ROS params YAML to write (and beside it '
+                    'FILE_score.png: best score per generation)')
     ap.add_argument('--duration', type=float, default=10.0)
     ap.add_argument('--spread', type=float, default=0.2, help='plant spread (>= 0.2)')
     ap.add_argument('--train-plants', type=int, default=4,
@@ -427,6 +473,7 @@ def main(args=None):
                     'fraction of the unit search box (1: the whole box)')
     ap.add_argument('--patience', type=int, default=20,
                     help='stop a stage after this many generations without improvement')
+    add_progress_argument(ap)
     a = ap.parse_args(args)
     if a.spread < 0.2:
         ap.error('--spread must be >= 0.2')
@@ -461,20 +508,26 @@ def _tune_from_args(a, search_m, x0, widen_margin):
                 noise_std=noise_vector(a.noise) if a.noise > 0 else None,
                 late_commands=(tuple(float(v) for v in a.late.split(',')) if a.late
                                else None),
-                widen_margin=widen_margin, command_delay=a.command_delay)
+                widen_margin=widen_margin, command_delay=a.command_delay,
+                progress=a.progress)
 
 
 def _write_result(a, result, command):
     # The one params-file writer (PPCParams.to_yaml): every law parameter, read back exactly.
     result['params'].to_yaml(a.out, header_text(a.rate, a.voltage_limit, result, command),
                              node_values={'state_timeout': 0.1})
-    print(f'wrote {a.out} (verified: {result["verified"]})')
+    print(f'verified: {result["verified"]}')
+    data = [a.out]
     if a.report:
         with open(a.report, 'w', encoding='utf-8') as fh:
             json.dump(batch.json_safe({'rate_hz': a.rate, 'voltage_limit': a.voltage_limit,
                        'verified': result['verified'], 'history': result['history'],
                        'params': result['params'].to_flat_dict(),
                        'machine': batch.machine_info()}), fh, indent=2)
+        data.append(a.report)
+    figure = plot_scores(result['history'], score_figure_path(a.out),
+                         f'vsj-tune {a.rate:g} Hz, +-{a.voltage_limit:g} V')
+    print_written([figure], data)
     return 0 if result['verified'] else 1
 
 
