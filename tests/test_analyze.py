@@ -1,4 +1,5 @@
 """`vsj-analyze`: metrics against the loop's own arrays, figures, CSV, label sets, bag kinds."""
+import dataclasses
 import json
 import math
 import pathlib
@@ -14,7 +15,9 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from std_msgs.msg import Float64, Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
+from cliutil import assert_written
 from rosutil import ros_executor, spin_until
+from vsj_bringup.bag_figures import build_figures
 from vsj_bringup.analyze import (CONTRACT_KEYS, analyze, compute_metrics, format_paper_claims,
                                  load_bag, main, paper_claims, write_csv)
 from vsj_bringup.harness import closed_loop, paper_trajectory_msg
@@ -22,6 +25,7 @@ from vsj_bringup.procs import bin_path, stop
 from vsj_bringup.record import BagRecorder, rosbags_qos
 from vsj_msgs_py import bag, contract, qos
 from vsj_msgs_py.views import joint_state_msg, signals_msg
+from vsj_ppc_ros.law import PPCParams, band
 from vsj_ppc_ros.profiles import paper_reference
 
 PNG_MAGIC = b'\x89PNG\r\n\x1a\n'
@@ -160,16 +164,19 @@ def test_cli_writes_metrics_json_and_the_figures(loop_bag, tmp_path, capsys):
     path, _ = loop_bag
     out = tmp_path / 'analysis'
     assert main([str(path), '--out', str(out)]) == 0
-    assert 'max_ratio_e_q' in capsys.readouterr().out
+    printed = capsys.readouterr()
+    assert 'max_ratio_e_q' in printed.out
     metrics = _strict_json(out / 'metrics.json')
     assert set(CONTRACT_KEYS) <= set(metrics)
     assert isinstance(metrics['steps'], int) and isinstance(metrics['funnel_violations'], int)
-    names = {'fig5_angles.png', 'fig6_output_errors.png', 'fig7_voltages.png',
-             'normalized_errors.png', 'stiffness.png'}
-    assert set(metrics['figures']) == names
+    names = ['fig5_angles.png', 'stiffness.png', 'fig6_output_errors.png', 'fig7_voltages.png',
+             'funnels.png', 'normalized_errors.png']
+    assert metrics['figures'] == names
     for name in names:
         png = (out / 'figures' / name).read_bytes()
         assert png.startswith(PNG_MAGIC) and len(png) > 10_000, name
+    assert_written(printed.err, [out / 'figures' / name for name in names],
+                   [out / 'metrics.json'])
     assert not (out / 'states.csv').exists()          # only with --csv
 
 
@@ -225,6 +232,59 @@ def write_synthetic_bag(path, signals=True, storage=StoragePlugin.MCAP, stiffnes
                 msg = signals_msg([values[lab] for lab in OTHER_LABELS], labels=OTHER_LABELS)
                 writer.write(sg, _ns(recv + 0.0005), serialize_message(msg))
     return path
+
+
+def _bands(fig):
+    """Per axes of fig: [(y min, y max) of each shaded band (PolyCollection)]."""
+    from matplotlib.collections import PolyCollection
+    out = []
+    for ax in fig.axes:
+        polys = [c for c in ax.collections if isinstance(c, PolyCollection)]
+        out.append([(min(p.vertices[:, 1].min() for p in c.get_paths()),
+                     max(p.vertices[:, 1].max() for p in c.get_paths())) for c in polys])
+    return out
+
+
+def test_every_funnel_is_shaded_with_its_own_band(loop_bag):
+    """The six loops of the paper's cascade each get a shaded funnel: e_i/rho_i inside
+    law.band(M_i, branch) (theta: M = 0, (0, 1); the others (-1, 1)), e_i inside
+    (lo rho_i, hi rho_i) with rho_i from the signals; the outputs in Fig. 6 too."""
+    path, run = loop_bag
+    data = load_bag(path)
+    figs = build_figures(data)
+    assert list(figs) == ['fig5_angles', 'stiffness', 'fig6_output_errors', 'fig7_voltages',
+                          'funnels', 'normalized_errors']
+    s = run.signals
+    ppc = PPCParams.paper()
+    normalized, funnels = _bands(figs['normalized_errors']), _bands(figs['funnels'])
+    assert len(normalized) == len(funnels) == len(contract.PPC_LOOPS) == 6
+    for loop, norm, fun in zip(contract.PPC_LOOPS, normalized, funnels):
+        assert len(norm) == 1 and len(fun) == 1, loop            # one shaded band each
+        lo, hi = band(ppc.loops[loop].M, 1.0 if s[f'e_{loop}'][0] >= 0 else -1.0)
+        assert norm[0] == pytest.approx((float(lo), float(hi))), loop
+        rho = s[f'rho_{loop}']
+        assert fun[0] == pytest.approx((float(lo) * rho.max() if lo < 0 else 0.0,
+                                        float(hi) * rho.max()), rel=1e-9), loop
+    assert normalized[2][0] == (0.0, 1.0)                         # theta, M = 0
+    fig6 = _bands(figs['fig6_output_errors'])
+    assert [len(b) for b in fig6] == [1, 1]
+    assert fig6[0][0] == pytest.approx((-0.1, 0.1))               # Table II rho_q(0)
+    assert [ax.get_ylabel() for ax in figs['fig7_voltages'].axes] == ['$u_m$ [V]', '$u_k$ [V]']
+    assert figs['fig5_angles'].axes[-1].get_xlabel() == 'time since activation [s]'
+
+
+def test_funnel_band_follows_m_and_the_branch_of_each_activation(tmp_path):
+    """Synthetic bag, two activations: e_q(t0) = 0 (branch +1) and e_theta_k = -0.002
+    (branch -1); with M = 0.5 the bands are (-0.5, 1) and (-1, 0.5)."""
+    data = load_bag(write_synthetic_bag(tmp_path / 'bag'))
+    paper = PPCParams.paper()
+    ppc = dataclasses.replace(paper, loops={
+        k: dataclasses.replace(lp, M=0.5) if k in ('q', 'theta_k') else lp
+        for k, lp in paper.loops.items()})
+    figs = build_figures(data, ppc)
+    assert _bands(figs['normalized_errors']) == [[(-0.5, 1.0)], [(-1.0, 0.5)]]
+    assert _bands(figs['funnels']) == [[pytest.approx((-0.05, 0.1))],
+                                       [pytest.approx((-0.1, 0.05))]]
 
 
 def test_other_label_set_and_two_activations(tmp_path):

@@ -3,6 +3,7 @@
 import json
 import subprocess
 
+from cliutil import assert_written
 from vsj_bringup.procs import bin_path
 
 
@@ -31,3 +32,6 @@ def test_bench_quick_reports_every_section(tmp_path):
         assert {'p50_us', 'p99_us', 'max_us'} <= set(rt[part])
     assert 0.5 < rt['commands_in_time_fraction'] <= 1.0
     assert 'ping-pong' in proc.stderr and 'real time' in proc.stderr
+    # Beside the JSON its figure (the distributions the JSON holds), named at the end.
+    assert_written(proc.stderr, [tmp_path / 'bench.png'], [out])
+    assert 'vsj-bench lockstep events 2 proc' in proc.stderr      # the progress line

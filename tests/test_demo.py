@@ -5,6 +5,7 @@ import re
 
 import pytest
 
+from cliutil import assert_written
 from vsj_bringup import demo
 from vsj_bringup.analyze import CONTRACT_KEYS
 
@@ -54,8 +55,14 @@ def test_demo_runs_the_paper_scenario_into_a_directory(tmp_path, capfd):
     assert claims['control effort (Fig. 7): max |u_m| after 0.1 s [V]']['holds'] is True
     assert claims['steady state: max |e_q| after 2 s [rad]']['holds'] is None   # 0.5 s run
     assert claims['stiffness at x(0), eq (9) [Nm/rad]']['holds'] is False       # 169.8 vs 200
-    printed = capfd.readouterr().out
-    assert 'max_ratio_e_q' in printed and 'wrote' in printed and 'supply 24.0 V' in printed
+    captured = capfd.readouterr()
+    printed = captured.out
+    assert 'max_ratio_e_q' in printed and 'supply 24.0 V' in printed
+    # The last lines name the bag, metrics.json and every figure (the analysis' figures).
+    assert_written(captured.err, [out / 'figures' / name for name in metrics['figures']],
+                   [out / 'bag', out / 'metrics.json'])
+    assert {'funnels.png', 'normalized_errors.png', 'stiffness.png'} <= set(metrics['figures'])
+    assert 'paper (0.5 s @ 10000 Hz)' in captured.err         # the progress line
     table = printed[printed.index('claim (paper, Section IV)'):]
     assert 'measured' in table.splitlines()[0] and 'holds' in table.splitlines()[0]
     cells = {c[0]: c[1:] for c in (re.split(r'\s{2,}', ln.strip())

@@ -5,6 +5,7 @@ import os
 
 import numpy as np
 
+from cliutil import assert_written
 from vsj_studies import noise_study
 
 CONFIG = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), 'config')
@@ -36,5 +37,8 @@ def test_cli_tables_and_files(tmp_path, capsys):
     (delay,) = doc['delays']
     assert delay['delays_s'] == [0.0, 0.00025] and delay['held'][0]
     assert (out / 'noise_study.png').stat().st_size > 5000
-    text = capsys.readouterr().out
+    printed = capsys.readouterr()
+    text = printed.out
     assert '| ppc_paper.yaml | none | held, ' in text and 'largest constant command delay' in text
+    assert_written(printed.err, [out / 'noise_study.png'],
+                   [out / 'noise_study.json', out / 'noise_study.md'])

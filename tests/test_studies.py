@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 import yaml
 
+from cliutil import assert_written
 from vsj_studies import batch, montecarlo, rate_study, tune
 from vsj_msgs_py.contract import PPC_LOOPS
 from vsj_ppc_ros.law import PAPER_LOOPS, PPCParams
@@ -123,8 +124,11 @@ def test_rate_study_cli_runs_the_modes_side_by_side(tmp_path, capsys):
                           '1000,2000', '--duration', '0.05', '--funnel-init',
                           'neutral,widen,strict', '--out', str(out)])
     assert rc == 0
-    text = capsys.readouterr().out
+    printed = capsys.readouterr()
+    text = printed.out
     assert text.count('v_theta @ 13.0 ms') == 2 and text.count('refused (v_theta)') == 2
+    assert_written(printed.err, [out / 'rate_study.png'], [out / 'rate_study.json'])
+    assert 'Hz neutral' in printed.err                    # the progress line, by default
     doc = json.loads((out / 'rate_study.json').read_text())
     assert doc['funnel_init'] == ['neutral', 'widen', 'strict']
     assert [(r['rate_hz'], r['funnel_init']) for r in doc['rows']] == [
@@ -136,6 +140,24 @@ def test_rate_study_cli_runs_the_modes_side_by_side(tmp_path, capsys):
     with pytest.raises(SystemExit):
         rate_study.main(['--config', os.path.join(CONFIG, 'ppc_paper.yaml'),
                          '--funnel-init', 'neutral,soft'])
+
+
+def test_smallest_supply_cli_writes_its_figure(tmp_path, capsys):
+    out = tmp_path / 'ss'
+    assert rate_study.main(['--config', os.path.join(CONFIG, 'ppc_paper.yaml'), '--rates',
+                            '5000', '--duration', '0.05', '--smallest-supply', '1,24,8',
+                            '--no-progress', '--out', str(out)]) == 0
+    printed = capsys.readouterr()
+    assert_written(printed.err, [out / 'smallest_supply.png'], [out / 'smallest_supply.json'])
+    assert 'smallest supply' not in printed.err           # --no-progress: no progress line
+    (row,) = json.loads((out / 'smallest_supply.json').read_text())['supply']
+    assert row['held_V'] is not None and len(row['grid']) >= 8
+
+
+def test_study_without_out_writes_no_figure(capsys):
+    assert rate_study.main(['--config', os.path.join(CONFIG, 'ppc_paper.yaml'), '--rates',
+                            '2000', '--duration', '0.01', '--no-progress']) == 0
+    assert capsys.readouterr().err.splitlines()[-1] == 'figures: none (no --out given)'
 
 
 def test_smallest_supply_brackets_what_single_runs_give():
@@ -170,7 +192,11 @@ def test_montecarlo_cli_reports_fractions_per_noise_level(tmp_path, capsys):
         assert level['first_violated_loop_counts'] == {'v_theta': 1}
     assert doc['levels'][0]['worst_ratio_e_q'] == pytest.approx(
         float(np.max(direct.max_ratio['q'])), rel=1e-12)
-    assert (out / 'montecarlo.png').exists() and (out / 'montecarlo_noise1.png').exists()
+    assert_written(capsys.readouterr().err, [out / 'montecarlo.png',
+                                             out / 'montecarlo_noise1.png'],
+                   [out / 'montecarlo.json'])
+    assert [level['figure'] for level in doc['levels']] == ['montecarlo.png',
+                                                            'montecarlo_noise1.png']
     widen = tmp_path / 'widen.yaml'
     widen.write_text(open(os.path.join(CONFIG, 'ppc_paper.yaml')).read().replace(
         'funnel_init: neutral', 'funnel_init: widen'))
@@ -221,7 +247,7 @@ def test_tuner_space_round_trip_and_scores():
     assert tune.candidate_score(np.array([[0.5, 0.9], [0.5, 2.5]])).tolist() == [0.9, 2.5]
 
 
-def test_tuner_writes_a_loadable_params_file(tmp_path):
+def test_tuner_writes_a_loadable_params_file(tmp_path, capsys):
     """A one-generation search (0.02 s runs) from tune.bandwidth_start at 1 kHz: every
     stage-1 candidate activates neutral, so the theta loop (M = 0) starts at x = 0.5 of its
     band and the best score is the intermediate margin 0.5/0.95; the 11 runs of family
@@ -233,7 +259,13 @@ def test_tuner_writes_a_loadable_params_file(tmp_path):
                     '0', '--verify-plants', '0', '--verify-family', 'small', '--report',
                     str(rep)])
     assert rc == 0
+    printed = capsys.readouterr().err
+    assert_written(printed, [tmp_path / 'tuned_score.png'], [rc_path, rep])
+    assert 'DE 1000 Hz 1/4' in printed                    # the progress line, by default
     report = json.loads(rep.read_text())
+    # The figure's data: the best score after each generation of each of the 4 stages.
+    assert [len(h['best_per_generation']) for h in report['history']] == [1, 1, 1, 1]
+    assert report['history'][0]['best_per_generation'] == [report['history'][0]['score']]
     assert report['verified'] is True
     assert report['history'][0]['score'] == pytest.approx(0.5 / 0.95, rel=1e-12)
     assert (report['history'][-1]['verify_runs'], report['history'][-1]['verify_held']) == (
