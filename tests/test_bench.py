@@ -3,6 +3,7 @@
 import json
 import subprocess
 
+from cliutil import assert_written
 from vsj_bringup.procs import bin_path
 
 
@@ -22,12 +23,21 @@ def test_bench_quick_reports_every_section(tmp_path):
     for r in lock.values():
         assert r['steps_per_s'] > 0 and r['ratio_to_pingpong'] > 0
         assert r['real_time_factor_at_1khz'] == r['steps_per_s'] / 1000.0
-    (rt,) = res['realtime']
-    assert rt['controller_activated'] and rt['ppc_config'] == 'ppc_1khz.yaml'
-    for key in ('achieved_rate_hz', 'commands_in_time_fraction', 'cpu_sim_percent',
-                'cpu_ppc_percent', 'funnel_violations', 'states_before_first_command'):
-        assert key in rt, key
-    for part in ('jitter', 'latency'):
-        assert {'p50_us', 'p99_us', 'max_us'} <= set(rt[part])
-    assert 0.5 < rt['commands_in_time_fraction'] <= 1.0
+    assert [r['layout'] for r in res['realtime']] == ['two-process', 'composed']
+    for rt in res['realtime']:
+        assert rt['activated'] and rt['ppc_config'] == 'ppc_1khz.yaml'
+        for key in ('achieved_rate_hz', 'commands_in_time_fraction', 'funnel_violations',
+                    'states_before_first_command', 'on_time_fraction', 'violations_per_minute',
+                    'time_to_first_violation_s', 'outputs_held', 'long_reference'):
+            assert key in rt, key
+        for part in ('jitter', 'latency', 'period'):
+            assert {'p50_us', 'p99_us', 'max_us'} <= set(rt[part])
+        assert {'p50', 'p99', 'max'} <= set(rt['latency_us']) <= set(rt['arrival_delay_us']) | {
+            'p50', 'p99', 'max'}
+        assert sum(rt['arrival_delay_hist']['counts']) > 1000         # a command per period
+        assert 0.5 < rt['commands_in_time_fraction'] <= 1.0
+        assert rt['ppc']['references'] == '2'                           # the long one, half way
     assert 'ping-pong' in proc.stderr and 'real time' in proc.stderr
+    # Beside the JSON its figure (the distributions the JSON holds), named at the end.
+    assert_written(proc.stderr, [tmp_path / 'bench.png'], [out])
+    assert 'vsj-bench lockstep events 2 proc' in proc.stderr      # the progress line
