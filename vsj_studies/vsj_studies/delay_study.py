@@ -11,8 +11,9 @@ step's command reached the simulator (`answer_delay`). For each recording, side 
   replayed   the batch (the same law and model code) on the paper scenario with the run's
              own delay sequence (BatchSpec.command_delay = the (1, steps) sequence);
   model      `--draws` runs whose delays are drawn from the DelayModel of the OTHER
-             recordings (leave one out; all of them when there is one): the share that
-             holds the output funnels and the median time to the first violation.
+             recordings of the same layout (file name LAYOUT_i.npz; leave one out, all of
+             them when there is one): the share that holds every funnel and the output
+             funnels, the median time to the first violation.
 It also prints the model's statistics (distribution, late bursts, lost commands) over all
 recordings. What the emulation leaves out: plant = the nominal Table I model (so is the
 simulator's), no sensor noise (none was simulated), the watchdog (never tripped when
@@ -35,6 +36,12 @@ from vsj_studies.delays import DelayModel
 from vsj_studies.report import json_safe
 
 OUTPUTS = ('q', 'theta_k')
+
+
+def _layout(path):
+    """The layout a recording belongs to: its file name up to the last '_' (vsj-bench
+    --save-dir names them LAYOUT_i.npz)."""
+    return os.path.basename(path).rsplit('_', 1)[0]
 
 
 def observed(path):
@@ -83,7 +90,8 @@ def study(paths, params, draws=20, workers=1, seed=0):
         obs = observed(path)
         duration = min(len(seq), obs['steps']) / rate
         rep = emulate(params, seq[None, :int(round(duration * rate))], duration, workers)
-        others = [p for p in paths if p != path] or list(paths)
+        same = [p for p in paths if _layout(p) == _layout(path)]
+        others = [p for p in same if p != path] or same
         key = tuple(others)
         if key not in models:
             models[key] = DelayModel.from_recordings(others)
