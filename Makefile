@@ -38,9 +38,10 @@ demo-1khz: setup
 	$(BIN)/vsj-demo --config config/scenario_1khz.yaml --rate 1000 --out runs/paper_1khz --overwrite
 
 # Loop performance, then 3 ten-minute real-time runs of each layout (two processes, composed)
-# at 1 kHz with config/ppc_1khz.yaml: about 40 minutes. `vsj-bench --quick` takes one.
+# at 1 kHz with the delay-tolerant gains: about 70 minutes. `vsj-bench --quick` takes one.
 bench: setup
-	$(BIN)/vsj-bench --runs 3 --realtime-seconds 600 --save-dir runs/bench_rt --out runs/bench.json
+	$(BIN)/vsj-bench --runs 3 --realtime-seconds 600 --save-dir runs/bench_rt \
+		--ppc-params config/ppc_1khz_delay.yaml --out runs/bench.json
 
 clean:
 	rm -rf $(VENV) build install log runs .pytest_cache
