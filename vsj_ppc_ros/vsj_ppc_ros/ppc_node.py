@@ -48,9 +48,12 @@ from vsj_msgs_py.views import (MessageError, command_msg, diagnostic_array,
 from vsj_ppc_ros import law, schema
 from vsj_ppc_ros.intake import ReferenceIntake, bound_gil_wait
 from vsj_ppc_ros.reference import Blended, Trajectory, TrajectoryError, blend_duration
-from vsj_ppc_ros.supervisor import LAW, ZERO, Supervisor
+from vsj_ppc_ros.supervisor import LAW, ON_CLOCK_WINDOW_S, ZERO, Supervisor
 
 PPC_PARAM_SPECS = schema.PPC_SPECS
+# A reference up to this size [bytes] (~1,000 points) is parsed on the loop's thread in well
+# under a period when nothing is running yet; a longer one waits for the worker.
+SYNC_PARSE_MAX_BYTES = 65536
 
 
 def _law_params(values):
@@ -150,20 +153,33 @@ class VsjPpcNode(ManagedNode):
 
     # --- reference ----------------------------------------------------------------------
     def _on_reference_raw(self, raw):
-        """The subscription's callback (raw CDR bytes). While the law runs, the bytes go to
-        the intake's worker and the result is applied between two states (nothing slow on
-        the loop's path); otherwise (no command to hold back) it is parsed here at once, so
-        that a waiting lockstep loop starts without waiting for the next state."""
-        if self._ctl.active or self._intake.in_flight:
+        """The subscription's callback (raw CDR bytes). While the law runs, or when a long
+        reference comes while states come in real time, the bytes go to the intake's worker
+        and the result is applied between two states (nothing slow on the loop's path);
+        otherwise (a short reference, or a lockstep simulator that waits for the answer) it
+        is parsed here at once and the waiting state answered."""
+        if (self._ctl.active or self._intake.in_flight
+                or (len(raw) > SYNC_PARSE_MAX_BYTES and self._states_in_real_time())):
             t0 = time.thread_time()
             self._intake.submit(raw)
-            self._note_loop_cost(t0)
+            if self._ctl.active:
+                self._note_loop_cost(t0)
             return
         try:
             parsed = (self._parse_reference(raw), None)
         except (MessageError, TrajectoryError) as exc:
             parsed = (None, exc)
         self._apply_reference(*parsed)
+
+    def _states_in_real_time(self):
+        """The states come from a real-time simulator (stamps on this node's wall clock):
+        another state follows within a period, so a reference can be parsed off the loop's
+        thread even before activation, and activation happens on that fresh state, not on
+        the one that waited while the reference was parsed."""
+        if self._sup.stamp_ns is None:
+            return False
+        now_ns, sim_time = self._now()
+        return not sim_time and abs(now_ns - self._sup.stamp_ns) * 1e-9 < ON_CLOCK_WINDOW_S
 
     def _note_loop_cost(self, t0):
         """The largest CPU time [s] the loop's thread spent on a reference while the law
@@ -177,9 +193,11 @@ class VsjPpcNode(ManagedNode):
         if not self._intake.ready:
             return
         t0 = time.thread_time()
+        was_active = self._ctl.active
         for item in self._intake.take():
             self._apply_reference(*item)
-        self._note_loop_cost(t0)
+        if was_active:
+            self._note_loop_cost(t0)
 
     def _apply_reference(self, parsed, exc):
         if exc is not None:
