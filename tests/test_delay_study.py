@@ -41,3 +41,10 @@ def test_a_replay_of_zero_delays_is_the_lockstep_run(tmp_path):
         assert row['model_hold_all_share'] == 0.0 and row['model_median_first_s'] == tau
     assert res['model']['p50_us'] == 0.0 and res['model']['lost_fraction'] == 0.0
     assert '| composed_0.npz | v_theta @ 0.450 s | v_theta @' in delay_study.table(res)
+
+
+def test_run_time_places_each_rearm_after_the_previous_segment():
+    tau = np.r_[np.arange(5) * 1e-3, np.arange(3) * 1e-3]          # re-armed after step 4
+    t, rearms = delay_study.run_time(tau)
+    assert rearms == 1
+    np.testing.assert_allclose(t, np.arange(8) * 1e-3, atol=1e-15)

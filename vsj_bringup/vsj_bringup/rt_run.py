@@ -153,6 +153,10 @@ def answer_delays(signals, labels, timing, t0_s, dt_s, lookahead=50):
     i_t, i_m, i_k = (labels.index(x) for x in ('t', 'u_m', 'u_k'))
     k = np.round(signals[:, i_t] / dt_s).astype(np.int64)
     delay = np.full(len(signals), np.inf)
+    # Only up to the first re-arm (tau restarts there): t0_s is the first activation's.
+    resets = np.flatnonzero(np.diff(signals[:, i_t]) < 0)
+    if len(resets):
+        signals, k, delay = signals[:resets[0] + 1], k[:resets[0] + 1], delay[:resets[0] + 1]
     # On the step grid (stamps are ~1e9 s: as floats they resolve only 0.2 us): the arrival
     # is k_latest dt + its delay after state k_latest, the step's sample k dt.
     um, uk = timing[:, 3], timing[:, 4]
@@ -169,13 +173,16 @@ def answer_delays(signals, labels, timing, t0_s, dt_s, lookahead=50):
 
 
 def _first_violations(signals, labels):
-    """Per loop, tau [s] of its first violation (None: held)."""
-    i_t = labels.index('t')
+    """Per loop, the time [s] since the first activation of its first violation (None:
+    held), through re-arms (delay_study.run_time)."""
+    from vsj_studies.delay_study import run_time
+
+    t = run_time(signals[:, labels.index('t')])[0] if len(signals) else []
     out = {}
     for loop in contract.PPC_LOOPS:
         col = labels.index(f'violated_{loop}')
         hit = np.flatnonzero(signals[:, col] > 0.5) if len(signals) else []
-        out[loop] = float(signals[hit[0], i_t]) if len(hit) else None
+        out[loop] = float(t[hit[0]]) if len(hit) else None
     return out
 
 
@@ -252,13 +259,18 @@ def run(seconds, layout='two-process', ppc_params=None, rate_hz=1000.0,
     timing = np.array([m.data for m in _decode(col.raw['timing'], Float64MultiArray)
                        if len(m.data) == 5]).reshape(-1, 5)
     signals, labels = _signals_arrays(_decode(col.raw['signals'], Float64MultiArray))
-    diag = _ppc_diag(_decode(col.raw['diag'], DiagnosticArray))
+    diag_msgs = _decode(col.raw['diag'], DiagnosticArray)
+    diag = _ppc_diag(diag_msgs)
+    firsts = [v for v in (_ppc_diag([m]).get('t0_s') for m in diag_msgs)
+              if v not in (None, 'None')]
+    if firsts:
+        diag['t0_s'] = firsts[0]                  # the first activation (re-arms move it)
     ex.shutdown()
     col.node.destroy_node()
     rclpy.try_shutdown(context=context)
     res['ppc'] = {k: diag.get(k) for k in ('references', 'reference_loop_cpu_max_us',
                                              'reference_parse_max_ms', 'violations_total',
-                                             'stale_states', 't0_s', 't0_ns')}
+                                             'stale_states', 'activations', 't0_s', 't0_ns')}
     res.update(summary(signals, labels, timing, float(diag.get('t0_s', 'nan')), dt))
     arrays = {'timing': timing, 'signals': signals, 'labels': np.array(labels)}
     if want_states:

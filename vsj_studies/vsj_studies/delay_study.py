@@ -44,13 +44,25 @@ def _layout(path):
     return os.path.basename(path).rsplit('_', 1)[0]
 
 
+def run_time(tau):
+    """Time since the first activation [s] of controller steps whose tau (time since their
+    activation) restarts at each re-arm: each segment is placed after the previous one's
+    last step (the 0 V periods between them are not counted, a few ms at most)."""
+    tau = np.asarray(tau, dtype=float)
+    out = tau.copy()
+    resets = np.flatnonzero(np.diff(tau) < 0) + 1
+    for r in resets:
+        out[r:] += out[r - 1] + (tau[1] - tau[0] if len(tau) > 1 else 0.0) - tau[r]
+    return out, len(resets)
+
+
 def observed(path):
     """First violation (loop, tau [s]) per loop and violation steps per minute of a
     recording, from its signals."""
     with np.load(path) as z:
         sig, labels = z['signals'], [str(x) for x in z['labels']]
         rate = float(z['rate_hz'])
-    t = sig[:, labels.index('t')]
+    t, rearms = run_time(sig[:, labels.index('t')])
     first = {}
     for loop in PPC_LOOPS:
         hit = np.flatnonzero(sig[:, labels.index(f'violated_{loop}')] > 0.5)
@@ -58,7 +70,8 @@ def observed(path):
     steps = {loop: int(np.sum(sig[:, labels.index(f'violated_{loop}')] > 0.5))
              for loop in PPC_LOOPS}
     minutes = len(sig) / rate / 60.0
-    return {'steps': int(len(sig)), 'first': first, 'per_minute': sum(steps.values()) / minutes,
+    return {'steps': int(len(sig)), 'rearms': rearms, 'first': first,
+            'per_minute': sum(steps.values()) / minutes,
             'outputs_first': _earliest(first, OUTPUTS), 'any_first': _earliest(first)}
 
 
