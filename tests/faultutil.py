@@ -331,7 +331,8 @@ class FakePlant(Node):
 
 def watchdog_delay(states, after_wall):
     """From the monitor's states: (stamp of the last state that carried a fresh command,
-    stamp of the first state at 0 V after it, their difference [s]), for the first 0 V
+    stamp of the first state at 0 V after it, their difference [s], stamp of the state
+    just before that first 0 V one), for the first 0 V
     state received after `after_wall` (monotonic). Measured on the simulator's stamps (its
     simulated time follows the wall clock in real time), not on receipt times: a monitor
     that lags would inflate those."""
@@ -340,4 +341,5 @@ def watchdog_delay(states, after_wall):
     i = i_zero - 1
     while i > 0 and states[i][2][1:] == states[i - 1][2][1:]:   # motor torques only
         i -= 1                        # the same (held) command: walk back to its first state
-    return states[i][0], states[i_zero][0], states[i_zero][0] - states[i][0]
+    return (states[i][0], states[i_zero][0], states[i_zero][0] - states[i][0],
+            states[i_zero - 1][0])

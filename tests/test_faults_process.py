@@ -208,12 +208,17 @@ def test_controller_killed_realtime_watchdog_keeps_the_plant_safe_and_a_new_one_
                                   == 'True', 5.0)
         assert watcher.spin_until(lambda: any(s[2][1:] == (0.0, 0.0) for s in
                                               mon.states[-100:]), 5.0)
-        _, t_zero, delay = watchdog_delay(mon.states, t_kill)
+        _, t_zero, delay, t_before = watchdog_delay(mon.states, t_kill)
         # 0 V after command_timeout of silence, not before: `delay` runs from the first state
         # carrying the last command (it can only overestimate: a saturated controller sends
-        # identical commands); and not late: the last command left before the kill.
+        # identical commands); and not late: the last command left before the kill, so no
+        # state stamped later than the timeout (and a margin) still carries it. Bounded on
+        # the last state before 0 V, not on the first 0 V one: a simulator that stalls catches
+        # up (0 V applied from the timeout on, by wall time) and publishes only the last state
+        # of the catch-up, stamped at the stall's end.
         assert delay >= timeout - 0.01, delay
-        assert t_zero - t_kill_ros <= timeout + 0.05, t_zero - t_kill_ros
+        assert t_before - t_kill_ros <= timeout + 0.05, (t_before - t_kill_ros,
+                                                         t_zero - t_kill_ros)
         delay = t_zero - t_kill_ros
         n_sig = len(mon.signals)
         i_dead = len(mon.states)
