@@ -349,7 +349,7 @@ def test_yaml_is_table_ii_and_paper_gains():
 def test_mapping_flat_nested_partial_and_unknown_keys():
     paper = PPCParams.paper()
     flat = paper.to_flat_dict()
-    assert len(flat) == 6 * 7 + 6 and flat["v_theta.kappa"] == 16.88
+    assert len(flat) == 6 * 7 + 8 and flat["v_theta.kappa"] == 16.88   # 7 per loop, 8 policies
     assert flat['theta.widen_margin'] == 0.1
     assert PPCParams.from_mapping(flat) == paper
     p = PPCParams.from_mapping({'q': {'kappa': 5}, 'v_theta.rho_0': 30.0,
@@ -619,3 +619,88 @@ def test_snapshot_is_the_signal_layout_by_name_for_one_and_n_systems():
     np.testing.assert_array_equal(np.column_stack(snap), vec.signals)
     np.testing.assert_array_equal(snap.u_m, U[:, 0])
     assert snap.violated_q.tolist() == [0.0, 1.0, 0.0]
+
+
+# --- the integral extension (theta_r_integral > 0; not the paper) -------------------------------
+def _states(n, seed=0):
+    """n states near X_IN along a made-up path (inside every funnel for the first ms)."""
+    rng = np.random.default_rng(seed)
+    return [np.array(X_IN) + rng.normal(0.0, [2e-4, 5e-3, 2e-3, 5e-3, 2e-4, 5e-3])
+            for _ in range(n)]
+
+
+def test_integral_extension_adds_the_running_sum_of_the_v_q_signal_to_eq_17():
+    """Update j adds k_I s_vq(t_j) (t_j - t_{j-1}) to theta_i after its command, so step n
+    uses theta_r = s_vq(t_n) + k_I sum_{0<j<n} s_vq(t_j) (t_j - t_{j-1}); the v_q loop's
+    signal s_vq does not depend on theta_i, so the paper law on the same states gives it."""
+    k_i = 7.0
+    paper = PPC(PPCParams.paper())
+    ext = PPC(PPCParams.paper(theta_r_integral=k_i))
+    times = [0.0, 1e-4, 3e-4, 4e-4, 7e-4]
+    for ctl in (paper, ext):
+        ctl.activate(X_IN, R_IN, 0.0)
+    integral = 0.0
+    for j, (x, t) in enumerate(zip(_states(len(times)), times)):
+        paper.update(x, R_IN, t)
+        ext.update(x, R_IN, t)
+        s_vq = sig(paper, 'theta_r')
+        assert sig(ext, 'theta_r') == pytest.approx(s_vq + integral, rel=0, abs=1e-15)
+        assert sig(ext, 'v_q') == sig(paper, 'v_q')           # loops before theta_r: unchanged
+        if j > 0:
+            integral += k_i * s_vq * (t - times[j - 1])
+        assert ext.theta_i == pytest.approx(integral, rel=0, abs=1e-15)
+    assert integral != 0.0
+
+
+def test_integral_extension_off_is_the_paper_law_bit_for_bit():
+    a, b = PPC(PPCParams.paper()), PPC(PPCParams.paper(theta_r_integral=0.0))
+    for ctl in (a, b):
+        ctl.activate(X_IN, R_IN, 0.0)
+    for i, x in enumerate(_states(5, seed=1)):
+        assert np.array_equal(a.update(x, R_IN, 1e-4 * i), b.update(x, R_IN, 1e-4 * i))
+        assert np.array_equal(a.signals, b.signals)
+    assert b.theta_i == 0.0
+
+
+def test_integral_extension_is_bounded_reset_by_activation_and_kept_by_rearm():
+    ctl = PPC(PPCParams.paper(theta_r_integral=1e4, theta_r_integral_limit=0.05,
+                              on_violation='rearm'))
+    ctl.activate(X_IN, R_IN, 0.0)
+    x = np.array(X_IN)
+    x[1] = 0.5                                    # e_vq = 0.5 rad/s: s_vq < 0
+    for t in (1e-4, 2e-4, 3e-4):
+        ctl.update(x, R_IN, t)
+    assert ctl.theta_i == -0.05                  # clamped at the limit
+    # A re-arm (q far outside its funnel) keeps theta_i and includes it in the theta
+    # loop's error; q's loop re-armed around e_q = 0.5 keeps s_vq < 0, so it stays clamped.
+    rearms = ctl.rearms
+    ctl.update((1.5,) + tuple(x[1:]), R_IN, 4e-4)
+    assert ctl.rearms == rearms + 1 and ctl.theta_i == -0.05
+    # Re-armed at the theta loop's neutral point (M = 0: e/rho = 1/2) of the error that
+    # includes theta_i: rho_theta(t0) = 2 (theta - s_vq - theta_i).
+    assert sig(ctl, 'e_theta') == pytest.approx(x[2] - sig(ctl, 'theta_r'), abs=1e-15)
+    assert sig(ctl, 'ratio_theta') == pytest.approx(0.5, rel=1e-12)
+    ctl.activate(X_IN, R_IN, 1.0)
+    assert ctl.theta_i == 0.0
+
+
+def test_integral_extension_vectorized_equals_scalar_with_per_system_gains():
+    gains = np.array([0.0, 5.0, 50.0])
+    vec = PPC(PPCParams.paper(theta_r_integral=gains), n=3)
+    one = [PPC(PPCParams.paper(theta_r_integral=float(g))) for g in gains]
+    vec.activate(np.tile(X_IN, (3, 1)), R_IN, 0.0)
+    for c in one:
+        c.activate(X_IN, R_IN, 0.0)
+    for i, x in enumerate(_states(6, seed=2)):
+        u = vec.update(np.tile(x, (3, 1)), R_IN, 2e-4 * i)
+        for j, c in enumerate(one):
+            assert np.allclose(u[j], c.update(x, R_IN, 2e-4 * i), rtol=1e-13, atol=1e-12)
+    assert np.allclose(vec.theta_i, [c.theta_i for c in one], rtol=1e-13, atol=1e-15)
+    assert vec.theta_i[0] == 0.0 and vec.theta_i[2] != 0.0
+
+
+@pytest.mark.parametrize('name, value', [('theta_r_integral', -1.0),
+                                         ('theta_r_integral_limit', 0.0)])
+def test_integral_extension_parameters_are_validated(name, value):
+    with pytest.raises(ValueError, match=rf'{name} = .* allowed'):
+        PPCParams.paper(**{name: value})

@@ -101,11 +101,12 @@ class ActivationReport:
 
 
 
-def initial_funnels(fields, X, R, t, mode, violation_margin, vectorized):
+def initial_funnels(fields, X, R, t, mode, violation_margin, vectorized, theta_i=None):
     """Initial funnels for states X (N, 6), references R (N, 2) at time t, in cascade order.
 
     fields: per loop {field: (N,) array} of LoopParams; mode: 'neutral' | 'widen' | 'strict'
-    (the rule of the law's module docstring); vectorized: report (N,) arrays, else floats. Returns (consts per loop of
+    (the rule of the law's module docstring); vectorized: report (N,) arrays, else floats;
+    theta_i: (N,) integral part of theta_r kept through a re-arm (None: eq 17). Returns (consts per loop of
     (N,) arrays, report, zero_bad (N,) bool, failure messages). Nothing is raised here,
     so that a batch re-arm can skip the systems it cannot re-arm; a failure is the first
     loop of a chain that is refused (the loops after it in that chain are computed from a
@@ -142,7 +143,7 @@ def initial_funnels(fields, X, R, t, mode, violation_margin, vectorized):
                     lo, hi, zero_bad, outside)
         return consts[k]
 
-    _cascade(X.T, R.T, np.zeros(n), None, _ArrayOps, init)
+    _cascade(X.T, R.T, np.zeros(n), None, _ArrayOps, init, theta_i)
     failures = []
     for chain in CHAINS:
         for k in chain:

@@ -61,13 +61,15 @@ def _loop(e, tau, c, ops):
     return signal, rho, ratio, eps, ops.outside(ratio, lo, hi)
 
 
-def _cascade(x, r, tau, consts, ops, init=None):
+def _cascade(x, r, tau, consts, ops, init=None, theta_i=None):
     """The six loops in cascade order (Fig. 4) for state x (6 components), reference r (2).
 
     Loop k regulates x[k]; its setpoint is r[_REFERENCE_OF_LOOP[k]] or the signal of loop
     k - 1. `init(k, e_k)`, if given, returns the constants of loop k from its error (used
-    at activation); otherwise consts[k] is used. Returns ([e, rho, ratio, eps] * 6 as one
-    list, the 6 loop signals (v_q, theta_r, v_theta, u_m, v_thetak, u_k), 6 violated flags).
+    at activation); otherwise consts[k] is used. `theta_i` [rad], if given, is added to
+    theta_r (the integral extension, law module docstring; None: eq (17) as published).
+    Returns ([e, rho, ratio, eps] * 6 as one list, the 6 loop signals (v_q, theta_r,
+    v_theta, u_m, v_thetak, u_k), 6 violated flags).
     """
     quantities = []
     signals = []
@@ -78,6 +80,8 @@ def _cascade(x, r, tau, consts, ops, init=None):
         e = x[k] - (signal if ref is None else r[ref])
         c = consts[k] if init is None else init(k, e)
         signal, rho, ratio, eps, bad = _loop(e, tau, c, ops)
+        if k == 1 and theta_i is not None:
+            signal = signal + theta_i
         quantities += (e, rho, ratio, eps)
         signals.append(signal)
         violated.append(bad)

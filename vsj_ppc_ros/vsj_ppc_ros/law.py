@@ -85,6 +85,21 @@ is 0.1 % of the band). A step whose unclamped ratio is outside the band is flagg
                    impossible (M_i = 0 with e_i = 0 exactly) that step falls back to
                    'continue'.
 
+Integral extension (NOT the paper; theta_r_integral = k_I > 0 [1/s], default 0 = off).
+Eq (17) has no reference term (NOTES item 5): the motor angle that holds the link where q_d
+asks must come out of e_vq, hence out of e_q, so the chain q -> u_m needs a large gain
+(~1e6-1e7 V/rad in the tuned 1 kHz sets), which amplifies measurement noise and quantization.
+The extension adds an integral of the v_q loop's own signal s_vq (the right side of (17)):
+
+    theta_r = s_vq + theta_i,   d theta_i/dt = k_I s_vq,   |theta_i| <= theta_r_integral_limit
+
+(rectangle rule: each update adds k_I s_vq (t - t_prev) after computing its command;
+theta_i = 0 at activation, kept through a
+re-arm and included in the theta loop's error there; held while 'zero_output' latches 0 V).
+The bias theta_r needs then comes from theta_i, and s_vq, e_vq and e_q can be small with
+small loop gains. It is model-free (it integrates a signal of the law). The paper's
+guarantees are not claimed for it: it is verified by simulation (docs/ppc.md).
+
 Violation counts (`violations`, `violations_total`) and the event log run over the life of
 the PPC object: neither activation nor re-arming resets them.
 
@@ -184,13 +199,26 @@ class PPC:
         self._consts = None
         # Measured velocities -> the law's (vsj_ppc_ros.filters; 'none' = the paper).
         self._filter = VelocityFilter(params.velocity_filter, float(params.velocity_filter_hz))
+        # The integral extension (module docstring): off (None in the cascade) unless some
+        # k_I > 0, so that the paper's law runs exactly as published.
+        ki = np.asarray(params.theta_r_integral, dtype=float)
+        if ki.size not in (1, self.n):
+            raise ValueError(f'theta_r_integral has shape {ki.shape}: need a float or {shape}')
+        self._integral = bool(np.any(ki > 0.0))
+        self._ki = (np.broadcast_to(ki.reshape(-1), shape).copy() if self.vectorized
+                    else float(ki.reshape(-1)[0]))
+        lim = np.asarray(params.theta_r_integral_limit, dtype=float)
+        self._i_limit = (np.broadcast_to(lim.reshape(-1), shape).copy() if self.vectorized
+                         else float(lim.reshape(-1)[0]))             # [rad]
+        self._theta_i = np.zeros(self.n) if self.vectorized else 0.0   # [rad]
+        self._t_prev = None
         self._last = None       # values of the last update, packed into `signals` on demand
         self._signals = None
 
     # -- activation ------------------------------------------------------------------------
-    def _initial_funnels(self, X, R, t, mode):
+    def _initial_funnels(self, X, R, t, mode, theta_i=None):
         return initial_funnels(self._fields, X, R, t, mode, self.params.violation_margin,
-                               self.vectorized)
+                               self.vectorized, theta_i)
 
     def _out(self, v):
         """An (N,) array as the caller sees it: a float/bool for one joint."""
@@ -244,6 +272,8 @@ class PPC:
                                   [name for name, _ in failures])
         self._install(consts)
         self.t0 = np.full(self.n, t) if self.vectorized else t
+        self._theta_i = np.zeros(self.n) if self.vectorized else 0.0
+        self._t_prev = t
         self._latched = np.zeros(self.n, dtype=bool) if self.vectorized else False
         self.active = True
         self.report = report
@@ -288,14 +318,19 @@ class PPC:
         tau = t - self.t0
         if tau < 0.0:
             tau = 0.0
-        quantities, signals, violated = _cascade(x, r, tau, self._consts, _ScalarOps)
+        theta_i = self._theta_i if self._integral else None
+        quantities, signals, violated = _cascade(x, r, tau, self._consts, _ScalarOps,
+                                                 theta_i=theta_i)
         if True in violated:
             flags = np.array(violated, dtype=bool).reshape(6, 1)
             ratios = [(quantities[4 * k + 2],) for k in range(6)]
             if self._on_violation(flags, (tau,), ratios, np.array([x]), np.array([r]),
                                   float(t)):
                 tau = 0.0
-                quantities, signals, _ = _cascade(x, r, tau, self._consts, _ScalarOps)
+                quantities, signals, _ = _cascade(x, r, tau, self._consts, _ScalarOps,
+                                                  theta_i=theta_i)
+        if self._integral:
+            self._integrate(signals[1] - theta_i, t)
         lim = self._limit
         if self._latched:
             u_m = u_k = 0.0
@@ -312,13 +347,18 @@ class PPC:
         self._check_finite(X, R, t)
         X = self._filter(X, t)
         tau = np.maximum(t - self.t0, 0.0)
-        quantities, signals, violated = _cascade(X.T, R.T, tau, self._consts, _ArrayOps)
+        theta_i = self._theta_i if self._integral else None
+        quantities, signals, violated = _cascade(X.T, R.T, tau, self._consts, _ArrayOps,
+                                                 theta_i=theta_i)
         flags = np.array(violated)                                  # (6, N)
         if flags.any():
             ratios = [quantities[4 * k + 2] for k in range(6)]
             if self._on_violation(flags, tau, ratios, X, R, t):
                 tau = np.maximum(t - self.t0, 0.0)
-                quantities, signals, _ = _cascade(X.T, R.T, tau, self._consts, _ArrayOps)
+                quantities, signals, _ = _cascade(X.T, R.T, tau, self._consts, _ArrayOps,
+                                                  theta_i=theta_i)
+        if self._integral:
+            self._integrate(signals[1] - theta_i, t)
         lim = self._limit
         u_m = np.where(self._latched, 0.0, np.clip(signals[3], -lim, lim))
         u_k = np.where(self._latched, 0.0, np.clip(signals[5], -lim, lim))
@@ -327,6 +367,25 @@ class PPC:
                       R[:, 0], R[:, 1])
         self._signals = None
         return np.column_stack((u_m, u_k))
+
+    def _integrate(self, s_vq, t):
+        """theta_i <- clip(theta_i + k_I s_vq dt, +-limit), dt = t - (previous update's t):
+        the integral extension's rectangle rule; held while 'zero_output' latches 0 V."""
+        dt = t - self._t_prev
+        self._t_prev = t
+        if dt <= 0.0:
+            return
+        lim = self._i_limit
+        if self.vectorized:
+            step = np.where(self._latched, 0.0, self._ki * s_vq * dt)
+            self._theta_i = np.clip(self._theta_i + step, -lim, lim)
+        elif not self._latched:
+            self._theta_i = min(max(self._theta_i + self._ki * s_vq * dt, -lim), lim)
+
+    @property
+    def theta_i(self):
+        """Integral part of theta_r [rad] (0 unless theta_r_integral > 0): float or (N,)."""
+        return self._theta_i
 
     def _on_violation(self, flags, tau, ratios, X, R, t):
         """The violation policy of both paths (module docstring): count, log, then latch
@@ -349,7 +408,9 @@ class PPC:
             return False
         if mode != 'rearm':
             return False
-        consts, report, zero_bad, _ = self._initial_funnels(X, R, t, self._rearm_mode)
+        theta_i = (np.broadcast_to(self._theta_i, (X.shape[0],)).astype(float)
+                   if self._integral else None)
+        consts, report, zero_bad, _ = self._initial_funnels(X, R, t, self._rearm_mode, theta_i)
         take = hit & ~zero_bad
         if not take.any():
             return False

@@ -35,7 +35,10 @@ def _check(spec, value):
 
 
 _POLICIES = ('funnel_init', 'on_violation', 'voltage_limit', 'violation_margin',
-             'velocity_filter', 'velocity_filter_hz')
+             'velocity_filter', 'velocity_filter_hz', 'theta_r_integral',
+             'theta_r_integral_limit')
+_NUMERIC_POLICIES = ('voltage_limit', 'violation_margin', 'velocity_filter_hz',
+                     'theta_r_integral', 'theta_r_integral_limit')
 
 
 @dataclass(frozen=True)
@@ -74,7 +77,10 @@ class PPCParams:
     funnel_init: 'neutral' | 'widen' | 'strict'; on_violation: 'continue' | 'zero_output' |
     'rearm'; voltage_limit [V]; violation_margin [-] (see the law's module docstring);
     velocity_filter: 'none' | 'lowpass' | 'differentiator', velocity_filter_hz [Hz]
-    (vsj_ppc_ros.filters). Names, defaults and ranges: vsj_ppc_ros.schema.
+    (vsj_ppc_ros.filters); theta_r_integral k_I [1/s] (0: the paper's law; > 0: the
+    integral extension of the law's module docstring, not the paper), theta_r_integral_limit
+    [rad] (its anti-windup bound); voltage_limit and theta_r_integral may be (N,) arrays for
+    N systems. Names, defaults and ranges: vsj_ppc_ros.schema.
     """
 
     loops: Mapping
@@ -84,6 +90,8 @@ class PPCParams:
     violation_margin: float = VIOLATION_MARGIN
     velocity_filter: str = 'none'
     velocity_filter_hz: float = 100.0
+    theta_r_integral: float = 0.0
+    theta_r_integral_limit: float = 3.0
 
     def __post_init__(self):
         missing = [k for k in LOOPS if k not in self.loops]
@@ -105,7 +113,7 @@ class PPCParams:
             if getattr(self, name) not in spec.choices:
                 raise ValueError(f'parameter {name} = {getattr(self, name)!r} is not allowed: '
                                  f'{spec.allowed()}')
-        for name in ('voltage_limit', 'violation_margin', 'velocity_filter_hz'):
+        for name in _NUMERIC_POLICIES:
             _check(schema.SPECS[name], getattr(self, name))
         return self
 
@@ -151,8 +159,7 @@ class PPCParams:
                                      for f in LOOP_FIELDS}) for name in LOOPS}
         return cls(loops, funnel_init=flat['funnel_init'], on_violation=flat['on_violation'],
                    velocity_filter=flat['velocity_filter'],
-                   **{f: _number(f, flat[f]) for f in ('voltage_limit', 'violation_margin',
-                                                       'velocity_filter_hz')})
+                   **{f: _number(f, flat[f]) for f in _NUMERIC_POLICIES})
 
     @classmethod
     def from_yaml(cls, path, node_name='vsj_ppc'):

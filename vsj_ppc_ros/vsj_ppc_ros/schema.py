@@ -75,6 +75,12 @@ POLICY_SPECS = (
               'differentiator)', choices=VELOCITY_FILTERS),
     ParamSpec('velocity_filter_hz', 100.0, 'cut-off f_c of velocity_filter', 'Hz', lo=0.0,
               hi=1e5, lo_open=True),
+    ParamSpec('theta_r_integral', 0.0, 'EXTENSION, not the paper: integral action on the '
+              'motor reference, theta_r = s_vq + k_I int s_vq dt (s_vq: the v_q loop signal '
+              'of eq 17); 0 = the paper law', '1/s', lo=0.0, hi=1e4),
+    ParamSpec('theta_r_integral_limit', 3.0, 'bound of the integral part of theta_r '
+              '(anti-windup; used when theta_r_integral > 0)', 'rad', lo=0.0, hi=100.0,
+              lo_open=True),
 )
 
 # The stiffness map eq (9) for references in Nm/rad (vsj-ppc and vsj-reference).

@@ -50,9 +50,10 @@ from vsj_studies.report import (add_backend_arguments, add_progress_argument, ne
                                 print_written, progress_bar, save_figure)
 from vsj_studies.montecarlo import noise_vector
 from vsj_msgs_py.contract import PPC_LOOPS
+from vsj_ppc_ros import schema
 from vsj_ppc_ros.law import PPCParams
-from vsj_studies.tune_space import (INTERMEDIATE, OUTPUT_LOOPS, Space, bandwidth_start,
-                                    space_bounds)
+from vsj_studies.tune_space import (INTERMEDIATE, OUTPUT_LOOPS, SENSING_POLICIES, Space,
+                                    bandwidth_start, space_bounds)
 
 __all__ = ['tune', 'main', 'evaluate', 'Scenarios', 'Space', 'space_bounds',
            'bandwidth_start', 'training_set', 'verification_set', 'corner_plant',
@@ -122,10 +123,13 @@ class Scenarios:
 
 
 def evaluate(ppc, scen, rate_hz, duration, voltage_limit, workers=1, early_stop=True,
-             desc=None, progress=False, loops=PPC_LOOPS, noise_std=None, noise_seed=0,
-             late_commands=None, command_delay=None):
+             desc=None, progress=False, loops=PPC_LOOPS, noise_seed=0, command_delay=None,
+             **conditions):
     """Simulate candidates ppc (fields float or (P,)) on every scenario.
 
+    conditions: what the runs meet besides plant and reference, as `BatchSpec` fields
+    (noise_std, late_commands, encoder_resolution, velocity_source); command_delay as
+    BatchSpec's or a DelayModel (one draw per scenario, the same for every candidate).
     Returns (BatchResult over P*S runs, candidate-major, scores (P, S)) judged on `loops`;
     with early_stop a run stops at its first violation of one of `loops`."""
     p_count = max(np.size(getattr(lp, f)) for lp in ppc.loops.values()
@@ -145,9 +149,8 @@ def evaluate(ppc, scen, rate_hz, duration, voltage_limit, workers=1, early_stop=
     res = batch.simulate(ppc_runs, plant, refs, rate_hz=rate_hz, duration=duration, x0=x0,
                          voltage_limit=voltage_limit, early_stop=early_stop, workers=workers,
                          desc=desc, progress=progress, stop_loops=loops,
-                         noise_std=noise_std, noise_seed=noise_seed,
-                         late_commands=late_commands, late_seed=noise_seed,
-                         command_delay=command_delay)
+                         noise_seed=noise_seed, late_seed=noise_seed,
+                         command_delay=command_delay, **conditions)
     return res, run_scores(res, duration, loops).reshape(p_count, s)
 
 
@@ -218,13 +221,14 @@ CHAINS = {'stiffness': ('theta_k', 'v_k'), 'link': ('q', 'v_q', 'theta', 'v_thet
 
 
 def _de(space, scen, rate_hz, duration, voltage_limit, workers, init, maxiter, seed,
-        target, desc, loops=PPC_LOOPS, base=None, patience=20, on_best=None, noise_std=None,
-        late_commands=None, command_delay=None, progress=True, trace=None):
+        target, desc, loops=PPC_LOOPS, base=None, patience=20, on_best=None, conditions=None,
+        progress=True, trace=None):
     """One differential evolution run over the dimensions of `loops` (the others fixed at
     `base`), from population `init` (rows: points in those dimensions); scores judged on
     `loops`. Stops at `target`, after `maxiter` generations, or when the best score has not
     improved by 1e-3 in `patience` generations. `on_best(z_full, score)` is called when the
-    best improves. `progress`: one progress line (generations, best score) on stderr;
+    best improves. `conditions`: `evaluate`'s. `progress`: one progress line (generations,
+    best score) on stderr;
     `trace`: a list that gets the best score after every generation. Returns (best full z,
     final population in those dims, best score, nit)."""
     dims = np.array([i for i, d in enumerate(space.dims) if d[0] in loops])
@@ -242,8 +246,7 @@ def _de(space, scen, rate_hz, duration, voltage_limit, workers, init, maxiter, s
         if zs.shape[0] != len(dims):
             zs = zs.T
         _, sc = evaluate(space.params(full(zs), voltage_limit), scen, rate_hz, duration,
-                         voltage_limit, workers, loops=loops, noise_std=noise_std,
-                         late_commands=late_commands, command_delay=command_delay)
+                         voltage_limit, workers, loops=loops, **(conditions or {}))
         f = candidate_score(sc)
         i = int(np.argmin(f))
         if f[i] < state['best']:
@@ -288,8 +291,8 @@ def _embed(space, pop, loops, base):
 def tune(rate_hz, voltage_limit=24.0, duration=10.0, spread=0.2, train_plants=4,
          verify_plants=6, popsize=60, maxiter=80, rounds=3, seed=0, workers=1, search_m=(),
          x0=None, log=print, verify_kind='standard', train_kind='small', init_scale=0.3,
-         checkpoint=None, stages='1234', patience=20, corners=False, noise_std=None,
-         late_commands=None, widen_margin=None, command_delay=None, progress=True):
+         checkpoint=None, stages='1234', patience=20, corners=False, conditions=None,
+         widen_margin=None, policies=None, search_integral=False, progress=True):
     """The search of the module docstring. Returns a dict with the best params and reports
     (`history`: one record per stage or round, with its `best_per_generation` scores).
 
@@ -306,9 +309,14 @@ def tune(rate_hz, voltage_limit=24.0, duration=10.0, spread=0.2, train_plants=4,
       to the training set and stage 4 repeats (at most `rounds` times).
 
     widen_margin: {loop: value} kept in every candidate (`Space`), e.g. the start file's.
+    policies: PPCParams policies kept in every candidate (e.g. velocity_filter,
+    theta_r_integral); search_integral: search theta_r_integral too (`Space`).
+    conditions: sensors and command timing of every run (`evaluate`).
     progress: one progress line per stage on stderr.
     """
-    space = Space(search_m, rate_hz=rate_hz, widen_margin=widen_margin)
+    conditions = dict(conditions or {})
+    space = Space(search_m, rate_hz=rate_hz, widen_margin=widen_margin, policies=policies,
+                  search_integral=search_integral)
     start = space.encode(bandwidth_start(rate_hz) if x0 is None else x0)
     pop = _population(space, start, popsize, init_scale, seed)
     paper = Scenarios.from_lists([batch.References.paper()], [batch.model.TABLE_I])
@@ -339,8 +347,7 @@ def tune(rate_hz, voltage_limit=24.0, duration=10.0, spread=0.2, train_plants=4,
         z, _, f, nit = _de(space, paper, rate_hz, duration, voltage_limit, workers, pop,
                            maxiter, seed, 0.8, f'DE {rate_hz:g} Hz 1/4 paper reference',
                            patience=patience, on_best=lambda zb, fb: save(zb, 'running 1', fb),
-                           noise_std=noise_std, late_commands=late_commands,
-                           command_delay=command_delay, progress=progress, trace=trace)
+                           conditions=conditions, progress=progress, trace=trace)
         record('1 paper reference, nominal plant, all loops', f, nit)
     for k, (name, loops) in enumerate((('link', CHAINS['link']),
                                        ('stiffness', CHAINS['stiffness']))):
@@ -352,8 +359,7 @@ def tune(rate_hz, voltage_limit=24.0, duration=10.0, spread=0.2, train_plants=4,
                            maxiter, seed + 1 + k, 0.85, f'DE {rate_hz:g} Hz {2 + k}/4 {name} '
                            f'chain', loops=loops, base=z, patience=patience,
                            on_best=lambda zb, fb: save(zb, f'running {2 + k}', fb),
-                           noise_std=noise_std, late_commands=late_commands,
-                           command_delay=command_delay, progress=progress, trace=trace)
+                           conditions=conditions, progress=progress, trace=trace)
         record(f'{2 + k} training family x plants, {name} chain', f, nit,
                train_scenarios=train.n)
     for rnd in range(rounds if '4' in stages else 0):
@@ -362,12 +368,10 @@ def tune(rate_hz, voltage_limit=24.0, duration=10.0, spread=0.2, train_plants=4,
                            maxiter, seed + 10 + rnd, 0.8, f'DE {rate_hz:g} Hz 4/4 all loops, '
                            f'round {rnd + 1}', base=z, patience=patience,
                            on_best=lambda zb, fb: save(zb, 'running 4', fb),
-                           noise_std=noise_std, late_commands=late_commands,
-                           command_delay=command_delay, progress=progress, trace=trace)
+                           conditions=conditions, progress=progress, trace=trace)
         vres, vsc = evaluate(space.params(z, voltage_limit), verify, rate_hz, duration,
-                             voltage_limit, workers, early_stop=False, noise_std=noise_std,
-                             noise_seed=seed + 1000, late_commands=late_commands,
-                             command_delay=command_delay)
+                             voltage_limit, workers, early_stop=False,
+                             noise_seed=seed + 1000, **conditions)
         meets = vres.meets(RATIO_OUT)
         record(f'4 training family x plants, all loops, round {rnd + 1}', f, nit,
                train_scenarios=train.n, verify_runs=int(vres.n),
@@ -480,6 +484,23 @@ def main(args=None):
                     help='tune against command delays drawn from the DelayModel of these '
                     'recorded real-time runs (vsj-bench --save-dir); each scenario gets its '
                     'own draw, the same for every candidate')
+    ap.add_argument('--encoder-bits', type=int, default=None, metavar='BITS',
+                    help='encoders of this many bits on q, theta, theta_k (2 pi / 2^BITS '
+                    'rad) in training and verification')
+    ap.add_argument('--velocity-source', default='model', choices=('model', 'difference'),
+                    help='velocities the controller gets: the model\'s, or the backward '
+                    'difference of the measured positions (BatchSpec.velocity_source)')
+    ap.add_argument('--velocity-filter', default=None,
+                    choices=schema.SPECS['velocity_filter'].choices,
+                    help='the controller\'s velocity filter in every candidate (default: the '
+                    'start file\'s, else none)')
+    ap.add_argument('--filter-hz', type=float, default=None,
+                    help='its cut-off [Hz] (default: the start file\'s, else the schema\'s)')
+    ap.add_argument('--theta-r-integral', type=float, default=None, metavar='K_I',
+                    help='the integral extension of the law, k_I [1/s], in every candidate '
+                    '(law module docstring; default: the start file\'s, else 0 = the paper)')
+    ap.add_argument('--search-integral', action='store_true',
+                    help='search k_I of the integral extension too (from --theta-r-integral)')
     ap.add_argument('--init-scale', type=float, default=0.3,
                     help='width of the initial population around the start point, as a '
                     'fraction of the unit search box (1: the whole box)')
@@ -491,6 +512,7 @@ def main(args=None):
         ap.error('--spread must be >= 0.2')
     x0 = None
     widen_margin = None
+    policies = {}
     if a.start and a.start.endswith('.json'):
         with open(a.start, encoding='utf-8') as fh:
             doc = json.load(fh)
@@ -504,26 +526,40 @@ def main(args=None):
         p = PPCParams.from_yaml(a.start)
         x0 = {k: (lp.rho_0, lp.rho_inf, lp.l, lp.M, lp.a, lp.kappa) for k, lp in p.loops.items()}
         widen_margin = {k: float(lp.widen_margin) for k, lp in p.loops.items()}
+        policies = {f: getattr(p, f) for f in SENSING_POLICIES}
+    for name, value in (('velocity_filter', a.velocity_filter),
+                        ('velocity_filter_hz', a.filter_hz),
+                        ('theta_r_integral', a.theta_r_integral)):
+        if value is not None:
+            policies[name] = value
     search_m = tuple(s for s in a.search_M.split(',') if s)
     with batch.running_on(a.backend, a.scheduler):
-        result = _tune_from_args(a, search_m, x0, widen_margin)
+        result = _tune_from_args(a, search_m, x0, widen_margin, policies)
     command = 'vsj-tune ' + ' '.join(sys.argv[1:] if args is None else args)
     return _write_result(a, result, command)
 
 
-def _tune_from_args(a, search_m, x0, widen_margin):
+def conditions_from_args(a):
+    """The runs' conditions (`evaluate`) from the command line."""
+    conditions = {
+        'noise_std': noise_vector(a.noise) if a.noise > 0 else None,
+        'late_commands': (tuple(float(v) for v in a.late.split(',')) if a.late else None),
+        'command_delay': (DelayModel.from_recordings(a.delay_model) if a.delay_model
+                          else a.command_delay),
+        'velocity_source': a.velocity_source}
+    if a.encoder_bits:
+        conditions['encoder_resolution'] = [2.0 * math.pi / 2 ** a.encoder_bits] * 3
+    return conditions
+
+
+def _tune_from_args(a, search_m, x0, widen_margin, policies):
     return tune(a.rate, a.voltage_limit, a.duration, a.spread, a.train_plants,
                 a.verify_plants, a.popsize, a.maxiter, a.rounds, a.seed, a.workers,
                 search_m, x0, verify_kind=a.verify_family, train_kind=a.train_family,
                 checkpoint=a.checkpoint, stages=a.stages, patience=a.patience,
                 init_scale=a.init_scale, corners=a.corners,
-                noise_std=noise_vector(a.noise) if a.noise > 0 else None,
-                late_commands=(tuple(float(v) for v in a.late.split(',')) if a.late
-                               else None),
-                widen_margin=widen_margin,
-                command_delay=(DelayModel.from_recordings(a.delay_model) if a.delay_model
-                               else a.command_delay),
-                progress=a.progress)
+                conditions=conditions_from_args(a), widen_margin=widen_margin,
+                policies=policies, search_integral=a.search_integral, progress=a.progress)
 
 
 def _write_result(a, result, command):

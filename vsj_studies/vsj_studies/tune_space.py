@@ -13,6 +13,13 @@ from vsj_sim_ros import model
 
 
 OUTPUT_LOOPS = ('q', 'theta_k')
+# Policies of the law a candidate inherits from the start file (the tuner's --velocity-filter,
+# --filter-hz, --theta-r-integral override them).
+SENSING_POLICIES = ('velocity_filter', 'velocity_filter_hz', 'theta_r_integral',
+                    'theta_r_integral_limit')
+# The integral extension's k_I [1/s] when searched (Space(search_integral=True)); it belongs
+# to the link chain (the dimension is listed under v_q, whose signal it integrates).
+INTEGRAL_BOUNDS = ('v_q', 'k_I', 0.1, 300.0)
 INTERMEDIATE = ('v_q', 'theta', 'v_theta', 'v_k')
 # (loop, quantity, lo, hi): quantities kappa, a, rho_inf, ratio = rho_0/rho_inf, l, M.
 def space_bounds(rate_hz, plant=None):
@@ -68,15 +75,22 @@ class Space:
     loops are unstable at 1 kHz) are clipped by `encode`.
 
     widen_margin: {loop: widen_margin [-]} carried unchanged into every candidate (not
-    searched; loops not named keep the law's default). Candidates get the law's default
-    funnel_init (law.PPCParams).
+    searched; loops not named keep the law's default). policies: PPCParams policies carried
+    into every candidate (e.g. velocity_filter, theta_r_integral); the others are the law's
+    defaults (funnel_init, ...). search_integral: k_I of the integral extension
+    (theta_r_integral) is searched too (INTEGRAL_BOUNDS, log-uniform), from
+    policies['theta_r_integral'].
     """
 
-    def __init__(self, search_m=(), base=None, rate_hz=1000.0, widen_margin=None):
+    def __init__(self, search_m=(), base=None, rate_hz=1000.0, widen_margin=None,
+                 policies=None, search_integral=False):
         self.base = {k: list(v) for k, v in (base or PAPER_LOOPS).items()}
         self.widen_margin = dict(widen_margin or {})
+        self.policies = dict(policies or {})
         self.rate_hz = float(rate_hz)
         self.dims = list(space_bounds(rate_hz))
+        if search_integral:
+            self.dims.append(INTEGRAL_BOUNDS)
         for loop in search_m:
             if loop in OUTPUT_LOOPS:
                 raise ValueError(f'M of the output loop {loop} is the specification')
@@ -98,7 +112,7 @@ class Space:
             else:
                 v = np.exp(np.log(lo) + (np.log(hi) - np.log(lo)) * zi)
             {'ratio': ratio, 'K': gain, 'g': slope}.get(q, out[loop])[
-                q if q not in ('ratio', 'K', 'g') else loop] = v
+                q if q not in ('ratio', 'K', 'g') else loop] = v     # k_I: out['v_q']['k_I']
         for loop, r in ratio.items():
             out[loop]['rho_0'] = out[loop]['rho_inf'] * r
         for loop in gain:
@@ -114,7 +128,8 @@ class Space:
             rho_0, rho_inf, l, M, a, kappa = loops[loop]
             g = _centre_slope(a, M, rho_inf)
             v = {'K': kappa * (1.0 + g * g), 'g': g, 'rho_inf': rho_inf,
-                 'ratio': rho_0 / rho_inf, 'l': l, 'M': M}[q]
+                 'ratio': rho_0 / rho_inf, 'l': l, 'M': M,
+                 'k_I': max(float(self.policies.get('theta_r_integral', 0.0)), lo)}[q]
             if q == 'M':
                 z.append((v - lo) / (hi - lo))
             else:
@@ -128,7 +143,10 @@ class Space:
                                   **({'widen_margin': self.widen_margin[loop]}
                                      if loop in self.widen_margin else {}))
                  for loop in PPC_LOOPS}
-        return PPCParams(loops, voltage_limit=voltage_limit)
+        policies = dict(self.policies)
+        if 'k_I' in d['v_q']:
+            policies['theta_r_integral'] = d['v_q']['k_I']
+        return PPCParams(loops, voltage_limit=voltage_limit, **policies)
 
 
 def bandwidth_start(rate_hz, plant=None):
