@@ -8,6 +8,7 @@ docs/studies.md document, measured under their own funnel_init (neutral): the pa
 scenario in the batch simulator and in the in-process ROS lockstep loop, the Monte Carlo of
 plants, the reference family and sensor noise.
 """
+import argparse
 import json
 import math
 import os
@@ -32,7 +33,9 @@ CONFIG = os.path.join(ROOT, 'config')
 #     every funnel, and (where all hold) the worst output |e|/rho;
 #   family_held: members of the reference family 'standard' (48) on the nominal plant that
 #     hold every funnel with max |e|/rho <= 0.8 for both outputs;
-#   noise: {std [rad]: fraction of vsj-montecarlo --n 200 --spread 0 --seed 0 --noise std}.
+#   noise: {std [rad]: fraction of vsj-montecarlo --n 200 --spread 0 --seed 0 --noise std};
+#   sensor: {setting: (fraction, worst output ratio) of vsj-montecarlo --n 1000 --spread 0.2
+#     --seed 0 --sensor setting} (vsj-noise-study's settings: encoders, differenced velocities).
 # The numbers are deterministic (seeded); a change in the law, the model or the file that
 # moves any of them fails here.
 DOCUMENTED = {
@@ -46,16 +49,30 @@ DOCUMENTED = {
     'ppc_1khz_delay.yaml': {'rate': 1000.0, 'ratio_q': 0.64148, 'ratio_theta_k': 0.57764,
                             'e_after_2s': (0.0063319, 0.0028978), 'mc20': (0.974, 0.73306),
                             'family_held': 10},
+    'ppc_1khz_encoder.yaml': {'rate': 1000.0, 'ratio_q': 0.49098, 'ratio_theta_k': 0.19257,
+                              'e_after_2s': (0.0049099, 0.0019257), 'mc20': (1.0, 0.60115),
+                              'family_held': 29, 'sensor': {'enc14 diff': (0.995, 0.62066)}},
     'ppc_500hz.yaml': {'rate': 500.0, 'ratio_q': 0.59648, 'ratio_theta_k': 0.36769,
                        'e_after_2s': (0.0059634, 0.0023888), 'mc20': (0.997, None),
                        'family_held': 13, 'noise': {3e-6: 0.94}},
 }
 RTOL = 1e-3          # relative tolerance on a documented ratio (they are printed to 4 digits)
+# Tolerance on a documented Monte Carlo share of 1000 runs: a run at the edge of holding may
+# go either way with the last bits of libm, which differ between CPUs (ppc_1khz.yaml at +-30 %:
+# 95.3 % on a Xeon, 95.4 % on an EPYC).
+MC_ABS = 0.002
 # The paper's gains at the shipped rates, +-24 V, neutral activation: v_theta breaks at
 # (vsj-rate-study, docs/studies.md).
 PAPER_GAINS_BREAK_S = {250.0: 0.032, 500.0: 0.020, 1000.0: 0.430}
 SHIPPED = {name: d['rate'] for name, d in DOCUMENTED.items()
            if os.path.exists(os.path.join(CONFIG, name))}
+
+
+def at_step(t, rate_hz):
+    """A break time [s] to one control step: once a run is lost, when a funnel breaks follows
+    the last bits of libm's exp/log, which differ between CPUs (measured: the paper's gains at
+    1 kHz break v_theta at 0.430 s on a Xeon, 0.429 s on an EPYC)."""
+    return pytest.approx(t, abs=1.0 / rate_hz + 1e-9)
 
 
 def _k_small_signal(lp, rho):
@@ -84,9 +101,9 @@ def test_rate_study_paper_gains_by_activation_mode_at_24v():
     ratio = float(re.search(r'e/rho_0 = ([0-9.]+)', strict['refused_message']).group(1))
     assert ratio == pytest.approx(19.93 / 9.0, abs=2e-3)
     assert (widen['first_violation_loop'], widen['first_violation_tau_s']) == (
-        'v_theta', pytest.approx(0.013, abs=1e-9))
+        'v_theta', at_step(0.013, 1000.0))
     assert (neutral['first_violation_loop'], neutral['first_violation_tau_s']) == (
-        'v_theta', pytest.approx(0.430, abs=1e-9))
+        'v_theta', at_step(0.430, 1000.0))
     assert neutral['max_abs_u_m_after_0_1s'] == 24.0     # saturated before it breaks
 
 
@@ -112,10 +129,10 @@ def test_rate_study_paper_gains_without_voltage_limit_follow_the_zoh_bound():
                             funnel_init=('neutral', 'widen'))
     got = {(r['rate_hz'], r['funnel_init']): (r['first_violation_loop'],
                                                r['first_violation_tau_s']) for r in rows}
-    assert got[(1000.0, 'neutral')] == ('v_theta', pytest.approx(0.004, abs=1e-9))
-    assert got[(1000.0, 'widen')] == ('v_theta', pytest.approx(0.132, abs=1e-9))
-    assert got[(2000.0, 'neutral')] == ('v_theta', pytest.approx(0.0975, abs=1e-9))
-    assert got[(2000.0, 'widen')] == ('v_theta', pytest.approx(0.256, abs=1e-9))
+    assert got[(1000.0, 'neutral')] == ('v_theta', at_step(0.004, 1000.0))
+    assert got[(1000.0, 'widen')] == ('v_theta', at_step(0.132, 1000.0))
+    assert got[(2000.0, 'neutral')] == ('v_theta', at_step(0.0975, 2000.0))
+    assert got[(2000.0, 'widen')] == ('v_theta', at_step(0.256, 2000.0))
     fast = [r for r in rows if r['rate_hz'] == 10000.0]
     assert all(r['held'] for r in fast)
     assert all(r['max_abs_u_m_demand'] > 24.0 for r in fast)   # the first ms need far more
@@ -279,7 +296,9 @@ def test_tuner_writes_a_loadable_params_file(tmp_path, capsys):
         'ros__parameters']
     # Every law parameter (the shipped file leaves the defaulted ones out), read back exactly.
     assert set(params) == set(ref) | {'violation_margin', 'velocity_filter',
-                                      'velocity_filter_hz'}
+                                      'velocity_filter_hz', 'theta_r_integral',
+                                      'theta_r_integral_limit'}
+    assert params['theta_r_integral'] == 0.0                # the paper's law unless asked
     assert PPCParams.from_yaml(rc_path).to_flat_dict() == report['params']
     for loop in PPC_LOOPS:
         assert set(params[loop]) == set(ref[loop]) | {'widen_margin'}
@@ -351,7 +370,7 @@ def test_shipped_config_holds_the_paper_scenario_in_the_batch_simulator(name):
     paper = batch.simulate(PPCParams.paper(), batch.model.TABLE_I, batch.References.paper(),
                            rate_hz=rate, duration=PAPER_GAINS_BREAK_S[rate] + 0.05,
                            voltage_limit=24.0)
-    assert paper.first(0) == ('v_theta', pytest.approx(PAPER_GAINS_BREAK_S[rate], abs=1e-9))
+    assert paper.first(0) == ('v_theta', at_step(PAPER_GAINS_BREAK_S[rate], rate))
 
 
 @pytest.mark.parametrize('name', sorted(SHIPPED))
@@ -361,7 +380,7 @@ def test_shipped_config_monte_carlo_of_plants_as_documented(name):
     rate = SHIPPED[name]
     held, worst = DOCUMENTED[name]['mc20']
     res, _ = montecarlo.run(_shipped_params(name), rate, 1000, 0.2, 0, workers=2)
-    assert np.mean(res.ok) == pytest.approx(held, abs=1e-9)
+    assert np.mean(res.ok) == pytest.approx(held, abs=MC_ABS)
     if worst is not None:
         assert np.max(res.worst_output_ratio[res.ok]) == pytest.approx(worst, rel=RTOL)
 
@@ -427,7 +446,7 @@ def test_shipped_config_monte_carlo_at_30_percent_as_documented(name):
     """vsj-montecarlo --n 1000 --spread 0.3 --seed 0, where the header documents it."""
     held, worst = DOCUMENTED[name]['mc30']
     res, _ = montecarlo.run(_shipped_params(name), SHIPPED[name], 1000, 0.3, 0, workers=2)
-    assert np.mean(res.ok) == pytest.approx(held, abs=1e-9)
+    assert np.mean(res.ok) == pytest.approx(held, abs=MC_ABS)
     if worst is not None:
         assert np.max(res.worst_output_ratio[res.ok]) == pytest.approx(worst, rel=RTOL)
 
@@ -439,7 +458,20 @@ def test_shipped_config_sensor_noise_as_documented(name):
     for std, held in DOCUMENTED[name]['noise'].items():
         res, _ = montecarlo.run(_shipped_params(name), SHIPPED[name], 200, 0.0, 0,
                                 noise=montecarlo.noise_vector(str(std)), workers=2)
-        assert np.mean(res.ok) == pytest.approx(held, abs=1e-9), std
+        assert np.mean(res.ok) == pytest.approx(held, abs=MC_ABS), std
+
+
+@pytest.mark.parametrize('name', sorted(n for n in SHIPPED if 'sensor' in DOCUMENTED[n]))
+def test_shipped_config_with_real_sensors_monte_carlo_as_documented(name):
+    """vsj-montecarlo --n 1000 --spread 0.2 --seed 0 --sensor SETTING: the documented share
+    of +-20 % plants holds every funnel with those sensors (issue target: >= 95 % with 14-bit
+    encoders and differenced velocities)."""
+    for sensor, (held, worst) in DOCUMENTED[name]['sensor'].items():
+        res, _ = montecarlo.run(_shipped_params(name), SHIPPED[name], 1000, 0.2, 0,
+                                sensor=sensor, workers=2)
+        assert np.mean(res.ok) == pytest.approx(held, abs=MC_ABS), sensor
+        assert np.max(res.worst_output_ratio[res.ok]) == pytest.approx(worst, rel=RTOL)
+    assert DOCUMENTED[name]['sensor'].get('enc14 diff', (0.0,))[0] >= 0.95
 
 
 def test_paper_gains_smallest_supply_at_2khz_as_documented():
@@ -453,3 +485,35 @@ def test_paper_gains_smallest_supply_at_2khz_as_documented():
                          rate_hz=2000.0, duration=10.0, voltage_limit=v)
     assert res.ok.tolist() == [True, False, False, True, True]
     assert [res.first(i)[0] for i in (1, 2)] == ['v_theta', 'v_theta']
+
+
+def test_tuner_carries_sensors_filter_and_searches_the_integral_extension(tmp_path):
+    """vsj-tune --encoder-bits 14 --velocity-source difference --velocity-filter lowpass
+    --filter-hz 50 --theta-r-integral 10 --search-integral: the candidates carry the filter,
+    k_I is a dimension of the search (from 10, inside its box), and the runs see the
+    encoders (tune.evaluate under those conditions differs from ideal sensors)."""
+    out = tmp_path / 'enc.yaml'
+    args = ['--rate', '1000', '--duration', '0.05', '--popsize', '8', '--maxiter', '1',
+            '--rounds', '1', '--train-plants', '0', '--verify-plants', '0',
+            '--verify-family', 'paper', '--stages', '1', '--velocity-filter', 'lowpass',
+            '--filter-hz', '50', '--theta-r-integral', '10', '--search-integral',
+            '--encoder-bits', '14', '--velocity-source', 'difference', '--no-progress',
+            '--out', str(out)]
+    tune.main(args)
+    p = PPCParams.from_yaml(out)
+    assert p.velocity_filter == 'lowpass' and p.velocity_filter_hz == 50.0
+    lo, hi = tune.INTEGRAL_BOUNDS[2:]
+    assert lo <= p.theta_r_integral <= hi
+    space = tune.Space(rate_hz=1000.0, policies={'theta_r_integral': 10.0},
+                       search_integral=True)
+    z = space.encode({k: tuple(v) for k, v in PAPER_LOOPS.items()})
+    assert space.n == len(tune.space_bounds(1000.0)) + 1
+    assert space.params(z).theta_r_integral == pytest.approx(10.0, rel=1e-12)
+    conditions = tune.conditions_from_args(argparse.Namespace(
+        noise=0.0, late=None, delay_model=None, command_delay=None, encoder_bits=14,
+        velocity_source='difference'))
+    assert conditions['encoder_resolution'] == [2 * math.pi / 2 ** 14] * 3
+    scen = tune.Scenarios.from_lists([batch.References.paper()], [batch.model.TABLE_I])
+    clean, _ = tune.evaluate(p, scen, 1000.0, 0.05, 24.0)
+    enc, _ = tune.evaluate(p, scen, 1000.0, 0.05, 24.0, **conditions)
+    assert enc.max_ratio['q'][0] != clean.max_ratio['q'][0]

@@ -29,6 +29,7 @@ import sys
 import numpy as np
 
 from vsj_studies import batch
+from vsj_studies.noise_study import SENSORS, sensor_fields
 from vsj_studies.report import add_run_arguments, new_figure, print_written, save_figure
 from vsj_msgs_py.contract import PPC_LOOPS
 from vsj_ppc_ros.law import PPCParams, performance
@@ -45,7 +46,13 @@ def noise_vector(text, velocity_ratio=10.0):
 
 
 def run(ppc, rate_hz, n, spread, seed, noise=None, reference='paper', duration=10.0,
-        voltage_limit=24.0, workers=1, progress=False):
+        voltage_limit=24.0, workers=1, progress=False, sensor=None):
+    """n plants +-spread (seed) on `reference`; sensor: a setting of
+    vsj_studies.noise_study.SENSORS (encoders, velocities by difference) seen by the law
+    besides `noise` (None: ideal). Returns (BatchResult, plant factors)."""
+    sensing = sensor_fields(sensor) if sensor else {}
+    if noise is not None:
+        sensing['noise_std'] = noise
     plants, factors = batch.perturbed_plants(n, spread, seed)
     if reference == 'paper':
         refs, x0 = batch.References.paper(), batch.X0_PAPER
@@ -55,9 +62,9 @@ def run(ppc, rate_hz, n, spread, seed, noise=None, reference='paper', duration=1
         refs = fam.subset(idx)
         x0 = batch.scenario_states(fam)[idx]
     res = batch.simulate(ppc, plants, refs, rate_hz=rate_hz, duration=duration, x0=x0,
-                         voltage_limit=voltage_limit, noise_std=noise, noise_seed=seed,
+                         voltage_limit=voltage_limit, noise_seed=seed,
                          envelope=('e_q_true', 'e_theta_k_true'), workers=workers,
-                         progress=progress, desc=f'MC {n} @ {rate_hz:g} Hz')
+                         progress=progress, desc=f'MC {n} @ {rate_hz:g} Hz', **sensing)
     return res, factors
 
 
@@ -144,6 +151,9 @@ def main(args=None):
     ap.add_argument('--seed', type=int, default=0)
     ap.add_argument('--noise', nargs='*', default=[], help='std levels (see module doc)')
     ap.add_argument('--velocity-noise-ratio', type=float, default=10.0)
+    ap.add_argument('--sensor', default=None, choices=list(SENSORS), help='a sensor setting of vsj-noise-study '
+                    '(e.g. "enc14 diff": 14-bit encoders, velocities by difference) in every '
+                    'run, besides --noise')
     ap.add_argument('--reference', default='paper', choices=('paper', 'small', 'standard'),
                     help='paper, or a family (run i gets member i mod size)')
     add_run_arguments(ap)
@@ -156,12 +166,14 @@ def _main(a, args):
     ppc = PPCParams.from_yaml(a.config)
     levels = [None] + [noise_vector(s, a.velocity_noise_ratio) for s in a.noise]
     report = {'config': a.config, 'rate_hz': a.rate, 'n': a.n, 'spread': a.spread,
-              'seed': a.seed, 'reference': a.reference, 'duration_s': a.duration,
+              'seed': a.seed, 'reference': a.reference, 'sensor': a.sensor or 'ideal',
+              'duration_s': a.duration,
               'voltage_limit': a.voltage_limit, 'machine': batch.machine_info(),
               'command': 'vsj-montecarlo ' + ' '.join(sys.argv[1:] if args is None else args),
               'levels': []}
     print(f'# {a.config} at {a.rate:g} Hz, {a.n} plants +-{a.spread}, seed {a.seed}, '
-          f'{a.reference} reference, +-{a.voltage_limit:g} V, {a.duration:g} s')
+          f'{a.reference} reference, +-{a.voltage_limit:g} V, {a.duration:g} s, sensors '
+          f'{a.sensor or "ideal"}')
     print(f'{"noise std":>28} {"held":>7} {"<=0.8":>7} {"worst e_q/rho":>13} '
           f'{"worst e_thk/rho":>15} {"first violated loops":>28} {"wall [s]":>8}')
     if a.out:
@@ -169,7 +181,7 @@ def _main(a, args):
     figures = []
     for j, noise in enumerate(levels):
         res, factors = run(ppc, a.rate, a.n, a.spread, a.seed, noise, a.reference, a.duration,
-                           a.voltage_limit, a.workers, a.progress)
+                           a.voltage_limit, a.workers, a.progress, a.sensor)
         s = summarize(res, factors, noise)
         report['levels'].append(s)
         label = 'none' if noise is None else ','.join(f'{v:g}' for v in noise[:2])

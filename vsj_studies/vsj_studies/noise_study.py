@@ -1,10 +1,14 @@
 """`vsj-noise-study`: do the funnels hold with real sensors and real command timing?
 
     vsj-noise-study --configs config/ppc_1khz.yaml,config/ppc_1khz_robust.yaml --rate 1000 \
-        [--filters none,lowpass,differentiator] [--filter-hz 100] [--delays 0,0.1e-3,...] \
-        [--duration 10] [--out DIR] [--workers N | --backend dask --scheduler ADDRESS]
+        [--filters config,none,lowpass,differentiator] [--filter-hz 100] [--laws config,paper] \
+        [--delays 0,0.1e-3,...] [--duration 10] [--out DIR] \
+        [--workers N | --backend dask --scheduler ADDRESS]
 
-For each configuration, each velocity filter of the controller (vsj_ppc_ros.filters) and
+For each configuration, each law (`config`: as the file says; `paper`: the same file with the
+integral extension off, theta_r_integral = 0, so an extended configuration is shown beside the
+paper's law on the same runs), each velocity filter of the controller (vsj_ppc_ros.filters;
+`config`: the file's own filter and cut-off) and
 each sensor setting of SENSORS (vsj_sim_ros.sensors: ideal; Gaussian noise 1e-6, 1e-5,
 1e-4 rad on the angles, 10x that in rad/s on the velocities; encoders of 14, 16 and 18 bits
 on all three angles with velocities by backward difference), the batch simulator (the
@@ -61,47 +65,79 @@ def scenario_set():
     return refs, batch.scenario_states(refs)
 
 
+LAWS = ('config', 'paper')
+
+
 def with_filter(ppc, kind, cutoff_hz):
+    """ppc with velocity filter `kind` at cutoff_hz [Hz]; 'config' keeps the file's."""
+    if kind == 'config':
+        return ppc
     return replace(ppc, velocity_filter=kind, velocity_filter_hz=cutoff_hz)
 
 
-def study(configs, rate_hz=1000.0, filters=('none',), filter_hz=100.0, sensors=tuple(SENSORS),
-          duration=10.0, voltage_limit=24.0, delays=(), workers=1, progress=False):
+def filter_label(ppc, kind):
+    if kind != 'config':
+        return kind
+    return (ppc.velocity_filter if ppc.velocity_filter == 'none'
+            else f'{ppc.velocity_filter} {ppc.velocity_filter_hz:g} Hz')
+
+
+def laws_of(path, base, laws):
+    """(label, PPCParams) per law: the file's; 'paper' only where the file extends the law."""
+    out = []
+    for law in laws:
+        if law == 'config':
+            out.append((os.path.basename(path), base))
+        elif np.any(np.asarray(base.theta_r_integral) > 0.0):
+            out.append((f'{os.path.basename(path)}, paper law (k_I = 0)',
+                        replace(base, theta_r_integral=0.0)))
+    return out
+
+
+def study(configs, rate_hz=1000.0, filters=('config',), filter_hz=100.0,
+          sensors=tuple(SENSORS), duration=10.0, voltage_limit=24.0, delays=(), workers=1,
+          progress=False, laws=('config',)):
     """Rows {config, filter, sensor, paper_held, family_held, family_n} and delay rows."""
     refs, x0 = scenario_set()
     rows, delay_rows = [], []
     for path in configs:
-        base = PPCParams.from_yaml(path)
-        for kind in filters:
-            ppc = with_filter(base, kind, filter_hz)
-            for name in sensors:
-                res = batch.simulate(ppc, batch.model.TABLE_I, refs, rate_hz=rate_hz,
-                                     duration=duration, x0=x0, voltage_limit=voltage_limit,
-                                     early_stop=True, workers=workers, progress=progress,
-                                     desc=f'{os.path.basename(path)} {kind} {name}',
-                                     **sensor_fields(name))
-                ok = np.asarray(res.ok)
-                rows.append({'config': os.path.basename(path), 'filter': kind, 'sensor': name,
-                             'paper_held': bool(ok[0]), 'family_held': int(ok[1:].sum()),
-                             'family_n': int(len(ok) - 1),
-                             'paper_first_violation': list(res.first(0))})
-        if delays:
-            d = np.asarray(delays, dtype=float)
-            res = batch.simulate(base, batch.model.TABLE_I, 'paper', rate_hz=rate_hz,
-                                 duration=duration, voltage_limit=voltage_limit, n=len(d),
-                                 command_delay=d, early_stop=True, workers=workers,
-                                 progress=progress, desc=f'{os.path.basename(path)} delays')
-            held = [float(v) for v, ok in zip(d, res.ok) if ok]
-            margin = 0.0
-            for v, ok in zip(d, res.ok):         # the largest delay below the first failure
-                if not ok:
-                    break
-                margin = float(v)
-            delay_rows.append({'config': os.path.basename(path), 'delays_s': d.tolist(),
-                               'held': [bool(v) for v in res.ok], 'margin_s': margin,
-                               'held_s': held,
-                               'first_violation': [list(res.first(i)) for i in range(len(d))]})
+        for label, base in laws_of(path, PPCParams.from_yaml(path), laws):
+            _study_one(label, base, filters, filter_hz, sensors, refs, x0, rate_hz, duration,
+                       voltage_limit, delays, workers, progress, rows, delay_rows)
     return rows, delay_rows
+
+
+def _study_one(label, base, filters, filter_hz, sensors, refs, x0, rate_hz, duration,
+               voltage_limit, delays, workers, progress, rows, delay_rows):
+    """The rows of one law (label, PPCParams), appended to rows and delay_rows."""
+    for kind in filters:
+        ppc = with_filter(base, kind, filter_hz)
+        for name in sensors:
+            res = batch.simulate(ppc, batch.model.TABLE_I, refs, rate_hz=rate_hz,
+                                 duration=duration, x0=x0, voltage_limit=voltage_limit,
+                                 early_stop=True, workers=workers, progress=progress,
+                                 desc=f'{label} {kind} {name}', **sensor_fields(name))
+            ok = np.asarray(res.ok)
+            rows.append({'config': label, 'filter': filter_label(ppc, kind), 'sensor': name,
+                         'paper_held': bool(ok[0]), 'family_held': int(ok[1:].sum()),
+                         'family_n': int(len(ok) - 1),
+                         'paper_first_violation': list(res.first(0))})
+    if delays:
+        d = np.asarray(delays, dtype=float)
+        res = batch.simulate(base, batch.model.TABLE_I, 'paper', rate_hz=rate_hz,
+                             duration=duration, voltage_limit=voltage_limit, n=len(d),
+                             command_delay=d, early_stop=True, workers=workers,
+                             progress=progress, desc=f'{label} delays')
+        held = [float(v) for v, ok in zip(d, res.ok) if ok]
+        margin = 0.0
+        for v, ok in zip(d, res.ok):         # the largest delay below the first failure
+            if not ok:
+                break
+            margin = float(v)
+        delay_rows.append({'config': label, 'delays_s': d.tolist(),
+                           'held': [bool(v) for v in res.ok], 'margin_s': margin,
+                           'held_s': held,
+                           'first_violation': [list(res.first(i)) for i in range(len(d))]})
 
 
 def _groups(rows):
@@ -151,8 +187,12 @@ def main(args=None):
     ap = argparse.ArgumentParser(prog='vsj-noise-study', description=__doc__.split('\n')[0])
     ap.add_argument('--configs', required=True, help='comma-separated PPC params files')
     ap.add_argument('--rate', type=float, default=1000.0)
-    ap.add_argument('--filters', default='none')
-    ap.add_argument('--filter-hz', type=float, default=100.0)
+    ap.add_argument('--filters', default='config', help='comma list of config (the file\'s), '
+                    'none, lowpass, differentiator')
+    ap.add_argument('--filter-hz', type=float, default=100.0,
+                    help='cut-off of the lowpass / differentiator rows [Hz]')
+    ap.add_argument('--laws', default='config', help='comma list of config (as the file '
+                    'says), paper (the file with the integral extension off, where it has one)')
     ap.add_argument('--sensors', default=','.join(SENSORS))
     ap.add_argument('--delays', default='', help='comma-separated constant delays [s]')
     add_run_arguments(ap)
@@ -167,7 +207,7 @@ def main(args=None):
     with batch.running_on(a.backend, a.scheduler):
         rows, delay_rows = study(a.configs.split(','), a.rate, a.filters.split(','),
                                  a.filter_hz, sensors, a.duration, a.voltage_limit, delays,
-                                 a.workers, a.progress)
+                                 a.workers, a.progress, a.laws.split(','))
     text = markdown(rows, delay_rows, sensors)
     print(text)
     if not a.out:

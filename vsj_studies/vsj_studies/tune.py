@@ -52,13 +52,15 @@ from vsj_studies.montecarlo import noise_vector
 from vsj_msgs_py.contract import PPC_LOOPS
 from vsj_ppc_ros import schema
 from vsj_ppc_ros.law import PPCParams
-from vsj_studies.tune_space import (INTERMEDIATE, OUTPUT_LOOPS, SENSING_POLICIES, Space,
+from vsj_studies.tune_space import (INTEGRAL_BOUNDS, INTERMEDIATE, OUTPUT_LOOPS,
+                                    SENSING_POLICIES, Space,
                                     bandwidth_start, space_bounds)
 
 __all__ = ['tune', 'main', 'evaluate', 'Scenarios', 'Space', 'space_bounds',
            'bandwidth_start', 'training_set', 'verification_set', 'corner_plant',
            'run_scores', 'candidate_score', 'header_text', 'plot_scores', 'score_figure_path',
-           'OUTPUT_LOOPS', 'INTERMEDIATE', 'FAMILIES', 'CORNERS', 'CHAINS']
+           'OUTPUT_LOOPS', 'INTERMEDIATE', 'FAMILIES', 'CORNERS', 'CHAINS', 'INTEGRAL_BOUNDS',
+           'conditions_from_args']
 
 FAMILIES = ('paper', 'small', 'standard', 'mixed-small', 'mixed-standard')
 RATIO_OUT = 0.8          # spec: max |e|/rho of both outputs
