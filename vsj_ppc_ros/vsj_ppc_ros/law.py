@@ -88,7 +88,7 @@ is 0.1 % of the band). A step whose unclamped ratio is outside the band is flagg
 Integral extension (NOT the paper; theta_r_integral = k_I > 0 [1/s], default 0 = off).
 Eq (17) has no reference term (NOTES item 5): the motor angle that holds the link where q_d
 asks must come out of e_vq, hence out of e_q, so the chain q -> u_m needs a large gain
-(~1e6-1e7 V/rad in the tuned 1 kHz sets), which amplifies measurement noise and quantization.
+(4e5-8e6 V/rad in the paper-law 1 kHz sets), which amplifies measurement noise and quantization.
 The extension adds an integral of the v_q loop's own signal s_vq (the right side of (17)):
 
     theta_r = s_vq + theta_i,   d theta_i/dt = k_I s_vq,   |theta_i| <= theta_r_integral_limit
