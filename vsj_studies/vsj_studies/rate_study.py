@@ -26,7 +26,6 @@ holds on the paper's scenario (`smallest_supply`, to TOL V; DIR/smallest_supply.
 DIR/smallest_supply.png: every supply tried per rate).
 """
 import argparse
-import json
 import math
 import os
 import sys
@@ -35,8 +34,8 @@ from dataclasses import replace
 import numpy as np
 
 from vsj_studies import batch
-from vsj_studies.report import (add_run_arguments, new_figure, print_written, progress_bar,
-                                save_figure)
+from vsj_studies.report import (add_run_arguments, command_line, new_figure, print_written,
+                                progress_bar, save_figure, write_json)
 from vsj_msgs_py.contract import PPC_LOOPS
 from vsj_ppc_ros.law import FUNNEL_INIT_MODES, FunnelInitError, PPCParams
 
@@ -306,16 +305,10 @@ def _main(ap, a, args):
     if not a.out:
         print_written()
         return 0
-    os.makedirs(a.out, exist_ok=True)
-    data = os.path.join(a.out, 'rate_study.json')
-    with open(data, 'w', encoding='utf-8') as fh:
-        json.dump(batch.json_safe({'config': a.config, 'reference': a.reference,
-                   'voltage_limit': limit,
-                   'funnel_init': list(modes or (ppc.funnel_init,)),
-                   'duration_s': a.duration, 'machine': batch.machine_info(),
-                   'command': 'vsj-rate-study ' + ' '.join(
-                       sys.argv[1:] if args is None else args),
-                   'rows': rows}), fh, indent=2)
+    data = write_json(a.out, 'rate_study.json', {
+        'config': a.config, 'reference': a.reference, 'voltage_limit': limit,
+        'funnel_init': list(modes or (ppc.funnel_init,)), 'duration_s': a.duration,
+        'rows': rows}, command_line('vsj-rate-study', args))
     print_written([plot(rows, os.path.join(a.out, 'rate_study.png'), title)], [data])
     return 0
 
@@ -380,14 +373,9 @@ def _main_supply(a, ppc, rates, modes, args):
     if not a.out:
         print_written()
         return 0
-    os.makedirs(a.out, exist_ok=True)
-    data = os.path.join(a.out, 'smallest_supply.json')
-    with open(data, 'w', encoding='utf-8') as fh:
-        json.dump(batch.json_safe({'config': a.config, 'duration_s': a.duration,
-                                   'machine': batch.machine_info(),
-                                   'command': 'vsj-rate-study ' + ' '.join(
-                                       sys.argv[1:] if args is None else args),
-                                   'supply': out}), fh, indent=2)
+    data = write_json(a.out, 'smallest_supply.json',
+                      {'config': a.config, 'duration_s': a.duration, 'supply': out},
+                      command_line('vsj-rate-study', args))
     print_written([plot_supply(out, os.path.join(a.out, 'smallest_supply.png'), title)], [data])
     return 0
 

@@ -11,6 +11,7 @@ Every long command (`vsj-rate-study`, `vsj-tune`, `vsj-montecarlo`, `vsj-noise-s
     figures: PATH[, PATH...]
 """
 import argparse
+import json
 import math
 import os
 import platform
@@ -33,6 +34,22 @@ def json_safe(obj):
     if isinstance(obj, np.ndarray):
         return json_safe(obj.tolist())
     return obj
+
+
+def write_json(out_dir, name, doc, command):
+    """out_dir/name: doc (json_safe) with the machine and the command line that made it;
+    creates out_dir. Returns the path."""
+    os.makedirs(out_dir, exist_ok=True)
+    path = os.path.join(out_dir, name)
+    with open(path, 'w', encoding='utf-8') as fh:
+        json.dump(json_safe({**doc, 'machine': machine_info(), 'command': command}), fh,
+                  indent=2)
+    return path
+
+
+def command_line(prog, args=None):
+    """`prog` and its arguments as run (sys.argv when args is None)."""
+    return prog + ' ' + ' '.join(sys.argv[1:] if args is None else args)
 
 
 def machine_info():
