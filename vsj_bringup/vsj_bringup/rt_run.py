@@ -271,22 +271,28 @@ def run(seconds, layout='two-process', ppc_params=None, rate_hz=1000.0,
     res['ppc'] = {k: diag.get(k) for k in ('references', 'reference_loop_cpu_max_us',
                                              'reference_parse_max_ms', 'violations_total',
                                              'stale_states', 'activations', 't0_s', 't0_ns')}
-    res.update(summary(signals, labels, timing, float(diag.get('t0_s', 'nan')), dt))
+    t0_s = float(diag.get('t0_s', 'nan'))
+    answer = (answer_delays(signals, labels, timing, t0_s, dt)
+              if len(signals) and len(timing) and np.isfinite(t0_s) else None)
+    res.update(summary(signals, labels, timing, t0_s, dt, answer))
     arrays = {'timing': timing, 'signals': signals, 'labels': np.array(labels)}
+    if answer is not None:
+        arrays['answer_step'], arrays['answer_delay_s'] = answer
     if want_states:
         from vsj_msgs_py.views import joint_state_to_arrays, stamp_ns
         st = _decode(col.raw['states'], JointState)
         arrays['state_stamp'] = np.array([stamp_ns(m) * 1e-9 for m in st])
         arrays['x'] = np.array([joint_state_to_arrays(m)[0] for m in st]).reshape(-1, 6)
         arrays['effort'] = np.array([joint_state_to_arrays(m)[1] for m in st]).reshape(-1, 3)
-    arrays['t0_s'] = float(diag.get('t0_s', 'nan'))
+    arrays['t0_s'] = t0_s
     arrays['reference_until_s'] = res.get('reference_until_s', float('nan'))
     res['arrays'] = arrays
     return res
 
 
-def summary(signals, labels, timing, t0_s, dt_s):
-    """Item-6 figures of one run from its arrays."""
+def summary(signals, labels, timing, t0_s, dt_s, answer=None):
+    """Item-6 figures of one run from its arrays; answer: `answer_delays`' result if already
+    computed (else computed here)."""
     out = {'steps': int(len(signals))}
     if len(timing):
         d = timing[:, 1]
@@ -309,8 +315,10 @@ def summary(signals, labels, timing, t0_s, dt_s):
         out['time_to_first_violation_s'] = min(held) if held else None
         out['outputs_held'] = all(out['first_violation_s'][k] is None
                                   for k in ('q', 'theta_k'))
-        if len(timing) and np.isfinite(t0_s):
-            k, d = answer_delays(signals, labels, timing, t0_s, dt_s)
+        if answer is None and len(timing) and np.isfinite(t0_s):
+            answer = answer_delays(signals, labels, timing, t0_s, dt_s)
+        if answer is not None:
+            k, d = answer
             fin = np.isfinite(d)
             out['answered_fraction'] = float(fin.mean())
             out['on_time_fraction'] = float(np.mean(d < dt_s))
@@ -335,8 +343,11 @@ def save_arrays(res, path):
     a = dict(res['arrays'])
     labels = [str(x) for x in a['labels']]
     dt = 1.0 / res['rate_hz']
-    if len(a['signals']) and len(a['timing']) and np.isfinite(a['t0_s']):
-        k, d = answer_delays(a['signals'], labels, a['timing'], a['t0_s'], dt)
+    answer = (a.pop('answer_step'), a.pop('answer_delay_s')) if 'answer_step' in a else None
+    if answer is None and len(a['signals']) and len(a['timing']) and np.isfinite(a['t0_s']):
+        answer = answer_delays(a['signals'], labels, a['timing'], a['t0_s'], dt)
+    if answer is not None:
+        k, d = answer
         seq = np.full(int(k.max()) + 1, np.inf)
         seq[k] = d                                  # steps the controller skipped: inf
     else:
