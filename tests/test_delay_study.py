@@ -48,3 +48,8 @@ def test_run_time_places_each_rearm_after_the_previous_segment():
     t, rearms = delay_study.run_time(tau)
     assert rearms == 1
     np.testing.assert_allclose(t, np.arange(8) * 1e-3, atol=1e-15)
+    # Several re-arms, the later ones within a step of each other: one step per row.
+    tau = np.r_[np.arange(3), np.arange(2), [0.0], np.arange(4)] * 1e-3
+    t, rearms = delay_study.run_time(tau)
+    assert rearms == 3
+    np.testing.assert_allclose(t, np.arange(10) * 1e-3, atol=1e-15)

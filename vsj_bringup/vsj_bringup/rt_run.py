@@ -154,7 +154,7 @@ def answer_delays(signals, labels, timing, t0_s, dt_s, lookahead=50):
     k = np.round(signals[:, i_t] / dt_s).astype(np.int64)
     delay = np.full(len(signals), np.inf)
     # Only up to the first re-arm (tau restarts there): t0_s is the first activation's.
-    resets = np.flatnonzero(np.diff(signals[:, i_t]) < 0)
+    resets = np.flatnonzero(np.diff(signals[:, i_t]) <= 0)
     if len(resets):
         signals, k, delay = signals[:resets[0] + 1], k[:resets[0] + 1], delay[:resets[0] + 1]
     # On the step grid (stamps are ~1e9 s: as floats they resolve only 0.2 us): the arrival

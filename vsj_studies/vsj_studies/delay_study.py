@@ -49,11 +49,12 @@ def run_time(tau):
     activation) restarts at each re-arm: each segment is placed after the previous one's
     last step (the 0 V periods between them are not counted, a few ms at most)."""
     tau = np.asarray(tau, dtype=float)
-    out = tau.copy()
-    resets = np.flatnonzero(np.diff(tau) < 0) + 1
-    for r in resets:
-        out[r:] += out[r - 1] + (tau[1] - tau[0] if len(tau) > 1 else 0.0) - tau[r]
-    return out, len(resets)
+    resets = np.flatnonzero(np.diff(tau) <= 0) + 1      # tau rises within a segment
+    step = tau[1] - tau[0] if len(tau) > 1 else 0.0
+    # Segment s (from resets[s - 1]) is shifted by the sum of the jumps before it.
+    offset = np.concatenate([[0.0], np.cumsum(tau[resets - 1] + step - tau[resets])])
+    segment = np.searchsorted(resets, np.arange(len(tau)), side='right')
+    return tau + offset[segment], len(resets)
 
 
 def observed(path):
