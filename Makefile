@@ -26,7 +26,7 @@ $(STAMP): requirements.txt $(PKG_META) Makefile
 	@echo "setup: $(VENV) ready ($$($(BIN)/python --version))"
 
 test: setup
-	$(BIN)/python -m pytest -q tests
+	$(BIN)/python -m pytest -q --durations=15 tests
 
 # Section IV: the paper's gains at 10 kHz with the 24 V supply for 10 s; prints the metrics
 # and the run beside the paper's claims for Figs. 5-7 (measured | paper | holds).
