@@ -190,7 +190,9 @@ def test_realtime_node_reports_each_commands_arrival_delay(timing):
     assert np.all(np.min(np.abs(rows[:, :1] - np.array(ans.stamps)[None, :] * 1e-9),
                          axis=1) < 0.05)
     delay, latency = rows[:, 1], rows[:, 2]
-    assert np.all(latency >= 0.0) and 0.0 < np.median(delay) < 5e-3
+    # Within two periods: the delay also counts the timer's lateness after the nominal
+    # instant, which a slow machine adds to the answer's latency (CI: 3.7 + 1.6 ms at 200 Hz).
+    assert np.all(latency >= 0.0) and 0.0 < np.median(delay) < 2.0 / 200.0
     # delay - latency = publication - nominal sampling instant: the timer's jitter, which on
     # a loaded machine reaches a few periods, and a tick a little early (a fraction of one).
     assert np.all(np.abs(delay - latency) < 0.1)
