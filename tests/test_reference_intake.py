@@ -127,7 +127,7 @@ def test_a_long_reference_mid_run_does_not_hold_the_real_time_loop(layout):
     points at 1 kHz then 10 ms points. The controller's loop thread spends well under one
     period on it (CPU time, robust to this machine's scheduling); end to end, no state
     near its arrival waits for its command anywhere near the 87 ms that deserializing it
-    on the loop's thread cost (this VM's own stalls reach a few ms: the worst latency is
+    on the loop's thread cost (this VM's own stalls reach tens of ms: the worst latency is
     reported, docs/performance.md)."""
     from vsj_bringup import rt_run
 
@@ -138,4 +138,6 @@ def test_a_long_reference_mid_run_does_not_hold_the_real_time_loop(layout):
     assert res['long_reference']['points'] > 10001
     cpu_us = float(res['ppc']['reference_loop_cpu_max_us'])
     assert 0.0 < cpu_us < 1000.0, res['ppc']
-    assert res['latency_us']['max'] < 20000.0, res['latency_us']
+    # Below the 87 ms of the loop-thread deserialization with room for the VM's own stalls
+    # (up to ~22 ms in 5-s runs on the 2-core EPYC VM; 10-14 ms on the Xeon).
+    assert res['latency_us']['max'] < 50000.0, res['latency_us']
