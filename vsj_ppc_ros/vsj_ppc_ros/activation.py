@@ -106,8 +106,8 @@ def initial_funnels(fields, X, R, t, mode, violation_margin, vectorized, theta_i
 
     fields: per loop {field: (N,) array} of LoopParams; mode: 'neutral' | 'widen' | 'strict'
     (the rule of the law's module docstring); vectorized: report (N,) arrays, else floats;
-    theta_i: (N,) integral part of theta_r kept through a re-arm (None: eq 17). Returns (consts per loop of
-    (N,) arrays, report, zero_bad (N,) bool, failure messages). Nothing is raised here,
+    theta_i: (N,) integral part of theta_r kept through a re-arm (None: eq 17). Returns
+    (consts per loop of (N,) arrays, report, zero_bad (N,) bool, failure messages). Nothing is raised here,
     so that a batch re-arm can skip the systems it cannot re-arm; a failure is the first
     loop of a chain that is refused (the loops after it in that chain are computed from a
     clamped signal, so they are not judged).

@@ -151,9 +151,9 @@ def main(args=None):
     ap.add_argument('--seed', type=int, default=0)
     ap.add_argument('--noise', nargs='*', default=[], help='std levels (see module doc)')
     ap.add_argument('--velocity-noise-ratio', type=float, default=10.0)
-    ap.add_argument('--sensor', default=None, choices=list(SENSORS), help='a sensor setting of vsj-noise-study '
-                    '(e.g. "enc14 diff": 14-bit encoders, velocities by difference) in every '
-                    'run, besides --noise')
+    ap.add_argument('--sensor', default=None, choices=list(SENSORS),
+                    help='a sensor setting of vsj-noise-study (e.g. "enc14 diff": 14-bit '
+                    'encoders, velocities by difference) in every run, besides --noise')
     ap.add_argument('--reference', default='paper', choices=('paper', 'small', 'standard'),
                     help='paper, or a family (run i gets member i mod size)')
     add_run_arguments(ap)

@@ -86,6 +86,8 @@ def laws_of(path, base, laws):
     """(label, PPCParams) per law: the file's; 'paper' only where the file extends the law."""
     out = []
     for law in laws:
+        if law not in LAWS:
+            raise ValueError(f'law {law!r}: one of {LAWS}')
         if law == 'config':
             out.append((os.path.basename(path), base))
         elif np.any(np.asarray(base.theta_r_integral) > 0.0):
@@ -203,11 +205,15 @@ def main(args=None):
         print(f'vsj-noise-study: unknown sensors {unknown}; known: {list(SENSORS)}',
               file=sys.stderr)
         return 2
+    laws = [v.strip() for v in a.laws.split(',') if v.strip()]
+    if any(v not in LAWS for v in laws):
+        print(f'vsj-noise-study: --laws {a.laws!r}: known {list(LAWS)}', file=sys.stderr)
+        return 2
     delays = [float(v) for v in a.delays.split(',') if v.strip()]
     with batch.running_on(a.backend, a.scheduler):
         rows, delay_rows = study(a.configs.split(','), a.rate, a.filters.split(','),
                                  a.filter_hz, sensors, a.duration, a.voltage_limit, delays,
-                                 a.workers, a.progress, a.laws.split(','))
+                                 a.workers, a.progress, laws)
     text = markdown(rows, delay_rows, sensors)
     print(text)
     if not a.out:
