@@ -13,7 +13,7 @@ PKG_META := $(foreach p,$(PKGS),$(p)/setup.py $(p)/setup.cfg $(p)/package.xml)
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export PYTHONDONTWRITEBYTECODE := 1
 
-.PHONY: setup test demo demo-1khz bench clean
+.PHONY: setup test soak demo demo-1khz bench clean
 
 setup: $(STAMP)
 
@@ -25,8 +25,12 @@ $(STAMP): requirements.txt $(PKG_META) Makefile
 	@touch $(STAMP)
 	@echo "setup: $(VENV) ready ($$($(BIN)/python --version))"
 
+# The soak runs 2 simulated minutes here (about 2.5 min wall on a 2-core VM); `make soak` runs 10.
 test: setup
-	$(BIN)/python -m pytest -q --durations=15 tests
+	VSJ_SOAK_SECONDS=$${VSJ_SOAK_SECONDS:-120} $(BIN)/python -m pytest -q --durations=15 tests
+
+soak: setup
+	VSJ_SOAK_SECONDS=600 $(BIN)/python -m pytest -q -s tests/test_soak.py
 
 # Section IV: the paper's gains at 10 kHz with the 24 V supply for 10 s; prints the metrics
 # and the run beside the paper's claims for Figs. 5-7 (measured | paper | holds).
@@ -38,9 +42,10 @@ demo-1khz: setup
 	$(BIN)/vsj-demo --config config/scenario_1khz.yaml --rate 1000 --out runs/paper_1khz --overwrite
 
 # Loop performance, then 3 ten-minute real-time runs of each layout (two processes, composed)
-# at 1 kHz with the delay-tolerant gains: about 70 minutes. `vsj-bench --quick` takes one.
+# at 1 kHz with the delay-tolerant gains under SCHED_FIFO 50 (where allowed; the bench says
+# when not): about 70 minutes. `vsj-bench --quick` takes one.
 bench: setup
-	$(BIN)/vsj-bench --runs 3 --realtime-seconds 600 --save-dir runs/bench_rt \
+	$(BIN)/vsj-bench --runs 3 --realtime-seconds 600 --rt-priority 50 --save-dir runs/bench_rt \
 		--ppc-params config/ppc_1khz_delay.yaml --out runs/bench.json
 
 clean:

@@ -53,6 +53,26 @@ def test_interpolation_is_c1_at_the_knots_and_pchip_does_not_overshoot():
     np.testing.assert_allclose(pchip_slopes(knots, pos)[1], [0.0, 0.0])   # flat plateaus
 
 
+def test_a_long_trajectory_adds_no_object_per_point_for_the_cyclic_collector():
+    """60,800 points (a 608 s reference every 10 ms): the per-step storage is a few flat
+    lists of floats, not one list per point (those made a full collection on the loop's
+    thread walk 60,800 objects: pauses of 10-20 ms), and it still samples the Hermite cubic
+    exactly; `release` empties it."""
+    import gc
+
+    t = np.arange(60800) * 0.01
+    pos = np.column_stack([t ** 3, -2.0 * t ** 3])
+    vel = np.column_stack([3.0 * t ** 2, -6.0 * t ** 2])
+    gc.collect()
+    before = len(gc.get_objects())
+    traj = Trajectory(0.0, t, pos, vel)
+    assert len(gc.get_objects()) - before < 50
+    for tau in (0.005, 123.456, 607.985):
+        assert traj.sample(tau) == pytest.approx((tau ** 3, -2.0 * tau ** 3), rel=1e-12)
+    traj.release()
+    assert all(len(getattr(traj, k)) == 0 for k in ('_t', '_q', '_k', '_vq', '_vk'))
+
+
 def test_trajectory_refusals():
     with pytest.raises(TrajectoryError, match='non_increasing_time'):
         Trajectory(0.0, [0.0, 1.0, 1.0], np.zeros((3, 2)))

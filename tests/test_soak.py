@@ -1,4 +1,4 @@
-"""Soak: 10 simulated minutes in lockstep on a periodic reference.
+"""Soak: simulated minutes in lockstep on a periodic reference (10 by default; `make test` runs 2).
 
 Simulator, controller and a counting monitor in one process on the EventsExecutor (the
 fastest loop here). Checked: no funnel violation and nothing non-finite over the whole run;
@@ -10,7 +10,7 @@ received every step at the end; the law's event log is bounded).
 
 Configuration: 1 kHz, 24 V, the tuned gains (config/ppc_1khz.yaml) or, without that file,
 tests/data/ppc_soak_1khz.yaml (see `soak_config`).
-VSJ_SOAK_SECONDS shortens the run for a quick check (default 600).
+VSJ_SOAK_SECONDS sets the simulated length (default 600; `make test` 120, `make soak` 600).
 """
 import gc
 import os
@@ -109,7 +109,7 @@ def _rss_kb():
 
 
 @pytest.mark.slow
-def test_soak_10_simulated_minutes_lockstep_no_violation_bounded_memory_no_growing_queues():
+def test_soak_lockstep_no_violation_bounded_memory_no_growing_queues():
     rate, vlim, ppc_params, label = soak_config()
     traj = sampled(soak_reference, SOAK_S + 30.0, 0.01)       # velocities: C1 Hermite, 10 ms
     ref = trajectory_msg(traj.times, traj.positions[:, 0], traj.positions[:, 1],

@@ -228,15 +228,23 @@ class VsjPpcNode(ManagedNode):
         text = (f'reference accepted: {len(new.times)} points, {new.times[-1]:.3f} s, start '
                 f'at {new.start_s:.4f} s{blend}')
         if self._ctl.active:        # off the loop's thread: the old one is freed there too
-            self._intake.defer(self._log_info, text, old)
-        else:
-            self.get_logger().info(text)
+            self._intake.defer(self._log_and_release, text, old)
+            return
         del old
         if self._sup.waiting:
-            self._control_step()            # lockstep: the waiting state gets its command
+            self._control_step()            # the waiting state gets its command first
+        if self._ctl.active:                # just activated: the loop runs from here on
+            self._intake.defer(self._log_info, text)
+        else:
+            self._log_info(text)
 
-    def _log_info(self, text, *_dropped):
-        self.get_logger().info(text)
+    def _log_and_release(self, text, old):
+        """On the intake's worker: log, then free the replaced reference a chunk at a time
+        (nothing else holds it: the supervisor samples only the new one)."""
+        self._log_info(text)
+        old = getattr(old, 'new', old)              # a Blended: its trajectory
+        if hasattr(old, 'release'):
+            old.release()
 
     def _parse_reference(self, raw):
         """Serialized JointTrajectory -> (stamp [ns], Trajectory with start NaN). Runs on
@@ -393,19 +401,32 @@ class VsjPpcNode(ManagedNode):
             detail = (f'loop {ev.loop} at tau = {ev.tau:.4f} s, e/rho = {ev.ratio:.4g}'
                       if ev else '')
             if self._throttle('violation'):         # logged off the loop's thread
-                self._intake.defer(self.get_logger().warning, f'funnel violation #{total}: '
+                self._intake.defer(self._log_warning, f'funnel violation #{total}: '
                                    f'{detail} (on_violation={self._params["on_violation"]})')
 
     def _log_note(self, kind, text):
-        log = self.get_logger()
-        if kind == 'activated':
-            log.info(text)
+        if kind in ('activated', 'clock'):
+            emit = self._log_info
         elif kind == 'activation_refused':
-            log.error(text)
-        elif kind == 'clock':
-            log.info(text)
+            emit = self._log_error
         elif self._throttle(kind):
-            log.warning(text)
+            emit = self._log_warning
+        else:
+            return
+        if self._ctl.active:                # off the loop's thread (~0.6 ms per record)
+            self._intake.defer(emit, text)
+        else:
+            emit(text)
+
+    # One call site per severity (rclpy refuses two severities from one line).
+    def _log_info(self, text):
+        self.get_logger().info(text)
+
+    def _log_warning(self, text):
+        self.get_logger().warning(text)
+
+    def _log_error(self, text):
+        self.get_logger().error(text)
 
     def _total_violations(self):
         return int(sum(self._ctl.violations.values()))

@@ -64,6 +64,18 @@ def pchip_slopes(t, y):
     return m
 
 
+CHUNK = 2048          # values per tolist()/del while a loop may wait for the GIL
+
+
+def _floats(values):
+    """values (K,) -> list of K Python floats, converted CHUNK at a time."""
+    values = np.ascontiguousarray(values, dtype=float)
+    out = []
+    for i in range(0, len(values), CHUNK):
+        out.extend(values[i:i + CHUNK].tolist())
+    return out
+
+
 class Trajectory:
     """(q_d, theta_kd) [rad] as a C1 function of time.
 
@@ -95,10 +107,21 @@ class Trajectory:
         self.times = times
         self.positions = positions
         self.velocities = velocities
-        self._t = times.tolist()                # plain floats for the per-step path
-        self._p = positions.tolist()
-        self._v = velocities.tolist()
+        # Plain floats for the per-step path, one flat list per column, built in chunks:
+        # the intake's worker builds them while the loop runs, and one tolist() of a
+        # (K, 2) array holds the GIL for the whole array (24 ms for 60,800 points here,
+        # one list object per row); a chunk holds it ~0.05 ms.
+        self._t = _floats(times)
+        self._q, self._k = _floats(positions[:, 0]), _floats(positions[:, 1])
+        self._vq, self._vk = _floats(velocities[:, 0]), _floats(velocities[:, 1])
         self._cursor = 0
+
+    def release(self):
+        """Empty the per-step lists a chunk at a time (freeing 60,800 floats at once holds
+        the GIL ~1 ms): for the thread that drops a long trajectory while a loop runs."""
+        for lst in (self._t, self._q, self._k, self._vq, self._vk):
+            while lst:
+                del lst[-CHUNK:]
 
     @classmethod
     def setpoint(cls, start_s, q_d, theta_kd):
@@ -113,9 +136,9 @@ class Trajectory:
         tau = t_s - self.start_s
         ts = self._t
         if tau <= ts[0]:
-            return self._p[0][0], self._p[0][1]
+            return self._q[0], self._k[0]
         if tau >= ts[-1]:
-            return self._p[-1][0], self._p[-1][1]
+            return self._q[-1], self._k[-1]
         k = self._cursor
         if not ts[k] <= tau < ts[k + 1]:
             if k + 2 < len(ts) and ts[k + 1] <= tau < ts[k + 2]:
@@ -131,9 +154,9 @@ class Trajectory:
         h10 = s3 - 2.0 * s2 + s
         h01 = -2.0 * s3 + 3.0 * s2
         h11 = s3 - s2
-        p0, p1, v0, v1 = self._p[k], self._p[k + 1], self._v[k], self._v[k + 1]
-        return (h00 * p0[0] + h10 * h * v0[0] + h01 * p1[0] + h11 * h * v1[0],
-                h00 * p0[1] + h10 * h * v0[1] + h01 * p1[1] + h11 * h * v1[1])
+        q, tk, vq, vk = self._q, self._k, self._vq, self._vk
+        return (h00 * q[k] + h10 * h * vq[k] + h01 * q[k + 1] + h11 * h * vq[k + 1],
+                h00 * tk[k] + h10 * h * vk[k] + h01 * tk[k + 1] + h11 * h * vk[k + 1])
 
     def sample_array(self, t_s):
         """Vectorized `sample` over times t_s (M,) -> (M, 2)."""

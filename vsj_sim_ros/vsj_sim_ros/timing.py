@@ -105,6 +105,9 @@ class ArrivalDelays:
         self.recent = deque(maxlen=size)
         self.all = np.zeros(keep)
         self.n = 0
+        # numpy's percentile costs ~18 ms on its first call in a process (lazy set-up):
+        # paid here, not in the first diagnostics of a running loop.
+        self.stats((0.0, 1.0), 1.0)
 
     def add(self, delay_s):
         self.recent.append(delay_s)
