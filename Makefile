@@ -37,7 +37,8 @@ soak: setup
 demo: setup
 	$(BIN)/vsj-demo --config config/scenario_paper.yaml --out runs/paper --overwrite
 
-# The paper's scenario at 1 kHz with the 24 V supply and the tuned gains (config/ppc_1khz.yaml).
+# The paper's scenario at 1 kHz with the 24 V supply, lockstep, and the exact-sampling gains
+# (config/ppc_1khz_exact.yaml).
 demo-1khz: setup
 	$(BIN)/vsj-demo --config config/scenario_1khz.yaml --rate 1000 --out runs/paper_1khz --overwrite
 
@@ -46,7 +47,7 @@ demo-1khz: setup
 # when not): about 70 minutes. `vsj-bench --quick` takes one.
 bench: setup
 	$(BIN)/vsj-bench --runs 3 --realtime-seconds 600 --rt-priority 50 --save-dir runs/bench_rt \
-		--ppc-params config/ppc_1khz_delay.yaml --out runs/bench.json
+		--ppc-params config/ppc_1khz.yaml --out runs/bench.json
 
 clean:
 	rm -rf $(VENV) build install log runs .pytest_cache

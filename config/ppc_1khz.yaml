@@ -1,37 +1,32 @@
-# PPC gains for 1 kHz control under +-24 V, found by vsj-tune (differential evolution on the
-# batch simulator: the nodes' own law and model code, zero-order hold, 10 s per run).
-# Output funnels q, theta_k: exactly Table II (rho_0 0.1, rho_inf 0.01, l 4, M 1); M of every
-# loop as Table II. Searched: kappa, a of all six loops; rho_0, rho_inf, l of v_q, theta,
-# v_theta, v_k; widen_margin 0.1 in every loop (not searched).
-# Search (run with funnel_init widen; its start was the best of earlier vsj-tune runs from
-# tune.bandwidth_start, those files are not kept):
-#   vsj-tune --rate 1000 --out config/ppc_1khz.yaml --start <previous best> --stages 4
-#     --rounds 2 --train-family mixed-small --train-plants 30 --corners
-#     --verify-family mixed-standard --verify-plants 300 --popsize 40 --maxiter 60
-#     --patience 20 --seed 11
-# Three vsj-tune searches under funnel_init neutral from this file (--stages 4, --corners,
-# --popsize 40 --maxiter 60; (a) --rounds 2 --train-family mixed-small --train-plants 30
-# --verify-family mixed-standard --verify-plants 300 --patience 20 --seed 11; (b) the same
-# with --train-plants 10 --verify-plants 100 --patience 15 --seed 12; (c) --rounds 1
-# --train-family small --train-plants 0 --verify-family mixed-standard --verify-plants 100
-# --patience 15 --seed 13) moved the best training score only from 1.777 to 1.750, 1.886 to
-# 1.843 and 2.028 to 1.963 (a score <= 1 passes every training run) and were stopped after
-# 19, 24 and 51 generations; the gains here are kept.
-# funnel_init neutral. Verified with it (docs/studies.md section 3; tests/test_studies.py),
+# PPC gains for 1 kHz control under +-24 V that tolerate command delay: the set for a
+# real-time simulator (command_timing: arrival) or hardware, where a command acts from the
+# instant it arrives. Found by vsj-tune against a constant delay of one full period (each
+# command arrives at the end of its period), from config/ppc_1khz_robust.yaml at commit 2d05096:
+#   vsj-tune --rate 1000 --out config/ppc_1khz.yaml --start config/ppc_1khz_robust.yaml
+#     --stages 4 --rounds 2 --train-family paper --train-plants 3 --corners
+#     --verify-family paper --verify-plants 30 --popsize 40 --maxiter 60 --patience 25
+#     --seed 41 --command-delay 0.001 --workers 1
+# Output funnels q, theta_k: exactly Table II; M of every loop as Table II; widen_margin 0.1.
+# funnel_init neutral. Verified (docs/studies.md "Command delay"; tests/test_studies.py),
 # paper reference and x(0), 1 kHz, +-24 V, 10 s:
-#   * nominal plant (vsj-rate-study --config config/ppc_1khz.yaml --rates 1000): every funnel
-#     held, max |e_q|/rho 0.2372, max |e_thetak|/rho 0.0540; after 2 s |e_q| <= 2.30e-3 rad,
-#     |e_thetak| <= 5.12e-4 rad; after 0.1 s |u_m| <= 5.60 V, |u_k| <= 1.31 V;
-#   * Monte Carlo of plants (vsj-montecarlo --config config/ppc_1khz.yaml --rate 1000 --n 1000
-#     --spread S --seed 0): +-20 %: 100 % hold every funnel (worst output ratio 0.261);
-#     +-30 %: 95.3 % (first violations: v_theta 46, v_k 1);
-#   * reference family 'standard', nominal plant (vsj-rate-study ... --rates 1000 --reference
-#     standard): 33 of 48 members hold with max output |e|/rho <= 0.8;
-#   * sensor noise, nominal plant, 200 runs (vsj-montecarlo ... --n 200 --spread 0 --seed 0
-#     --noise 1e-7 1e-6 3e-6 1e-5; std on q, theta, theta_k, 10x on the velocities):
-#     1e-7 rad: 100 %; 1e-6, 3e-6, 1e-5: 0 %.
-# With funnel_init widen the same gains give 0.2358 / 0.0540, +-20 %: 100 %, +-30 %: 95.2 %,
-# 33 of 48, the same noise fractions. Not a guarantee outside what was simulated.
+#   * lockstep, nominal plant: every funnel held, max |e_q|/rho 0.6415, max |e_thetak|/rho
+#     0.5776; after 2 s |e_q| <= 6.33e-03 rad, |e_thetak| <= 2.90e-03 rad;
+#   * delay margin: constant command delays up to 1.1 ms hold every funnel (1.25 ms breaks
+#     v_theta at 3.62 s, 1.5 ms at 0.52 s). Same table for the other sets: ppc_1khz_exact.yaml 0 ms,
+#     ppc_1khz_robust.yaml 0.35 ms, the paper's gains at 10 kHz 0.1 ms;
+#   * Monte Carlo of plants (vsj-montecarlo --config config/ppc_1khz.yaml --rate 1000
+#     --n 1000 --spread S --seed 0): +-20 %: 97.4 % hold every funnel (worst output ratio
+#     0.733); +-30 %: 88.9 %;
+#   * reference family 'standard', nominal plant: 10 of 48 members hold with max output
+#     |e|/rho <= 0.8;
+#   * emulated real time (vsj_studies.delays.DelayModel of the recorded runs in
+#     docs/performance.md, 8 runs of 60 s): composed (vsj-loop) 3 of 8 hold, the others break
+#     v_theta at 0.6-59 s; two processes 0 of 8 (0.01-1.8 s).
+# Real-time runs of 10 minutes, 1 kHz, SCHED_FIFO 50, 2-core VM (docs/performance.md): composed
+# (vsj-loop) kept both output funnels in 3 of 3 runs (2 without any violation, 1 with v_theta
+# out on 5 steps), two processes in 1 of 3 (no violation; the others lost v_theta at 71.6 s
+# and 512 s in bursts of answers 1-2.4 ms late). The lockstep set with the most margin in the
+# Monte Carlo and over references is config/ppc_1khz_exact.yaml (no delay margin).
 # Every number is a float so that ROS 2 types the parameters as double.
 vsj_ppc:
   ros__parameters:
@@ -40,44 +35,53 @@ vsj_ppc:
       rho_inf: 0.01
       l: 4.0
       M: 1.0
-      a: 0.011765154641889736
-      kappa: 168.04647864244743
+      a: 0.0024166035105917956
+      kappa: 229.14852541325496
+      widen_margin: 0.1
     v_q:
-      rho_0: 33.51935872082266
-      rho_inf: 16.98182554425563
-      l: 3.5056106212637346
+      rho_0: 25.102785585311597
+      rho_inf: 10.754531464325126
+      l: 3.3172466766206163
       M: 1.0
-      a: 157.93138411729296
-      kappa: 0.0001933909444308214
+      a: 168.5268355743807
+      kappa: 0.00010498649559706377
+      widen_margin: 0.1
     theta:
-      rho_0: 2.079701343161969
-      rho_inf: 2.0374145661031875
-      l: 1.894503909622492
+      rho_0: 2.988182231560348
+      rho_inf: 2.0416581217149266
+      l: 13.3096978749823
       M: 0.0
-      a: 0.4586734020938132
-      kappa: 1092.7725209799673
+      a: 0.0633762752430325
+      kappa: 391.4838733235408
+      widen_margin: 0.1
     v_theta:
-      rho_0: 74.97592488510766
-      rho_inf: 28.53979052530714
-      l: 3.287009434944366
+      rho_0: 3.5781750140071766
+      rho_inf: 1.6487316981213116
+      l: 0.9294306687555755
       M: 1.0
-      a: 5.090757273206153
-      kappa: 46.34791595971229
+      a: 0.12984210214573946
+      kappa: 36.55553658883413
+      widen_margin: 0.1
     theta_k:
       rho_0: 0.1
       rho_inf: 0.01
       l: 4.0
       M: 1.0
-      a: 0.008783697548460288
-      kappa: 410.8074986982994
+      a: 0.07442701898245414
+      kappa: 1.370801089478507
+      widen_margin: 0.1
     v_k:
-      rho_0: 4.594733299660374
-      rho_inf: 2.118745705879038
-      l: 13.320924459706223
+      rho_0: 14.073950814381385
+      rho_inf: 5.6342330146400945
+      l: 11.177223842141684
       M: 1.0
-      a: 1.0408479242741528
-      kappa: 5.724551408234819
+      a: 0.1432769216414635
+      kappa: 5.217417237231288
+      widen_margin: 0.1
     funnel_init: neutral
     on_violation: continue
     voltage_limit: 24.0
+    violation_margin: 0.001
+    velocity_filter: none
+    velocity_filter_hz: 100.0
     state_timeout: 0.1

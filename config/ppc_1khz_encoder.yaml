@@ -29,7 +29,7 @@
 #     differenced velocities) holds the paper scenario; the same gains with the paper's law
 #     (theta_r_integral 0) hold none, not even with exact sensors;
 #   * delay margin: constant command delays up to 0.5 ms hold every funnel (0.75 ms breaks);
-#     config/ppc_1khz_delay.yaml holds 1.1 ms but no encoder.
+#     config/ppc_1khz.yaml holds 1.1 ms but no encoder.
 # Every number is a float so that ROS 2 types the parameters as double.
 vsj_ppc:
   ros__parameters:

@@ -1,5 +1,6 @@
 # PPC gains for 1 kHz control under +-24 V, tuned for robustness to the plant and to sensor
-# noise (the alternative to ppc_1khz.yaml, which covers more references). Found by vsj-tune
+# noise (the alternative to ppc_1khz_exact.yaml, which covers more references); constant-delay
+# margin 0.35 ms (0.5 ms breaks; docs/studies.md "Gains for a delayed loop"). Found by vsj-tune
 # under funnel_init neutral with noise in training and verification, in two searches from the
 # gains of config/ppc_1khz_robust.yaml at commit 289f2ee (git show
 # 289f2ee:config/ppc_1khz_robust.yaml > robust_289f2ee.yaml):

@@ -32,7 +32,7 @@ from vsj_sim_ros.sim_node import VsjSimNode
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CONFIG = os.path.join(ROOT, 'config')
 # VSJ_PPC_1KHZ: another tuned file to try (default: the repository's).
-TUNED_1KHZ = os.environ.get('VSJ_PPC_1KHZ', os.path.join(CONFIG, 'ppc_1khz.yaml'))
+TUNED_1KHZ = os.environ.get('VSJ_PPC_1KHZ', os.path.join(CONFIG, 'ppc_1khz_exact.yaml'))
 DEEP = QoSProfile(depth=100000, reliability=ReliabilityPolicy.RELIABLE)
 RELAY_STATES = '/vsj/relay/joint_states'
 RELAY_COMMANDS = '/vsj/relay/voltage_command'
@@ -43,7 +43,7 @@ OUTPUTS = ('q', 'theta_k')
 def holding_config():
     """(rate_hz, voltage_limit, ppc parameter dict, label) where the funnels hold in lockstep.
 
-    The tuned 1 kHz gains (config/ppc_1khz.yaml) with 24 V when they exist, else the
+    The tuned 1 kHz gains (config/ppc_1khz_exact.yaml) with 24 V when they exist, else the
     paper's gains at 10 kHz with the 24 V supply (they hold there with the default neutral
     activation, NOTES item 4; at 1 kHz they break the v_theta funnel at ~0.48 s).
     """
@@ -63,7 +63,7 @@ PAPER_10KHZ = (10000.0, 24.0, {'voltage_limit': 24.0}, "paper's gains at 10 kHz,
 
 def lockstep_configs():
     """{name: (rate_hz, voltage_limit, ppc parameters, label)}: the paper's gains at 10 kHz
-    with 24 V, and the tuned 1 kHz gains with 24 V when config/ppc_1khz.yaml exists."""
+    with 24 V, and the tuned 1 kHz gains with 24 V when config/ppc_1khz_exact.yaml exists."""
     configs = {'paper_10khz': PAPER_10KHZ}
     if os.path.exists(TUNED_1KHZ):
         configs['tuned_1khz'] = holding_config()

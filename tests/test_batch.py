@@ -330,7 +330,7 @@ def test_late_commands_hold_the_previous_voltages_seeded_and_independent_of_batc
     """late_commands: a late step keeps the previous step's voltages (checked against the
     scalar law + model with the same late pattern); p = 0 is the in-time loop; the pattern
     is seeded and does not depend on workers or early stops."""
-    ppc = PPCParams.from_yaml(os.path.join(CONFIG, 'ppc_1khz.yaml'))
+    ppc = PPCParams.from_yaml(os.path.join(CONFIG, 'ppc_1khz_exact.yaml'))
     kw = dict(rate_hz=1000.0, duration=0.3, voltage_limit=24.0)
     none = batch.simulate(ppc, model.TABLE_I, 'paper', **kw)
     zero = batch.simulate(ppc, model.TABLE_I, 'paper', late_commands=(0.0, 0.0, 1.0, 0.0), **kw)

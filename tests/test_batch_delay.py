@@ -153,10 +153,10 @@ def test_a_delay_model_draws_each_runs_sequence_from_its_own_stream():
 
 
 def test_the_delay_set_holds_its_stated_margin():
-    """config/ppc_1khz_delay.yaml header: constant delays up to 1.1 ms hold every funnel on
+    """config/ppc_1khz.yaml header: constant delays up to 1.1 ms hold every funnel on
     the paper scenario at 1 kHz, 24 V; 1.25 ms breaks v_theta at 3.62 s."""
     p = PPCParams.from_yaml(os.path.join(os.path.dirname(DATA), '..', 'config',
-                                         'ppc_1khz_delay.yaml'))
+                                         'ppc_1khz.yaml'))
     res = batch.simulate(p, model.TABLE_I, 'paper', rate_hz=1000.0, duration=10.0, n=3,
                          command_delay=np.array([1.0e-3, 1.1e-3, 1.25e-3]))
     assert res.ok[0] and res.ok[1]

@@ -9,7 +9,7 @@ Every loop runs with the CompAct-VSA's 24 V supply. Where funnels must hold, the
 the paper's gains at 10 kHz (config/ppc_paper.yaml, default neutral activation: every funnel
 holds on the paper's scenario, NOTES item 4). Their margins at 24 V are small: a 1 Nm link
 pulse of 50 ms or 1e-5 rad of sensor noise breaks them (measured below). The pulse and loss
-tests also run the tuned 1 kHz gains when config/ppc_1khz.yaml exists; for those the funnels
+tests also run the tuned 1 kHz gains when config/ppc_1khz_exact.yaml exists; for those the funnels
 must hold or every violation be reported. The real-time tests run at 1 kHz (the tuned gains,
 else the paper's, which break v_theta there at ~0.48 s: those tests pin the fault handling,
 not the funnels).
@@ -627,7 +627,7 @@ def _pulse_run(cfg, torque, on_violation='continue', seconds=0.8, start=0.5, wid
 # pulse, first violation [s]). Measured here and offline (law + model, 24 V, the torque on
 # the steps after the 0.5 s stamp as the simulator applies it): the paper's gains at 10 kHz
 # hold 0.9 Nm and break v_theta at 1 Nm (first at 0.5675 s); the tuned 1 kHz gains
-# (config/ppc_1khz.yaml, neutral activation) hold 0.6 Nm and break v_theta at 0.8 Nm, 82 ms
+# (config/ppc_1khz_exact.yaml, neutral activation) hold 0.6 Nm and break v_theta at 0.8 Nm, 82 ms
 # after the pulse ends (first at 0.632 s). The cascade's gain saturates the
 # 24 V link motor long before the torque it can deliver (k_theta 24 V = 33.9 Nm against
 # 5.2 Nm of gravity) is needed.

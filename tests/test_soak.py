@@ -8,7 +8,7 @@ tracing every allocation slows the loop ~4x, so not over the whole run); no grow
 stalls, so the simulator never republishes; the monitor, on bounded keep-last queues, has
 received every step at the end; the law's event log is bounded).
 
-Configuration: 1 kHz, 24 V, the tuned gains (config/ppc_1khz.yaml) or, without that file,
+Configuration: 1 kHz, 24 V, the tuned gains (config/ppc_1khz_exact.yaml) or, without that file,
 tests/data/ppc_soak_1khz.yaml (see `soak_config`).
 VSJ_SOAK_SECONDS sets the simulated length (default 600; `make test` 120, `make soak` 600).
 """
@@ -53,7 +53,7 @@ SOAK_GAINS = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'data',
 
 
 def soak_config():
-    """The tuned 1 kHz gains (config/ppc_1khz.yaml) with 24 V; without them the soak's own
+    """The tuned 1 kHz gains (config/ppc_1khz_exact.yaml) with 24 V; without them the soak's own
     1 kHz / 24 V gains (tests/data/ppc_soak_1khz.yaml: hold this reference, nominal plant,
     nothing more). The paper's gains are verified on the paper's scenario at 2 and 10 kHz with
     24 V (NOTES item 4), not on this reference, and at 2 kHz they broke on other references

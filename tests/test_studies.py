@@ -39,14 +39,14 @@ CONFIG = os.path.join(ROOT, 'config')
 # The numbers are deterministic (seeded); a change in the law, the model or the file that
 # moves any of them fails here.
 DOCUMENTED = {
-    'ppc_1khz.yaml': {'rate': 1000.0, 'ratio_q': 0.23719, 'ratio_theta_k': 0.053987,
+    'ppc_1khz_exact.yaml': {'rate': 1000.0, 'ratio_q': 0.23719, 'ratio_theta_k': 0.053987,
                       'e_after_2s': (0.0023035, 0.00051224), 'mc20': (1.0, 0.26131),
                       'mc30': (0.953, None), 'family_held': 33, 'noise': {1e-6: 0.0}},
     'ppc_1khz_robust.yaml': {'rate': 1000.0, 'ratio_q': 0.60419, 'ratio_theta_k': 0.11301,
                              'e_after_2s': (0.0060419, 0.0011301), 'mc20': (1.0, 0.64673),
                              'mc30': (1.0, 0.67227), 'family_held': 16,
                              'noise': {3e-6: 1.0, 1e-5: 0.61}},
-    'ppc_1khz_delay.yaml': {'rate': 1000.0, 'ratio_q': 0.64148, 'ratio_theta_k': 0.57764,
+    'ppc_1khz.yaml': {'rate': 1000.0, 'ratio_q': 0.64148, 'ratio_theta_k': 0.57764,
                             'e_after_2s': (0.0063319, 0.0028978), 'mc20': (0.974, 0.73306),
                             'family_held': 10},
     'ppc_1khz_encoder.yaml': {'rate': 1000.0, 'ratio_q': 0.49098, 'ratio_theta_k': 0.19257,
@@ -58,7 +58,7 @@ DOCUMENTED = {
 }
 RTOL = 1e-3          # relative tolerance on a documented ratio (they are printed to 4 digits)
 # Tolerance on a documented Monte Carlo share of 1000 runs: a run at the edge of holding may
-# go either way with the last bits of libm, which differ between CPUs (ppc_1khz.yaml at +-30 %:
+# go either way with the last bits of libm, which differ between CPUs (ppc_1khz_exact.yaml at +-30 %:
 # 95.3 % on a Xeon, 95.4 % on an EPYC).
 MC_ABS = 0.002
 # The paper's gains at the shipped rates, +-24 V, neutral activation: v_theta breaks at
@@ -315,7 +315,7 @@ def test_tuner_start_file_carries_its_widen_margin(tmp_path):
     """--start: the start file's per-loop widen_margin is in every candidate and in the
     written file (it is not searched); funnel_init is the law's default (neutral)."""
     start = tmp_path / 'start.yaml'
-    text = open(os.path.join(CONFIG, 'ppc_1khz.yaml')).read()
+    text = open(os.path.join(CONFIG, 'ppc_1khz_exact.yaml')).read()
     start.write_text(text.replace('    v_theta:\n', '    v_theta:\n      widen_margin: 0.25\n'))
     assert PPCParams.from_yaml(str(start)).loops['v_theta'].widen_margin == 0.25
     out = tmp_path / 'tuned.yaml'
@@ -499,11 +499,20 @@ def test_tuner_carries_sensors_filter_and_searches_the_integral_extension(tmp_pa
             '--filter-hz', '50', '--theta-r-integral', '10', '--search-integral',
             '--encoder-bits', '14', '--velocity-source', 'difference', '--no-progress',
             '--out', str(out)]
-    tune.main(args)
+    ckpt = tmp_path / 'ckpt.json'
+    tune.main(args + ['--checkpoint', str(ckpt)])
     p = PPCParams.from_yaml(out)
     assert p.velocity_filter == 'lowpass' and p.velocity_filter_hz == 50.0
     lo, hi = tune.INTEGRAL_BOUNDS[2:]
     assert lo <= p.theta_r_integral <= hi
+    # A JSON checkpoint as --start carries the filter and k_I as a YAML start does.
+    out2 = tmp_path / 'from_ckpt.yaml'
+    tune.main(args[:args.index('--velocity-filter')] + [
+        '--search-integral', '--no-progress', '--maxiter', '1', '--start', str(ckpt),
+        '--out', str(out2)])
+    p2 = PPCParams.from_yaml(out2)
+    assert p2.velocity_filter == 'lowpass' and p2.velocity_filter_hz == 50.0
+    assert lo <= p2.theta_r_integral <= hi
     space = tune.Space(rate_hz=1000.0, policies={'theta_r_integral': 10.0},
                        search_integral=True)
     z = space.encode({k: tuple(v) for k, v in PAPER_LOOPS.items()})

@@ -1,10 +1,10 @@
-# Gains for the soak (tests/test_soak.py) when config/ppc_1khz.yaml does not exist:
+# Gains for the soak (tests/test_soak.py) when config/ppc_1khz_exact.yaml does not exist:
 # a 1 kHz / 24 V candidate from the first stage of `vsj-tune --rate 1000` (paper reference,
 # nominal plant; output funnels q, theta_k exactly Table II). Verified for the soak only:
 # batch.simulate over 600 s of the soak's periodic reference at 1 kHz / 24 V holds every
 # funnel (max |e/rho| q 0.371, theta_k 0.138; max |e_q| after 2 s 0.0027 rad). NOT robust:
 # a 5 Nm link pulse, 10 % message loss or a 10 ms outage at 0 V breaks it (measured), so it
-# is no substitute for the tuned gains of config/ppc_1khz.yaml.
+# is no substitute for the tuned gains of config/ppc_1khz_exact.yaml.
 vsj_ppc:
   ros__parameters:
     q:

@@ -30,7 +30,8 @@ import numpy as np
 
 from vsj_studies import batch
 from vsj_studies.noise_study import SENSORS, sensor_fields
-from vsj_studies.report import add_run_arguments, new_figure, print_written, save_figure
+from vsj_studies.report import (add_run_arguments, command_line, new_figure, print_written,
+                                 save_figure, write_json)
 from vsj_msgs_py.contract import PPC_LOOPS
 from vsj_ppc_ros.law import PPCParams, performance
 
@@ -168,9 +169,7 @@ def _main(a, args):
     report = {'config': a.config, 'rate_hz': a.rate, 'n': a.n, 'spread': a.spread,
               'seed': a.seed, 'reference': a.reference, 'sensor': a.sensor or 'ideal',
               'duration_s': a.duration,
-              'voltage_limit': a.voltage_limit, 'machine': batch.machine_info(),
-              'command': 'vsj-montecarlo ' + ' '.join(sys.argv[1:] if args is None else args),
-              'levels': []}
+              'voltage_limit': a.voltage_limit, 'levels': []}
     print(f'# {a.config} at {a.rate:g} Hz, {a.n} plants +-{a.spread}, seed {a.seed}, '
           f'{a.reference} reference, +-{a.voltage_limit:g} V, {a.duration:g} s, sensors '
           f'{a.sensor or "ideal"}')
@@ -198,9 +197,7 @@ def _main(a, args):
     if not a.out:
         print_written()
         return 0
-    data = os.path.join(a.out, 'montecarlo.json')
-    with open(data, 'w', encoding='utf-8') as fh:
-        json.dump(batch.json_safe(report), fh, indent=2)
+    data = write_json(a.out, 'montecarlo.json', report, command_line('vsj-montecarlo', args))
     print_written(figures, [data])
     return 0
 

@@ -20,7 +20,6 @@ largest delay that holds. Written: DIR/noise_study.json, DIR/noise_study.md (the
 DIR/noise_study.png.
 """
 import argparse
-import json
 import math
 import os
 import sys
@@ -30,8 +29,8 @@ import numpy as np
 
 from vsj_ppc_ros.law import PPCParams
 from vsj_studies import batch
-from vsj_studies.report import (add_run_arguments, json_safe, machine_info, new_figure,
-                                print_written, save_figure)
+from vsj_studies.report import (add_run_arguments, command_line, new_figure, print_written,
+                                save_figure, write_json)
 
 # name -> (noise std on the angles [rad] or 0, encoder bits or None, velocity source)
 SENSORS = {
@@ -219,11 +218,10 @@ def main(args=None):
     if not a.out:
         print_written()
         return 0
-    os.makedirs(a.out, exist_ok=True)
-    data = [os.path.join(a.out, 'noise_study.json'), os.path.join(a.out, 'noise_study.md')]
-    with open(data[0], 'w', encoding='utf-8') as fh:
-        json.dump(json_safe({'machine': machine_info(), 'args': vars(a), 'rows': rows,
-                             'delays': delay_rows}), fh, indent=1)
+    data = [write_json(a.out, 'noise_study.json', {'args': vars(a), 'rows': rows,
+                                                   'delays': delay_rows},
+                       command_line('vsj-noise-study', args)),
+            os.path.join(a.out, 'noise_study.md')]
     with open(data[1], 'w', encoding='utf-8') as fh:
         fh.write(text)
     print_written([figure(rows, sensors, os.path.join(a.out, 'noise_study.png'))], data)

@@ -518,12 +518,13 @@ def main(args=None):
     if a.start and a.start.endswith('.json'):
         with open(a.start, encoding='utf-8') as fh:
             doc = json.load(fh)
-        p = Space(tuple(s for s in a.search_M.split(',') if s), rate_hz=a.rate).params(
-            np.array(doc['z']), a.voltage_limit)
+        p = Space(tuple(s for s in a.search_M.split(',') if s), rate_hz=a.rate,
+                  search_integral=a.search_integral).params(np.array(doc['z']), a.voltage_limit)
         x0 = {k: (lp.rho_0, lp.rho_inf, lp.l, lp.M, lp.a, lp.kappa) for k, lp in p.loops.items()}
         flat = doc.get('params') or {}
         widen_margin = {k: float(flat[f'{k}.widen_margin']) for k in PPC_LOOPS
                         if f'{k}.widen_margin' in flat}
+        policies = {f: flat[f] for f in SENSING_POLICIES if f in flat}     # as a YAML start
     elif a.start:
         p = PPCParams.from_yaml(a.start)
         x0 = {k: (lp.rho_0, lp.rho_inf, lp.l, lp.M, lp.a, lp.kappa) for k, lp in p.loops.items()}
