@@ -22,11 +22,12 @@
 #   * emulated real time (vsj_studies.delays.DelayModel of the recorded runs in
 #     docs/performance.md, 8 runs of 60 s): composed (vsj-loop) 3 of 8 hold, the others break
 #     v_theta at 0.6-59 s; two processes 0 of 8 (0.01-1.8 s).
-# Real-time runs of 10 minutes, 1 kHz, SCHED_FIFO 50, 2-core VM (docs/performance.md): composed
-# (vsj-loop) kept both output funnels in 3 of 3 runs (2 without any violation, 1 with v_theta
-# out on 5 steps), two processes in 1 of 3 (no violation; the others lost v_theta at 71.6 s
-# and 512 s in bursts of answers 1-2.4 ms late). The lockstep set with the most margin in the
-# Monte Carlo and over references is config/ppc_1khz_exact.yaml (no delay margin).
+# Real-time runs of 10 minutes, 1 kHz, SCHED_FIFO 50, 2-core VM (docs/performance.md): two
+# processes held every funnel with no violation in 3 consecutive runs on the quiet VM, in 1 of
+# 3 while it was shared (the others lost v_theta at 71.6 s and 512 s in bursts of answers
+# 1-2.4 ms late); composed (vsj-loop) kept both output funnels in 3 of 3 on the shared VM (2
+# without any violation). The lockstep set with the most margin in the Monte Carlo and over
+# references is config/ppc_1khz_exact.yaml (no delay margin).
 # Every number is a float so that ROS 2 types the parameters as double.
 vsj_ppc:
   ros__parameters:
