@@ -242,8 +242,7 @@ class VsjPpcNode(ManagedNode):
         """On the intake's worker: log, then free the replaced reference a chunk at a time
         (nothing else holds it: the supervisor samples only the new one)."""
         self._log_info(text)
-        old = getattr(old, 'new', old)              # a Blended: its trajectory
-        if hasattr(old, 'release'):
+        if old is not None:
             old.release()
 
     def _parse_reference(self, raw):

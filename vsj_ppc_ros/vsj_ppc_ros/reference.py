@@ -206,6 +206,10 @@ class Blended:
     def end_s(self):
         return max(self.new.end_s, self.t_blend_s + self.duration_s)
 
+    def release(self):
+        """Empty the blended-into trajectory's per-step lists (Trajectory.release)."""
+        self.new.release()
+
     def sample(self, t_s):
         q, tk = self.new.sample(t_s)
         w = 1.0 - smoothstep5((t_s - self.t_blend_s) / self.duration_s)

@@ -515,11 +515,11 @@ def main(args=None):
     x0 = None
     widen_margin = None
     policies = {}
+    search_m = tuple(s for s in a.search_M.split(',') if s)
     if a.start and a.start.endswith('.json'):
         with open(a.start, encoding='utf-8') as fh:
             doc = json.load(fh)
-        p = Space(tuple(s for s in a.search_M.split(',') if s), rate_hz=a.rate,
-                  search_integral=a.search_integral).params(np.array(doc['z']), a.voltage_limit)
+        p = Space(search_m, rate_hz=a.rate, search_integral=a.search_integral).params(np.array(doc['z']), a.voltage_limit)
         x0 = {k: (lp.rho_0, lp.rho_inf, lp.l, lp.M, lp.a, lp.kappa) for k, lp in p.loops.items()}
         flat = doc.get('params') or {}
         widen_margin = {k: float(flat[f'{k}.widen_margin']) for k in PPC_LOOPS
@@ -535,7 +535,6 @@ def main(args=None):
                         ('theta_r_integral', a.theta_r_integral)):
         if value is not None:
             policies[name] = value
-    search_m = tuple(s for s in a.search_M.split(',') if s)
     with batch.running_on(a.backend, a.scheduler):
         result = _tune_from_args(a, search_m, x0, widen_margin, policies)
     command = 'vsj-tune ' + ' '.join(sys.argv[1:] if args is None else args)
