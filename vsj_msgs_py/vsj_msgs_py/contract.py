@@ -105,6 +105,22 @@ def theta_k_from_stiffness(sigma, K_E=K_E_DEFAULT, Delta=DELTA_DEFAULT, n=N_DEFA
     return float(theta_k) if np.ndim(sigma) == 0 else theta_k
 
 
+def theta_k_rate_from_stiffness(sigma, sigma_rate, K_E=K_E_DEFAULT, Delta=DELTA_DEFAULT,
+                                n=N_DEFAULT):
+    """d theta_k/dt [rad/s] of a stiffness trajectory sigma(t) [Nm/rad], rate [Nm/(rad s)].
+
+    The chain rule through the inverse of eq (9) (`theta_k_from_stiffness`): with
+    s = sqrt(sigma / K_E), theta_k = s Delta / (1 + s n), so
+    d theta_k/d sigma = Delta / ((1 + s n)^2 2 sqrt(sigma K_E)). sigma > 0 (the caller has
+    checked it with `theta_k_from_stiffness`).
+    """
+    sig = np.asarray(sigma, dtype=float)
+    s = np.sqrt(sig / K_E)
+    rate = np.asarray(sigma_rate, dtype=float) * Delta / (
+        (1.0 + s * n) ** 2 * 2.0 * np.sqrt(sig * K_E))
+    return float(rate) if np.ndim(rate) == 0 else rate
+
+
 def theta_k_upper_bound(Delta=DELTA_DEFAULT, n=N_DEFAULT):
     """Construction limit (12): theta_k < Delta / n [rad]."""
     return Delta / n

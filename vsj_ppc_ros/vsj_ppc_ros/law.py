@@ -452,6 +452,25 @@ class PPC:
             return _pack(*self._last)
         return self.signals.tolist()
 
+    def outputs_outside(self, state, reference, margin):
+        """Output loops whose error would leave its band if the reference were `reference`.
+
+        With the funnel of the last update (rho_q, rho_theta_k) and the band (lo, hi) of the
+        branch chosen at activation (eq 1), e = x - r is accepted where
+        lo (1 - margin) < e/rho < hi (1 - margin). Returns [(loop, e/rho)] of the loops
+        outside (one joint: floats).
+        """
+        snap = self.snapshot
+        outside = []
+        for loop, i_x, r in (('q', 0, reference[0]), ('theta_k', 4, reference[1])):
+            rho = getattr(snap, f'rho_{loop}')
+            lo, hi = (float(v) for v in band(self.params.loops[loop].M,
+                                             self.report.loops[loop].branch))
+            ratio = (float(state[i_x]) - float(r)) / float(rho)
+            if not lo * (1.0 - margin) < ratio < hi * (1.0 - margin):
+                outside.append((loop, ratio))
+        return outside
+
     @property
     def latched(self):
         """True (per system) while on_violation='zero_output' holds the output at 0 V."""

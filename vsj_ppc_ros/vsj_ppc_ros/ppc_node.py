@@ -47,7 +47,7 @@ from vsj_msgs_py.views import (MessageError, command_msg, diagnostic_array,
                                joint_state_to_arrays, signals_msg, stamp_ns)
 from vsj_ppc_ros import law, schema
 from vsj_ppc_ros.intake import ReferenceIntake, bound_gil_wait
-from vsj_ppc_ros.reference import Blended, Trajectory, TrajectoryError, blend_duration
+from vsj_ppc_ros.reference import Trajectory, TrajectoryError
 from vsj_ppc_ros.supervisor import LAW, ON_CLOCK_WINDOW_S, ZERO, Supervisor
 
 PPC_PARAM_SPECS = schema.PPC_SPECS
@@ -82,12 +82,11 @@ class VsjPpcNode(ManagedNode):
         super().__init__(node_name, **kwargs)
         self._throttle = Throttle(1.0)     # per-step warnings: at most 1/s per kind
         self._params = ParamSet(self, PPC_PARAM_SPECS, _cross_check, self._on_params_changed)
-        self._sup = Supervisor(law.PPC(_law_params(self._params.values)),
-                               self._params['state_timeout'], self._params['auto_activate'])
+        self._sup = self._new_supervisor()
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._last_state_steady_ns = None
         self._violations_logged = 0
-        self._stats = {'commands': 0, 'references': 0, 'references_blended': 0}
+        self._stats = {'commands': 0}
         self._rejected_states = {}
         self._rejected_refs = {}
 
@@ -117,13 +116,14 @@ class VsjPpcNode(ManagedNode):
             f'reference')
         self.autostart(self._params['autostart'])
 
+    def _new_supervisor(self):
+        return Supervisor(law.PPC(_law_params(self._params.values)),
+                          self._params['state_timeout'], self._params['auto_activate'])
+
     # --- read-only views for tests and tools ---------------------------------------------
     @property
-    def _ctl(self):
-        return self._sup.ctl
-
-    @property
     def controller(self):
+        """The law object (read-only use: tests and tools)."""
         return self._sup.ctl
 
     @property
@@ -136,7 +136,7 @@ class VsjPpcNode(ManagedNode):
                     reference_parse_max_s=self._intake.max_parse_s,
                     rejected_states=dict(self._rejected_states),
                     rejected_references=dict(self._rejected_refs),
-                    violations=dict(self._ctl.violations))
+                    violations=dict(self._sup.violations))
 
     # --- parameters -----------------------------------------------------------------------
     def _on_params_changed(self, changed):
@@ -158,11 +158,11 @@ class VsjPpcNode(ManagedNode):
         and the result is applied between two states (nothing slow on the loop's path);
         otherwise (a short reference, or a lockstep simulator that waits for the answer) it
         is parsed here at once and the waiting state answered."""
-        if (self._ctl.active or self._intake.in_flight
+        if (self._sup.active or self._intake.in_flight
                 or (len(raw) > SYNC_PARSE_MAX_BYTES and self._states_in_real_time())):
             t0 = time.thread_time()
             self._intake.submit(raw)
-            if self._ctl.active:
+            if self._sup.active:
                 self._note_loop_cost(t0)
             return
         try:
@@ -193,7 +193,7 @@ class VsjPpcNode(ManagedNode):
         if not self._intake.ready:
             return
         t0 = time.thread_time()
-        was_active = self._ctl.active
+        was_active = self._sup.active
         for item in self._intake.take():
             self._apply_reference(*item)
         if was_active:
@@ -207,33 +207,19 @@ class VsjPpcNode(ManagedNode):
             if self._throttle('reference_rejected'):
                 self.get_logger().warning(f'rejected reference ({reason}): {detail}')
             return
-        stamp, traj = parsed
-        # "Start on receipt": now on the controller's clock. While the law runs that is the
-        # latest state stamp; otherwise (before any state, or idle, when the latest state may
-        # be old: queued while this node started, or a stream that stopped) the start is
-        # fixed by the next fresh state (`_control_step`), so that scenario time 0 is
-        # activation as in lockstep.
-        if stamp != 0:
-            traj.start_s = self._sup.time_of(stamp)
-        else:
-            traj.start_s = (self._sup.t if (self._ctl.active and self._sup.t is not None)
-                            else math.nan)
-        blend = ''
-        if self._ctl.active and self._sup.trajectory is not None:
-            traj, blend = self._bumpless(traj)
-        old = self._sup.trajectory
-        self._sup.set_reference(traj)
-        self._stats['references'] += 1
-        new = traj.new if blend else traj
+        stamp, new = parsed
+        old, _, blend = self._sup.switch_reference(new, stamp,
+                                                   self._params['reference_blend_margin'],
+                                                   self._params['reference_blend_rate'])
         text = (f'reference accepted: {len(new.times)} points, {new.times[-1]:.3f} s, start '
                 f'at {new.start_s:.4f} s{blend}')
-        if self._ctl.active:        # off the loop's thread: the old one is freed there too
+        if self._sup.active:        # off the loop's thread: the old one is freed there too
             self._intake.defer(self._log_and_release, text, old)
             return
         del old
         if self._sup.waiting:
             self._control_step()            # the waiting state gets its command first
-        if self._ctl.active:                # just activated: the loop runs from here on
+        if self._sup.active:                # just activated: the loop runs from here on
             self._intake.defer(self._log_info, text)
         else:
             self._log_info(text)
@@ -261,8 +247,7 @@ class VsjPpcNode(ManagedNode):
             sigma = tk_d
             tk_d = contract.theta_k_from_stiffness(sigma, K_E, Delta, n)
             if dtk_d is not None:
-                s = (sigma / K_E) ** 0.5
-                dtk_d = dtk_d * Delta / ((1.0 + s * n) ** 2 * 2.0 * (sigma * K_E) ** 0.5)
+                dtk_d = contract.theta_k_rate_from_stiffness(sigma, dtk_d, K_E, Delta, n)
         lo, hi = self._params['reference_theta_k_limits']
         if tk_d.min() < lo or tk_d.max() > hi:
             raise MessageError('out_of_range', f'theta_k_d spans [{tk_d.min():.4f}, '
@@ -272,42 +257,13 @@ class VsjPpcNode(ManagedNode):
         vel2 = None if vel is None else np.column_stack([dq_d, dtk_d])
         return stamp, Trajectory(math.nan, times, np.column_stack([q_d, tk_d]), vel2)
 
-    def _bumpless(self, traj):
-        """Blend into `traj` if switching now would put an output error outside its funnel.
-
-        The check uses the funnel of the last update: the error must satisfy
-        lo (1 - m) < e/rho < hi (1 - m) on the loop's band (lo, hi), m =
-        reference_blend_margin. Returns (trajectory, log text).
-        """
-        t = self._sup.t
-        old = self._sup.trajectory.sample(t)
-        new = traj.sample(t)
-        sig = self._ctl.signals
-        m = self._params['reference_blend_margin']
-        outside = []
-        for loop, i_x, r in (('q', 0, new[0]), ('theta_k', 4, new[1])):
-            rho = sig[contract.PPC_SIGNAL_INDEX[f'rho_{loop}']]
-            branch = self._ctl.report.loops[loop].branch
-            lo, hi = (float(v) for v in law.band(self._ctl.params.loops[loop].M, branch))
-            ratio = (self._sup.x[i_x] - r) / rho
-            if not lo * (1.0 - m) < ratio < hi * (1.0 - m):
-                outside.append(f'{loop}: e/rho would be {ratio:.3g}')
-        if not outside:
-            return traj, ''
-        self._stats['references_blended'] += 1
-        offset = (old[0] - new[0], old[1] - new[1])
-        duration = blend_duration(offset, self._params['reference_blend_rate'])
-        return Blended(traj, t, offset, duration), (
-            f'; switching at once would leave the funnel ({", ".join(outside)}): blending '
-            f'from the current desired value over {duration:.3f} s')
-
     # --- lifecycle (vsj_msgs_py.managed) ------------------------------------------------
     def on_managed_configure(self):
         return _cross_check(self._params.values)
 
     def on_managed_activate(self):
         # Back from inactive after the law ran: re-arm from the next state (bumpless).
-        if self._sup.ever_active and not self._ctl.active:
+        if self._sup.ever_active and not self._sup.active:
             self._sup.rearm_pending = True
         return None
 
@@ -316,8 +272,7 @@ class VsjPpcNode(ManagedNode):
         return None
 
     def on_managed_cleanup(self):
-        self._sup = Supervisor(law.PPC(_law_params(self._params.values)),
-                               self._params['state_timeout'], self._params['auto_activate'])
+        self._sup = self._new_supervisor()
         return None
 
     # --- activation ---------------------------------------------------------------------
@@ -383,7 +338,7 @@ class VsjPpcNode(ManagedNode):
         command: in real time the plant waits for it)."""
         if step.action == LAW:
             self._send(*step.u)
-            self._sig_msg.data = self._ctl.signal_values()
+            self._sig_msg.data = self._sup.signal_values()
             self._pub_sig.publish(self._sig_msg)
         elif step.action == ZERO:
             self._send(0.0, 0.0)
@@ -391,12 +346,12 @@ class VsjPpcNode(ManagedNode):
             self._log_note(kind, text)
         if step.action != LAW:
             return
-        total = self._total_violations()     # over the life of the law object
+        total = self._sup.total_violations   # over the life of the law object
         if total < self._violations_logged:  # a new law (changed parameters) counts afresh
             self._violations_logged = 0
         if total > self._violations_logged:
             self._violations_logged = total
-            ev = self._ctl.violation_events[-1] if self._ctl.violation_events else None
+            ev = self._sup.last_violation
             detail = (f'loop {ev.loop} at tau = {ev.tau:.4f} s, e/rho = {ev.ratio:.4g}'
                       if ev else '')
             if self._throttle('violation'):         # logged off the loop's thread
@@ -412,7 +367,7 @@ class VsjPpcNode(ManagedNode):
             emit = self._log_warning
         else:
             return
-        if self._ctl.active:                # off the loop's thread (~0.6 ms per record)
+        if self._sup.active:                # off the loop's thread (~0.6 ms per record)
             self._intake.defer(emit, text)
         else:
             emit(text)
@@ -427,9 +382,6 @@ class VsjPpcNode(ManagedNode):
     def _log_error(self, text):
         self.get_logger().error(text)
 
-    def _total_violations(self):
-        return int(sum(self._ctl.violations.values()))
-
     def _send(self, u_m, u_k):
         self._pub_cmd.publish(command_msg(u_m, u_k, self._cmd_msg))
         self._stats['commands'] += 1
@@ -437,9 +389,8 @@ class VsjPpcNode(ManagedNode):
     # --- diagnostics ------------------------------------------------------------------------
     def _publish_diagnostics(self):
         self._take_references()             # also when no state arrives
-        ctl = self._ctl
-        total = self._total_violations()
         sup = self._sup
+        total = sup.total_violations
         stats = self.stats
         if sup.activation_failed:
             level, text = DiagnosticStatus.ERROR, 'activation refused: ' + sup.activation_failed
@@ -450,21 +401,21 @@ class VsjPpcNode(ManagedNode):
             level, text = DiagnosticStatus.WARN, 'rejected, stale or discontinuous input'
         else:
             level = DiagnosticStatus.OK
-            text = 'active' if ctl.active else (
+            text = 'active' if sup.active else (
                 'deactivated' if sup.ever_active else 'waiting for state and reference')
-        values = {'active': ctl.active, 'ever_active': sup.ever_active,
-                  't0_s': (sup.stamp_of(ctl.t0) * 1e-9 if ctl.t0 is not None else None),
-                  't0_ns': sup.stamp_of(ctl.t0) if ctl.t0 is not None else None,
+        t0_ns = sup.t0_stamp_ns
+        values = {'active': sup.active, 'ever_active': sup.ever_active,
+                  't0_s': None if t0_ns is None else t0_ns * 1e-9, 't0_ns': t0_ns,
                   'funnel_init': self._params['funnel_init'],
                   'on_violation': self._params['on_violation'],
                   'violations_total': total,
-                  'widened': str(ctl.report.widened) if ctl.report else '',
-                  'neutral': str(ctl.report.neutral) if ctl.report else '',
+                  'widened': str(sup.report.widened) if sup.report else '',
+                  'neutral': str(sup.report.neutral) if sup.report else '',
                   'have_reference': sup.trajectory is not None,
                   'have_state': sup.x is not None}
-        values.update({f'violations_{k}': v for k, v in ctl.violations.items()})
-        if ctl.violation_events:
-            ev = ctl.violation_events[-1]
+        values.update({f'violations_{k}': v for k, v in sup.violations.items()})
+        ev = sup.last_violation
+        if ev is not None:
             values['last_violation'] = f'{ev.loop} tau={ev.tau:.4f} s ratio={ev.ratio:.4g}'
         values.update({k: v for k, v in stats.items() if isinstance(v, int)})
         values['reference_loop_cpu_max_us'] = stats['reference_loop_cpu_max_s'] * 1e6

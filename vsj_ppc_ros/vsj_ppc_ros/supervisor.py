@@ -20,7 +20,10 @@ Per state, `on_state(stamp_ns, x, now_ns, sim_time)`:
 
 Every decision comes with `notes`: (kind, text) pairs for the node to log (throttled there).
 """
+import math
 from typing import NamedTuple
+
+from vsj_ppc_ros.reference import Blended, blend_duration
 
 REPEAT, LAW, ZERO, SILENT = 'repeat', 'law', 'zero', 'silent'
 EPOCH_NS = 10 ** 12          # [ns] granularity of the controller's time origin (1000 s)
@@ -62,7 +65,43 @@ class Supervisor:
         self._period_s = 0.0           # stamp spacing of the last two states [s]
         self._clock_note_given = False
         self.stats = {'states': 0, 'activations': 0, 'stale_states': 0, 'stamp_backwards': 0,
-                      'stamp_jumps': 0, 'repeated_stamps': 0}
+                      'stamp_jumps': 0, 'repeated_stamps': 0, 'references': 0,
+                      'references_blended': 0}
+
+    # --- what the node reports (the law is reached through here only) ----------------------
+    @property
+    def active(self):
+        """The law is running."""
+        return self.ctl.active
+
+    @property
+    def report(self):
+        """ActivationReport of the last activation or re-arm (None before)."""
+        return self.ctl.report
+
+    @property
+    def violations(self):
+        """{loop: count} over the life of the law object."""
+        return self.ctl.violations
+
+    @property
+    def total_violations(self):
+        return int(sum(self.ctl.violations.values()))
+
+    @property
+    def last_violation(self):
+        """The latest law.ViolationEvent, or None."""
+        events = self.ctl.violation_events
+        return events[-1] if events else None
+
+    @property
+    def t0_stamp_ns(self):
+        """Stamp [ns] of the law's t0, or None before activation."""
+        return None if self.ctl.t0 is None else self.stamp_of(self.ctl.t0)
+
+    def signal_values(self):
+        """The law's signals of the last update (list of floats, contract order)."""
+        return self.ctl.signal_values()
 
     # --- configuration ---------------------------------------------------------------------
     def replace_law(self, ctl):
@@ -78,6 +117,44 @@ class Supervisor:
         """A new reference; a refused activation may now be possible."""
         self.trajectory = trajectory
         self.activation_failed = None
+
+    def switch_reference(self, trajectory, stamp_ns, blend_margin, blend_rate):
+        """Take a new reference (start `stamp_ns` [ns], 0 = start on receipt); returns
+        (the replaced reference or None, the reference now followed, note text).
+
+        Start on receipt is the latest state's time while the law runs; otherwise it is
+        fixed by the next fresh state (`step`), so that scenario time 0 is activation as in
+        lockstep. While the law runs, a reference that would put an output error outside
+        `blend_margin` of its band (`law.PPC.outputs_outside`) is entered by a `Blended`
+        from the current desired value, at most `blend_rate` (2,) [rad/s] fast.
+        """
+        self._anchor(trajectory, stamp_ns)
+        note = ''
+        old = self.trajectory
+        if self.ctl.active and old is not None:
+            outside = self.ctl.outputs_outside(self.x, trajectory.sample(self.t), blend_margin)
+            if outside:
+                self.stats['references_blended'] += 1
+                was, now = old.sample(self.t), trajectory.sample(self.t)
+                offset = (was[0] - now[0], was[1] - now[1])
+                duration = blend_duration(offset, blend_rate)
+                trajectory = Blended(trajectory, self.t, offset, duration)
+                note = ('; switching at once would leave the funnel ('
+                        + ', '.join(f'{loop}: e/rho would be {r:.3g}' for loop, r in outside)
+                        + f'): blending from the current desired value over {duration:.3f} s')
+        self.set_reference(trajectory)
+        self.stats['references'] += 1
+        return old, trajectory, note
+
+    def _anchor(self, trajectory, stamp_ns=0):
+        """Set trajectory.start_s on the controller's axis: `stamp_ns` if given; start on
+        receipt (0): now while the law runs, else NaN until the next fresh state."""
+        if stamp_ns:
+            trajectory.start_s = self.time_of(stamp_ns)
+        elif self.ctl.active and self.t is not None:
+            trajectory.start_s = self.t
+        else:
+            trajectory.start_s = math.nan
 
     @property
     def waiting(self):
@@ -189,7 +266,7 @@ class Supervisor:
             self.answered = True
             return Step(ZERO, notes=tuple(notes))
         traj = self.trajectory
-        if traj is not None and traj.start_s != traj.start_s:
+        if traj is not None and math.isnan(traj.start_s):
             # Start on receipt, received before a fresh state: it starts at this one (a stale
             # first state, queued while the node started, must not shift it).
             traj.start_s = self.t
