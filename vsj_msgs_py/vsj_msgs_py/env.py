@@ -8,6 +8,7 @@ once for all nodes.
 import argparse
 import gc
 import os
+import signal
 import sys
 
 EXECUTORS = ('events', 'single')
@@ -117,9 +118,14 @@ def spin_nodes(node_factories, args=None, prog='vsj-node', options=None):
     (or pass `options` = the (namespace, argv) of node_arguments(...) already parsed).
     Each factory() returns a Node, built after rclpy.init. A ValueError from a node's
     constructor (a refused parameter) prints its message and returns 2.
+
+    SIGINT and SIGTERM only set a flag that the spin loop reads (within 0.1 s): neither
+    rclpy's handlers nor a KeyboardInterrupt run, since either, landing while the C++
+    executor is inside a callback, raises through it (a traceback instead of a clean exit).
     """
     import rclpy
     from rclpy.executors import ExternalShutdownException
+    from rclpy.signals import SignalHandlerOptions
 
     opts, argv = options if options is not None else node_arguments(prog, args)
     if opts.rt_priority:
@@ -127,7 +133,10 @@ def spin_nodes(node_factories, args=None, prog='vsj-node', options=None):
     if opts.cpus:
         pin_to_cpus(opts.cpus, prog)
     use_localhost_discovery()
-    rclpy.init(args=argv)
+    stop = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda signum, frame: stop.append(signum))
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     nodes = []
     executor = None
     try:
@@ -144,7 +153,7 @@ def spin_nodes(node_factories, args=None, prog='vsj-node', options=None):
             lock_memory(prog)
         # spin_once in a loop: EventsExecutor.spin() of rclpy 7.1.6 never serves the node
         # when it is the only thing in the process (measured), spin_once(timeout) does.
-        while rclpy.ok():
+        while rclpy.ok() and not stop:
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -157,4 +166,8 @@ def spin_nodes(node_factories, args=None, prog='vsj-node', options=None):
         for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()
+        # Done: a late signal is ignored. (Python's finalization resets its own handlers to
+        # SIG_DFL, and a signal then would kill the process: exit code -2 after a clean stop.)
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_IGN)
     return 0
