@@ -15,6 +15,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from std_msgs.msg import Float64, Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
+from claims import PAPER_1KHZ_BREAK_S, within
 from cliutil import assert_written
 from rosutil import ros_executor, spin_until
 from vsj_bringup.bag_figures import build_figures
@@ -88,7 +89,7 @@ def test_metrics_match_the_loops_own_arrays(loop_bag):
     assert m['funnel_violations'] == sum(run.ppc_stats['violations'].values()) > 0
     assert m['violations_per_loop'] == run.ppc_stats['violations']
     assert m['first_violation']['loop'] == 'v_theta'
-    assert 0.41 <= m['first_violation']['t'] <= 0.49
+    assert within(m['first_violation']['t'], PAPER_1KHZ_BREAK_S)
     # Extra keys. Output ratios over Table II's rho(t), computed here from the states.
     assert m['max_ratio_e_q_table_ii'] == pytest.approx(np.max(np.abs(e_q) / table2_rho(t)),
                                                         rel=1e-6)

@@ -19,6 +19,7 @@ import os
 import numpy as np
 import pytest
 
+from claims import PAPER_1KHZ_BREAK_S, PAPER_1KHZ_PAST_BREAK_S, within
 from vsj_msgs_py.contract import PPC_LOOPS, STATE_LABELS
 from vsj_ppc_ros.law import LoopParams, PPC, PPCParams
 from vsj_ppc_ros.profiles import paper_reference
@@ -63,7 +64,8 @@ def assert_same(rec, res, col=0, atol=1e-9):
                                    err_msg=name)
 
 
-@pytest.mark.parametrize('rate_hz, duration, funnel_init', [(1000.0, 0.6, 'neutral'),
+@pytest.mark.parametrize('rate_hz, duration, funnel_init', [(1000.0, PAPER_1KHZ_PAST_BREAK_S,
+                                                             'neutral'),
                                                             (10000.0, 0.2, 'neutral'),
                                                             (1000.0, 0.3, 'widen')])
 def test_one_run_equals_the_scalar_law_and_scalar_model(rate_hz, duration, funnel_init):
@@ -88,8 +90,8 @@ def test_one_run_equals_the_scalar_law_and_scalar_model(rate_hz, duration, funne
         assert res.max_ratio[loop][0] == pytest.approx(np.max(np.abs(rec[f'ratio_{loop}'])),
                                                        rel=1e-9)
     assert res.max_abs_u[0, 0] == pytest.approx(np.max(np.abs(rec['u_m'])), rel=1e-9)
-    # NOTES item 4 at 24 V: neutral holds at 10 kHz and breaks v_theta at 1 kHz at
-    # 0.41-0.48 s (here 0.482 s, past which both paths still agree); widen breaks at 13 ms.
+    # NOTES item 4 at 24 V: neutral holds at 10 kHz and breaks v_theta at 1 kHz at a chaotic
+    # time (the window of tests/claims.py; both paths agree past it); widen breaks at 13 ms.
     if funnel_init == 'widen':
         assert ctl.report.widened == ('v_theta',)
         assert res.first(0) == ('v_theta', pytest.approx(0.013, abs=1e-9))
@@ -97,7 +99,7 @@ def test_one_run_equals_the_scalar_law_and_scalar_model(rate_hz, duration, funne
     elif rate_hz == 1000.0:
         assert ctl.report.neutral == ('theta',) and ctl.report.widened == ()
         loop, tau = res.first(0)
-        assert loop == 'v_theta' and 0.41 <= tau <= 0.49 and not res.ok[0]
+        assert loop == 'v_theta' and within(tau, PAPER_1KHZ_BREAK_S) and not res.ok[0]
         assert tau == pytest.approx(firsts['v_theta'], abs=1e-12)
     else:
         assert ctl.report.neutral == ('theta',) and res.ok[0]
@@ -299,7 +301,7 @@ def test_benchmark_function_prints_a_table(capsys):
 def test_matches_the_ros_lockstep_loop():
     """One run of the in-process ROS loop (simulator + controller nodes, lockstep) equals the
     batch with the node's own reference (the JointTrajectory the harness publishes), over
-    0.6 s at 1 kHz: past the first violation (v_theta at ~0.48 s)."""
+    0.7 s at 1 kHz: past the first violation (v_theta, in the window of tests/claims.py)."""
     pytest.importorskip('rclpy')
     from vsj_bringup.harness import closed_loop, paper_trajectory_msg
     from vsj_msgs_py.views import trajectory_from_msg
@@ -308,7 +310,7 @@ def test_matches_the_ros_lockstep_loop():
     msg = paper_trajectory_msg(2.0)
     _, _, times, pos, vel = trajectory_from_msg(msg)
     traj = Trajectory(0.0, times, pos, vel)
-    seconds = 0.6           # past the first violation (v_theta at ~0.48 s, NOTES item 4)
+    seconds = PAPER_1KHZ_PAST_BREAK_S          # past the first violation
     with closed_loop(sim={'rate_hz': 1000.0}, ppc={}, reference=msg) as loop:
         run = loop.run(seconds=seconds)
     res = batch.simulate(PPCParams.paper(), model.TABLE_I, traj.sample,
@@ -322,7 +324,7 @@ def test_matches_the_ros_lockstep_loop():
                                rtol=1e-9, atol=1e-8)
     s = run.signals
     assert res.violations['v_theta'][0] == int(np.sum(s['violated_v_theta'][:k])) > 0
-    assert res.first(0)[0] == 'v_theta' and 0.41 <= res.first(0)[1] <= 0.49
+    assert res.first(0)[0] == 'v_theta' and within(res.first(0)[1], PAPER_1KHZ_BREAK_S)
     assert res.first(0)[1] == pytest.approx(s['t'][int(np.argmax(s['violations_total'] > 0))])
 
 

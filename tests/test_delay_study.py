@@ -2,6 +2,8 @@
 of zero delays is the lockstep run (the paper's gains at 1 kHz break v_theta near 0.43 s)."""
 import numpy as np
 
+from claims import PAPER_1KHZ_BREAK_S, within
+
 from vsj_msgs_py.contract import PPC_LOOPS, PPC_SIGNAL_LABELS
 from vsj_ppc_ros.law import PPCParams
 from vsj_sim_ros import model
@@ -35,7 +37,7 @@ def test_a_replay_of_zero_delays_is_the_lockstep_run(tmp_path):
                           duration=0.6)
     res = delay_study.study(paths, PPCParams.paper(), draws=2)
     loop, tau = lock.first(0)
-    assert loop == 'v_theta' and 0.41 < tau < 0.49            # the paper's gains at 1 kHz
+    assert loop == 'v_theta' and within(tau, PAPER_1KHZ_BREAK_S)   # the paper's gains, 1 kHz
     for row in res['rows']:
         assert row['replayed_first'] == (tau, 'v_theta')
         assert row['model_hold_all_share'] == 0.0 and row['model_median_first_s'] == tau

@@ -5,6 +5,7 @@ import re
 
 import pytest
 
+from claims import paper_10khz_ratio
 from cliutil import assert_written
 from vsj_bringup import demo
 from vsj_bringup.analyze import CONTRACT_KEYS
@@ -29,8 +30,8 @@ def test_demo_runs_the_paper_scenario_into_a_directory(tmp_path, capfd):
     # The first 0.5 s of Section IV at 10 kHz / 24 V (NOTES item 4: 0.65 and 0.06 over the
     # whole run; both maxima fall in the first 0.5 s).
     assert metrics['funnel_violations'] == 0
-    assert metrics['max_ratio_e_q'] == pytest.approx(0.654, abs=0.002)
-    assert metrics['max_ratio_e_theta_k'] == pytest.approx(0.0594, abs=0.0005)
+    assert metrics['max_ratio_e_q'] == paper_10khz_ratio('q')
+    assert metrics['max_ratio_e_theta_k'] == paper_10khz_ratio('theta_k')
     # The controller's output funnels are Table II's (the neutral start changes theta only).
     assert metrics['max_ratio_e_q_table_ii'] == pytest.approx(metrics['max_ratio_e_q'],
                                                               rel=1e-9)

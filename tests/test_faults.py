@@ -26,6 +26,7 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from builtin_interfaces.msg import Duration
 
+from claims import paper_10khz_ratio
 from faultutil import (IDX, PAPER_10KHZ, FakePlant, Monitor, lockstep_configs, loop,
                        max_abs_ratio, open_loop_q, overrides, realtime_config)
 from rosutil import ros_executor, spin_until
@@ -187,8 +188,8 @@ def test_simulator_time_going_back_gives_zero_volts_report_then_bumpless_rearm(h
     assert max_abs_ratio(after)['q'] < 1.0 and max_abs_ratio(after)['theta_k'] < 1.0
     # Re-armed 1 step into the new run (one step at 0 V from x(0)): the paper's scenario
     # again, with its figures (NOTES item 4: 0.65 and 0.06).
-    assert max_abs_ratio(after)['q'] == pytest.approx(0.654, abs=0.002)
-    assert max_abs_ratio(after)['theta_k'] == pytest.approx(0.0594, abs=0.0005)
+    assert max_abs_ratio(after)['q'] == paper_10khz_ratio('q')
+    assert max_abs_ratio(after)['theta_k'] == paper_10khz_ratio('theta_k')
     assert rows[-1, IDX['violations_total']] == 0
     assert np.max(np.abs(u)) <= VLIM
 
@@ -778,8 +779,8 @@ def test_message_loss_10pct_lockstep_hold_the_funnels_hold(config):
         assert rows[-1, IDX['violations_total']] == 0, label
         assert max_abs_ratio(rows)['q'] < 1.0 and max_abs_ratio(rows)['theta_k'] < 1.0
     if config == 'paper_10khz':     # the loss barely shows in the outputs (NOTES: 0.65, 0.06)
-        assert max_abs_ratio(rows)['q'] == pytest.approx(0.654, abs=0.002)
-        assert max_abs_ratio(rows)['theta_k'] == pytest.approx(0.0594, abs=0.0005)
+        assert max_abs_ratio(rows)['q'] == paper_10khz_ratio('q')
+        assert max_abs_ratio(rows)['theta_k'] == paper_10khz_ratio('theta_k')
     assert np.max(np.abs(u)) <= vlim
 
 

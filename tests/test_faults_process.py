@@ -18,6 +18,7 @@ import yaml
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 
+from claims import paper_10khz_ratio
 from faultutil import (CONFIG, IDX, PAPER_10KHZ, TUNED_1KHZ, Monitor, ReferencePublisher,
                        max_abs_ratio, realtime_config, spin_serving, watchdog_delay)
 from rosutil import ros_executor, spin_future
@@ -302,8 +303,8 @@ def test_simulator_killed_lockstep_restart_stamp_back_zero_volts_then_rearm(tmp_
     assert max_abs_ratio(runs[1])['q'] < 1.0 and max_abs_ratio(runs[1])['theta_k'] < 1.0
     # Re-armed within 20 steps of the new run's x(0): the paper's scenario again, with its
     # figures (NOTES item 4: 0.65 and 0.06).
-    assert max_abs_ratio(runs[1])['q'] == pytest.approx(0.654, abs=0.005)
-    assert max_abs_ratio(runs[1])['theta_k'] == pytest.approx(0.0594, abs=0.002)
+    assert max_abs_ratio(runs[1])['q'] == paper_10khz_ratio('q')
+    assert max_abs_ratio(runs[1])['theta_k'] == paper_10khz_ratio('theta_k')
 
 
 def test_simulator_killed_realtime_restart_stamp_jump_zero_volts_then_rearm(tmp_path, watcher):

@@ -6,10 +6,12 @@ sample (vsj_studies.closed_loop).
 
 Measured with this implementation (see the assertions; NOTES items 4, 5, 7):
   * funnel_init 'neutral' (default), the paper's gains, the 24 V supply: every funnel holds
-    for 10 s at 10 and 2 kHz, max |e_q|/rho_q = 0.654, max |e_thk|/rho_thk = 0.059; after
-    2 s |e_q| <= 0.0048 rad and |e_thk| <= 0.00021 rad; after 0.1 s |u_m| <= 5.0 V and
-    |u_k| <= 1.31 V at 10 kHz, while at 2 kHz u_m sits at the 24 V limit ~41 % of the time.
-    At 1 kHz the v_theta funnel breaks first, at tau ~ 0.48 s.
+    for 10 s at 10 and 2 kHz, max |e_q|/rho_q = 0.654, max |e_thk|/rho_thk = 0.059 (the
+    independent implementation: 0.65, 0.06, the bounds of tests/claims.py); after 2 s both
+    output errors stay within rho_inf = 0.01 rad; after 0.1 s |u_m| <= 5.0 V and
+    |u_k| <= 1.31 V at 10 kHz, while at 2 kHz u_m sits at the 24 V limit ~41 % of the time
+    (the funnels hold there as a saturated limit cycle). At 1 kHz the v_theta funnel breaks
+    first, at a chaotic time (the window of tests/claims.py).
   * funnel_init 'widen' (the v_theta funnel stretched to 22.15 rad/s at t0, demand -3.5 kV):
     with 24 V the v_theta funnel breaks at tau ~ 13 ms; without a limit it holds at 10 kHz.
   * steady state (NOTES item 5): theta_r in (17) has no reference term, so the ~1.03 rad
@@ -21,6 +23,8 @@ import functools
 import numpy as np
 import pytest
 
+from claims import (PAPER_1KHZ_BREAK_S, PAPER_10KHZ_RATIO_Q, PAPER_10KHZ_RATIO_THETA_K,
+                    RHO_INF_OUTPUTS, WIDEN_24V_BREAK_S, within)
 from vsj_msgs_py.contract import PPC_LOOPS, PPC_SIGNAL_INDEX
 from vsj_ppc_ros.law import PPC, PPCParams
 from vsj_ppc_ros.profiles import paper_reference
@@ -62,11 +66,14 @@ def test_paper_gains_at_24V_hold_every_funnel_with_neutral_activation(rate_hz):
     assert sum(ctl.violations.values()) == 0
     for loop in PPC_LOOPS:
         assert np.max(np.abs(r[f'ratio_{loop}'])) < 1.0, loop
-    assert np.max(np.abs(r['ratio_q'])) == pytest.approx(0.654, abs=0.002)
-    assert np.max(np.abs(r['ratio_theta_k'])) == pytest.approx(0.0594, abs=0.0005)
-    late = r['t'] >= 2.0
-    assert np.max(np.abs(r['e_q'][late])) == pytest.approx(0.00476, abs=0.0001)
-    assert np.max(np.abs(r['e_theta_k'][late])) == pytest.approx(0.000212, abs=0.000005)
+    # The independent implementation's 0.65 and 0.06 (tests/claims.py).
+    value, tol = PAPER_10KHZ_RATIO_Q
+    assert np.max(np.abs(r['ratio_q'])) == pytest.approx(value, abs=tol)
+    value, tol = PAPER_10KHZ_RATIO_THETA_K
+    assert np.max(np.abs(r['ratio_theta_k'])) == pytest.approx(value, abs=tol)
+    late = r['t'] >= 2.0                                   # Section IV: within rho_inf
+    assert np.max(np.abs(r['e_q'][late])) <= RHO_INF_OUTPUTS
+    assert np.max(np.abs(r['e_theta_k'][late])) <= RHO_INF_OUTPUTS
     after = r['t'] >= 0.1
     saturated = np.mean(np.abs(r['u_m'][after]) >= 24.0)
     assert np.max(np.abs(r['u_k'][after])) <= 1.32
@@ -80,7 +87,7 @@ def test_paper_gains_at_24V_and_1kHz_break_v_theta_first_at_half_a_second():
     ctl, r = run(1_000, 1.0, 24.0)
     first = first_violations(r)
     assert min(first, key=first.get) == 'v_theta'
-    assert 0.40 <= first['v_theta'] <= 0.50
+    assert within(first['v_theta'], PAPER_1KHZ_BREAK_S)     # chaotic: a window
     for label, values in r.items():
         assert np.all(np.isfinite(values)), label
     assert np.max(np.abs(r['u_m'])) == 24.0 and np.max(np.abs(r['u_k'])) <= 24.0
@@ -91,10 +98,11 @@ def test_widen_activation_breaks_at_24V_within_13ms_and_holds_without_a_limit():
     assert ctl.report.widened == ('v_theta',)
     first = first_violations(r)
     assert min(first, key=first.get) == 'v_theta'
-    assert first['v_theta'] == pytest.approx(0.013, abs=0.002)
+    assert within(first['v_theta'], WIDEN_24V_BREAK_S)
     ctl, r = run(10_000, 10.0, 1000.0, 'widen')
     assert sum(ctl.violations.values()) == 0
-    assert np.max(np.abs(r['ratio_q'])) == pytest.approx(0.654, abs=0.002)
+    value, tol = PAPER_10KHZ_RATIO_Q
+    assert np.max(np.abs(r['ratio_q'])) == pytest.approx(value, abs=tol)
     assert np.max(np.abs(r['u_m'])) > 1000.0 - 1e-9        # the -3.5 kV demand at t0
 
 

@@ -7,6 +7,7 @@ import sys
 
 import numpy as np
 import pytest
+
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -16,6 +17,8 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
+from claims import (PAPER_1KHZ_BREAK_S, PAPER_10KHZ_RATIO_Q, PAPER_10KHZ_RATIO_THETA_K,
+                    RHO_INF_OUTPUTS, within)
 from rosutil import ros_executor, spin_future, spin_until
 from vsj_bringup.harness import closed_loop, paper_trajectory_msg
 from vsj_bringup.procs import stop
@@ -65,12 +68,14 @@ def test_paper_scenario_10khz_24v_holds_every_funnel_from_a_neutral_start():
     assert s['violations_total'][-1] == 0 and run.ppc_stats['activations'] == 1
     assert all(np.max(np.abs(s[f'ratio_{lp}'])) < 1.0 for lp in contract.PPC_LOOPS)
     # NOTES item 4 (another implementation): max |e_q|/rho_q ~ 0.65, |e_thk|/rho_thk ~ 0.06.
-    assert np.max(np.abs(s['ratio_q'])) == pytest.approx(0.654, abs=0.002)
-    assert np.max(np.abs(s['ratio_theta_k'])) == pytest.approx(0.0594, abs=0.0005)
-    # Steady state after 2 s: the paper's 0.01 rad, met with margin (0.0048, 0.00021 rad).
+    value, tol = PAPER_10KHZ_RATIO_Q
+    assert np.max(np.abs(s['ratio_q'])) == pytest.approx(value, abs=tol)
+    value, tol = PAPER_10KHZ_RATIO_THETA_K
+    assert np.max(np.abs(s['ratio_theta_k'])) == pytest.approx(value, abs=tol)
+    # Steady state after 2 s: within the output funnels' rho_inf, the paper's 0.01 rad.
     after2 = t >= 2.0
-    assert np.max(np.abs(e_q[after2])) == pytest.approx(0.00476, abs=0.0001)
-    assert np.max(np.abs(e_tk[after2])) == pytest.approx(0.000212, abs=0.000005)
+    assert np.max(np.abs(e_q[after2])) <= RHO_INF_OUTPUTS
+    assert np.max(np.abs(e_tk[after2])) <= RHO_INF_OUTPUTS
     # Voltages (paper Fig. 7, "well beneath ... 24V"): the link motor touches the limit
     # only at 0.5-0.7 ms (3 steps, demand just above 24 V, as rho_theta shrinks from
     # 2.05 towards 1.7 at 16.26 1/s); from 20 ms on |u_m| <= 5.0 V (NOTES: about 5 V),
@@ -109,7 +114,7 @@ def test_paper_gains_at_1khz_with_24v_report_the_violation_and_stay_finite():
     assert np.max(np.abs(run.u)) == SUPPLY
     assert s['violations_total'][-1] > 0 and diag['violations']['v_theta'] > 0
     first = int(np.argmax(s['violations_total'] > 0))
-    assert 0.41 <= s['t'][first] <= 0.49 and s['violated_v_theta'][first] == 1.0
+    assert within(s['t'][first], PAPER_1KHZ_BREAK_S) and s['violated_v_theta'][first] == 1.0
     assert s['violations_total'][first] == 1.0                    # v_theta alone first
 
 
