@@ -145,7 +145,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     sub = ap.add_subparsers(dest='what', required=True)
     b = sub.add_parser('break-1khz')
-    b.add_argument('--seeds', type=int, default=8)
+    b.add_argument('--seeds', type=int, default=50)
     b.add_argument('--noise', type=float, default=1e-9, help='position noise std [rad]')
     sub.add_parser('rate-2khz')
     s = sub.add_parser('steady')

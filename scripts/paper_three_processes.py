@@ -10,7 +10,7 @@ funnels and every inner one held.
 
 Both nodes run with their default supply, 24 V (the simulator's default and
 config/ppc_paper.yaml), and the default activation (funnel_init neutral): the paper's gains
-hold every funnel there for 10 s at 10 kHz (NOTES item 4). --voltage-limit V overrides both.
+hold every funnel there for 10 s at 10 kHz (docs/findings.md#what-holds). --voltage-limit V overrides both.
 """
 import argparse
 import json

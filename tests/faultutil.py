@@ -45,7 +45,7 @@ def holding_config():
 
     The tuned 1 kHz gains (config/ppc_1khz_exact.yaml) with 24 V when they exist, else the
     paper's gains at 10 kHz with the 24 V supply (they hold there with the default neutral
-    activation, NOTES item 4; at 1 kHz they break the v_theta funnel at ~0.48 s).
+    activation, docs/findings.md#sampling-rate; at 1 kHz they break the v_theta funnel at ~0.48 s).
     """
     if os.path.exists(TUNED_1KHZ):
         params = {k: v for k, v in load_params_file(TUNED_1KHZ, 'vsj_ppc').items()
@@ -57,7 +57,8 @@ def holding_config():
 
 
 # The paper's gains (config/ppc_paper.yaml defaults, funnel_init neutral) at 10 kHz with the
-# CompAct-VSA's 24 V supply: every funnel holds on the paper's scenario (NOTES item 4).
+# CompAct-VSA's 24 V supply: every funnel holds on the paper's scenario
+# (docs/findings.md#sampling-rate).
 PAPER_10KHZ = (10000.0, 24.0, {'voltage_limit': 24.0}, "paper's gains at 10 kHz, 24 V")
 
 

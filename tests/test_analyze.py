@@ -39,7 +39,8 @@ def table2_rho(t, rho_0=0.1, rho_inf=0.01, l=4.0):
 @pytest.fixture(scope='module')
 def loop_bag(tmp_path_factory):
     """2.2 s of the paper scenario at 1 kHz / 24 V, recorded in-process: the paper's gains
-    break the v_theta funnel at ~0.48 s there (NOTES item 4), so violations are included."""
+    break the v_theta funnel at ~0.48 s there (docs/findings.md#sampling-rate), so violations
+    are included."""
     out = tmp_path_factory.mktemp('loop') / 'bag'
     with closed_loop(sim={'rate_hz': 1000.0}, ppc={}, reference_duration=2.5) as loop:
         rec = loop.add_node(BagRecorder(out, context=loop.context))

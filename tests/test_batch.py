@@ -8,8 +8,8 @@ as long as the closed loop does not amplify rounding (an unstable discrete loop 
 its spectral radius per step: the paper's gains at 1 kHz without the voltage limit grow
 an ulp to O(1) in ~20 steps, so those cases are compared only where they are defined).
 
-Where a test expects a violation or none, the independent reason is NOTES item 4 (measured
-with another implementation): with the 24 V supply and the default neutral activation the
+Where a test expects a violation or none, the independent reason is
+docs/findings.md#sampling-rate (measured with another implementation too): with the 24 V supply and the default neutral activation the
 paper's gains hold at 10 kHz and break the v_theta funnel at 1 kHz at tau ~ 0.41-0.48 s;
 with the v_theta funnel widened at t0 ('widen') they break it at ~13 ms at every rate.
 """
@@ -88,8 +88,8 @@ def test_one_run_equals_the_scalar_law_and_scalar_model(rate_hz, duration, funne
         assert res.max_ratio[loop][0] == pytest.approx(np.max(np.abs(rec[f'ratio_{loop}'])),
                                                        rel=1e-9)
     assert res.max_abs_u[0, 0] == pytest.approx(np.max(np.abs(rec['u_m'])), rel=1e-9)
-    # NOTES item 4 at 24 V: neutral holds at 10 kHz and breaks v_theta at 1 kHz at
-    # 0.41-0.48 s (here 0.482 s, past which both paths still agree); widen breaks at 13 ms.
+    # docs/findings.md#sampling-rate at 24 V: neutral holds at 10 kHz and breaks v_theta at
+    # 1 kHz at 0.41-0.48 s (here 0.482 s, past which both paths still agree); widen breaks at 13 ms.
     if funnel_init == 'widen':
         assert ctl.report.widened == ('v_theta',)
         assert res.first(0) == ('v_theta', pytest.approx(0.013, abs=1e-9))
@@ -155,7 +155,7 @@ def test_heterogeneous_batch_equals_each_run_alone():
         firsts = first_violation(ctl)
         if i in (0, 2):
             # The paper's gains, neutral theta start (both plants): no violation in 0.12 s
-            # (NOTES item 4: at 1 kHz the first one comes at ~0.4-0.5 s).
+            # (docs/findings.md#sampling-rate: at 1 kHz the first one comes at ~0.4-0.5 s).
             assert ctl.report.neutral == ('theta',) and ctl.report.widened == ()
             assert firsts == {} and res.ok[i]
         else:
@@ -184,8 +184,8 @@ def test_references_match_the_profiles():
 
 def test_early_stop_and_workers_do_not_change_the_surviving_runs():
     # 12 runs at 10 kHz, mixed plants and references: the paper's gains hold with the 24 V
-    # supply (NOTES item 4) and break v_theta within 20 ms with 3 V or 1 V, less than the
-    # g_l sin(1) / k_theta = 3.50 V the link motor needs to hold the link at q = 1.
+    # supply (docs/findings.md#sampling-rate) and break v_theta within 20 ms with 3 V or 1 V,
+    # less than the g_l sin(1) / k_theta = 3.50 V the link motor needs to hold the link at q = 1.
     limits = np.array([24.0, 3.0, 1.0] * 4)
     fam, ppc, stacked = _mixed_batch_thrice(limits)
     kw = dict(rate_hz=10000.0, duration=0.05, x0=batch.scenario_states(fam), t_converged=0.02)
@@ -308,7 +308,7 @@ def test_matches_the_ros_lockstep_loop():
     msg = paper_trajectory_msg(2.0)
     _, _, times, pos, vel = trajectory_from_msg(msg)
     traj = Trajectory(0.0, times, pos, vel)
-    seconds = 0.6           # past the first violation (v_theta at ~0.48 s, NOTES item 4)
+    seconds = 0.6           # past the first violation (v_theta, docs/findings.md#sampling-rate)
     with closed_loop(sim={'rate_hz': 1000.0}, ppc={}, reference=msg) as loop:
         run = loop.run(seconds=seconds)
     res = batch.simulate(PPCParams.paper(), model.TABLE_I, traj.sample,

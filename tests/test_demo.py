@@ -26,8 +26,8 @@ def test_demo_runs_the_paper_scenario_into_a_directory(tmp_path, capfd):
     assert metrics['steps'] == 5001 and metrics['control_rate_hz'] == pytest.approx(10000.0)
     assert metrics['duration_s'] == pytest.approx(0.5, abs=1e-3)
     assert isinstance(metrics['steps'], int) and isinstance(metrics['funnel_violations'], int)
-    # The first 0.5 s of Section IV at 10 kHz / 24 V (NOTES item 4: 0.65 and 0.06 over the
-    # whole run; both maxima fall in the first 0.5 s).
+    # The first 0.5 s of Section IV at 10 kHz / 24 V (docs/findings.md#what-holds: 0.653 and
+    # 0.0594 over the whole run; both maxima fall in the first 0.5 s).
     assert metrics['funnel_violations'] == 0
     assert metrics['max_ratio_e_q'] == pytest.approx(0.654, abs=0.002)
     assert metrics['max_ratio_e_theta_k'] == pytest.approx(0.0594, abs=0.0005)
@@ -35,7 +35,7 @@ def test_demo_runs_the_paper_scenario_into_a_directory(tmp_path, capfd):
     assert metrics['max_ratio_e_q_table_ii'] == pytest.approx(metrics['max_ratio_e_q'],
                                                               rel=1e-9)
     # The link motor meets the 24 V supply only at 0.5-0.7 ms (3 clipped steps); after
-    # 0.1 s it stays below 5 V (NOTES: about 5 V).
+    # 0.1 s it stays below 5 V (docs/findings.md#what-holds: 4.99 V).
     assert metrics['max_abs_u_m'] == 24.0
     assert metrics['saturation']['u_m'] == {'steps': 3, 'last_t': pytest.approx(7e-4)}
     assert metrics['saturation']['u_k'] == {'steps': 0, 'last_t': None}

@@ -7,8 +7,8 @@ test_faults_process.py, the 10-minute soak in test_soak.py.
 
 Every loop runs with the CompAct-VSA's 24 V supply. Where funnels must hold, the loop runs
 the paper's gains at 10 kHz (config/ppc_paper.yaml, default neutral activation: every funnel
-holds on the paper's scenario, NOTES item 4). Their margins at 24 V are small: a 1 Nm link
-pulse of 50 ms or 1e-5 rad of sensor noise breaks them (measured below). The pulse and loss
+holds on the paper's scenario, docs/findings.md#sampling-rate). Their margins at 24 V are
+small: a 1 Nm link pulse of 50 ms or 1e-5 rad of sensor noise breaks them (measured below). The pulse and loss
 tests also run the tuned 1 kHz gains when config/ppc_1khz_exact.yaml exists; for those the funnels
 must hold or every violation be reported. The real-time tests run at 1 kHz (the tuned gains,
 else the paper's, which break v_theta there at ~0.48 s: those tests pin the fault handling,
@@ -186,7 +186,7 @@ def test_simulator_time_going_back_gives_zero_volts_report_then_bumpless_rearm(h
           f'{max_abs_ratio(after)}')
     assert max_abs_ratio(after)['q'] < 1.0 and max_abs_ratio(after)['theta_k'] < 1.0
     # Re-armed 1 step into the new run (one step at 0 V from x(0)): the paper's scenario
-    # again, with its figures (NOTES item 4: 0.65 and 0.06).
+    # again, with its figures (docs/findings.md#what-holds: 0.653 and 0.0594).
     assert max_abs_ratio(after)['q'] == pytest.approx(0.654, abs=0.002)
     assert max_abs_ratio(after)['theta_k'] == pytest.approx(0.0594, abs=0.0005)
     assert rows[-1, IDX['violations_total']] == 0
@@ -777,7 +777,8 @@ def test_message_loss_10pct_lockstep_hold_the_funnels_hold(config):
     if config == 'paper_10khz' or not reported:
         assert rows[-1, IDX['violations_total']] == 0, label
         assert max_abs_ratio(rows)['q'] < 1.0 and max_abs_ratio(rows)['theta_k'] < 1.0
-    if config == 'paper_10khz':     # the loss barely shows in the outputs (NOTES: 0.65, 0.06)
+    if config == 'paper_10khz':     # the loss barely shows in the outputs (0.653, 0.0594:
+                                    # docs/findings.md#what-holds)
         assert max_abs_ratio(rows)['q'] == pytest.approx(0.654, abs=0.002)
         assert max_abs_ratio(rows)['theta_k'] == pytest.approx(0.0594, abs=0.0005)
     assert np.max(np.abs(u)) <= vlim

@@ -301,7 +301,7 @@ def test_simulator_killed_lockstep_restart_stamp_back_zero_volts_then_rearm(tmp_
     assert all(r[-1, IDX['violations_total']] == 0 for r in runs)
     assert max_abs_ratio(runs[1])['q'] < 1.0 and max_abs_ratio(runs[1])['theta_k'] < 1.0
     # Re-armed within 20 steps of the new run's x(0): the paper's scenario again, with its
-    # figures (NOTES item 4: 0.65 and 0.06).
+    # figures (docs/findings.md#what-holds: 0.653 and 0.0594).
     assert max_abs_ratio(runs[1])['q'] == pytest.approx(0.654, abs=0.005)
     assert max_abs_ratio(runs[1])['theta_k'] == pytest.approx(0.0594, abs=0.002)
 

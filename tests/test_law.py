@@ -168,8 +168,9 @@ def test_paper_t0_strict_refuses_naming_v_theta():
 
 
 def test_paper_t0_neutral_starts_theta_at_its_neutral_point_and_widens_nothing():
-    # NOTES item 7: rho_theta(t0) = 2 e_theta(t0) / (1 - M) = 2.0496 puts x_theta at the
-    # neutral point 1/2 of the band (0, 1): eps_theta = 0, so v_theta = 0, e_v_theta = 0.
+    # docs/findings.md#neutral-point-of-a-band: rho_theta(t0) = 2 e_theta(t0) / (1 - M) = 2.0496
+    # puts x_theta at the neutral point 1/2 of the band (0, 1): eps_theta = 0, so v_theta = 0,
+    # e_v_theta = 0.
     ref, h = _paper_t0_hand()
     ctl = PPC(PPCParams.paper())
     assert ctl.params.funnel_init == 'neutral'            # the default

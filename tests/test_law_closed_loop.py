@@ -4,7 +4,7 @@ This is the one place where the law meets the plant (vsj_sim_ros.model): the law
 never imports it. Time: the simulator's stamps t_k, zero-order hold of the voltages, RK4 per
 sample (vsj_studies.closed_loop).
 
-Measured with this implementation (see the assertions; NOTES items 4, 5, 7):
+Measured with this implementation (see the assertions; docs/findings.md):
   * funnel_init 'neutral' (default), the paper's gains, the 24 V supply: every funnel holds
     for 10 s at 10 and 2 kHz, max |e_q|/rho_q = 0.654, max |e_thk|/rho_thk = 0.059; after
     2 s |e_q| <= 0.0048 rad and |e_thk| <= 0.00021 rad; after 0.1 s |u_m| <= 5.0 V and
@@ -12,9 +12,10 @@ Measured with this implementation (see the assertions; NOTES items 4, 5, 7):
     At 1 kHz the v_theta funnel breaks first, at tau ~ 0.48 s.
   * funnel_init 'widen' (the v_theta funnel stretched to 22.15 rad/s at t0, demand -3.5 kV):
     with 24 V the v_theta funnel breaks at tau ~ 13 ms; without a limit it holds at 10 kHz.
-  * steady state (NOTES item 5): theta_r in (17) has no reference term, so the ~1.03 rad
-    the motor holds against gravity comes from e_theta ~ rho_theta,inf / 2 (the neutral
-    point of the M = 0 band) plus theta_r ~ 0.18 rad from eps_vq, and e_q sits near -0.3 rho_q.
+  * steady state (docs/findings.md#steady-output-error): theta_r in (17) has no reference
+    term, so the ~1.03 rad the motor holds against gravity comes from e_theta ~ rho_theta,inf
+    / 2 (the neutral point of the M = 0 band) plus theta_r ~ 0.18 rad from eps_vq, and e_q
+    sits near -0.3 rho_q.
 """
 import functools
 

@@ -63,7 +63,7 @@ def _row_params(p, i):
                         for k, v in p.as_dict().items()})
 
 
-# --- Table I and the stiffness map (NOTES.md item 3) -------------------------------------
+# --- Table I and the stiffness map (docs/findings.md#stiffness-at-x0) -----------------------
 def test_table_i_defaults():
     expected = dict(M=0.162, J_theta=0.0575, J_k=0.0062, B_theta=7.7781, B_k=0.5262, m=2.0,
                     l_c=0.3, K_E=1.62e-4, K_R=2.4e-6, Delta=0.015, n=0.006, k_theta=1.4139,

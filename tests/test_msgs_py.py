@@ -96,7 +96,8 @@ def test_stiffness_map_and_exact_inverse():
     np.testing.assert_allclose(contract.theta_k_from_stiffness(contract.stiffness(theta)),
                                theta, rtol=1e-13)
     # 200 Nm/rad (the paper's stated x(0) stiffness): s = sqrt(200/K_E) = 1000/0.9, so
-    # theta_k = s Delta / (1 + s n) = 50/23 rad, not the 2.15 rad of x(0) (NOTES item 3).
+    # theta_k = s Delta / (1 + s n) = 50/23 rad, not the 2.15 rad of x(0)
+    # (docs/findings.md#stiffness-at-x0).
     assert contract.theta_k_from_stiffness(200.0) == pytest.approx(50.0 / 23.0, rel=1e-12)
     for bad in (0.0, -1.0, math.nan, math.inf):
         with pytest.raises(ValueError):

@@ -28,7 +28,8 @@ def test_cli_tables_and_files(tmp_path, capsys):
     assert rc == 0
     doc = json.loads((out / 'noise_study.json').read_text())
     ideal, noisy = doc['rows']
-    # The paper's gains at 2 kHz / 24 V hold the paper scenario (NOTES item 4); a 14-bit
+    # The paper's gains at 2 kHz / 24 V hold the paper scenario
+    # (docs/findings.md#sampling-rate); a 14-bit
     # encoder (3.8e-4 rad) with differenced velocities breaks v_theta within milliseconds.
     assert ideal['paper_held'] and ideal['family_n'] == 48
     assert not noisy['paper_held'] and noisy['family_held'] == 0

@@ -34,7 +34,7 @@ def table2_rho(t, rho_0=0.1, rho_inf=0.01, l=4.0):
 
 def test_paper_scenario_10khz_24v_holds_every_funnel_from_a_neutral_start():
     """Section IV at 10 kHz for 10 s, the paper's gains, the 24 V supply, default activation
-    (funnel_init neutral). Against the paper and NOTES items 1, 4, 7."""
+    (funnel_init neutral). Against the paper and docs/findings.md."""
     with closed_loop(sim={'rate_hz': 10000.0}, ppc={}) as loop:
         assert loop.sim._plant.voltage_limit == SUPPLY
         assert loop.ppc.controller.params.voltage_limit == SUPPLY
@@ -46,7 +46,8 @@ def test_paper_scenario_10khz_24v_holds_every_funnel_from_a_neutral_start():
     e_q = run.x[:-1, 0] - q_d                          # independent of the law's signals
     e_tk = run.x[:-1, 4] - tk_d
     np.testing.assert_allclose(s['e_q'], e_q, atol=1e-9)   # reference interpolation O(dt^4)
-    # Activation at the neutral point of the theta band (M = 0: x = 1/2, NOTES item 7):
+    # Activation at the neutral point of the theta band (M = 0: x = 1/2,
+    # docs/findings.md#neutral-point-of-a-band):
     # rho_theta(0) = 2 e_theta(0) = 2 * 1.0248, so eps_theta = v_theta = e_vtheta = 0 and
     # nothing is widened (rho_vtheta(0) = 9 as printed, rho_q(0) = 0.1).
     assert s['rho_theta'][0] == pytest.approx(2 * 1.0248, rel=1e-12)
@@ -64,7 +65,8 @@ def test_paper_scenario_10khz_24v_holds_every_funnel_from_a_neutral_start():
     assert np.max(np.abs(e_tk) / table2_rho(t)) < 1.0
     assert s['violations_total'][-1] == 0 and run.ppc_stats['activations'] == 1
     assert all(np.max(np.abs(s[f'ratio_{lp}'])) < 1.0 for lp in contract.PPC_LOOPS)
-    # NOTES item 4 (another implementation): max |e_q|/rho_q ~ 0.65, |e_thk|/rho_thk ~ 0.06.
+    # docs/findings.md#sampling-rate, an independent implementation: max |e_q|/rho_q ~ 0.65,
+    # |e_thk|/rho_thk ~ 0.06.
     assert np.max(np.abs(s['ratio_q'])) == pytest.approx(0.654, abs=0.002)
     assert np.max(np.abs(s['ratio_theta_k'])) == pytest.approx(0.0594, abs=0.0005)
     # Steady state after 2 s: the paper's 0.01 rad, met with margin (0.0048, 0.00021 rad).
@@ -73,7 +75,8 @@ def test_paper_scenario_10khz_24v_holds_every_funnel_from_a_neutral_start():
     assert np.max(np.abs(e_tk[after2])) == pytest.approx(0.000212, abs=0.000005)
     # Voltages (paper Fig. 7, "well beneath ... 24V"): the link motor touches the limit
     # only at 0.5-0.7 ms (3 steps, demand just above 24 V, as rho_theta shrinks from
-    # 2.05 towards 1.7 at 16.26 1/s); from 20 ms on |u_m| <= 5.0 V (NOTES: about 5 V),
+    # 2.05 towards 1.7 at 16.26 1/s); from 20 ms on |u_m| <= 5.0 V (docs/findings.md#what-holds:
+    # 4.99 V),
     # |u_k| <= 1.31 V over the whole run.
     saturated = np.flatnonzero(np.abs(run.u[:, 0]) >= SUPPLY)
     np.testing.assert_array_equal(saturated, [5, 6, 7])
@@ -100,7 +103,7 @@ def test_paper_scenario_10khz_24v_holds_every_funnel_from_a_neutral_start():
 
 def test_paper_gains_at_1khz_with_24v_report_the_violation_and_stay_finite():
     """At 1 kHz the neutral start does not save the paper's gains: v_theta breaks first, at
-    tau ~ 0.41-0.48 s (NOTES item 4), reported and counted, nothing non-finite."""
+    tau ~ 0.41-0.48 s (docs/findings.md#sampling-rate), reported and counted, nothing non-finite."""
     with closed_loop(sim={'rate_hz': 1000.0}, ppc={}, reference_duration=2.0) as loop:
         run = loop.run(seconds=2.0)
         diag = loop.ppc.stats
@@ -200,7 +203,8 @@ def test_no_command_before_activation_then_one_command_per_distinct_state():
 
 def test_strict_funnel_init_refuses_the_paper_start_naming_v_theta():
     """strict keeps rho_theta(0) = 2 as printed: e_vtheta(0) = 19.93 rad/s = 2.21 rho_vtheta(0)
-    (NOTES item 1), so the paper's start is refused, with those numbers."""
+    (docs/findings.md#initial-condition-vs-table-ii), so the paper's start is refused, with
+    those numbers."""
     with ppc_and_plant(funnel_init='strict') as (executor, ppc, plant):
         plant.ref_pub.publish(paper_trajectory_msg(1.0))
         plant.state(0.0)

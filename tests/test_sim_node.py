@@ -94,7 +94,7 @@ def test_joint_state_names_order_units_and_stiffness():
         assert list(msg.position) == [X0[0], X0[2], X0[4]]            # q, theta, theta_k [rad]
         assert list(msg.velocity) == [X0[1], X0[3], X0[5]]            # [rad/s]
         sigma0 = model.TABLE_I.K_E * 2.15 ** 2 / (0.015 - 0.006 * 2.15) ** 2
-        assert sigma0 == pytest.approx(169.806, abs=1e-3)             # NOTES item 3
+        assert sigma0 == pytest.approx(169.806, abs=1e-3)   # docs/findings.md#stiffness-at-x0
         assert msg.effort[0] == pytest.approx(sigma0 * (X0[2] - X0[0]), rel=1e-12)  # tau_E [Nm]
         assert list(msg.effort[1:]) == [0.0, 0.0]                     # no voltage applied yet
         assert stamp_ns(msg) == 0

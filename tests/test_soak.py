@@ -56,8 +56,8 @@ def soak_config():
     """The tuned 1 kHz gains (config/ppc_1khz_exact.yaml) with 24 V; without them the soak's own
     1 kHz / 24 V gains (tests/data/ppc_soak_1khz.yaml: hold this reference, nominal plant,
     nothing more). The paper's gains are verified on the paper's scenario at 2 and 10 kHz with
-    24 V (NOTES item 4), not on this reference, and at 2 kHz they broke on other references
-    (NOTES item 6); at 10 kHz the soak would take 10x the steps."""
+    24 V (docs/findings.md#sampling-rate), not on this reference, and at 2 kHz they broke on
+    other references (docs/findings.md#gains-and-references); at 10 kHz the soak would take 10x the steps."""
     if os.path.exists(TUNED_1KHZ):
         return holding_config()
     params = {k: v for k, v in load_params_file(SOAK_GAINS, 'vsj_ppc').items()}

@@ -2,7 +2,8 @@
 tuned configs.
 
 The rate-study facts are pinned against hand-derived bounds (the zero-order-hold stability
-limit of the motor velocity loop, NOTES item 1's e_vtheta(0)) and against independent runs;
+limit of the motor velocity loop, docs/findings.md#initial-condition-vs-table-ii's e_vtheta(0))
+and against independent runs;
 the shipped configs (config/ppc_<rate>.yaml) against what their headers and
 docs/studies.md document, measured under their own funnel_init (neutral): the paper
 scenario in the batch simulator and in the in-process ROS lockstep loop, the Monte Carlo of
@@ -88,9 +89,9 @@ def _k_stab(rate_hz):
 def test_rate_study_paper_gains_by_activation_mode_at_24v():
     """Paper gains, +-24 V, 1 kHz, the three activation modes side by side.
 
-    strict is refused on v_theta: e_vtheta(0) = 19.93 rad/s against rho_0 = 9 (NOTES item
-    1: ratio 2.21). widen starts v_theta at x = 0.9 and breaks it at 13 ms; neutral starts
-    every loop at eps = 0 and breaks v_theta at 0.430 s (as measured by vsj-rate-study,
+    strict is refused on v_theta: e_vtheta(0) = 19.93 rad/s against rho_0 = 9 (ratio
+    2.21, docs/findings.md#initial-condition-vs-table-ii). widen starts v_theta at x = 0.9
+    and breaks it at 13 ms; neutral starts every loop at eps = 0 and breaks v_theta at 0.430 s (as measured by vsj-rate-study,
     docs/studies.md)."""
     paper = PPCParams.paper()
     neutral, widen, strict = rate_study.study(paper, [1000.0], voltage_limit=24.0,

@@ -4,7 +4,7 @@
 
 Works on any rosbag2 bag (MCAP or sqlite3, from vsj-record, vsj-demo or `ros2 bag record`)
 holding the contract topics, whether the nodes ran in one process or several. Writes
-DIR/metrics.json (the CONTRACT.md keys, SI units, plus extra keys), DIR/figures/*.png and with
+DIR/metrics.json (the keys of docs/contract.md, SI units, plus extra keys), DIR/figures/*.png and with
 --csv DIR/states.csv, DIR/signals.csv, DIR/commands.csv. A bag without signals (simulator
 only) gives null for the metrics that need them, with a note, and only the figures that can
 be drawn. The funnels of the figures take M of each loop from --ppc-params (the controller's

@@ -1,6 +1,6 @@
 """Metrics of a run from the arrays of its bag: the content of metrics.json.
 
-`compute_metrics` gives the CONTRACT.md keys first, in its order (`CONTRACT_KEYS`, SI
+`compute_metrics` gives the keys of docs/contract.md first, in its order (`CONTRACT_KEYS`, SI
 units), then extra keys: per-loop violations and maxima, the first violation,
 `max_ratio_e_q_table_ii` / `max_ratio_e_theta_k_table_ii` (|e| over Table II's rho(t) =
 0.09 exp(-4 t) + 0.01 rad, whatever funnels the controller chose), `saturation` (per
@@ -20,7 +20,7 @@ from vsj_bringup.bag_arrays import activation_segments, median_step, signal_colu
 from vsj_msgs_py import contract
 from vsj_studies.report import json_safe
 
-# Metrics keys fixed by CONTRACT.md, in its order (extra keys follow them in metrics.json).
+# Metrics keys fixed by docs/contract.md, in its order (extra keys follow them in metrics.json).
 CONTRACT_KEYS = (
     'duration_s', 'control_rate_hz', 'steps', 'wall_time_s', 'real_time_factor',
     'funnel_violations', 'max_abs_e_q', 'max_abs_e_theta_k', 'max_abs_e_q_after_2s',
@@ -73,7 +73,7 @@ def _violations(sig, notes):
 
 
 def compute_metrics(data, wall_time_s=None):
-    """metrics.json content: the CONTRACT.md keys (SI units) first, then extra keys.
+    """metrics.json content: the keys of docs/contract.md (SI units) first, then extra keys.
 
     wall_time_s [s]: the run's wall time when the caller measured it; otherwise the span
     of the bag's receive times over the control steps (states without signals), null when

@@ -221,7 +221,7 @@ def signals_fields(label_csv, data):
     label_csv : str
         layout.dim[0].label (labels separated by commas); '' when the layout is absent.
     data : sequence of float
-        One value per label (units of each signal: CONTRACT.md).
+        One value per label (units of each signal: docs/contract.md).
 
     Returns
     -------

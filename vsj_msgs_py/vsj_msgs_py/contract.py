@@ -1,4 +1,4 @@
-"""The wire contract of ../shared/CONTRACT.md as constants and pure functions.
+"""The wire contract of docs/contract.md as constants and pure functions.
 
 Nothing here imports ROS: the names, orders and the stiffness map are shared by the
 nodes, the bag tools and the ROS-free numpy code alike.
@@ -14,7 +14,7 @@ TOPIC_REFERENCE = '/vsj/reference'            # trajectory_msgs/JointTrajectory,
 TOPIC_PPC_SIGNALS = '/vsj/ppc/signals'        # std_msgs/Float64MultiArray, ctrl -> all
 TOPIC_DIAGNOSTICS = '/diagnostics'            # diagnostic_msgs/DiagnosticArray
 TOPIC_CLOCK = '/clock'                        # rosgraph_msgs/Clock, sim (lockstep only)
-# Extensions (not in CONTRACT.md): external link torque for disturbance studies, and the
+# Extensions (extensions in docs/contract.md): external link torque for disturbance studies, and the
 # real-time simulator's timing of every command: data = [stamp of the latest state [s],
 # arrival delay after its sampling instant [s], latency after its publication [s]].
 TOPIC_DISTURBANCE = '/vsj/disturbance_torque'  # std_msgs/Float64 [Nm], any -> sim
@@ -63,7 +63,7 @@ def _signal_labels():
     return tuple(labels)
 
 
-PPC_SIGNAL_LABELS_CONTRACT = _signal_labels()   # the labels CONTRACT.md fixes, in order
+PPC_SIGNAL_LABELS_CONTRACT = _signal_labels()   # the labels docs/contract.md fixes, in order
 # Extension, appended after the contract labels (consumers index by label, so appending is
 # compatible): the unsaturated voltage demand [V], a 0/1 flag per loop set at a step where
 # e_i/rho_i left its band (violation), the running count of violations (all loops), and the

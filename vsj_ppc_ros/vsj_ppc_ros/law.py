@@ -4,7 +4,7 @@ ROS-free and model-free: the law sees only the state x = (q, dq, theta, dtheta, 
 dtheta_k) [rad, rad/s], the reference (q_d, theta_kd) [rad] and the time [s]. It imports
 nothing from the plant model.
 
-Equations (numbers of ../../../shared/paper/psomopoulou-ppc-vsj.md):
+Equations (the paper's numbers; checked line by line in docs/findings.md):
 
     rho_i(t)  = (rho_i0 - rho_i,inf) exp(-l_i t) + rho_i,inf                       (2)
     x_i       = e_i / rho_i,   eps_i = T_i(x_i)                                   (3), (13)
@@ -44,7 +44,7 @@ order (the output of loop i feeds the error of loop i + 1) rho_i(t0) is chosen b
         2 |e_i(t0)| / (1 - M_i) <= rho_i,inf; e_i(t0) = 0 with 0 < M_i < 1) the loop is
         started as by 'widen'. At the paper's x(0) the theta loop (M = 0, e = 1.0248 rad)
         gets rho_theta(t0) = 2.0496 instead of 2, so v_theta(t0) = 0, e_vtheta(t0) = 0 and
-        no loop is widened (NOTES item 7).
+        no loop is widened (docs/findings.md#neutral-point-of-a-band).
     'widen': keep the configured rho_i0 where e_i(t0) lies strictly inside its funnel (1);
         otherwise raise it to rho_i0 = |e_i(t0)| / (1 - widen_margin_i), so that
         e_i(t0)/rho_i0 = +-(1 - widen_margin_i).
@@ -86,7 +86,7 @@ is 0.1 % of the band). A step whose unclamped ratio is outside the band is flagg
                    'continue'.
 
 Integral extension (NOT the paper; theta_r_integral = k_I > 0 [1/s], default 0 = off).
-Eq (17) has no reference term (NOTES item 5): the motor angle that holds the link where q_d
+Eq (17) has no reference term (docs/findings.md#steady-output-error): the motor angle that holds the link where q_d
 asks must come out of e_vq, hence out of e_q, so the chain q -> u_m needs a large gain
 (4e5-8e6 V/rad in the paper-law 1 kHz sets), which amplifies measurement noise and quantization.
 The extension adds an integral of the v_q loop's own signal s_vq (the right side of (17)):

@@ -153,7 +153,7 @@ TABLE_I = VSAParams()
 PAPER_INITIAL_STATE = (1.0, 0.0, 1.0248, 0.0, 2.15, 0.0)   # x(0) of Section IV [rad, rad/s]
 
 
-# --- the lockstep clock (CONTRACT.md) ----------------------------------------------------
+# --- the lockstep clock (docs/contract.md) ----------------------------------------------------
 def step_stamp_ns(k, rate_hz):
     """Stamp of step k [ns] from the simulation's origin: round(k 1e9 / rate), an integer.
 

@@ -11,7 +11,7 @@ Modes (parameter `mode`, read-only):
             (throttled warning), until the next one. Every command's arrival delay after
             the sampling instant of the latest state is measured (/diagnostics,
             `timing_log`, and per command on /vsj/sim/command_timing).
-  lockstep  the protocol of CONTRACT.md: publish the state of step k (stamp k dt) and
+  lockstep  the protocol of docs/contract.md: publish the state of step k (stamp k dt) and
             /clock, wait; the first valid command after that publication is applied over
             [k dt, (k+1) dt), the plant is integrated, step k+1 is published. While waiting,
             the current state is republished (same stamp) every `republish_period` of wall

@@ -8,7 +8,7 @@
 
 This is the same code as the nodes: `vsj_ppc_ros.law.PPC(params, n=N)` (the vectorized path
 of the law) and `vsj_sim_ros.model.rk4_step` (the vectorized path of the model), stepped by
-`closed_loop.ClosedLoop` in the lockstep protocol of CONTRACT.md (`loop.BatchLoop`). Nothing
+`closed_loop.ClosedLoop` in the lockstep protocol of docs/contract.md (`loop.BatchLoop`). Nothing
 here restates an equation.
 
 Each of the N runs may have its own controller (LoopParams fields and voltage_limit as (N,)

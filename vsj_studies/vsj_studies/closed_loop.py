@@ -6,7 +6,7 @@
         u, x_next = loop.step(x, k)
         x = x_next
 
-is the lockstep protocol of CONTRACT.md, as the simulator and controller nodes run it:
+is the lockstep protocol of docs/contract.md, as the simulator and controller nodes run it:
 
     t_k     = model.step_stamp_s(k, rate)                   (the simulator's stamps)
     u_k     = law.update(x_k, r(t_k), t_k)                  (saturated by the law) [V]

@@ -121,7 +121,7 @@ RAMP_S = 2.0      # [s] move from the start pose q = 1 to a member's offset
 
 
 def reference_family(kind='standard'):
-    """The family of references for tuning and verification (NOTES item 6).
+    """The family of references for tuning and verification (docs/findings.md#gains-and-references).
 
     Every member starts where the paper's scenario starts (q_d(0) = 1 rad, theta_k_d(0) =
     the paper's 2.15042 rad; x(0) = the paper's, `scenario_states`), so the activation

@@ -16,7 +16,7 @@ batch simulator (vsj_studies.batch: the node's law and model code), for 10 s:
   * no funnel violation in any of the six loops;
   * max |e|/rho <= 0.8 for both outputs (margin);
   * for every (reference, plant) pair of the training set, then of a verification set:
-    the reference family of NOTES item 6 (`batch.reference_family`) times plants with
+    the reference family of docs/findings.md#gains-and-references (`batch.reference_family`) times plants with
     every Table I parameter except Delta, n perturbed uniformly by +-spread (>= 0.2).
 
 Every candidate is activated as the node activates it, with the law's default funnel_init
