@@ -9,8 +9,9 @@ its spectral radius per step: the paper's gains at 1 kHz without the voltage lim
 an ulp to O(1) in ~20 steps, so those cases are compared only where they are defined).
 
 Where a test expects a violation or none, the independent reason is
-docs/findings.md#sampling-rate (measured with another implementation too): with the 24 V supply and the default neutral activation the
-paper's gains hold at 10 kHz and break the v_theta funnel at 1 kHz at tau ~ 0.41-0.48 s;
+docs/findings.md#sampling-rate (measured with another implementation too): with the 24 V
+supply and the default neutral activation the paper's gains hold at 10 kHz and break the
+v_theta funnel at 1 kHz at tau ~ 0.41-0.48 s;
 with the v_theta funnel widened at t0 ('widen') they break it at ~13 ms at every rate.
 """
 import dataclasses

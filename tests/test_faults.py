@@ -8,9 +8,9 @@ test_faults_process.py, the 10-minute soak in test_soak.py.
 Every loop runs with the CompAct-VSA's 24 V supply. Where funnels must hold, the loop runs
 the paper's gains at 10 kHz (config/ppc_paper.yaml, default neutral activation: every funnel
 holds on the paper's scenario, docs/findings.md#sampling-rate). Their margins at 24 V are
-small: a 1 Nm link pulse of 50 ms or 1e-5 rad of sensor noise breaks them (measured below). The pulse and loss
-tests also run the tuned 1 kHz gains when config/ppc_1khz_exact.yaml exists; for those the funnels
-must hold or every violation be reported. The real-time tests run at 1 kHz (the tuned gains,
+small: a 1 Nm link pulse of 50 ms or 1e-5 rad of sensor noise breaks them (measured below).
+The pulse and loss tests also run the tuned 1 kHz gains when config/ppc_1khz_exact.yaml
+exists; for those the funnels must hold or every violation be reported. The real-time tests run at 1 kHz (the tuned gains,
 else the paper's, which break v_theta there at ~0.48 s: those tests pin the fault handling,
 not the funnels).
 """

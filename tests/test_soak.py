@@ -57,7 +57,8 @@ def soak_config():
     1 kHz / 24 V gains (tests/data/ppc_soak_1khz.yaml: hold this reference, nominal plant,
     nothing more). The paper's gains are verified on the paper's scenario at 2 and 10 kHz with
     24 V (docs/findings.md#sampling-rate), not on this reference, and at 2 kHz they broke on
-    other references (docs/findings.md#gains-and-references); at 10 kHz the soak would take 10x the steps."""
+    other references (docs/findings.md#gains-and-references); at 10 kHz the soak would take
+    10x the steps."""
     if os.path.exists(TUNED_1KHZ):
         return holding_config()
     params = {k: v for k, v in load_params_file(SOAK_GAINS, 'vsj_ppc').items()}

@@ -91,8 +91,8 @@ def test_rate_study_paper_gains_by_activation_mode_at_24v():
 
     strict is refused on v_theta: e_vtheta(0) = 19.93 rad/s against rho_0 = 9 (ratio
     2.21, docs/findings.md#initial-condition-vs-table-ii). widen starts v_theta at x = 0.9
-    and breaks it at 13 ms; neutral starts every loop at eps = 0 and breaks v_theta at 0.430 s (as measured by vsj-rate-study,
-    docs/studies.md)."""
+    and breaks it at 13 ms; neutral starts every loop at eps = 0 and breaks v_theta at
+    0.430 s (as measured by vsj-rate-study, docs/studies.md)."""
     paper = PPCParams.paper()
     neutral, widen, strict = rate_study.study(paper, [1000.0], voltage_limit=24.0,
                                               duration=0.5,
