@@ -54,7 +54,7 @@ def test_no_file_cites_outside_the_repository():
 
 
 def test_the_citation_check_can_fail(tmp_path):
-    (tmp_path / 'module.py').write_text('"""See ' + '../sha' + 'red/CONTRACT.md."""\n')
+    (tmp_path / 'module.py').write_text('"""See ' + FORBIDDEN[0] + '/spec.md."""\n')
     (tmp_path / 'notes.md').write_text('As ' + FORBIDDEN[1] + ' 4 says.\n')
     (tmp_path / 'CHANGELOG.md').write_text('Was ' + FORBIDDEN[1] + ' 4.\n')
     hits = forbidden_citations(tmp_path, ['module.py', 'notes.md', 'CHANGELOG.md'])
