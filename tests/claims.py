@@ -4,13 +4,13 @@ Two kinds of numbers live here, and no test pins a figure of a chaotic closed lo
 machine's digits:
 
 * Independent values: measured by an implementation that shares no code with this one
-  (docs/findings.md, "Independent check"), or derived by hand. A test may compare to them
+  (docs/findings.md#what-holds, "Independent check"), or derived by hand. A test may compare to them
   with the tolerance their precision gives.
 * Windows: a run that breaks breaks when its unstable motion has grown from the size of
   its perturbation to the edge of a funnel, so the break time follows the last bits of
   libm and of numpy's SIMD kernels (they differ between CPUs) and any noise. A window
   covers the spread measured over seeded perturbations (scripts/claim_spreads.py and the
-  commands of docs/findings.md "Break times"), with a margin.
+  commands of docs/findings.md#sampling-rate), with a margin.
 """
 
 # The paper's gains at 10 kHz, +-24 V, neutral activation, 10 s: max |e|/rho of both
@@ -24,7 +24,7 @@ RHO_INF_OUTPUTS = 0.01                           # [rad]
 # The paper's gains at 1 kHz, +-24 V, neutral: v_theta breaks first. Measured: 0.482 s
 # unperturbed on an AMD EPYC (0.429-0.430 s on Xeons; 0.430 s through vsj-rate-study's
 # shorter run), 0.400-0.511 s with theta(0) moved by +-1e-12 / 1e-9 / 1e-6 rad, 0.269-0.503 s
-# over 80 seeds of 1e-9 rad measurement noise (docs/findings.md, "Sampling rate").
+# over 80 seeds of 1e-9 rad measurement noise (docs/findings.md#sampling-rate).
 PAPER_1KHZ_BREAK_S = (0.25, 0.60)
 # A run over this long contains the break wherever the window puts it.
 PAPER_1KHZ_PAST_BREAK_S = 0.7
