@@ -2,12 +2,13 @@
 tuned configs.
 
 The rate-study facts are pinned against hand-derived bounds (the zero-order-hold stability
-limit of the motor velocity loop, docs/findings.md#initial-condition-vs-table-ii's e_vtheta(0))
-and against independent runs;
-the shipped configs (config/ppc_<rate>.yaml) against what their headers and
-docs/studies.md document, measured under their own funnel_init (neutral): the paper
-scenario in the batch simulator and in the in-process ROS lockstep loop, the Monte Carlo of
-plants, the reference family and sensor noise.
+limit of the motor velocity loop, docs/findings.md#initial-condition-vs-table-ii's
+e_vtheta(0)) and against independent runs, break times in the windows of tests/claims.py;
+the shipped configs (config/ppc_<rate>.yaml) against what they are claimed to meet under
+their own funnel_init (neutral) with seeded measurement noise of 1e-9 rad in every run (the
+paper scenario in the batch simulator and in the in-process ROS lockstep loop, the Monte
+Carlo of plants, the reference family, sensor noise and real sensors): floors below the
+spread scripts/claim_spreads.py measured (docs/studies.md#shipped-sets-under-perturbation).
 """
 import argparse
 import json
@@ -19,61 +20,61 @@ import numpy as np
 import pytest
 import yaml
 
+from claims import (PAPER_1KHZ_BREAK_S, PAPER_1KHZ_PAST_BREAK_S, RHO_INF_OUTPUTS,
+                    UNLIMITED_BREAK_S, WIDEN_24V_BREAK_S, within)
 from cliutil import assert_written
 from vsj_studies import batch, montecarlo, rate_study, tune
+from vsj_studies.noise_study import sensor_fields
 from vsj_msgs_py.contract import PPC_LOOPS
 from vsj_ppc_ros.law import PAPER_LOOPS, PPCParams
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CONFIG = os.path.join(ROOT, 'config')
-# What each shipped config (config/ppc_<rate>.yaml, written by vsj-tune) meets under its own
-# funnel_init (neutral), as measured with the commands in its header and docs/studies.md:
-#   ratio_q, ratio_theta_k, e_after_2s: paper scenario, nominal plant, its rate, +-24 V,
-#     10 s: max |e|/rho of both outputs and max |e_q|, |e_theta_k| after 2 s [rad];
-#   mc20 / mc30: fraction of vsj-montecarlo --n 1000 --spread 0.2 / 0.3 --seed 0 that holds
-#     every funnel, and (where all hold) the worst output |e|/rho;
-#   family_held: members of the reference family 'standard' (48) on the nominal plant that
-#     hold every funnel with max |e|/rho <= 0.8 for both outputs;
-#   noise: {std [rad]: fraction of vsj-montecarlo --n 200 --spread 0 --seed 0 --noise std};
-#   sensor: {setting: (fraction, worst output ratio) of vsj-montecarlo --n 1000 --spread 0.2
-#     --seed 0 --sensor setting} (vsj-noise-study's settings: encoders, differenced velocities).
-# The numbers are deterministic (seeded); a change in the law, the model or the file that
-# moves any of them fails here.
-DOCUMENTED = {
-    'ppc_1khz_exact.yaml': {'rate': 1000.0, 'ratio_q': 0.23719, 'ratio_theta_k': 0.053987,
-                      'e_after_2s': (0.0023035, 0.00051224), 'mc20': (1.0, 0.26131),
-                      'mc30': (0.953, None), 'family_held': 33, 'noise': {1e-6: 0.0}},
-    'ppc_1khz_robust.yaml': {'rate': 1000.0, 'ratio_q': 0.60419, 'ratio_theta_k': 0.11301,
-                             'e_after_2s': (0.0060419, 0.0011301), 'mc20': (1.0, 0.64673),
-                             'mc30': (1.0, 0.67227), 'family_held': 16,
-                             'noise': {3e-6: 1.0, 1e-5: 0.61}},
-    'ppc_1khz.yaml': {'rate': 1000.0, 'ratio_q': 0.64148, 'ratio_theta_k': 0.57764,
-                            'e_after_2s': (0.0063319, 0.0028978), 'mc20': (0.974, 0.73306),
-                            'family_held': 10},
-    'ppc_1khz_encoder.yaml': {'rate': 1000.0, 'ratio_q': 0.49098, 'ratio_theta_k': 0.19257,
-                              'e_after_2s': (0.0049099, 0.0019257), 'mc20': (1.0, 0.60115),
-                              'family_held': 29, 'sensor': {'enc14 diff': (0.995, 0.62066)}},
-    'ppc_500hz.yaml': {'rate': 500.0, 'ratio_q': 0.59648, 'ratio_theta_k': 0.36769,
-                       'e_after_2s': (0.0059634, 0.0023888), 'mc20': (0.997, None),
-                       'family_held': 13, 'noise': {3e-6: 0.94}},
+# What each shipped config (config/ppc_<rate>.yaml, written by vsj-tune) is claimed to meet
+# under its own funnel_init (neutral). A share of a Monte Carlo or a count of family members
+# is chaotic at its edge: it moves with the last bits of libm and numpy (they differ between
+# CPUs) and with any noise, and the noise-free figure is a special case (ppc_1khz.yaml: 97.5 %
+# of +-20 % plants hold noise-free, 85 % with 1e-9 rad of measurement noise). So every run
+# here sees seeded measurement noise PERTURB (1e-9 rad on the angles, 1e-8 rad/s on the
+# velocities, noise seed 1), and each claim is a floor (or a window) below the spread
+# measured over three such seeds by scripts/claim_spreads.py (docs/studies.md, "Shipped
+# sets under perturbation", has the table and the noise-free figures):
+#   rate [Hz];
+#   mc20 / mc30: floor of the share of vsj-montecarlo's +-20 % / +-30 % plants (n 1000,
+#     plant seed 0, paper reference, 10 s, +-24 V) that hold every funnel;
+#   family: floor of the members of the reference family 'standard' (48) that hold every
+#     funnel with max |e|/rho <= 0.8 for both outputs (member 0, the paper's, among them);
+#   noise: {std [rad]: (lo, hi)} window of the share of 200 runs of the nominal plant under
+#     that noise (10x on the velocities) that hold;
+#   sensor: {setting: floor} of the +-20 % share with those sensors (vsj-noise-study's
+#     settings: encoders, differenced velocities; issue target >= 95 % with 14-bit encoders).
+# Measured min over the seeds -> floor: shares 2 points below, counts 2 members below.
+CLAIMS = {
+    'ppc_1khz_exact.yaml': {'rate': 1000.0, 'mc20': 0.98, 'mc30': 0.91, 'family': 30,
+                            'noise': {1e-6: (0.0, 0.05)}},
+    'ppc_1khz_robust.yaml': {'rate': 1000.0, 'mc20': 0.98, 'mc30': 0.98, 'family': 13,
+                             'noise': {3e-6: (0.97, 1.0), 1e-5: (0.45, 0.72)}},
+    'ppc_1khz.yaml': {'rate': 1000.0, 'mc20': 0.82, 'family': 7},
+    'ppc_1khz_encoder.yaml': {'rate': 1000.0, 'mc20': 0.98, 'family': 26,
+                              'sensor': {'enc14 diff': 0.975}},
+    'ppc_500hz.yaml': {'rate': 500.0, 'mc20': 0.96, 'family': 11,
+                       'noise': {3e-6: (0.85, 0.99)}},
 }
-RTOL = 1e-3          # relative tolerance on a documented ratio (they are printed to 4 digits)
-# Tolerance on a documented Monte Carlo share of 1000 runs: a run at the edge of holding may
-# go either way with the last bits of libm, which differ between CPUs (ppc_1khz_exact.yaml at +-30 %:
-# 95.3 % on a Xeon, 95.4 % on an EPYC).
-MC_ABS = 0.002
+PERTURB = montecarlo.noise_vector('1e-9')       # [rad, rad/s] the seeded perturbation
+PERTURB_SEED = 1
 # The paper's gains at the shipped rates, +-24 V, neutral activation: v_theta breaks at
-# (vsj-rate-study, docs/studies.md).
-PAPER_GAINS_BREAK_S = {250.0: 0.032, 500.0: 0.020, 1000.0: 0.430}
-SHIPPED = {name: d['rate'] for name, d in DOCUMENTED.items()
+# (vsj-rate-study, docs/studies.md). 250 and 500 Hz break within 32 / 20 ms, the same step
+# under every perturbation measured (tests/claims.py); 1 kHz breaks at a chaotic time.
+PAPER_GAINS_BREAK_S = {250.0: (0.032 - 1e-3, 0.032 + 1e-3), 500.0: (0.020 - 2e-3, 0.020 + 2e-3),
+                       1000.0: PAPER_1KHZ_BREAK_S}
+SHIPPED = {name: d['rate'] for name, d in CLAIMS.items()
            if os.path.exists(os.path.join(CONFIG, name))}
 
 
-def at_step(t, rate_hz):
-    """A break time [s] to one control step: once a run is lost, when a funnel breaks follows
-    the last bits of libm's exp/log, which differ between CPUs (measured: the paper's gains at
-    1 kHz break v_theta at 0.430 s on a Xeon, 0.429 s on an EPYC)."""
-    return pytest.approx(t, abs=1.0 / rate_hz + 1e-9)
+def breaks_in(first, window):
+    """A run's (first loop, tau [s]) is v_theta within the window (lo, hi) [s]."""
+    loop, tau = first
+    return loop == 'v_theta' and within(tau, window)
 
 
 def _k_small_signal(lp, rho):
@@ -91,20 +92,20 @@ def test_rate_study_paper_gains_by_activation_mode_at_24v():
 
     strict is refused on v_theta: e_vtheta(0) = 19.93 rad/s against rho_0 = 9 (ratio
     2.21, docs/findings.md#initial-condition-vs-table-ii). widen starts v_theta at x = 0.9
-    and breaks it at 13 ms; neutral starts every loop at eps = 0 and breaks v_theta at
-    0.430 s (as measured by vsj-rate-study, docs/studies.md)."""
+    and breaks it at 13 ms; neutral starts every loop at eps = 0 and breaks v_theta at a
+    chaotic time (the window of tests/claims.py)."""
     paper = PPCParams.paper()
     neutral, widen, strict = rate_study.study(paper, [1000.0], voltage_limit=24.0,
-                                              duration=0.5,
+                                              duration=PAPER_1KHZ_PAST_BREAK_S,
                                               funnel_init=('neutral', 'widen', 'strict'))
     assert [r['funnel_init'] for r in (neutral, widen, strict)] == ['neutral', 'widen', 'strict']
     assert strict['refused'] == ['v_theta'] and not strict['held']
     ratio = float(re.search(r'e/rho_0 = ([0-9.]+)', strict['refused_message']).group(1))
     assert ratio == pytest.approx(19.93 / 9.0, abs=2e-3)
-    assert (widen['first_violation_loop'], widen['first_violation_tau_s']) == (
-        'v_theta', at_step(0.013, 1000.0))
-    assert (neutral['first_violation_loop'], neutral['first_violation_tau_s']) == (
-        'v_theta', at_step(0.430, 1000.0))
+    assert breaks_in((widen['first_violation_loop'], widen['first_violation_tau_s']),
+                     WIDEN_24V_BREAK_S)
+    assert breaks_in((neutral['first_violation_loop'], neutral['first_violation_tau_s']),
+                     PAPER_1KHZ_BREAK_S)
     assert neutral['max_abs_u_m_after_0_1s'] == 24.0     # saturated before it breaks
 
 
@@ -130,10 +131,8 @@ def test_rate_study_paper_gains_without_voltage_limit_follow_the_zoh_bound():
                             funnel_init=('neutral', 'widen'))
     got = {(r['rate_hz'], r['funnel_init']): (r['first_violation_loop'],
                                                r['first_violation_tau_s']) for r in rows}
-    assert got[(1000.0, 'neutral')] == ('v_theta', at_step(0.004, 1000.0))
-    assert got[(1000.0, 'widen')] == ('v_theta', at_step(0.132, 1000.0))
-    assert got[(2000.0, 'neutral')] == ('v_theta', at_step(0.0975, 2000.0))
-    assert got[(2000.0, 'widen')] == ('v_theta', at_step(0.256, 2000.0))
+    for case, window in UNLIMITED_BREAK_S.items():      # unstable modes: tests/claims.py
+        assert breaks_in(got[case], window), (case, got[case])
     fast = [r for r in rows if r['rate_hz'] == 10000.0]
     assert all(r['held'] for r in fast)
     assert all(r['max_abs_u_m_demand'] > 24.0 for r in fast)   # the first ms need far more
@@ -350,53 +349,65 @@ def test_shipped_config_is_tuned_as_documented(name):
     assert 'funnel_init neutral' in header and 'vsj-tune ' in header
 
 
-def test_every_documented_config_is_shipped():
-    assert sorted(SHIPPED) == sorted(DOCUMENTED)
+def test_every_claimed_config_is_shipped():
+    assert sorted(SHIPPED) == sorted(CLAIMS)
 
 
 @pytest.mark.parametrize('name', sorted(SHIPPED))
 def test_shipped_config_holds_the_paper_scenario_in_the_batch_simulator(name):
-    """Paper's x(0) and reference, nominal plant, 10 s at the config's rate, +-24 V."""
-    rate, doc = SHIPPED[name], DOCUMENTED[name]
-    res = batch.simulate(_shipped_params(name), batch.model.TABLE_I, batch.References.paper(),
-                         rate_hz=rate, duration=10.0, voltage_limit=24.0)
-    assert res.ok[0], res.first(0)
-    assert res.max_ratio['q'][0] == pytest.approx(doc['ratio_q'], rel=RTOL)
-    assert res.max_ratio['theta_k'][0] == pytest.approx(doc['ratio_theta_k'], rel=RTOL)
-    assert res.max_abs_e_after[0].tolist() == pytest.approx(doc['e_after_2s'], rel=RTOL)
-    # neutral activation starts the theta loop (M = 0) at x = 0.5 of its band; no other
-    # intermediate loop gets further out
-    assert res.worst_intermediate_ratio[0] == pytest.approx(0.5, abs=2e-3)
-    # The paper's gains fail the same run at this rate (v_theta, PAPER_GAINS_BREAK_S).
-    paper = batch.simulate(PPCParams.paper(), batch.model.TABLE_I, batch.References.paper(),
-                           rate_hz=rate, duration=PAPER_GAINS_BREAK_S[rate] + 0.05,
-                           voltage_limit=24.0)
-    assert paper.first(0) == ('v_theta', at_step(PAPER_GAINS_BREAK_S[rate], rate))
-
-
-@pytest.mark.parametrize('name', sorted(SHIPPED))
-def test_shipped_config_monte_carlo_of_plants_as_documented(name):
-    """vsj-montecarlo --n 1000 --spread 0.2 --seed 0 (paper reference): the documented share
-    holds every funnel, with the documented worst output ratio among the runs that hold."""
+    """Paper's x(0) and reference, nominal plant, 10 s at the config's rate, +-24 V: every
+    funnel holds without noise and under three seeds of the perturbation, within the
+    tuner's output margin (|e|/rho <= 0.8) and, after 2 s, within rho_inf = 0.01 rad."""
     rate = SHIPPED[name]
-    held, worst = DOCUMENTED[name]['mc20']
-    res, _ = montecarlo.run(_shipped_params(name), rate, 1000, 0.2, 0, workers=2)
-    assert np.mean(res.ok) == pytest.approx(held, abs=MC_ABS)
-    if worst is not None:
-        assert np.max(res.worst_output_ratio[res.ok]) == pytest.approx(worst, rel=RTOL)
+    params = _shipped_params(name)
+    for fields in ({}, {'n': 3, 'noise_std': PERTURB, 'noise_seed': PERTURB_SEED}):
+        res = batch.simulate(params, batch.model.TABLE_I, batch.References.paper(),
+                             rate_hz=rate, duration=10.0, voltage_limit=24.0, **fields)
+        assert np.all(res.ok), [res.first(i) for i in range(res.n)]
+        assert np.all(res.max_ratio['q'] <= 0.8) and np.all(res.max_ratio['theta_k'] <= 0.8)
+        assert np.all(res.max_abs_e_after <= RHO_INF_OUTPUTS)
+        # neutral activation starts the theta loop (M = 0) at x = 0.5 of its band; no other
+        # intermediate loop gets further out
+        assert res.worst_intermediate_ratio[0] == pytest.approx(0.5, abs=2e-3)
+    # The paper's gains fail the same run at this rate (v_theta, PAPER_GAINS_BREAK_S).
+    window = PAPER_GAINS_BREAK_S[rate]
+    paper = batch.simulate(PPCParams.paper(), batch.model.TABLE_I, batch.References.paper(),
+                           rate_hz=rate, duration=window[1] + 0.05, voltage_limit=24.0)
+    assert breaks_in(paper.first(0), window), paper.first(0)
+
+
+def _perturbed_mc(name, spread, n=1000, **fields):
+    """vsj-montecarlo's plants (+-spread, seed 0) on the paper reference, 10 s, +-24 V, each
+    run under the seeded perturbation (or the noise in `fields`)."""
+    plants, _ = batch.perturbed_plants(n, spread, 0) if spread else (batch.model.TABLE_I,
+                                                                    None)
+    fields = {'noise_std': PERTURB, **fields}
+    return batch.simulate(_shipped_params(name), plants, batch.References.paper(),
+                          rate_hz=SHIPPED[name], duration=10.0, voltage_limit=24.0, n=n,
+                          noise_seed=PERTURB_SEED, workers=2, **fields)
 
 
 @pytest.mark.parametrize('name', sorted(SHIPPED))
-def test_shipped_config_reference_family_coverage_as_documented(name):
-    """Reference family 'standard' (48 members), nominal plant: the documented number of
-    members hold every funnel with the output margin, member 0 (the paper's) among them."""
+def test_shipped_config_monte_carlo_of_plants_as_claimed(name):
+    """+-20 % plants under the perturbation: at least the claimed share holds every funnel,
+    each held run within the output margin."""
+    res = _perturbed_mc(name, 0.2)
+    assert np.mean(res.ok) >= CLAIMS[name]['mc20'], np.mean(res.ok)
+    assert np.max(res.worst_output_ratio[res.ok]) <= 0.8
+
+
+@pytest.mark.parametrize('name', sorted(SHIPPED))
+def test_shipped_config_reference_family_coverage_as_claimed(name):
+    """Reference family 'standard' (48 members), nominal plant, under the perturbation: at
+    least the claimed number of members hold every funnel with the output margin, member 0
+    (the paper's) among them."""
     rate = SHIPPED[name]
     fam = batch.reference_family('standard')
     res = batch.simulate(_shipped_params(name), batch.model.TABLE_I, fam, rate_hz=rate,
                          duration=10.0, x0=batch.scenario_states(fam), voltage_limit=24.0,
-                         workers=2)
+                         noise_std=PERTURB, noise_seed=PERTURB_SEED, workers=2)
     assert res.n == 48
-    assert int(np.sum(res.meets(0.8))) == DOCUMENTED[name]['family_held']
+    assert int(np.sum(res.meets(0.8))) >= CLAIMS[name]['family']
     assert res.meets(0.8)[0]
 
 
@@ -442,44 +453,41 @@ def test_tuner_noise_reaches_the_simulated_controller_and_is_seeded():
     assert a.max_ratio['q'][0] == b.max_ratio['q'][0]
 
 
-@pytest.mark.parametrize('name', sorted(n for n in SHIPPED if 'mc30' in DOCUMENTED[n]))
-def test_shipped_config_monte_carlo_at_30_percent_as_documented(name):
-    """vsj-montecarlo --n 1000 --spread 0.3 --seed 0, where the header documents it."""
-    held, worst = DOCUMENTED[name]['mc30']
-    res, _ = montecarlo.run(_shipped_params(name), SHIPPED[name], 1000, 0.3, 0, workers=2)
-    assert np.mean(res.ok) == pytest.approx(held, abs=MC_ABS)
-    if worst is not None:
-        assert np.max(res.worst_output_ratio[res.ok]) == pytest.approx(worst, rel=RTOL)
+@pytest.mark.parametrize('name', sorted(n for n in SHIPPED if 'mc30' in CLAIMS[n]))
+def test_shipped_config_monte_carlo_at_30_percent_as_claimed(name):
+    """+-30 % plants under the perturbation, where the header documents it."""
+    res = _perturbed_mc(name, 0.3)
+    assert np.mean(res.ok) >= CLAIMS[name]['mc30'], np.mean(res.ok)
 
 
-@pytest.mark.parametrize('name', sorted(n for n in SHIPPED if 'noise' in DOCUMENTED[n]))
-def test_shipped_config_sensor_noise_as_documented(name):
-    """vsj-montecarlo --n 200 --spread 0 --seed 0 --noise STD (nominal plant, std on the
-    positions, 10x on the velocities): the documented fraction holds every funnel."""
-    for std, held in DOCUMENTED[name]['noise'].items():
-        res, _ = montecarlo.run(_shipped_params(name), SHIPPED[name], 200, 0.0, 0,
-                                noise=montecarlo.noise_vector(str(std)), workers=2)
-        assert np.mean(res.ok) == pytest.approx(held, abs=MC_ABS), std
+@pytest.mark.parametrize('name', sorted(n for n in SHIPPED if 'noise' in CLAIMS[n]))
+def test_shipped_config_sensor_noise_as_claimed(name):
+    """200 runs of the nominal plant, Gaussian noise STD on the positions, 10x on the
+    velocities (vsj-montecarlo --spread 0 --noise STD): the share that holds every funnel
+    lies in the claimed window (its spread over noise seeds is binomial-like: 200 runs)."""
+    for std, window in CLAIMS[name]['noise'].items():
+        res = _perturbed_mc(name, 0.0, n=200, noise_std=montecarlo.noise_vector(str(std)))
+        assert within(np.mean(res.ok), window), (std, np.mean(res.ok))
 
 
-@pytest.mark.parametrize('name', sorted(n for n in SHIPPED if 'sensor' in DOCUMENTED[n]))
-def test_shipped_config_with_real_sensors_monte_carlo_as_documented(name):
-    """vsj-montecarlo --n 1000 --spread 0.2 --seed 0 --sensor SETTING: the documented share
-    of +-20 % plants holds every funnel with those sensors (issue target: >= 95 % with 14-bit
-    encoders and differenced velocities)."""
-    for sensor, (held, worst) in DOCUMENTED[name]['sensor'].items():
-        res, _ = montecarlo.run(_shipped_params(name), SHIPPED[name], 1000, 0.2, 0,
-                                sensor=sensor, workers=2)
-        assert np.mean(res.ok) == pytest.approx(held, abs=MC_ABS), sensor
-        assert np.max(res.worst_output_ratio[res.ok]) == pytest.approx(worst, rel=RTOL)
-    assert DOCUMENTED[name]['sensor'].get('enc14 diff', (0.0,))[0] >= 0.95
+@pytest.mark.parametrize('name', sorted(n for n in SHIPPED if 'sensor' in CLAIMS[n]))
+def test_shipped_config_with_real_sensors_monte_carlo_as_claimed(name):
+    """+-20 % plants with the sensor setting (and the perturbation): at least the claimed
+    share holds every funnel, the held runs within the output margin (issue target: >= 95 %
+    with 14-bit encoders and differenced velocities)."""
+    for sensor, floor in CLAIMS[name]['sensor'].items():
+        res = _perturbed_mc(name, 0.2, **sensor_fields(sensor))
+        assert np.mean(res.ok) >= floor, (sensor, np.mean(res.ok))
+        assert np.max(res.worst_output_ratio[res.ok]) <= 0.8
+    assert CLAIMS[name]['sensor'].get('enc14 diff', 0.0) >= 0.95
 
 
 def test_paper_gains_smallest_supply_at_2khz_as_documented():
     """vsj-rate-study --rates 10000,2000 --funnel-init neutral --smallest-supply 1,24,0.25
     (docs/studies.md): at 2 kHz every tested supply from 8.91 V to 24 V holds, 8.85 V breaks
     v_theta, and the outcome is not monotone below (8.04 V holds, 8.51 V breaks). The
-    supplies are grid points of the search, run here again in a batch of their own."""
+    supplies are grid points of the search, run here again in a batch of their own. The
+    breaks come early (0.1 s) and did not move under three seeds of 1e-9 rad noise."""
     v = np.array([8.040816326530612, 8.510204081632653, 8.845481049562682, 8.912536443148689,
                   24.0])
     res = batch.simulate(PPCParams.paper(), batch.model.TABLE_I, batch.References.paper(),
