@@ -15,10 +15,11 @@
 #     v_theta at 3.62 s, 1.5 ms at 0.52 s). Same table for the other sets: ppc_1khz_exact.yaml 0 ms,
 #     ppc_1khz_robust.yaml 0.35 ms, the paper's gains at 10 kHz 0.1 ms;
 #   * Monte Carlo of plants (vsj-montecarlo --config config/ppc_1khz.yaml --rate 1000
-#     --n 1000 --spread S --seed 0): +-20 %: 97.4 % hold every funnel (worst output ratio
-#     0.733); +-30 %: 88.9 %;
+#     --n 1000 --spread S --seed 0): +-20 %: 97.5 % hold every funnel noise-free (worst output
+#     ratio 0.733), but 85 % with 1e-9 rad of measurement noise (scripts/claim_spreads.py,
+#     docs/studies.md "Shipped sets under perturbation"); +-30 %: 88.9 % / 74 %;
 #   * reference family 'standard', nominal plant: 10 of 48 members hold with max output
-#     |e|/rho <= 0.8;
+#     |e|/rho <= 0.8 (9 with 1e-9 rad of noise);
 #   * emulated real time (vsj_studies.delays.DelayModel of the recorded runs in
 #     docs/performance.md, 8 runs of 60 s): composed (vsj-loop) 3 of 8 hold, the others break
 #     v_theta at 0.6-59 s; two processes 0 of 8 (0.01-1.8 s).

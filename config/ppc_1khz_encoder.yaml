@@ -22,7 +22,8 @@
 #   * Monte Carlo of plants (vsj-montecarlo --config config/ppc_1khz_encoder.yaml --rate 1000
 #     --n 1000 --spread S --seed 0 [--sensor "enc14 diff"]): +-20 %: 100 % hold every funnel
 #     with exact sensors (worst output ratio 0.601), 99.5 % with 14-bit encoders + differenced
-#     velocities (worst 0.621); +-30 %: 99.2 % and 93.1 %;
+#     velocities (worst 0.621); +-30 %: 99.2 % and 93.1 %; unchanged with 1e-9 rad of
+#     measurement noise added (docs/studies.md "Shipped sets under perturbation");
 #   * reference family 'standard', nominal plant: 29 of 48 members hold with max output
 #     |e|/rho <= 0.8 (exact sensors), 23 of 48 with 14-bit encoders;
 #   * every sensor setting of vsj-noise-study (noise 1e-6..1e-4 rad, 18/16/14-bit encoders with

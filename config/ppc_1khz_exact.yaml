@@ -28,9 +28,10 @@
 #     |e_thetak| <= 5.12e-4 rad; after 0.1 s |u_m| <= 5.60 V, |u_k| <= 1.31 V;
 #   * Monte Carlo of plants (vsj-montecarlo --config config/ppc_1khz_exact.yaml --rate 1000 --n 1000
 #     --spread S --seed 0): +-20 %: 100 % hold every funnel (worst output ratio 0.261);
-#     +-30 %: 95.3 % (first violations: v_theta 46, v_k 1);
+#     +-30 %: 95.3 % (first violations: v_theta 46, v_k 1); with 1e-9 rad of measurement
+#     noise 99.9-100 % and 93.2-93.8 % (docs/studies.md "Shipped sets under perturbation");
 #   * reference family 'standard', nominal plant (vsj-rate-study ... --rates 1000 --reference
-#     standard): 33 of 48 members hold with max output |e|/rho <= 0.8;
+#     standard): 33 of 48 members hold with max output |e|/rho <= 0.8 (32 with 1e-9 rad of noise);
 #   * sensor noise, nominal plant, 200 runs (vsj-montecarlo ... --n 200 --spread 0 --seed 0
 #     --noise 1e-7 1e-6 3e-6 1e-5; std on q, theta, theta_k, 10x on the velocities):
 #     1e-7 rad: 100 %; 1e-6, 3e-6, 1e-5: 0 %.

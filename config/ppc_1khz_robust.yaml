@@ -23,7 +23,9 @@
 #     --n 1000 --spread S --seed 0): +-20 %: 100.0 % hold every funnel (worst output ratio 0.647);
 #     +-30 %: 100.0 % hold every funnel (worst output ratio 0.672);
 #   * reference family 'standard', nominal plant (vsj-rate-study ... --rates 1000 --reference
-#     standard): 16 of 48 members hold with max output |e|/rho <= 0.8;
+#     standard): 16 of 48 members hold with max output |e|/rho <= 0.8 (15 with 1e-9 rad of
+#     measurement noise; the Monte Carlo shares unchanged: docs/studies.md "Shipped sets under
+#     perturbation");
 #   * sensor noise, nominal plant, 200 runs (vsj-montecarlo ... --n 200 --spread 0 --seed 0
 #     --noise 1e-7 1e-6 3e-6 1e-5; std on q, theta, theta_k, 10x on the velocities):
 #     1e-07 rad: 100.0 %; 1e-06 rad: 100.0 %; 3e-06 rad: 100.0 %; 1e-05 rad: 61.0 %.

@@ -18,7 +18,8 @@
 #     |e_thetak| <= 2.39e-03 rad; after 0.1 s |u_m| <= 8.34 V, |u_k| <= 1.47 V;
 #   * Monte Carlo of plants (vsj-montecarlo --config config/ppc_500hz.yaml --rate 500
 #     --n 1000 --spread S --seed 0): +-20 %: 99.7 % (first violations: v_theta 3);
-#     +-30 %: 92.2 % (first violations: v_theta 78);
+#     +-30 %: 92.2 % (first violations: v_theta 78); with 1e-9 rad of measurement noise
+#     98.0-98.1 % and 86.3-86.7 % (docs/studies.md "Shipped sets under perturbation");
 #   * reference family 'standard', nominal plant (vsj-rate-study ... --rates 500 --reference
 #     standard): 13 of 48 members hold with max output |e|/rho <= 0.8;
 #   * sensor noise, nominal plant, 200 runs (vsj-montecarlo ... --n 200 --spread 0 --seed 0
