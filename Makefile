@@ -13,7 +13,7 @@ PKG_META := $(foreach p,$(PKGS),$(p)/setup.py $(p)/setup.cfg $(p)/package.xml)
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export PYTHONDONTWRITEBYTECODE := 1
 
-.PHONY: setup test soak demo demo-1khz bench clean
+.PHONY: setup test test-portable soak demo demo-1khz bench clean
 
 setup: $(STAMP)
 
@@ -28,6 +28,17 @@ $(STAMP): requirements.txt $(PKG_META) Makefile
 # The soak runs 2 simulated minutes here (about 2.5 min wall on a 2-core VM); `make soak` runs 10.
 test: setup
 	VSJ_SOAK_SECONDS=$${VSJ_SOAK_SECONDS:-120} $(BIN)/python -m pytest -q --durations=15 tests
+
+# The suite twice: numpy's SIMD dispatch as this CPU allows, then narrowed to the x86-64-v2
+# baseline (no AVX2/FMA3/AVX-512 kernels: other last bits of exp, log, sums), as another
+# x86-64 machine would run it. Each run prints the dispatch it used.
+NPY_NARROW := X86_V3 X86_V4 AVX512_ICL AVX512_SPR
+SIMD_REPORT := $(BIN)/python -c "from numpy._core._multiarray_umath import __cpu_dispatch__ as d, __cpu_features__ as f; print('numpy SIMD dispatch:', [x for x in d if f[x]] or 'baseline only')"
+test-portable: setup
+	@$(SIMD_REPORT)
+	$(MAKE) --no-print-directory test
+	@NPY_DISABLE_CPU_FEATURES="$(NPY_NARROW)" $(SIMD_REPORT)
+	NPY_DISABLE_CPU_FEATURES="$(NPY_NARROW)" $(MAKE) --no-print-directory test
 
 soak: setup
 	VSJ_SOAK_SECONDS=600 $(BIN)/python -m pytest -q -s tests/test_soak.py
