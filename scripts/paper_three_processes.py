@@ -82,7 +82,8 @@ def main():
     result = {
         'duration_s': float(t[-1]), 'steps': len(t), 'wall_time_s': wall,
         'rate_hz': opts.rate,
-        'voltage_limit_V': 24.0 if opts.voltage_limit is None else opts.voltage_limit,
+        'voltage_limit_V': (contract.VOLTAGE_LIMIT if opts.voltage_limit is None
+                            else opts.voltage_limit),
         'max_ratio_e_q': float(np.abs(col['ratio_q']).max()),
         'max_ratio_e_theta_k': float(np.abs(col['ratio_theta_k']).max()),
         'max_ratio_e_q_table_ii': float(np.max(np.abs(col['e_q']) / rho_table_ii)),

@@ -126,7 +126,7 @@ def pingpong(executor_kind, n):
 def _lockstep_nodes(context, steps, with_sim=True):
     from rclpy.parameter import Parameter
 
-    from vsj_bringup.harness import _ReferencePublisher, paper_trajectory_msg
+    from vsj_bringup.harness import ReferencePublisher, paper_trajectory_msg
     from vsj_ppc_ros.law import PPCParams
     from vsj_ppc_ros.ppc_node import VsjPpcNode
     from vsj_sim_ros.sim_node import VsjSimNode
@@ -134,7 +134,7 @@ def _lockstep_nodes(context, steps, with_sim=True):
     ppc_values = PPCParams.from_yaml(_ppc_config()).to_flat_dict()
     ppc = VsjPpcNode(context=context, parameter_overrides=[
         Parameter(k, value=v) for k, v in ppc_values.items()])
-    nodes = [ppc, _ReferencePublisher(context, paper_trajectory_msg(steps / 1000.0 + 1.0))]
+    nodes = [ppc, ReferencePublisher(context, paper_trajectory_msg(steps / 1000.0 + 1.0))]
     if with_sim:
         nodes.append(VsjSimNode(context=context, parameter_overrides=[
             Parameter('mode', value='lockstep'), Parameter('rate_hz', value=1000.0)]))

@@ -89,7 +89,10 @@ class _Recorder(Node):
         self.sig.append(list(msg.data))
 
 
-class _ReferencePublisher(Node):
+class ReferencePublisher(Node):
+    """Publishes one JointTrajectory `msg` on /vsj/reference once a subscriber is matched
+    (`try_send`, called from the spin loop, returns True once it is sent)."""
+
     def __init__(self, context, msg):
         super().__init__('vsj_harness_reference', context=context)
         self.msg = msg
@@ -130,7 +133,7 @@ class LoopHarness:
         if reference is not None:
             if isinstance(reference, str) and reference == 'paper':
                 reference = paper_trajectory_msg(reference_duration or 10.0)
-            self.reference = _ReferencePublisher(context, reference)
+            self.reference = ReferencePublisher(context, reference)
             self.executor.add_node(self.reference)
 
     def add_node(self, node):

@@ -48,6 +48,12 @@ STATE_DIM = 6
 
 COMMAND_DIM = 2               # voltage command data = [u_m, u_k] [V]
 
+# --- actuator limits (the simulator saturates/stops at them, the controller respects them) --
+VOLTAGE_LIMIT = 24.0          # [V] motor supply of the CompAct-VSA: |u_m|, |u_k| saturate here
+VOLTAGE_LIMIT_MAX = 1000.0    # [V] the largest supply the simulator and the law accept
+THETA_K_MIN = 0.3             # [rad] stiffness motor lower hard stop (keeps (11): sigma > 0)
+THETA_K_MAX = 2.4             # [rad] stiffness motor upper hard stop (keeps (12): < Delta/n)
+
 # --- /vsj/ppc/signals layout -----------------------------------------------------------
 # Loops in cascade order of the contract (link chain first, then the stiffness chain).
 PPC_LOOPS = ('q', 'v_q', 'theta', 'v_theta', 'theta_k', 'v_k')

@@ -1,7 +1,8 @@
 """The elementary operations the package set's equations are written with, once for Python
 floats (`ScalarOps`: math, no numpy overhead for one joint) and once for numpy arrays
 (`ArrayOps`: N joints). The plant model and the control law subclass them with their own
-few operations, so each equation is written once and runs on both. ROS-free.
+few operations, so each equation is written once and runs on both. `fmt_value` prints a
+parameter that is a float or a per-system array in messages. ROS-free.
 """
 import math
 
@@ -22,3 +23,9 @@ class ScalarOps:
 
 class ArrayOps:
     exp, log, sin, clip = map(staticmethod, (np.exp, np.log, np.sin, _clip_array))
+
+
+def fmt_value(value):
+    """A float as '%.6g', an array as its range 'min..max' (each '%.6g'), for messages."""
+    arr = np.asarray(value, dtype=float)
+    return f'{float(arr):.6g}' if arr.ndim == 0 else f'{arr.min():.6g}..{arr.max():.6g}'

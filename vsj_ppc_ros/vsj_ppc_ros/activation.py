@@ -8,8 +8,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from vsj_msgs_py.contract import PPC_LOOPS as LOOPS
-from vsj_ppc_ros.equations import CHAINS, _ArrayOps, _cascade, band
-from vsj_ppc_ros.ppc_params import _fmt
+from vsj_msgs_py.numeric import fmt_value
+from vsj_ppc_ros.equations import CHAINS, ArrayLawOps, band, cascade
 
 
 class FunnelInitError(ValueError):
@@ -87,7 +87,7 @@ class ActivationReport:
                      if np.any(np.asarray(li.neutral) & np.asarray(self.applied)))
 
     def __str__(self):
-        lines = [f'PPC {self.cause} at t0 = {_fmt(self.t0)} s (funnel_init {self.mode})']
+        lines = [f'PPC {self.cause} at t0 = {fmt_value(self.t0)} s (funnel_init {self.mode})']
         for name, li in self.loops.items():
             if np.ndim(li.e0) == 0:
                 what = _reason(li, self.mode)
@@ -95,8 +95,8 @@ class ActivationReport:
                 counts = {h: int(np.sum(np.asarray(li.how) == h))
                           for h in ('neutral', 'widened', 'configured')}
                 what = ', '.join(f'{h} in {c}' for h, c in counts.items() if c) + (
-                    f'; rho_0 used {_fmt(li.rho_0_used)}')
-            lines.append(f'  {name}: e(t0) = {_fmt(li.e0)}, {what}')
+                    f'; rho_0 used {fmt_value(li.rho_0_used)}')
+            lines.append(f'  {name}: e(t0) = {fmt_value(li.e0)}, {what}')
         return '\n'.join(lines)
 
 
@@ -143,7 +143,7 @@ def initial_funnels(fields, X, R, t, mode, violation_margin, vectorized, theta_i
                     lo, hi, zero_bad, outside)
         return consts[k]
 
-    _cascade(X.T, R.T, np.zeros(n), None, _ArrayOps, init, theta_i)
+    cascade(X.T, R.T, np.zeros(n), None, ArrayLawOps, init, theta_i)
     failures = []
     for chain in CHAINS:
         for k in chain:

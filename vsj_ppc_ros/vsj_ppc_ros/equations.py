@@ -1,29 +1,34 @@
 """The equations of the law, written once on components: eqs (2), (5), (13)-(20).
 
-Evaluated with scalar (`math`) or array (`numpy`) operations: `_ScalarOps` is the float
-fast path for one joint, `_ArrayOps` the vectorized path for N joints; both run the same
-code. The cascade and its signal layout are documented in vsj_ppc_ros.law.
+Evaluated with scalar (`math`) or array (`numpy`) operations: `ScalarLawOps` is the float
+fast path for one joint, `ArrayLawOps` the vectorized path for N joints; both run the same
+code. The cascade is documented in vsj_ppc_ros.law; `pack_signals` orders one step's values
+as the /vsj/ppc/signals layout of vsj_msgs_py.contract.PPC_SIGNAL_LABELS.
 """
+import operator
 from collections import namedtuple
 
 import numpy as np
 
-from vsj_msgs_py.contract import PPC_SIGNAL_LABELS
+from vsj_msgs_py.contract import PPC_LOOP_QUANTITIES, PPC_LOOPS, PPC_SIGNAL_LABELS
 from vsj_msgs_py.numeric import ArrayOps, ScalarOps
 
 # Index of the reference component that is the setpoint of loop k; the other loops track
 # the output of loop k - 1.
 _REFERENCE_OF_LOOP = {0: 0, 4: 1}
 CHAINS = ((0, 1, 2, 3), (4, 5))    # link chain -> u_m, stiffness chain -> u_k
+# The signal loop k outputs (Fig. 4), named as in PPC_SIGNAL_LABELS; the voltages are the
+# unsaturated demands (eqs 15, 19).
+CASCADE_SIGNALS = ('v_q', 'theta_r', 'v_theta', 'u_m_demand', 'v_theta_k', 'u_k_demand')
 
 
-class _ScalarOps(ScalarOps):
+class ScalarLawOps(ScalarOps):
     @staticmethod
     def outside(v, lo, hi):
         return v <= lo or v >= hi
 
 
-class _ArrayOps(ArrayOps):
+class ArrayLawOps(ArrayOps):
     @staticmethod
     def outside(v, lo, hi):
         return (v <= lo) | (v >= hi)
@@ -61,15 +66,15 @@ def _loop(e, tau, c, ops):
     return signal, rho, ratio, eps, ops.outside(ratio, lo, hi)
 
 
-def _cascade(x, r, tau, consts, ops, init=None, theta_i=None):
+def cascade(x, r, tau, consts, ops, init=None, theta_i=None):
     """The six loops in cascade order (Fig. 4) for state x (6 components), reference r (2).
 
     Loop k regulates x[k]; its setpoint is r[_REFERENCE_OF_LOOP[k]] or the signal of loop
     k - 1. `init(k, e_k)`, if given, returns the constants of loop k from its error (used
     at activation); otherwise consts[k] is used. `theta_i` [rad], if given, is added to
     theta_r (the integral extension, law module docstring; None: eq (17) as published).
-    Returns ([e, rho, ratio, eps] * 6 as one list, the 6 loop signals (v_q, theta_r,
-    v_theta, u_m, v_thetak, u_k), 6 violated flags).
+    Returns ([e, rho, ratio, eps] * 6 as one list, the 6 loop signals (CASCADE_SIGNALS),
+    6 violated flags).
     """
     quantities = []
     signals = []
@@ -96,11 +101,32 @@ v_theta_k, the applied u_m, u_k [V], the demands, the violated flags, the runnin
 and the reference (q_d, theta_k_d) [rad]."""
 
 
-def _pack(tau, quantities, signals, u_m, u_k, violated, total, q_d, theta_kd):
-    """Values in the order of PPC_SIGNAL_LABELS (contract labels, then the extension)."""
-    return ([tau] + quantities
-            + [signals[0], signals[1], signals[2], signals[4], u_m, u_k, signals[3], signals[5]]
-            + violated + [total, q_d, theta_kd])
+# What `pack_signals` receives, by label, and its permutation into PPC_SIGNAL_LABELS (an
+# ImportError here if the contract names a value the law does not compute, or drops one).
+_PACK_SOURCES = (('t',)
+                 + tuple(f'{quantity}_{loop}' for loop in PPC_LOOPS
+                         for quantity in PPC_LOOP_QUANTITIES)
+                 + CASCADE_SIGNALS + ('u_m', 'u_k')
+                 + tuple(f'violated_{loop}' for loop in PPC_LOOPS)
+                 + ('violations_total', 'q_d', 'theta_k_d'))
+if sorted(_PACK_SOURCES) != sorted(PPC_SIGNAL_LABELS):
+    raise ImportError('vsj_ppc_ros.equations: the law computes '
+                      f'{sorted(set(_PACK_SOURCES) - set(PPC_SIGNAL_LABELS))} beyond, and '
+                      f'misses {sorted(set(PPC_SIGNAL_LABELS) - set(_PACK_SOURCES))} of, '
+                      'the contract signal labels')
+_TO_CONTRACT_ORDER = operator.itemgetter(*(_PACK_SOURCES.index(label)
+                                           for label in PPC_SIGNAL_LABELS))
+
+
+def pack_signals(tau, quantities, signals, u_m, u_k, violated, total, q_d, theta_kd):
+    """One step's values as a list in the order of PPC_SIGNAL_LABELS.
+
+    tau [s]; quantities: [e, rho, ratio, eps] per loop (`cascade`); signals: the loop
+    outputs (CASCADE_SIGNALS); u_m, u_k: the applied voltages [V]; violated: 6 flags;
+    total: the running violation count; q_d, theta_kd: the reference [rad].
+    """
+    return list(_TO_CONTRACT_ORDER([tau, *quantities, *signals, u_m, u_k, *violated, total,
+                                    q_d, theta_kd]))
 
 
 # --- public helpers on the formulas (floats or arrays) ------------------------------------------
@@ -114,7 +140,7 @@ def band(M, branch):
 def transform(x, a, M, branch):
     """T(x) of eq (5); branch = +1 for e(t0) >= 0, -1 for e(t0) < 0."""
     lo, hi = band(M, branch)
-    return _transform(np.asarray(x, dtype=float), a, lo, hi, _ArrayOps)
+    return _transform(np.asarray(x, dtype=float), a, lo, hi, ArrayLawOps)
 
 
 def transform_dx(x, a, M, branch):
@@ -134,7 +160,7 @@ def transform_inv(eps, a, M, branch):
 
 def performance(tau, rho_0, rho_inf, l):
     """rho(tau) of eq (2) [unit of e]."""
-    return _rho(np.asarray(tau, dtype=float), rho_0 - rho_inf, rho_inf, l, _ArrayOps)
+    return _rho(np.asarray(tau, dtype=float), rho_0 - rho_inf, rho_inf, l, ArrayLawOps)
 
 
 def performance_rate(tau, rho_0, rho_inf, l):

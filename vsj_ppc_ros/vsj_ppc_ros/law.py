@@ -116,9 +116,9 @@ import numpy as np
 from vsj_msgs_py.contract import PPC_LOOPS, STATE_DIM
 from vsj_ppc_ros.activation import (ActivationReport, FunnelInitError, LoopInit,
                                     initial_funnels)
-from vsj_ppc_ros.equations import (Snapshot, _ArrayOps, _cascade, _pack, _ScalarOps, band,
-                                   performance, performance_rate, transform, transform_dx,
-                                   transform_inv)
+from vsj_ppc_ros.equations import (ArrayLawOps, ScalarLawOps, Snapshot, band, cascade,
+                                   pack_signals, performance, performance_rate, transform,
+                                   transform_dx, transform_inv)
 from vsj_ppc_ros.filters import VelocityFilter
 from vsj_ppc_ros.ppc_params import LoopParams, PPCParams
 from vsj_ppc_ros.schema import (FUNNEL_INIT_MODES, LOOP_FIELDS, ON_VIOLATION_MODES,
@@ -319,7 +319,7 @@ class PPC:
         if tau < 0.0:
             tau = 0.0
         theta_i = self._theta_i if self._integral else None
-        quantities, signals, violated = _cascade(x, r, tau, self._consts, _ScalarOps,
+        quantities, signals, violated = cascade(x, r, tau, self._consts, ScalarLawOps,
                                                  theta_i=theta_i)
         if True in violated:
             flags = np.array(violated, dtype=bool).reshape(6, 1)
@@ -327,7 +327,7 @@ class PPC:
             if self._on_violation(flags, (tau,), ratios, np.array([x]), np.array([r]),
                                   float(t)):
                 tau = 0.0
-                quantities, signals, _ = _cascade(x, r, tau, self._consts, _ScalarOps,
+                quantities, signals, _ = cascade(x, r, tau, self._consts, ScalarLawOps,
                                                   theta_i=theta_i)
         if self._integral:
             self._integrate(signals[1] - theta_i, t)
@@ -335,8 +335,8 @@ class PPC:
         if self._latched:
             u_m = u_k = 0.0
         else:
-            u_m = _ScalarOps.clip(signals[3], -lim, lim)
-            u_k = _ScalarOps.clip(signals[5], -lim, lim)
+            u_m = ScalarLawOps.clip(signals[3], -lim, lim)
+            u_k = ScalarLawOps.clip(signals[5], -lim, lim)
         self._last = (tau, quantities, signals, u_m, u_k, [float(v) for v in violated],
                       float(sum(self.violations.values())), r[0], r[1])
         self._signals = None
@@ -348,14 +348,14 @@ class PPC:
         X = self._filter(X, t)
         tau = np.maximum(t - self.t0, 0.0)
         theta_i = self._theta_i if self._integral else None
-        quantities, signals, violated = _cascade(X.T, R.T, tau, self._consts, _ArrayOps,
+        quantities, signals, violated = cascade(X.T, R.T, tau, self._consts, ArrayLawOps,
                                                  theta_i=theta_i)
         flags = np.array(violated)                                  # (6, N)
         if flags.any():
             ratios = [quantities[4 * k + 2] for k in range(6)]
             if self._on_violation(flags, tau, ratios, X, R, t):
                 tau = np.maximum(t - self.t0, 0.0)
-                quantities, signals, _ = _cascade(X.T, R.T, tau, self._consts, _ArrayOps,
+                quantities, signals, _ = cascade(X.T, R.T, tau, self._consts, ArrayLawOps,
                                                   theta_i=theta_i)
         if self._integral:
             self._integrate(signals[1] - theta_i, t)
@@ -431,7 +431,7 @@ class PPC:
     def signals(self):
         """Values of the last update in PPC_SIGNAL_LABELS order: (L,) or (N, L); None before."""
         if self._signals is None and self._last is not None:
-            values = _pack(*self._last)
+            values = pack_signals(*self._last)
             self._signals = (np.column_stack(values) if self.vectorized
                              else np.array(values, dtype=float))
         return self._signals
@@ -443,13 +443,13 @@ class PPC:
         Floats for one joint, (N,) arrays for N systems; nothing is copied or packed, so it
         is cheap to read every step (the batch records from it).
         """
-        return None if self._last is None else Snapshot._make(_pack(*self._last))
+        return None if self._last is None else Snapshot._make(pack_signals(*self._last))
 
     def signal_values(self):
         """`signals` of the last update as a list of floats (one joint: no numpy, for the
         node's per-step message), or a list of rows for N systems."""
         if not self.vectorized and self._last is not None:
-            return _pack(*self._last)
+            return pack_signals(*self._last)
         return self.signals.tolist()
 
     @property

@@ -10,12 +10,7 @@ import numpy as np
 from vsj_msgs_py.contract import PPC_LOOPS as LOOPS
 from vsj_msgs_py.spec import load_params_file, write_params_file
 from vsj_ppc_ros import schema
-from vsj_ppc_ros.schema import LOOP_FIELDS, PAPER_LOOPS, VIOLATION_MARGIN, WIDEN_MARGIN
-
-
-def _fmt(value):
-    arr = np.asarray(value, dtype=float)
-    return f'{float(arr):.6g}' if arr.ndim == 0 else f'{arr.min():.6g}..{arr.max():.6g}'
+from vsj_ppc_ros.schema import LOOP_FIELDS, PAPER_LOOPS, WIDEN_MARGIN
 
 
 def _number(key, value):
@@ -34,11 +29,15 @@ def _check(spec, value):
                          f'{spec.allowed()}')
 
 
-_POLICIES = ('funnel_init', 'on_violation', 'voltage_limit', 'violation_margin',
-             'velocity_filter', 'velocity_filter_hz', 'theta_r_integral',
-             'theta_r_integral_limit')
-_NUMERIC_POLICIES = ('voltage_limit', 'violation_margin', 'velocity_filter_hz',
-                     'theta_r_integral', 'theta_r_integral_limit')
+# The policies of the law, in schema order: those with choices are strings, the others numbers.
+_POLICIES = tuple(spec.name for spec in schema.POLICY_SPECS)
+_CHOICE_POLICIES = tuple(spec.name for spec in schema.POLICY_SPECS if spec.choices)
+_NUMERIC_POLICIES = tuple(spec.name for spec in schema.POLICY_SPECS if not spec.choices)
+
+
+def _default(name):
+    """The schema's default of the policy `name`."""
+    return schema.SPECS[name].default
 
 
 @dataclass(frozen=True)
@@ -84,14 +83,14 @@ class PPCParams:
     """
 
     loops: Mapping
-    funnel_init: str = 'neutral'
-    on_violation: str = 'continue'
-    voltage_limit: float = 24.0
-    violation_margin: float = VIOLATION_MARGIN
-    velocity_filter: str = 'none'
-    velocity_filter_hz: float = 100.0
-    theta_r_integral: float = 0.0
-    theta_r_integral_limit: float = 3.0
+    funnel_init: str = _default('funnel_init')
+    on_violation: str = _default('on_violation')
+    voltage_limit: float = _default('voltage_limit')
+    violation_margin: float = _default('violation_margin')
+    velocity_filter: str = _default('velocity_filter')
+    velocity_filter_hz: float = _default('velocity_filter_hz')
+    theta_r_integral: float = _default('theta_r_integral')
+    theta_r_integral_limit: float = _default('theta_r_integral_limit')
 
     def __post_init__(self):
         missing = [k for k in LOOPS if k not in self.loops]
@@ -108,7 +107,7 @@ class PPCParams:
             if not isinstance(lp, LoopParams):
                 raise ValueError(f'loop {name} must be a LoopParams, got {lp!r}')
             lp.validate(name)
-        for name in ('funnel_init', 'on_violation', 'velocity_filter'):
+        for name in _CHOICE_POLICIES:
             spec = schema.SPECS[name]
             if getattr(self, name) not in spec.choices:
                 raise ValueError(f'parameter {name} = {getattr(self, name)!r} is not allowed: '
@@ -157,8 +156,7 @@ class PPCParams:
                 raise ValueError(f'unknown parameter {key!r}; known: {sorted(flat)}')
         loops = {name: LoopParams(**{f: _number(f'{name}.{f}', flat[f'{name}.{f}'])
                                      for f in LOOP_FIELDS}) for name in LOOPS}
-        return cls(loops, funnel_init=flat['funnel_init'], on_violation=flat['on_violation'],
-                   velocity_filter=flat['velocity_filter'],
+        return cls(loops, **{f: flat[f] for f in _CHOICE_POLICIES},
                    **{f: _number(f, flat[f]) for f in _NUMERIC_POLICIES})
 
     @classmethod

@@ -62,8 +62,10 @@ REFERENCE_PARAM_SPECS = [
     ParamSpec('wait_for_node', 'vsj_ppc', 'publish once a subscriber of this node name is '
               'matched (a recorder subscribing first must not get the only copy); empty: '
               'the first subscriber', read_only=True),
-    ParamSpec('theta_k_limits', [0.3, 2.4], 'achievable theta_k (the actuator hard stops)',
-              'rad', lo=0.0, hi=2.5, lo_open=True, hi_open=True, length=2, read_only=True),
+    ParamSpec('theta_k_limits', [contract.THETA_K_MIN, contract.THETA_K_MAX],
+              'achievable theta_k (the actuator hard stops)', 'rad', lo=0.0,
+              hi=contract.theta_k_upper_bound(), lo_open=True, hi_open=True, length=2,
+              read_only=True),
 ] + [dataclasses.replace(spec, read_only=True) for spec in STIFFNESS_MAP_SPECS] + _output_specs('q', 'rad', 1.0) + _output_specs('theta_k', 'rad or Nm/rad', 2.15)
 
 

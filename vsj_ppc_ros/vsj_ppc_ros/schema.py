@@ -10,7 +10,8 @@ rho_0, rho_inf [unit of e_i], l [1/s] of the performance function (2); M [-] of 
 a [-] of the transformation (5); kappa [-] of (15)-(20); widen_margin [-] of activation
 (law module docstring). Defaults: Table II and the gains of Section IV.
 """
-from vsj_msgs_py.contract import DELTA_DEFAULT, K_E_DEFAULT, N_DEFAULT, PPC_LOOPS
+from vsj_msgs_py.contract import (DELTA_DEFAULT, K_E_DEFAULT, N_DEFAULT, PPC_LOOPS,
+                                  THETA_K_MAX, THETA_K_MIN, VOLTAGE_LIMIT, VOLTAGE_LIMIT_MAX)
 from vsj_msgs_py.spec import AUTOSTART_SPEC, ParamSpec
 from vsj_ppc_ros.filters import VELOCITY_FILTERS
 
@@ -20,7 +21,6 @@ FUNNEL_INIT_MODES = ('neutral', 'widen', 'strict')
 ON_VIOLATION_MODES = ('continue', 'zero_output', 'rearm')
 WIDEN_MARGIN = 0.1          # |e(t0)/rho(0)| = 1 - widen_margin after widening (law docstring)
 VIOLATION_MARGIN = 1e-3     # clamp of x inside its band, fraction of the band width
-VOLTAGE_LIMIT_MAX = 1000.0  # [V] the largest supply the simulator and the law accept
 
 # Table II (rho_0, rho_inf, l, M) and the gains (a, kappa) of Section IV.
 PAPER_LOOPS = {
@@ -65,7 +65,7 @@ POLICY_SPECS = (
               'e_i(t0) is outside, or refuse', choices=FUNNEL_INIT_MODES),
     ParamSpec('on_violation', 'continue', 'runtime funnel violation: keep going (clamped), '
               'latch 0 V, or re-arm from the current state', choices=ON_VIOLATION_MODES),
-    ParamSpec('voltage_limit', 24.0, 'output saturation', 'V', lo=0.0,
+    ParamSpec('voltage_limit', VOLTAGE_LIMIT, 'output saturation', 'V', lo=0.0,
               hi=VOLTAGE_LIMIT_MAX, lo_open=True),
     ParamSpec('violation_margin', VIOLATION_MARGIN, 'clamp of e/rho inside its band, '
               'fraction of the band width', lo=0.0, hi=0.5, lo_open=True, hi_open=True),
@@ -106,8 +106,9 @@ NODE_SPECS = STIFFNESS_MAP_SPECS + (
     ParamSpec('reference_blend_margin', WIDEN_MARGIN, 'a new reference is taken at once only '
               'if it keeps each output error within |e/rho| < 1 - margin of its band, '
               'otherwise it is blended in', lo=0.0, hi=1.0, lo_open=True, hi_open=True),
-    ParamSpec('reference_theta_k_limits', [0.3, 2.4], 'theta_k_d must lie in [min, max] (the '
-              'actuator hard stops; limits 11-12)', 'rad', lo=0.0, length=2),
+    ParamSpec('reference_theta_k_limits', [THETA_K_MIN, THETA_K_MAX], 'theta_k_d must lie '
+              'in [min, max] (the actuator hard stops; limits 11-12)', 'rad', lo=0.0,
+              length=2),
 )
 
 PPC_SPECS = LOOP_SPECS + POLICY_SPECS + NODE_SPECS

@@ -32,10 +32,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vsj_msgs_py.contract import stiffness
-from vsj_msgs_py.numeric import ArrayOps, ScalarOps
-
-STATE_DIM = 6
+from vsj_msgs_py.contract import (DELTA_DEFAULT, K_E_DEFAULT, N_DEFAULT, STATE_DIM,
+                                  THETA_K_MAX, THETA_K_MIN, VOLTAGE_LIMIT, VOLTAGE_LIMIT_MAX,
+                                  stiffness)
+from vsj_msgs_py.numeric import ArrayOps, ScalarOps, fmt_value
 
 
 class NonFiniteStateError(FloatingPointError):
@@ -44,6 +44,8 @@ class NonFiniteStateError(FloatingPointError):
 
 # Table I, with g = 9.81 m/s^2 and link friction C = 0 (Section IV). Each entry:
 # name -> (default, unit, description, lower bound, upper bound, lower bound inclusive).
+# The joint geometry (K_E, Delta, n of the stiffness map, eq 9), the supply and the hard
+# stops are facts the controller needs as well: their values are those of vsj_msgs_py.contract.
 _POSITIVE = (0.0, math.inf, False)      # > 0
 _NONNEGATIVE = (0.0, math.inf, True)    # >= 0
 PARAM_SPECS = {
@@ -55,21 +57,23 @@ PARAM_SPECS = {
             *_NONNEGATIVE),
     'm': (2.0, 'kg', 'link mass', *_NONNEGATIVE),
     'l_c': (0.3, 'm', 'distance to the link centre of mass', *_NONNEGATIVE),
-    'K_E': (1.62e-4, 'Nm^2/rad^2', 'elastic torque constant (eq 9)', *_POSITIVE),
+    'K_E': (K_E_DEFAULT, 'Nm^2/rad^2', 'elastic torque constant (eq 9)', *_POSITIVE),
     'K_R': (2.4e-6, 'Nm^3/rad^2', 'resistant torque constant (eq 10)', *_NONNEGATIVE),
-    'Delta': (0.015, 'm', 'geometry constant Delta (eqs 9, 10, 12)', *_POSITIVE),
-    'n': (0.006, '-', 'geometry constant n (eqs 9, 10, 12)', *_POSITIVE),
+    'Delta': (DELTA_DEFAULT, 'm', 'geometry constant Delta (eqs 9, 10, 12)', *_POSITIVE),
+    'n': (N_DEFAULT, '-', 'geometry constant n (eqs 9, 10, 12)', *_POSITIVE),
     'k_theta': (1.4139, 'Nm/V', 'link motor constant, tau_m = k_theta u_m',
                 *_POSITIVE),
     'k_k': (0.6014, 'Nm/V', 'stiffness motor constant, tau_k = k_k u_k', *_POSITIVE),
     'C': (0.0, 'Nm s/rad', 'link friction coefficient (0 in the paper)', *_NONNEGATIVE),
     'g': (9.81, 'm/s^2', 'gravity acceleration', *_NONNEGATIVE),
-    'voltage_limit': (24.0, 'V', 'motor supply: |u_m|, |u_k| saturate here', 0.0, 1000.0,
-                      False),
-    'theta_k_min': (0.3, 'rad', 'stiffness motor lower hard stop (keeps (11): sigma > 0)',
-                    0.0, math.inf, False),
-    'theta_k_max': (2.4, 'rad', 'stiffness motor upper hard stop (keeps (12): < Delta/n)',
-                    0.0, math.inf, False),
+    'voltage_limit': (VOLTAGE_LIMIT, 'V', 'motor supply: |u_m|, |u_k| saturate here', 0.0,
+                      VOLTAGE_LIMIT_MAX, False),
+    'theta_k_min': (THETA_K_MIN, 'rad',
+                    'stiffness motor lower hard stop (keeps (11): sigma > 0)', 0.0, math.inf,
+                    False),
+    'theta_k_max': (THETA_K_MAX, 'rad',
+                    'stiffness motor upper hard stop (keeps (12): < Delta/n)', 0.0, math.inf,
+                    False),
 }
 
 
@@ -123,17 +127,12 @@ class VSAParams:
         if np.any(np.asarray(self.theta_k_max) >= bound):
             raise ValueError(
                 f'parameter {label("theta_k_max")} = {self.theta_k_max!r} rad refused: eq (12)'
-                f' needs theta_k_max < {label("Delta")}/{label("n")} = {_fmt(bound)} rad')
+                f' needs theta_k_max < {label("Delta")}/{label("n")} = {fmt_value(bound)} rad')
         if np.any(np.asarray(self.theta_k_min) >= np.asarray(self.theta_k_max)):
             raise ValueError(
                 f'parameter {label("theta_k_min")} = {self.theta_k_min!r} rad refused: it must'
                 f' be below {label("theta_k_max")} = {self.theta_k_max!r} rad')
         return self
-
-
-def _fmt(value):
-    arr = np.asarray(value)
-    return f'{float(arr):.6g}' if arr.ndim == 0 else f'{arr.min():.6g}..{arr.max():.6g}'
 
 
 def check_param_range(name, value, lo, hi, lo_inclusive=True, unit=''):

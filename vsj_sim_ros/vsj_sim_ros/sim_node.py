@@ -51,14 +51,17 @@ from vsj_sim_ros.sensors import VELOCITY_SOURCES, SensorModel
 from vsj_sim_ros.timing import COMMAND_TIMINGS, ArrivalDelays, LoopTiming, PeriodIntegrator
 
 
+def _model_spec(name, prefix=''):
+    """The node parameter `prefix + name` of the model's PARAM_SPECS entry `name`."""
+    default, unit, desc, lo, hi, lo_incl = model.PARAM_SPECS[name]
+    return ParamSpec(prefix + name, float(default), desc, unit, lo=lo, hi=hi,
+                     lo_open=not lo_incl)
+
+
 def _plant_specs():
-    specs = []
-    for name, (default, unit, desc, lo, hi, lo_incl) in model.PARAM_SPECS.items():
-        if name == 'voltage_limit':
-            continue                      # a top-level parameter of the contract
-        specs.append(ParamSpec(f'plant.{name}', float(default), desc, unit, lo=lo, hi=hi,
-                               lo_open=not lo_incl))
-    return specs
+    # voltage_limit is a top-level parameter of the contract, the others are `plant.*`.
+    return [_model_spec(name, 'plant.') for name in model.PARAM_SPECS
+            if name != 'voltage_limit']
 
 
 SIM_PARAM_SPECS = [
@@ -67,8 +70,7 @@ SIM_PARAM_SPECS = [
     ParamSpec('rate_hz', 1000.0, 'simulation / control rate', 'Hz', lo=0.0, hi=100000.0,
               lo_open=True, read_only=True),
     ParamSpec('substeps', 1, 'RK4 substeps per period', lo=1, hi=1000),
-    ParamSpec('voltage_limit', 24.0, 'motor supply: |u_m|, |u_k| saturate here', 'V',
-              lo=0.0, hi=1000.0, lo_open=True),
+    _model_spec('voltage_limit'),
     ParamSpec('command_timing', 'arrival', 'realtime: a command acts from its arrival (as '
               'on hardware), from the next period, or over the whole period it arrived in',
               choices=COMMAND_TIMINGS, read_only=True),
@@ -79,10 +81,10 @@ SIM_PARAM_SPECS = [
               'valid command', 's', lo=0.0, hi=10.0, lo_open=True),
     ParamSpec('initial_state', list(model.PAPER_INITIAL_STATE),
               'x(0) = q, dq, theta, dtheta, theta_k, dtheta_k (used at start and on ~/reset)',
-              'rad, rad/s', length=6),
-    ParamSpec('sensor_noise_std', [0.0] * 6, 'std of Gaussian noise added to the published '
-              'state (q, dq, theta, dtheta, theta_k, dtheta_k)', 'rad, rad/s', lo=0.0,
-              length=6),
+              'rad, rad/s', length=contract.STATE_DIM),
+    ParamSpec('sensor_noise_std', [0.0] * contract.STATE_DIM, 'std of Gaussian noise added '
+              'to the published state (q, dq, theta, dtheta, theta_k, dtheta_k)', 'rad, rad/s',
+              lo=0.0, length=contract.STATE_DIM),
     ParamSpec('noise_seed', 0, 'seed of the sensor noise generator', lo=0, hi=2**31 - 1,
               read_only=True),
     ParamSpec('encoder_resolution', [0.0, 0.0, 0.0], 'encoder resolution of q, theta, '

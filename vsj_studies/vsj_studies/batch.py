@@ -39,7 +39,6 @@ from joblib import Parallel, delayed
 from vsj_ppc_ros.law import PPCParams
 from vsj_sim_ros import model
 from vsj_sim_ros.model import PAPER_INITIAL_STATE
-from vsj_sim_ros.model import PAPER_INITIAL_STATE as X0_PAPER      # the studies' name
 from vsj_studies import controllers
 from vsj_studies.controllers import stack_ppc, subset_ppc, tile_ppc, with_voltage_limit
 from vsj_studies.loop import BatchLoop, signal_getter
@@ -57,7 +56,7 @@ __all__ = ['simulate', 'BatchSpec', 'LateCommands', 'BatchResult', 'References',
            'cross', 'perturbed_plants', 'subset_plant', 'broadcast_plant',
            'feasible_theta_k_range', 'subset_ppc', 'stack_ppc', 'tile_ppc',
            'with_voltage_limit', 'json_safe', 'machine_info', 'model',
-           'PAPER_INITIAL_STATE', 'X0_PAPER']
+           'PAPER_INITIAL_STATE']
 
 
 def simulate(ppc=None, plant=model.TABLE_I, reference=None, spec=None, *, workers=1,

@@ -32,7 +32,7 @@ from vsj_studies import batch
 from vsj_studies.noise_study import SENSORS, sensor_fields
 from vsj_studies.report import (add_run_arguments, command_line, new_figure, print_written,
                                  save_figure, write_json)
-from vsj_msgs_py.contract import PPC_LOOPS
+from vsj_msgs_py.contract import PPC_LOOPS, VOLTAGE_LIMIT
 from vsj_ppc_ros.law import PPCParams, performance
 
 
@@ -47,7 +47,7 @@ def noise_vector(text, velocity_ratio=10.0):
 
 
 def run(ppc, rate_hz, n, spread, seed, noise=None, reference='paper', duration=10.0,
-        voltage_limit=24.0, workers=1, progress=False, sensor=None):
+        voltage_limit=VOLTAGE_LIMIT, workers=1, progress=False, sensor=None):
     """n plants +-spread (seed) on `reference`; sensor: a setting of
     vsj_studies.noise_study.SENSORS (encoders, velocities by difference) seen by the law
     besides `noise` (None: ideal). Returns (BatchResult, plant factors)."""
@@ -56,7 +56,7 @@ def run(ppc, rate_hz, n, spread, seed, noise=None, reference='paper', duration=1
         sensing['noise_std'] = noise
     plants, factors = batch.perturbed_plants(n, spread, seed)
     if reference == 'paper':
-        refs, x0 = batch.References.paper(), batch.X0_PAPER
+        refs, x0 = batch.References.paper(), batch.PAPER_INITIAL_STATE
     else:
         fam = batch.reference_family(reference)
         idx = np.arange(n) % fam.n

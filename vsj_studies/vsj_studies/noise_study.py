@@ -27,6 +27,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from vsj_msgs_py.contract import VOLTAGE_LIMIT
 from vsj_ppc_ros.law import PPCParams
 from vsj_studies import batch
 from vsj_studies.report import (add_run_arguments, command_line, new_figure, print_written,
@@ -96,7 +97,7 @@ def laws_of(path, base, laws):
 
 
 def study(configs, rate_hz=1000.0, filters=('config',), filter_hz=100.0,
-          sensors=tuple(SENSORS), duration=10.0, voltage_limit=24.0, delays=(), workers=1,
+          sensors=tuple(SENSORS), duration=10.0, voltage_limit=VOLTAGE_LIMIT, delays=(), workers=1,
           progress=False, laws=('config',)):
     """Rows {config, filter, sensor, paper_held, family_held, family_n} and delay rows."""
     refs, x0 = scenario_set()

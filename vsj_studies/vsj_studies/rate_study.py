@@ -36,7 +36,7 @@ import numpy as np
 from vsj_studies import batch
 from vsj_studies.report import (add_run_arguments, command_line, new_figure, print_written,
                                 progress_bar, save_figure, write_json)
-from vsj_msgs_py.contract import PPC_LOOPS
+from vsj_msgs_py.contract import PPC_LOOPS, VOLTAGE_LIMIT
 from vsj_ppc_ros.law import FUNNEL_INIT_MODES, FunnelInitError, PPCParams
 
 UNLIMITED_V = 1000.0
@@ -80,7 +80,7 @@ def _refused_row(rate, voltage_limit, mode, members, error):
             'violations': {k: 0 for k in PPC_LOOPS}, 'worst_member': None, 'wall_time_s': 0.0}
 
 
-def study(ppc, rates, voltage_limit=24.0, duration=10.0, reference='paper', workers=1,
+def study(ppc, rates, voltage_limit=VOLTAGE_LIMIT, duration=10.0, reference='paper', workers=1,
           plant=batch.model.TABLE_I, progress=False, funnel_init=None):
     """Runs the study; returns a list of dicts, one per (rate, mode), rate-major.
 
@@ -89,7 +89,7 @@ def study(ppc, rates, voltage_limit=24.0, duration=10.0, reference='paper', work
     'refused': [loops] when the law refuses the activation (strict)."""
     if reference == 'paper':
         refs = batch.References.paper()
-        x0 = batch.X0_PAPER
+        x0 = batch.PAPER_INITIAL_STATE
     else:
         refs = batch.reference_family(reference)
         x0 = batch.scenario_states(refs)
@@ -224,7 +224,7 @@ def plot(rows, path, title):
     return save_figure(fig, path, dpi=110)
 
 
-def smallest_supply(ppc, rate, lo=1.0, hi=24.0, tol=1.0, points=8, duration=10.0,
+def smallest_supply(ppc, rate, lo=1.0, hi=VOLTAGE_LIMIT, tol=1.0, points=8, duration=10.0,
                     plant=batch.model.TABLE_I, workers=1):
     """Smallest supply [V] at which every funnel holds on the paper's scenario at `rate` [Hz].
 
@@ -242,7 +242,7 @@ def smallest_supply(ppc, rate, lo=1.0, hi=24.0, tol=1.0, points=8, duration=10.0
     while True:
         v = np.linspace(lo, hi, points)
         res = batch.simulate(ppc, plant, 'paper', rate_hz=rate, duration=duration,
-                             x0=batch.X0_PAPER, voltage_limit=v, workers=workers)
+                             x0=batch.PAPER_INITIAL_STATE, voltage_limit=v, workers=workers)
         ok = np.asarray(res.ok, dtype=bool)
         for i in range(points):
             loop, tau = res.first(i)

@@ -19,6 +19,8 @@ import sys
 
 import numpy as np
 
+from vsj_msgs_py.contract import VOLTAGE_LIMIT
+
 
 def json_safe(obj):
     """obj with every non-finite float replaced by None and numpy values made plain (strict
@@ -67,7 +69,7 @@ def machine_info():
             'platform': platform.platform(), 'numpy': np.__version__}
 
 
-def add_run_arguments(parser, duration=10.0, voltage_limit=24.0, voltage_type=float,
+def add_run_arguments(parser, duration=10.0, voltage_limit=VOLTAGE_LIMIT, voltage_type=float,
                       voltage_help='[V]'):
     """The options every study command shares: simulated time, supply, where the runs go
     (local processes or a Dask cluster: use `batch.running_on(args.backend,

@@ -49,7 +49,7 @@ from vsj_studies.delays import DelayModel
 from vsj_studies.report import (add_backend_arguments, add_progress_argument, new_figure,
                                 print_written, progress_bar, save_figure)
 from vsj_studies.montecarlo import noise_vector
-from vsj_msgs_py.contract import PPC_LOOPS
+from vsj_msgs_py.contract import PPC_LOOPS, VOLTAGE_LIMIT
 from vsj_ppc_ros import schema
 from vsj_ppc_ros.law import PPCParams
 from vsj_studies.tune_space import (INTEGRAL_BOUNDS, INTERMEDIATE, OUTPUT_LOOPS,
@@ -290,7 +290,7 @@ def _embed(space, pop, loops, base):
     return out
 
 
-def tune(rate_hz, voltage_limit=24.0, duration=10.0, spread=0.2, train_plants=4,
+def tune(rate_hz, voltage_limit=VOLTAGE_LIMIT, duration=10.0, spread=0.2, train_plants=4,
          verify_plants=6, popsize=60, maxiter=80, rounds=3, seed=0, workers=1, search_m=(),
          x0=None, log=print, verify_kind='standard', train_kind='small', init_scale=0.3,
          checkpoint=None, stages='1234', patience=20, corners=False, conditions=None,
@@ -448,7 +448,7 @@ def header_text(rate_hz, voltage_limit, result, command):
 def main(args=None):
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--rate', type=float, required=True, help='control rate [Hz]')
-    ap.add_argument('--voltage-limit', type=float, default=24.0)
+    ap.add_argument('--voltage-limit', type=float, default=VOLTAGE_LIMIT)
     ap.add_argument('--out', required=True, help='ROS params YAML to write (and beside it '
                     'FILE_score.png: best score per generation)')
     ap.add_argument('--duration', type=float, default=10.0)

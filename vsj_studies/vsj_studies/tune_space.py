@@ -6,10 +6,12 @@ import math
 
 import numpy as np
 
-from vsj_msgs_py.contract import PPC_LOOPS
+from vsj_msgs_py.contract import PPC_LOOPS, VOLTAGE_LIMIT
 from vsj_msgs_py.contract import stiffness as _stiffness
 from vsj_ppc_ros.law import PAPER_LOOPS, LoopParams, PPCParams
+from vsj_ppc_ros.schema import GAIN_FIELDS
 from vsj_sim_ros import model
+from vsj_sim_ros.model import PAPER_INITIAL_STATE
 
 
 OUTPUT_LOOPS = ('q', 'theta_k')
@@ -136,7 +138,7 @@ class Space:
                 z.append((np.log(v) - np.log(lo)) / (np.log(hi) - np.log(lo)))
         return np.clip(np.array(z), 0.0, 1.0)
 
-    def params(self, z, voltage_limit=24.0):
+    def params(self, z, voltage_limit=VOLTAGE_LIMIT):
         d = self.decode(z)
         loops = {loop: LoopParams(**{f: d[loop][f] for f in ('rho_0', 'rho_inf', 'l', 'M',
                                                              'a', 'kappa')},
@@ -175,16 +177,25 @@ def bandwidth_start(rate_hz, plant=None):
     omega = -math.log(pole) / dt / 6.0
     k1 = vel_gain(p.J_theta, p.B_theta, p.k_theta)
     kk = vel_gain(p.J_k, p.B_k, p.k_k)
-    theta_star = 1.0 + p.g_l * math.sin(1.0) / _stiffness(2.15, p.K_E, p.Delta, p.n)
-    loops = {k: list(v) for k, v in PAPER_LOOPS.items()}
-    rho_vt, a_vt = 15.0, 12.0
-    loops['v_theta'] = [20.0, rho_vt, 13.4, 1.0, a_vt, k1 / (1.0 + (2 * a_vt / rho_vt) ** 2)]
-    rho_vk, a_vk = 12.0, 3.0
-    loops['v_k'] = [14.0, rho_vk, 5.92, 1.0, a_vk, kk / (1.0 + (2 * a_vk / rho_vk) ** 2)]
-    rho_th, a_th = 2.0 * theta_star, 13.5
-    loops['theta'] = [1.12 * rho_th, rho_th, 16.26, 0.0, a_th,
-                      omega / (1.0 + (4 * a_th / rho_th) ** 2)]
-    a_tk = 0.02
-    loops['theta_k'] = [0.1, 0.01, 4.0, 1.0, a_tk, omega / (1.0 + (2 * a_tk / 0.01) ** 2)]
-    loops['v_q'][5] = 0.1
-    return {k: tuple(v) for k, v in loops.items()}
+    q0, theta_k0 = PAPER_INITIAL_STATE[0], PAPER_INITIAL_STATE[4]          # x(0) [rad]
+    theta_star = q0 + p.g_l * math.sin(q0) / _stiffness(theta_k0, p.K_E, p.Delta, p.n)
+    paper = {k: dict(zip(GAIN_FIELDS, v)) for k, v in PAPER_LOOPS.items()}   # Table II
+
+    def start(loop, **changed):
+        """The paper's (rho_0, rho_inf, l, M, a, kappa) of `loop` with some changed."""
+        return tuple({**paper[loop], **changed}[f] for f in GAIN_FIELDS)
+
+    rho_vt, a_vt = 15.0, paper['v_theta']['a']
+    rho_vk, a_vk = 12.0, paper['v_k']['a']
+    rho_th, a_th = 2.0 * theta_star, paper['theta']['a']
+    a_tk, rho_tk = 0.02, paper['theta_k']['rho_inf']
+    return {
+        'q': start('q'),
+        'v_q': start('v_q', kappa=0.1),
+        'theta': start('theta', rho_0=1.12 * rho_th, rho_inf=rho_th,
+                       kappa=omega / (1.0 + (4 * a_th / rho_th) ** 2)),
+        'v_theta': start('v_theta', rho_0=20.0, rho_inf=rho_vt,
+                         kappa=k1 / (1.0 + (2 * a_vt / rho_vt) ** 2)),
+        'theta_k': start('theta_k', a=a_tk, kappa=omega / (1.0 + (2 * a_tk / rho_tk) ** 2)),
+        'v_k': start('v_k', rho_inf=rho_vk, kappa=kk / (1.0 + (2 * a_vk / rho_vk) ** 2)),
+    }
