@@ -69,6 +69,56 @@ def test_vectorized_arrivals_equal_one_by_one():
     np.testing.assert_allclose(dth, expect, rtol=0.01, atol=1e-12)
 
 
+def _rk4(x, u, h):
+    return model.rk4_step(x, u, h, model.TABLE_I, 2)
+
+
+def _rk4_scalar(x, u, h):
+    return model.rk4_step_scalar(x, u[0], u[1], h, model.TABLE_I, 2)
+
+
+def test_integrate_arrivals_rows_are_its_scalar_path_and_explicit_pieces():
+    # The one primitive of "a command acts from its arrival" (period_step, the simulator's
+    # PeriodIntegrator and the batch's DelayLine call it): three commands reaching
+    # different rows at sorted offsets; each row is its scalar path given its own commands.
+    X = np.tile(X0, (3, 1)) + np.array([[0.0] * 6, [0.01] * 6, [-0.02] * 6])
+    U0 = np.array([[1.0, 0.0], [2.0, -1.0], [0.0, 3.0]])
+    cmds = [(np.array([1e-4, 0.0, 3e-4]), np.array([[5.0, 1.0]] * 3), np.array([1, 0, 1], bool)),
+            (np.array([4e-4, 2e-4, 3e-4]), np.array([[-4.0, 2.0]] * 3), np.array([1, 1, 1], bool)),
+            (np.array([0.0, 9e-4, 0.0]), np.array([[7.0, -7.0]] * 3), np.array([0, 1, 0], bool))]
+    x, u = model.integrate_arrivals(X, U0, cmds, DT, _rk4)
+    for i in range(3):
+        mine = [(float(a[i]), tuple(c[i]), True) for a, c, hit in cmds if hit[i]]
+        xi, ui = model.integrate_arrivals_scalar(tuple(X[i]), tuple(U0[i]), mine, DT,
+                                                 _rk4_scalar)
+        np.testing.assert_allclose(x[i], xi, rtol=0, atol=1e-15)
+        assert tuple(u[i]) == ui
+    # Row 0 explicitly: 1 V piece to 0.1 ms, 5 V to 0.4 ms, -4 V to the end.
+    x0 = model.rk4_step_scalar(tuple(X[0]), 1.0, 0.0, 1e-4, model.TABLE_I, 2)
+    x0 = model.rk4_step_scalar(x0, 5.0, 1.0, 4e-4 - 1e-4, model.TABLE_I, 2)
+    x0 = model.rk4_step_scalar(x0, -4.0, 2.0, DT - 4e-4, model.TABLE_I, 2)
+    np.testing.assert_allclose(x[0], x0, rtol=0, atol=1e-15)
+
+
+def test_integrate_arrivals_edge_cases():
+    u0, u1, u2 = (1.0, 0.0), (5.0, 1.0), (-4.0, 2.0)
+    # A command whose offset is below the previous one's switches at the previous one.
+    late = model.integrate_arrivals_scalar(X0, u0, [(6e-4, u1, True), (2e-4, u2, True)], DT,
+                                           _rk4_scalar)
+    at = model.integrate_arrivals_scalar(X0, u0, [(6e-4, u1, True), (6e-4, u2, True)], DT,
+                                         _rk4_scalar)
+    assert late == at and late[1] == u2
+    # No command: one RK4 step over the period with the voltage in force.
+    assert model.integrate_arrivals_scalar(X0, u0, [], DT, _rk4_scalar) == (
+        _rk4_scalar(X0, u0, DT), u0)
+    # A NaN offset is integrated and raises, as a NaN arrival always did; the exception
+    # carries the voltage in force.
+    with pytest.raises(model.NonFiniteStateError) as err:
+        model.integrate_arrivals_scalar(X0, u0, [(2e-4, u1, True), (float('nan'), u2, True)],
+                                        DT, _rk4_scalar)
+    assert err.value.u == u1
+
+
 # --- the real-time simulator's command timing (vsj_sim_ros.timing), made-up instants --------
 
 NS = 1_000_000                          # 1 ms period [ns]

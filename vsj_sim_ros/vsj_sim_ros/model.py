@@ -177,11 +177,28 @@ class _ScalarOps(ScalarOps):
             return 0.0
         return dtk
 
+    # One joint: a command always reaches it, `hit` is True.
+    @staticmethod
+    def select(hit, new, old):
+        return new if hit else old
+
+    select_rows = select
+    all = staticmethod(bool)
+    maximum = staticmethod(max)
+
 
 class _ArrayOps(ArrayOps):
     @staticmethod
     def stop_velocity(dtk, at_lower, at_upper):
         return np.where((at_upper & (dtk > 0.0)) | (at_lower & (dtk < 0.0)), 0.0, dtk)
+
+    select = staticmethod(np.where)             # per row (N,)
+    all = staticmethod(np.all)
+    maximum = staticmethod(np.maximum)
+
+    @staticmethod
+    def select_rows(hit, new, old):             # per row of (N, 2) voltages
+        return np.where(np.asarray(hit)[..., None], new, old)
 
 
 def _torques(q, theta, theta_k, p, ops):
@@ -373,35 +390,91 @@ def simulate(x0, u, duration, dt, params=TABLE_I, substeps=1, tau_ext=0.0):
     return np.arange(steps + 1) * dt, xs
 
 
+# --- a command acts from its arrival (hardware timing) -----------------------------------
+def _integrate_arrivals(x, u, arrivals, dt, step, ops):
+    """The one implementation of `integrate_arrivals` (arrays) and its scalar fast path."""
+    done = 0.0                                   # [s] of the period integrated, per row
+    try:
+        for offset, u_new, hit in arrivals:
+            offset = ops.select(hit, offset, done)
+            if not ops.all(offset <= done):      # (a NaN offset is integrated and raises)
+                x = step(x, u, offset - done)
+                done = ops.maximum(done, offset)
+            u = ops.select_rows(hit, u_new, u)
+        if not ops.all(done == dt):
+            x = step(x, u, dt - done)
+    except NonFiniteStateError as exc:
+        exc.u = u                                # the voltage in force when it failed
+        raise
+    return x, u
+
+
+def integrate_arrivals(x, u, arrivals, dt, step):
+    """One sampling period [0, dt) [s] in which each command acts from its arrival.
+
+    Hardware timing: the voltage in force is held up to the instant the next command
+    arrives, that command from then on. Each row's period is integrated piecewise, u over
+    [0, a_1), the first command over [a_1, a_2), ..., the last over [a_n, dt), each piece
+    by `step`. A piece empty for every row is not integrated (rows with an empty piece in a
+    non-empty one step by h = 0); a command with an offset below the previous one's
+    switches at the previous one.
+
+    Parameters
+    ----------
+    x : (6,) or (N, 6) array
+        State at the start of the period [rad, rad/s].
+    u : (2,) or (N, 2) array
+        Voltage in force at the start of the period [V].
+    arrivals : iterable of (offset, u_new, hit)
+        The commands in arrival order: offset [s] into the period, in [0, dt], float or
+        (N,); u_new (2,) or (N, 2) [V]; hit True, or an (N,) mask of the rows the command
+        arrives at in this period (the other rows ignore its offset and u_new).
+    dt : float
+        The period [s].
+    step : callable
+        step(x, u, h) -> x integrates h [s] (float or (N,)) with u held, e.g. `rk4_step`.
+
+    Returns
+    -------
+    x : the state at dt; u : the voltage in force at dt [V].
+
+    Raises
+    ------
+    NonFiniteStateError
+        From `step`; its attribute `u` is the voltage in force when it was raised.
+    """
+    return _integrate_arrivals(x, u, arrivals, dt, step, _ArrayOps)
+
+
+def integrate_arrivals_scalar(x, u, arrivals, dt, step):
+    """Scalar fast path of `integrate_arrivals` for one joint: x 6 floats, voltages as
+    pairs, offsets floats and hit True; step(x, u, h), e.g. on `rk4_step_scalar`."""
+    return _integrate_arrivals(x, u, arrivals, dt, step, _ScalarOps)
+
+
 def period_step(x, u_old, u_new, arrival, dt, params=TABLE_I, substeps=1, tau_ext=0.0):
     """One sampling period [0, dt) [s] whose input switches from u_old to u_new at `arrival`.
 
-    Hardware timing: a command acts from the instant it arrives. The period is integrated
-    piecewise, u_old (saturated, held) over [0, arrival), then u_new over [arrival, dt),
-    each piece with `substeps` RK4 substeps. arrival [s] is clipped into [0, dt]; arrival 0
-    gives exactly rk4_step(x, u_new, dt), arrival dt exactly rk4_step(x, u_old, dt).
-    x (6,) or (N, 6); u_old, u_new (2,) or (N, 2); arrival float or (N,).
+    `integrate_arrivals` with one command: u_old (saturated, held) over [0, arrival), then
+    u_new over [arrival, dt), each piece with `substeps` RK4 substeps. arrival [s] is
+    clipped into [0, dt]; arrival 0 gives exactly rk4_step(x, u_new, dt), arrival dt exactly
+    rk4_step(x, u_old, dt). x (6,) or (N, 6); u_old, u_new (2,) or (N, 2); arrival float or
+    (N,).
     """
     arrival = np.clip(np.asarray(arrival, dtype=float), 0.0, dt)
-    x = np.asarray(x, dtype=float)
-    if arrival.ndim == 0:
-        a = float(arrival)
-        if a <= 0.0:
-            return rk4_step(x, u_new, dt, params, substeps, tau_ext)
-        if a >= dt:
-            return rk4_step(x, u_old, dt, params, substeps, tau_ext)
-        x = rk4_step(x, u_old, a, params, substeps, tau_ext)
-        return rk4_step(x, u_new, dt - a, params, substeps, tau_ext)
-    x = rk4_step(x, u_old, arrival, params, substeps, tau_ext)       # h = 0: x unchanged
-    return rk4_step(x, u_new, dt - arrival, params, substeps, tau_ext)
+
+    def step(x, u, h):
+        return rk4_step(x, u, h, params, substeps, tau_ext)
+
+    return integrate_arrivals(np.asarray(x, dtype=float), u_old, ((arrival, u_new, True),),
+                              dt, step)[0]
 
 
 def period_step_scalar(x, u_old, u_new, arrival, dt, params=TABLE_I, substeps=1,
                        tau_ext=0.0):
     """Scalar fast path of `period_step` for one joint (6 floats, voltages as pairs)."""
-    if arrival <= 0.0:
-        return rk4_step_scalar(x, u_new[0], u_new[1], dt, params, substeps, tau_ext)
-    if arrival >= dt:
-        return rk4_step_scalar(x, u_old[0], u_old[1], dt, params, substeps, tau_ext)
-    x = rk4_step_scalar(x, u_old[0], u_old[1], arrival, params, substeps, tau_ext)
-    return rk4_step_scalar(x, u_new[0], u_new[1], dt - arrival, params, substeps, tau_ext)
+    def step(x, u, h):
+        return rk4_step_scalar(x, u[0], u[1], h, params, substeps, tau_ext)
+
+    return integrate_arrivals_scalar(x, u_old, ((_ScalarOps.clip(arrival, 0.0, dt), u_new,
+                                                 True),), dt, step)[0]

@@ -6,8 +6,8 @@ step k is published at the tick that starts it. A command arrives at some instan
 a later window. Three semantics, one parameter:
 
   arrival      as on hardware: the command acts from the instant it arrives. A period is
-               integrated piecewise (model.period_step): the voltage held at s_k up to each
-               arrival inside the period, the new one after it.
+               integrated piecewise (model.integrate_arrivals): the voltage held at s_k up
+               to each arrival inside the period, the new one after it.
   next_period  a synchronous drive: a command that arrives during period k acts from
                s_{k+1}, a fixed one-period delay that gains can be designed for.
   retroactive  the latest command at the tick that integrates period k acts over the whole
@@ -80,17 +80,12 @@ class PeriodIntegrator:
             if due:
                 self.held = due[-1][1]
         else:                                     # arrival
-            u = self.held
-            done = 0.0                            # [s] integrated of this period
-            for arrival_ns, u_new in self._due(s_ns + self.dt_ns):
-                offset = min(max((arrival_ns - s_ns) * 1e-9, 0.0), dt)
-                if offset > done:
-                    x = model.rk4_step_scalar(x, u[0], u[1], offset - done, plant, substeps,
-                                              tau_ext)
-                    done = offset
-                u = u_new
-            if done < dt:
-                x = model.rk4_step_scalar(x, u[0], u[1], dt - done, plant, substeps, tau_ext)
+            def step(x, u, h):
+                return model.rk4_step_scalar(x, u[0], u[1], h, plant, substeps, tau_ext)
+
+            arrivals = [(min(max((arrival_ns - s_ns) * 1e-9, 0.0), dt), u_new, True)
+                        for arrival_ns, u_new in self._due(s_ns + self.dt_ns)]   # [s] into it
+            x, u = model.integrate_arrivals_scalar(x, self.held, arrivals, dt, step)
             self.held = u
         lim = plant.voltage_limit
         return x, (min(max(u[0], -lim), lim), min(max(u[1], -lim), lim))

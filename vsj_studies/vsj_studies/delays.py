@@ -7,8 +7,9 @@ from then until the next one arrives; d_k may exceed a period (a late step keeps
 voltage in force until the new one arrives) or be inf (the command never arrives: a state
 the controller skipped). Commands arrive in the order they were sent (one reliable
 publisher: A_k is raised to the latest earlier arrival). Within a period the voltage is
-switched at each arrival inside it (`DelayLine.period`), each piece integrated by RK4, so
-that d_k = d for all k is exactly `model.period_step` for d <= T.
+switched at each arrival inside it (`DelayLine.period`, by `model.integrate_arrivals`, the
+simulator's primitive), each piece integrated by RK4, so that d_k = d for all k is exactly
+`model.period_step` for d <= T.
 
 Sources of d_k (BatchSpec.command_delay):
   * a float or (N,) array: a constant delay per run [s];
@@ -21,6 +22,8 @@ concatenated from blocks of `block_s` taken at random places of random recording
 keeps the distribution, the bursts of late commands and the stalls as they were recorded.
 """
 import numpy as np
+
+from vsj_sim_ros import model
 
 MAX_LAG_PERIODS = 2000       # a command later than this many periods counts as lost
 
@@ -150,21 +153,23 @@ class DelayLine:
                                 self._integrate(k, x, inside, start, step))
         return self._integrate(k, x, inside, start, step)
 
+    def _arrivals(self, k, inside, start):
+        """(offset [s] into period k, command, rows it arrives at) of the commands arriving
+        in period k, oldest first: the slots from k - window + 1 to k."""
+        for lag in range(self.window - 1, -1, -1):
+            slot = (k - lag) % self.window
+            hit = inside[slot]
+            if hit.any():
+                yield self.a_ring[slot] - start, self.u_ring[slot], hit
+
     def _integrate(self, k, x, inside, start, step):
-        done = np.zeros(inside.shape[1])                                # [s] into the period
-        if inside.any():
-            # Oldest first: the slots from k - window + 1 to k.
-            for lag in range(self.window - 1, -1, -1):
-                slot = (k - lag) % self.window
-                hit = inside[slot]
-                if not hit.any():
-                    continue
-                offset = np.where(hit, self.a_ring[slot] - start, done)
-                if np.any(offset > done):
-                    x = step(x, self.u, offset - done)
-                self.u = np.where(hit[:, None], self.u_ring[slot], self.u)
-                done = offset
-        return step(x, self.u, self.dt - done)
+        arrivals = self._arrivals(k, inside, start) if inside.any() else ()
+        try:
+            x, self.u = model.integrate_arrivals(x, self.u, arrivals, self.dt, step)
+        except model.NonFiniteStateError as exc:
+            self.u = exc.u          # the commands that arrived before it stay in force
+            raise
+        return x
 
 
 def constant_delays(delay, m, steps):
