@@ -54,13 +54,9 @@ order (the output of loop i feeds the error of loop i + 1) rho_i(t0) is chosen b
 rho_i(t0) applies to this activation only. M_i = 0 with e_i(t0) = 0 has no finite T_i
 (Section II) and is always refused.
 
-widen_margin_i = 0.1 (default, per loop): a widened loop starts at x0 = +-0.9, which keeps
-the initial transformed error and gain moderate for a symmetric band (M = 1:
-eps0 = a ln 19 = 2.94 a, dT/dx = 10.5 a, versus 5.3 a and 100 a at x0 = 0.99), yet widens
-the funnel by only 11 % over the smallest funnel that contains e_i(t0). For M < 1 the band
-is one-sided and x0 = 0.9 lies further from its neutral point (1 - M)/2 (M = 0:
-eps0 = a ln 9 = 2.20 a, dT/dx = 11.1 a), which is why 'neutral' is preferred where it is
-attainable.
+widen_margin_i (per loop, default schema.WIDEN_MARGIN = 0.1): a widened loop starts at
+x_i(t0) = +-(1 - widen_margin_i). The choice of the default, and why 'neutral' is preferred
+where it is attainable: docs/ppc.md, Activation.
 
 Re-arming (on_violation='rearm', and the node's re-arm after stale or discontinuous states)
 uses the same rule: 'neutral' re-arms neutral, 'widen' and 'strict' re-arm widened.
@@ -68,12 +64,13 @@ uses the same rule: 'neutral' re-arms neutral, 'widen' and 'strict' re-arm widen
 Runtime violations (e_i/rho_i outside the open band of (1)): T_i is evaluated on x_i
 clamped into [lo + m W, hi - m W], W = hi - lo = 1 + M, m = violation_margin (default
 1e-3). The clamp is applied at every step, so eps and varthetaT are bounded whatever the
-state: |eps_i| <= a_i ln((1 - m)/m) (6.91 a_i for m = 1e-3) and
-varthetaT_i <= a_i / (rho_i W m (1 - m)) (1001 a_i / (rho_i W)); for the paper's v_theta
-loop (a = 12, W = 2, rho >= 7) that is |eps| <= 82.9, varthetaT <= 858. Inside the band
-but within m W of its edge the clamp saturates eps without a violation flag (that sliver
-is 0.1 % of the band). A step whose unclamped ratio is outside the band is flagged
-(`violated_<loop>` = 1), counted and logged, and `on_violation` applies:
+state:
+
+    |eps_i| <= a_i ln((1 - m)/m),   varthetaT_i <= a_i / (rho_i W m (1 - m)).
+
+Inside the band but within m W of its edge the clamp saturates eps without a violation
+flag. A step whose unclamped ratio is outside the band is flagged (`violated_<loop>` = 1),
+counted and logged, and `on_violation` applies:
 
     'continue'     keep controlling with the clamped value;
     'zero_output'  output 0 V from that step on, latched until the next `activate`
@@ -88,17 +85,17 @@ is 0.1 % of the band). A step whose unclamped ratio is outside the band is flagg
 Integral extension (NOT the paper; theta_r_integral = k_I > 0 [1/s], default 0 = off).
 Eq (17) has no reference term (NOTES item 5): the motor angle that holds the link where q_d
 asks must come out of e_vq, hence out of e_q, so the chain q -> u_m needs a large gain
-(4e5-8e6 V/rad in the paper-law 1 kHz sets), which amplifies measurement noise and quantization.
+(docs/ppc.md gives its size), which amplifies measurement noise and quantization.
 The extension adds an integral of the v_q loop's own signal s_vq (the right side of (17)):
 
     theta_r = s_vq + theta_i,   d theta_i/dt = k_I s_vq,   |theta_i| <= theta_r_integral_limit
 
 (rectangle rule: each update adds k_I s_vq (t - t_prev) after computing its command;
-theta_i = 0 at activation, kept through a
-re-arm and included in the theta loop's error there; held while 'zero_output' latches 0 V).
-The bias theta_r needs then comes from theta_i, and s_vq, e_vq and e_q can be small with
-small loop gains. It is model-free (it integrates a signal of the law). The paper's
-guarantees are not claimed for it: it is verified by simulation (docs/ppc.md).
+theta_i = 0 at activation, kept through a re-arm and included in the theta loop's error
+there; held while 'zero_output' latches 0 V). The bias theta_r needs then comes from
+theta_i, and s_vq, e_vq and e_q can be small with small loop gains. It is model-free (it
+integrates a signal of the law). The paper's guarantees are not claimed for it: it is
+verified by simulation (docs/ppc.md).
 
 Violation counts (`violations`, `violations_total`) and the event log run over the life of
 the PPC object: neither activation nor re-arming resets them.
