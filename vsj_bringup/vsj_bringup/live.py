@@ -101,14 +101,8 @@ def _fx_color(messages, d):
 
 
 def frame_transforms_message(fields, messages):
-    """`frame_transforms_fields(...)` -> foxglove.messages.FrameTransforms.
-
-    Parameters
-    ----------
-    fields : dict
-    messages : module
-        `foxglove.messages`.
-    """
+    """The dict `fields` of `frame_transforms_fields(...)` as a foxglove.messages.FrameTransforms; `messages`
+    is the module foxglove.messages."""
     return messages.FrameTransforms(transforms=[
         messages.FrameTransform(timestamp=_fx_time(messages.Timestamp, t['timestamp']),
                                 parent_frame_id=t['parent_frame_id'],
@@ -119,14 +113,8 @@ def frame_transforms_message(fields, messages):
 
 
 def scene_update_message(fields, messages):
-    """`scene_fields(...)` -> foxglove.messages.SceneUpdate.
-
-    Parameters
-    ----------
-    fields : dict
-    messages : module
-        `foxglove.messages`.
-    """
+    """The dict `fields` of `scene_fields(...)` as a foxglove.messages.SceneUpdate; `messages`
+    is the module foxglove.messages."""
     entities = []
     for e in fields['entities']:
         entities.append(messages.SceneEntity(
@@ -273,18 +261,23 @@ class LiveNode(Node):
         self.rejected = Counter()           # 'topic:reason' -> count
         self._warn = Throttle(WARN_PERIOD_S)
         # raw=True: the serialized bytes; a message is deserialized only when it is forwarded.
+        # The state and the signals feed several channels, the other topics one each.
         for msg_type, topic, callback, profile in (
                 (JointState, contract.TOPIC_JOINT_STATES, self._on_state,
                  _live_qos(qos.STATE_QOS)),
-                (Float64, contract.TOPIC_STIFFNESS, self._on_stiffness,
-                 _live_qos(qos.STIFFNESS_QOS)),
-                (Float64MultiArray, contract.TOPIC_VOLTAGE_COMMAND, self._on_command,
-                 _live_qos(qos.COMMAND_QOS)),
                 (Float64MultiArray, contract.TOPIC_PPC_SIGNALS, self._on_signals,
-                 _live_qos(qos.SIGNALS_QOS)),
-                (JointTrajectory, contract.TOPIC_REFERENCE, self._on_reference,
-                 qos.REFERENCE_QOS)):
+                 _live_qos(qos.SIGNALS_QOS))):
             self.create_subscription(msg_type, topic, callback, profile, raw=True)
+        for msg_type, topic, channel, to_fields, profile in (
+                (Float64, contract.TOPIC_STIFFNESS, CH_STIFFNESS,
+                 lambda msg: stiffness_fields(msg.data), _live_qos(qos.STIFFNESS_QOS)),
+                (Float64MultiArray, contract.TOPIC_VOLTAGE_COMMAND, CH_VOLTAGE_COMMAND,
+                 lambda msg: command_fields(msg.data), _live_qos(qos.COMMAND_QOS)),
+                (JointTrajectory, contract.TOPIC_REFERENCE, CH_REFERENCE,
+                 self._reference_fields, qos.REFERENCE_QOS)):
+            self.create_subscription(
+                msg_type, topic, self._one_channel(channel, msg_type, topic, to_fields),
+                profile, raw=True)
         self.create_timer(STATUS_PERIOD_S, self._publish_status)
         self.get_logger().info(
             f'Foxglove WebSocket server on ws://{host}:{self.port} (subprotocol '
@@ -320,21 +313,32 @@ class LiveNode(Node):
         self.channels[name].log(payload)
         self.forwarded[name] += 1
 
+    def _fields(self, raw, msg_type, topic, to_fields):
+        """Serialized bytes -> to_fields(message), or None when the bytes do not decode or
+        the message breaks the contract (each counted as rejected, `_reject`)."""
+        msg = self._decode(raw, msg_type, topic)
+        if msg is None:
+            return None
+        try:
+            return to_fields(msg)
+        except _BAD_INPUT as exc:
+            self._reject(topic, exc)
+            return None
+
     # -- callbacks ---------------------------------------------------------------------------
     def _on_state(self, raw):
         now = time.monotonic_ns()
         want = [name for name in (CH_JOINT_STATES, CH_TF, CH_SCENE) if self._due(name, now)]
         if not want:
             return
-        msg = self._decode(raw, JointState, contract.TOPIC_JOINT_STATES)
-        if msg is None:
-            return
-        try:
+
+        def to_fields(msg):
             stamp = msg.header.stamp
-            fields = joint_state_fields(stamp.sec * 1_000_000_000 + stamp.nanosec, msg.name,
-                                        msg.position, msg.velocity, msg.effort)
-        except _BAD_INPUT as exc:
-            self._reject(contract.TOPIC_JOINT_STATES, exc)
+            return joint_state_fields(stamp.sec * 1_000_000_000 + stamp.nanosec, msg.name,
+                                      msg.position, msg.velocity, msg.effort)
+
+        fields = self._fields(raw, JointState, contract.TOPIC_JOINT_STATES, to_fields)
+        if fields is None:
             return
         if CH_JOINT_STATES in want:
             self._log(CH_JOINT_STATES, fields)
@@ -347,45 +351,25 @@ class LiveNode(Node):
             self._log(CH_SCENE, scene_update_message(scene_fields(*angles, wall_ns),
                                                      self._fx_messages))
 
-    def _on_stiffness(self, raw):
-        if not self._due(CH_STIFFNESS, time.monotonic_ns()):
-            return
-        msg = self._decode(raw, Float64, contract.TOPIC_STIFFNESS)
-        if msg is None:
-            return
-        try:
-            fields = stiffness_fields(msg.data)
-        except _BAD_INPUT as exc:
-            self._reject(contract.TOPIC_STIFFNESS, exc)
-            return
-        self._log(CH_STIFFNESS, fields)
-
-    def _on_command(self, raw):
-        if not self._due(CH_VOLTAGE_COMMAND, time.monotonic_ns()):
-            return
-        msg = self._decode(raw, Float64MultiArray, contract.TOPIC_VOLTAGE_COMMAND)
-        if msg is None:
-            return
-        try:
-            fields = command_fields(msg.data)
-        except _BAD_INPUT as exc:
-            self._reject(contract.TOPIC_VOLTAGE_COMMAND, exc)
-            return
-        self._log(CH_VOLTAGE_COMMAND, fields)
+    def _one_channel(self, channel, msg_type, topic, to_fields):
+        """The callback of a topic forwarded on one channel: to_fields(message) when due."""
+        def callback(raw):
+            if not self._due(channel, time.monotonic_ns()):
+                return
+            fields = self._fields(raw, msg_type, topic, to_fields)
+            if fields is not None:
+                self._log(channel, fields)
+        return callback
 
     def _on_signals(self, raw):
         now = time.monotonic_ns()
         want = [name for name in (CH_SIGNALS, CH_DESIRED) if self._due(name, now)]
         if not want:
             return
-        msg = self._decode(raw, Float64MultiArray, contract.TOPIC_PPC_SIGNALS)
-        if msg is None:
-            return
-        try:
-            label_csv = msg.layout.dim[0].label if msg.layout.dim else ''
-            fields = signals_fields(label_csv, msg.data)
-        except _BAD_INPUT as exc:
-            self._reject(contract.TOPIC_PPC_SIGNALS, exc)
+        fields = self._fields(raw, Float64MultiArray, contract.TOPIC_PPC_SIGNALS,
+                              lambda msg: signals_fields(
+                                  msg.layout.dim[0].label if msg.layout.dim else '', msg.data))
+        if fields is None:
             return
         if CH_SIGNALS in want:
             self._log(CH_SIGNALS, fields)
@@ -394,24 +378,14 @@ class LiveNode(Node):
             if desired is not None:
                 self._log(CH_DESIRED, desired)
 
-    def _on_reference(self, raw):
-        if not self._due(CH_REFERENCE, time.monotonic_ns()):
-            return
-        msg = self._decode(raw, JointTrajectory, contract.TOPIC_REFERENCE)
-        if msg is None:
-            return
-        try:
-            stamp = msg.header.stamp
-            points = msg.points
-            fields = trajectory_fields(
-                stamp.sec * 1_000_000_000 + stamp.nanosec, msg.joint_names,
-                [p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in points],
-                [p.positions for p in points], [p.velocities for p in points],
-                self.reference_points)
-        except _BAD_INPUT as exc:
-            self._reject(contract.TOPIC_REFERENCE, exc)
-            return
-        self._log(CH_REFERENCE, fields)
+    def _reference_fields(self, msg):
+        stamp = msg.header.stamp
+        points = msg.points
+        return trajectory_fields(
+            stamp.sec * 1_000_000_000 + stamp.nanosec, msg.joint_names,
+            [p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in points],
+            [p.positions for p in points], [p.velocities for p in points],
+            self.reference_points)
 
     def status(self):
         """Counters of the node: {'max_rate_hz', 'forwarded', 'rate_limited', 'rejected'}."""

@@ -8,19 +8,33 @@ true (the default) it configures
 and activates itself, so that every command of the README keeps working; false leaves it
 unconfigured for a manager to drive. Subclasses say what each transition means through
 `on_managed_activate` / `on_managed_deactivate` / `on_managed_cleanup`; `managed_active`
-tells whether the node is in the active state.
+tells whether the node is in the active state. A node that passes its `param_specs` gets them
+declared as `self._params` (vsj_msgs_py.params.ParamSet) and `self._throttle` for its
+per-step warnings.
 """
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.lifecycle.node import LifecycleNodeMixin
 
+from vsj_msgs_py.params import ParamSet
+from vsj_msgs_py.throttle import Throttle
+
+WARN_PERIOD_S = 1.0         # per-step warnings: at most one per this period and kind [s]
+
 
 class ManagedNode(LifecycleNode):
     """LifecycleNode with autostart and plain hooks (see the module docstring)."""
 
-    def __init__(self, node_name, **kwargs):
+    def __init__(self, node_name, *, param_specs=None, cross_check=None, **kwargs):
+        """`param_specs` (optional): the node's ParamSpecs, declared as `self._params`, with
+        `cross_check(values) -> str | None` for constraints between them; an accepted
+        runtime change calls `self._on_params_changed(changed)`. `self._throttle` then
+        limits the node's per-step warnings (`WARN_PERIOD_S`)."""
         super().__init__(node_name, **kwargs)
         self.managed_active = False
+        if param_specs is not None:
+            self._throttle = Throttle(WARN_PERIOD_S)
+            self._params = ParamSet(self, param_specs, cross_check, self._on_params_changed)
 
     def _LifecycleNodeMixin__change_state(self, transition_id):
         # A transition that does not exist from the current state (e.g. activate while

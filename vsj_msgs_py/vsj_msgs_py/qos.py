@@ -11,6 +11,9 @@ Reference: RELIABLE, depth 10, VOLATILE -- the rclpy default, so a reference pub
 Signals: RELIABLE, depth 100 so a recorder that lags briefly still gets every step.
 Clock: RELIABLE depth 1 (compatible with rclpy's best-effort /clock subscription).
 Command timing: as the signals (one message per command, for recorders).
+
+`TOPIC_QOS` maps each contract topic to its profile; `contract_publisher` and
+`contract_subscription` create a node's endpoints on a contract topic with it.
 """
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -45,3 +48,14 @@ TOPIC_QOS = {
     contract.TOPIC_DISTURBANCE: DISTURBANCE_QOS,
     contract.TOPIC_COMMAND_TIMING: COMMAND_TIMING_QOS,
 }
+
+
+def contract_publisher(node, msg_type, topic):
+    """node.create_publisher(msg_type, topic) with the topic's profile (TOPIC_QOS)."""
+    return node.create_publisher(msg_type, topic, TOPIC_QOS[topic])
+
+
+def contract_subscription(node, msg_type, topic, callback, **kwargs):
+    """node.create_subscription(msg_type, topic, callback) with the topic's profile
+    (TOPIC_QOS); `kwargs` are passed on (e.g. raw=True)."""
+    return node.create_subscription(msg_type, topic, callback, TOPIC_QOS[topic], **kwargs)

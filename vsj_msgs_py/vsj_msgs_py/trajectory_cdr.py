@@ -48,19 +48,20 @@ class _Reader:
     def align(self, n):
         self.pos += (-self.pos) % n
 
-    def u32(self):
-        self.align(4)
-        self._need(4)
-        v = struct.unpack_from(self.order + 'I', self.buf, self.base + self.pos)[0]
-        self.pos += 4
+    def _primitive(self, code):
+        """One aligned CDR primitive of struct format `code` ('I': uint32, 'i': int32)."""
+        size = struct.calcsize('<' + code)
+        self.align(size)
+        self._need(size)
+        v = struct.unpack_from(self.order + code, self.buf, self.base + self.pos)[0]
+        self.pos += size
         return v
 
+    def u32(self):
+        return self._primitive('I')
+
     def i32(self):
-        self.align(4)
-        self._need(4)
-        v = struct.unpack_from(self.order + 'i', self.buf, self.base + self.pos)[0]
-        self.pos += 4
-        return v
+        return self._primitive('i')
 
     def string(self):
         n = self.u32()

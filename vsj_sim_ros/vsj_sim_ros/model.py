@@ -135,6 +135,18 @@ class VSAParams:
         return self
 
 
+def check_initial_state(x0, params, prefix=''):
+    """Raise ValueError unless theta_k(0) = x0[4] [rad] lies within the hard stops of `params`.
+
+    `prefix` is prepended to the limits' names in the message (the node's `plant.`).
+    """
+    tk0 = x0[4]
+    if not params.theta_k_min <= tk0 <= params.theta_k_max:
+        raise ValueError(f'parameter initial_state = {x0!r} refused: theta_k(0) = {tk0} rad '
+                         f'must lie in [{prefix}theta_k_min, {prefix}theta_k_max] = '
+                         f'[{params.theta_k_min}, {params.theta_k_max}] rad')
+
+
 def check_param_range(name, value, lo, hi, lo_inclusive=True, unit=''):
     """Raise ValueError unless lo <= value <= hi (lo < value if not lo_inclusive), finite."""
     arr = np.asarray(value, dtype=float)

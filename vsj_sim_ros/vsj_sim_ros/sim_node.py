@@ -41,9 +41,8 @@ from std_srvs.srv import Trigger
 from vsj_msgs_py import contract, qos
 from vsj_msgs_py.env import spin_node
 from vsj_msgs_py.managed import ManagedNode
-from vsj_msgs_py.params import ParamSet, ParamSpec
+from vsj_msgs_py.params import ParamSpec
 from vsj_msgs_py.spec import AUTOSTART_SPEC
-from vsj_msgs_py.throttle import Throttle
 from vsj_msgs_py.views import (MessageError, command_from_msg, diagnostic_array,
                                joint_state_msg, ns_to_stamp)
 from vsj_sim_ros import model
@@ -116,23 +115,26 @@ def _cross_check(values):
     """Constraints between parameters: eq (12) limits and an initial state inside them."""
     try:
         params = _params_from_values(values).validate(prefix='plant.')
+        model.check_initial_state(values['initial_state'], params, prefix='plant.')
     except ValueError as exc:
         return str(exc)
-    tk0 = values['initial_state'][4]
-    if not params.theta_k_min <= tk0 <= params.theta_k_max:
-        return (f'parameter initial_state = {values["initial_state"]!r} refused: theta_k(0) '
-                f'= {tk0} rad must lie in [plant.theta_k_min, plant.theta_k_max] = '
-                f'[{params.theta_k_min}, {params.theta_k_max}] rad')
     return None
 
 
 class VsjSimNode(ManagedNode):
-    """CompAct-VSA simulator node (see the module docstring for the protocol)."""
+    """CompAct-VSA simulator node (see the module docstring for the protocol).
+
+    Parameters
+    ----------
+    node_name : str
+        The ROS node name.
+    **kwargs
+        Passed on to rclpy's Node (context, parameter_overrides, ...).
+    """
 
     def __init__(self, node_name='vsj_sim', **kwargs):
-        super().__init__(node_name, **kwargs)
-        self._throttle = Throttle(1.0)     # per-step warnings: at most 1/s per kind
-        self._params = ParamSet(self, SIM_PARAM_SPECS, _cross_check, self._on_params_changed)
+        super().__init__(node_name, param_specs=SIM_PARAM_SPECS, cross_check=_cross_check,
+                         **kwargs)
         self._plant = _params_from_values(self._params.values)
         self._lockstep = self._params['mode'] == 'lockstep'
         self._rate_hz = self._params['rate_hz']
@@ -173,21 +175,17 @@ class VsjSimNode(ManagedNode):
         self._stiff_msg = Float64()
         self._clock_msg = ClockMsg()
 
-        self._pub_state = self.create_publisher(JointState, contract.TOPIC_JOINT_STATES,
-                                                qos.STATE_QOS)
-        self._pub_stiffness = self.create_publisher(Float64, contract.TOPIC_STIFFNESS,
-                                                    qos.STIFFNESS_QOS)
-        self._pub_diag = self.create_publisher(DiagnosticArray, contract.TOPIC_DIAGNOSTICS,
-                                               qos.DIAGNOSTICS_QOS)
-        self._pub_clock = (self.create_publisher(ClockMsg, contract.TOPIC_CLOCK, qos.CLOCK_QOS)
+        self._pub_state = qos.contract_publisher(self, JointState, contract.TOPIC_JOINT_STATES)
+        self._pub_stiffness = qos.contract_publisher(self, Float64, contract.TOPIC_STIFFNESS)
+        self._pub_diag = qos.contract_publisher(self, DiagnosticArray, contract.TOPIC_DIAGNOSTICS)
+        self._pub_clock = (qos.contract_publisher(self, ClockMsg, contract.TOPIC_CLOCK)
                            if self._lockstep else None)
-        self._pub_timing = (self.create_publisher(
-            Float64MultiArray, contract.TOPIC_COMMAND_TIMING, qos.COMMAND_TIMING_QOS)
+        self._pub_timing = (
+            qos.contract_publisher(self, Float64MultiArray, contract.TOPIC_COMMAND_TIMING)
             if not self._lockstep and self._params['publish_command_timing'] else None)
-        self.create_subscription(Float64MultiArray, contract.TOPIC_VOLTAGE_COMMAND,
-                                 self._on_command, qos.COMMAND_QOS)
-        self.create_subscription(Float64, contract.TOPIC_DISTURBANCE, self._on_disturbance,
-                                 qos.DISTURBANCE_QOS)
+        qos.contract_subscription(self, Float64MultiArray, contract.TOPIC_VOLTAGE_COMMAND,
+                                  self._on_command)
+        qos.contract_subscription(self, Float64, contract.TOPIC_DISTURBANCE, self._on_disturbance)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self._diag_timer = self.create_timer(self._params['diagnostics_period'],
                                              self._publish_diagnostics, clock=self._steady)
