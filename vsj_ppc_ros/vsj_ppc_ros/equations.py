@@ -20,6 +20,9 @@ CHAINS = ((0, 1, 2, 3), (4, 5))    # link chain -> u_m, stiffness chain -> u_k
 # The signal loop k outputs (Fig. 4), named as in PPC_SIGNAL_LABELS; the voltages are the
 # unsaturated demands (eqs 15, 19).
 CASCADE_SIGNALS = ('v_q', 'theta_r', 'v_theta', 'u_m_demand', 'v_theta_k', 'u_k_demand')
+# Where theta_r (eq 17) and the voltage demands (eqs 15, 19) stand among the loop signals.
+SIGNAL_THETA_R, SIGNAL_U_M, SIGNAL_U_K = (CASCADE_SIGNALS.index(name) for name in
+                                          ('theta_r', 'u_m_demand', 'u_k_demand'))
 
 
 class ScalarLawOps(ScalarOps):
@@ -85,7 +88,7 @@ def cascade(x, r, tau, consts, ops, init=None, theta_i=None):
         e = x[k] - (signal if ref is None else r[ref])
         c = consts[k] if init is None else init(k, e)
         signal, rho, ratio, eps, bad = _loop(e, tau, c, ops)
-        if k == 1 and theta_i is not None:
+        if k == SIGNAL_THETA_R and theta_i is not None:
             signal = signal + theta_i
         quantities += (e, rho, ratio, eps)
         signals.append(signal)

@@ -113,9 +113,10 @@ import numpy as np
 from vsj_msgs_py.contract import PPC_LOOPS, STATE_DIM
 from vsj_ppc_ros.activation import (ActivationReport, FunnelInitError, LoopInit,
                                     initial_funnels)
-from vsj_ppc_ros.equations import (ArrayLawOps, ScalarLawOps, Snapshot, band, cascade,
-                                   pack_signals, performance, performance_rate, transform,
-                                   transform_dx, transform_inv)
+from vsj_ppc_ros.equations import (SIGNAL_THETA_R, SIGNAL_U_K, SIGNAL_U_M, ArrayLawOps,
+                                   ScalarLawOps, Snapshot, band, cascade, pack_signals,
+                                   performance, performance_rate, transform, transform_dx,
+                                   transform_inv)
 from vsj_ppc_ros.filters import VelocityFilter
 from vsj_ppc_ros.ppc_params import LoopParams, PPCParams
 from vsj_ppc_ros.schema import (FUNNEL_INIT_MODES, LOOP_FIELDS, ON_VIOLATION_MODES,
@@ -327,13 +328,13 @@ class PPC:
                 quantities, signals, _ = cascade(x, r, tau, self._consts, ScalarLawOps,
                                                   theta_i=theta_i)
         if self._integral:
-            self._integrate(signals[1] - theta_i, t)
+            self._integrate(signals[SIGNAL_THETA_R] - theta_i, t)
         lim = self._limit
         if self._latched:
             u_m = u_k = 0.0
         else:
-            u_m = ScalarLawOps.clip(signals[3], -lim, lim)
-            u_k = ScalarLawOps.clip(signals[5], -lim, lim)
+            u_m = ScalarLawOps.clip(signals[SIGNAL_U_M], -lim, lim)
+            u_k = ScalarLawOps.clip(signals[SIGNAL_U_K], -lim, lim)
         self._last = (tau, quantities, signals, u_m, u_k, [float(v) for v in violated],
                       float(sum(self.violations.values())), r[0], r[1])
         self._signals = None
@@ -355,10 +356,10 @@ class PPC:
                 quantities, signals, _ = cascade(X.T, R.T, tau, self._consts, ArrayLawOps,
                                                   theta_i=theta_i)
         if self._integral:
-            self._integrate(signals[1] - theta_i, t)
+            self._integrate(signals[SIGNAL_THETA_R] - theta_i, t)
         lim = self._limit
-        u_m = np.where(self._latched, 0.0, np.clip(signals[3], -lim, lim))
-        u_k = np.where(self._latched, 0.0, np.clip(signals[5], -lim, lim))
+        u_m = np.where(self._latched, 0.0, np.clip(signals[SIGNAL_U_M], -lim, lim))
+        u_k = np.where(self._latched, 0.0, np.clip(signals[SIGNAL_U_K], -lim, lim))
         total = sum(self.violations.values()).astype(float)
         self._last = (tau, quantities, signals, u_m, u_k, list(flags.astype(float)), total,
                       R[:, 0], R[:, 1])

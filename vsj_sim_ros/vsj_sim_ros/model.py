@@ -25,6 +25,11 @@ parameters may be floats or arrays of shape (N,) (N different plants). The equat
 written once, on state components, and evaluated with either scalar (`math`) or array
 (`numpy`) operations: `rk4_step_scalar` is the allocation-free fast path for one joint in
 a 1 kHz node, `rk4_step` the vectorized path for batches; both run the same code.
+
+A command acts from the instant it arrives (hardware timing): `integrate_arrivals` (and
+`integrate_arrivals_scalar`) integrates one period piecewise between the arrivals inside it,
+for `period_step`, the real-time simulator (vsj_sim_ros.timing) and the batch's command
+delays (vsj_studies.delays) alike.
 """
 import dataclasses
 import math
