@@ -7,10 +7,10 @@ test_faults_process.py, the 10-minute soak in test_soak.py.
 
 Every loop runs with the CompAct-VSA's 24 V supply. Where funnels must hold, the loop runs
 the paper's gains at 10 kHz (config/ppc_paper.yaml, default neutral activation: every funnel
-holds on the paper's scenario, NOTES item 4). Their margins at 24 V are small: a 1 Nm link
-pulse of 50 ms or 1e-5 rad of sensor noise breaks them (measured below). The pulse and loss
-tests also run the tuned 1 kHz gains when config/ppc_1khz_exact.yaml exists; for those the funnels
-must hold or every violation be reported. The real-time tests run at 1 kHz (the tuned gains,
+holds on the paper's scenario, docs/findings.md#sampling-rate). Their margins at 24 V are
+small: a 1 Nm link pulse of 50 ms or 1e-5 rad of sensor noise breaks them (measured below).
+The pulse and loss tests also run the tuned 1 kHz gains when config/ppc_1khz_exact.yaml
+exists; for those the funnels must hold or every violation be reported. The real-time tests run at 1 kHz (the tuned gains,
 else the paper's, which break v_theta there at ~0.48 s: those tests pin the fault handling,
 not the funnels).
 """
@@ -26,6 +26,7 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from builtin_interfaces.msg import Duration
 
+from claims import paper_10khz_ratio
 from faultutil import (IDX, PAPER_10KHZ, FakePlant, Monitor, lockstep_configs, loop,
                        max_abs_ratio, open_loop_q, overrides, realtime_config)
 from rosutil import ros_executor, spin_until
@@ -186,9 +187,9 @@ def test_simulator_time_going_back_gives_zero_volts_report_then_bumpless_rearm(h
           f'{max_abs_ratio(after)}')
     assert max_abs_ratio(after)['q'] < 1.0 and max_abs_ratio(after)['theta_k'] < 1.0
     # Re-armed 1 step into the new run (one step at 0 V from x(0)): the paper's scenario
-    # again, with its figures (NOTES item 4: 0.65 and 0.06).
-    assert max_abs_ratio(after)['q'] == pytest.approx(0.654, abs=0.002)
-    assert max_abs_ratio(after)['theta_k'] == pytest.approx(0.0594, abs=0.0005)
+    # again, with its figures (the independent implementation, tests/claims.py: 0.65 and 0.06).
+    assert max_abs_ratio(after)['q'] == paper_10khz_ratio('q')
+    assert max_abs_ratio(after)['theta_k'] == paper_10khz_ratio('theta_k')
     assert rows[-1, IDX['violations_total']] == 0
     assert np.max(np.abs(u)) <= VLIM
 
@@ -777,9 +778,9 @@ def test_message_loss_10pct_lockstep_hold_the_funnels_hold(config):
     if config == 'paper_10khz' or not reported:
         assert rows[-1, IDX['violations_total']] == 0, label
         assert max_abs_ratio(rows)['q'] < 1.0 and max_abs_ratio(rows)['theta_k'] < 1.0
-    if config == 'paper_10khz':     # the loss barely shows in the outputs (NOTES: 0.65, 0.06)
-        assert max_abs_ratio(rows)['q'] == pytest.approx(0.654, abs=0.002)
-        assert max_abs_ratio(rows)['theta_k'] == pytest.approx(0.0594, abs=0.0005)
+    if config == 'paper_10khz':     # the loss barely shows in the outputs (tests/claims.py: 0.65, 0.06)
+        assert max_abs_ratio(rows)['q'] == paper_10khz_ratio('q')
+        assert max_abs_ratio(rows)['theta_k'] == paper_10khz_ratio('theta_k')
     assert np.max(np.abs(u)) <= vlim
 
 
