@@ -54,13 +54,9 @@ order (the output of loop i feeds the error of loop i + 1) rho_i(t0) is chosen b
 rho_i(t0) applies to this activation only. M_i = 0 with e_i(t0) = 0 has no finite T_i
 (Section II) and is always refused.
 
-widen_margin_i = 0.1 (default, per loop): a widened loop starts at x0 = +-0.9, which keeps
-the initial transformed error and gain moderate for a symmetric band (M = 1:
-eps0 = a ln 19 = 2.94 a, dT/dx = 10.5 a, versus 5.3 a and 100 a at x0 = 0.99), yet widens
-the funnel by only 11 % over the smallest funnel that contains e_i(t0). For M < 1 the band
-is one-sided and x0 = 0.9 lies further from its neutral point (1 - M)/2 (M = 0:
-eps0 = a ln 9 = 2.20 a, dT/dx = 11.1 a), which is why 'neutral' is preferred where it is
-attainable.
+widen_margin_i (per loop, default schema.WIDEN_MARGIN = 0.1): a widened loop starts at
+x_i(t0) = +-(1 - widen_margin_i). The choice of the default, and why 'neutral' is preferred
+where it is attainable: docs/ppc.md, Activation.
 
 Re-arming (on_violation='rearm', and the node's re-arm after stale or discontinuous states)
 uses the same rule: 'neutral' re-arms neutral, 'widen' and 'strict' re-arm widened.
@@ -68,12 +64,13 @@ uses the same rule: 'neutral' re-arms neutral, 'widen' and 'strict' re-arm widen
 Runtime violations (e_i/rho_i outside the open band of (1)): T_i is evaluated on x_i
 clamped into [lo + m W, hi - m W], W = hi - lo = 1 + M, m = violation_margin (default
 1e-3). The clamp is applied at every step, so eps and varthetaT are bounded whatever the
-state: |eps_i| <= a_i ln((1 - m)/m) (6.91 a_i for m = 1e-3) and
-varthetaT_i <= a_i / (rho_i W m (1 - m)) (1001 a_i / (rho_i W)); for the paper's v_theta
-loop (a = 12, W = 2, rho >= 7) that is |eps| <= 82.9, varthetaT <= 858. Inside the band
-but within m W of its edge the clamp saturates eps without a violation flag (that sliver
-is 0.1 % of the band). A step whose unclamped ratio is outside the band is flagged
-(`violated_<loop>` = 1), counted and logged, and `on_violation` applies:
+state:
+
+    |eps_i| <= a_i ln((1 - m)/m),   varthetaT_i <= a_i / (rho_i W m (1 - m)).
+
+Inside the band but within m W of its edge the clamp saturates eps without a violation
+flag. A step whose unclamped ratio is outside the band is flagged (`violated_<loop>` = 1),
+counted and logged, and `on_violation` applies:
 
     'continue'     keep controlling with the clamped value;
     'zero_output'  output 0 V from that step on, latched until the next `activate`
@@ -88,17 +85,17 @@ is 0.1 % of the band). A step whose unclamped ratio is outside the band is flagg
 Integral extension (NOT the paper; theta_r_integral = k_I > 0 [1/s], default 0 = off).
 Eq (17) has no reference term (docs/findings.md#steady-output-error): the motor angle that holds the link where q_d
 asks must come out of e_vq, hence out of e_q, so the chain q -> u_m needs a large gain
-(4e5-8e6 V/rad in the paper-law 1 kHz sets), which amplifies measurement noise and quantization.
+(docs/ppc.md gives its size), which amplifies measurement noise and quantization.
 The extension adds an integral of the v_q loop's own signal s_vq (the right side of (17)):
 
     theta_r = s_vq + theta_i,   d theta_i/dt = k_I s_vq,   |theta_i| <= theta_r_integral_limit
 
 (rectangle rule: each update adds k_I s_vq (t - t_prev) after computing its command;
-theta_i = 0 at activation, kept through a
-re-arm and included in the theta loop's error there; held while 'zero_output' latches 0 V).
-The bias theta_r needs then comes from theta_i, and s_vq, e_vq and e_q can be small with
-small loop gains. It is model-free (it integrates a signal of the law). The paper's
-guarantees are not claimed for it: it is verified by simulation (docs/ppc.md).
+theta_i = 0 at activation, kept through a re-arm and included in the theta loop's error
+there; held while 'zero_output' latches 0 V). The bias theta_r needs then comes from
+theta_i, and s_vq, e_vq and e_q can be small with small loop gains. It is model-free (it
+integrates a signal of the law). The paper's guarantees are not claimed for it: it is
+verified by simulation (docs/ppc.md).
 
 Violation counts (`violations`, `violations_total`) and the event log run over the life of
 the PPC object: neither activation nor re-arming resets them.
@@ -116,7 +113,8 @@ import numpy as np
 from vsj_msgs_py.contract import PPC_LOOPS, STATE_DIM
 from vsj_ppc_ros.activation import (ActivationReport, FunnelInitError, LoopInit,
                                     initial_funnels)
-from vsj_ppc_ros.equations import (Snapshot, _ArrayOps, _cascade, _pack, _ScalarOps, band,
+from vsj_ppc_ros.equations import (SIGNAL_THETA_R, SIGNAL_U_K, SIGNAL_U_M, ArrayLawOps,
+                                   ScalarLawOps, Snapshot, band, cascade, pack_signals,
                                    performance, performance_rate, transform, transform_dx,
                                    transform_inv)
 from vsj_ppc_ros.filters import VelocityFilter
@@ -319,7 +317,7 @@ class PPC:
         if tau < 0.0:
             tau = 0.0
         theta_i = self._theta_i if self._integral else None
-        quantities, signals, violated = _cascade(x, r, tau, self._consts, _ScalarOps,
+        quantities, signals, violated = cascade(x, r, tau, self._consts, ScalarLawOps,
                                                  theta_i=theta_i)
         if True in violated:
             flags = np.array(violated, dtype=bool).reshape(6, 1)
@@ -327,16 +325,16 @@ class PPC:
             if self._on_violation(flags, (tau,), ratios, np.array([x]), np.array([r]),
                                   float(t)):
                 tau = 0.0
-                quantities, signals, _ = _cascade(x, r, tau, self._consts, _ScalarOps,
+                quantities, signals, _ = cascade(x, r, tau, self._consts, ScalarLawOps,
                                                   theta_i=theta_i)
         if self._integral:
-            self._integrate(signals[1] - theta_i, t)
+            self._integrate(signals[SIGNAL_THETA_R] - theta_i, t)
         lim = self._limit
         if self._latched:
             u_m = u_k = 0.0
         else:
-            u_m = _ScalarOps.clip(signals[3], -lim, lim)
-            u_k = _ScalarOps.clip(signals[5], -lim, lim)
+            u_m = ScalarLawOps.clip(signals[SIGNAL_U_M], -lim, lim)
+            u_k = ScalarLawOps.clip(signals[SIGNAL_U_K], -lim, lim)
         self._last = (tau, quantities, signals, u_m, u_k, [float(v) for v in violated],
                       float(sum(self.violations.values())), r[0], r[1])
         self._signals = None
@@ -348,20 +346,20 @@ class PPC:
         X = self._filter(X, t)
         tau = np.maximum(t - self.t0, 0.0)
         theta_i = self._theta_i if self._integral else None
-        quantities, signals, violated = _cascade(X.T, R.T, tau, self._consts, _ArrayOps,
+        quantities, signals, violated = cascade(X.T, R.T, tau, self._consts, ArrayLawOps,
                                                  theta_i=theta_i)
         flags = np.array(violated)                                  # (6, N)
         if flags.any():
             ratios = [quantities[4 * k + 2] for k in range(6)]
             if self._on_violation(flags, tau, ratios, X, R, t):
                 tau = np.maximum(t - self.t0, 0.0)
-                quantities, signals, _ = _cascade(X.T, R.T, tau, self._consts, _ArrayOps,
+                quantities, signals, _ = cascade(X.T, R.T, tau, self._consts, ArrayLawOps,
                                                   theta_i=theta_i)
         if self._integral:
-            self._integrate(signals[1] - theta_i, t)
+            self._integrate(signals[SIGNAL_THETA_R] - theta_i, t)
         lim = self._limit
-        u_m = np.where(self._latched, 0.0, np.clip(signals[3], -lim, lim))
-        u_k = np.where(self._latched, 0.0, np.clip(signals[5], -lim, lim))
+        u_m = np.where(self._latched, 0.0, np.clip(signals[SIGNAL_U_M], -lim, lim))
+        u_k = np.where(self._latched, 0.0, np.clip(signals[SIGNAL_U_K], -lim, lim))
         total = sum(self.violations.values()).astype(float)
         self._last = (tau, quantities, signals, u_m, u_k, list(flags.astype(float)), total,
                       R[:, 0], R[:, 1])
@@ -431,7 +429,7 @@ class PPC:
     def signals(self):
         """Values of the last update in PPC_SIGNAL_LABELS order: (L,) or (N, L); None before."""
         if self._signals is None and self._last is not None:
-            values = _pack(*self._last)
+            values = pack_signals(*self._last)
             self._signals = (np.column_stack(values) if self.vectorized
                              else np.array(values, dtype=float))
         return self._signals
@@ -443,13 +441,13 @@ class PPC:
         Floats for one joint, (N,) arrays for N systems; nothing is copied or packed, so it
         is cheap to read every step (the batch records from it).
         """
-        return None if self._last is None else Snapshot._make(_pack(*self._last))
+        return None if self._last is None else Snapshot._make(pack_signals(*self._last))
 
     def signal_values(self):
         """`signals` of the last update as a list of floats (one joint: no numpy, for the
         node's per-step message), or a list of rows for N systems."""
         if not self.vectorized and self._last is not None:
-            return _pack(*self._last)
+            return pack_signals(*self._last)
         return self.signals.tolist()
 
     def outputs_outside(self, state, reference, margin):
