@@ -218,6 +218,33 @@ def test_neutral_falls_back_to_widen_where_the_neutral_point_is_not_attainable()
     assert li.widened and li.rho_0_used == pytest.approx(li.e0 / 0.5, rel=1e-14)
 
 
+def test_neutral_keeps_an_output_funnel_as_configured_unless_allowed():
+    """M_q = 0.9, e_q(t0) = 0.05 rad: re-centring would give rho_q(t0) = 2 |e| / (1 - M) =
+    1.0 rad, ten times the 0.1 rad output specification. By default the output loop keeps
+    its configured funnel (e/rho = 0.5, inside the band (-0.9, 1)); funnel_init_outputs
+    'neutral' allows it, and the report and the supervisor's notes warn."""
+    from vsj_ppc_ros.supervisor import activation_notes
+
+    x = (1.05,) + X_IN[1:]
+    p = with_loop(PPCParams.paper(), 'q', M=0.9)
+    report = PPC(p).activate(x, R_IN, 0.0)
+    li = report.loops['q']
+    assert li.how == 'configured' and li.rho_0_used == 0.1 and report.outputs_replaced == ()
+    assert 'an output funnel is the specification' in str(report)
+    assert [k for k, _ in activation_notes((True, 'ok', report))] == ['activated']
+    allowed = dataclasses.replace(p, funnel_init_outputs='neutral')
+    report = PPC(allowed).activate(x, R_IN, 0.0)
+    li = report.loops['q']
+    assert li.how == 'neutral' and li.rho_0_used == pytest.approx(1.0, rel=1e-12)
+    assert report.outputs_replaced == ('q',) and 'WARNING' in str(report)
+    assert [k for k, _ in activation_notes((True, 'ok', report))] == [
+        'activated', 'output_funnel_replaced']
+    # Intermediate loops are re-centred either way (the theta loop at the paper's x(0)).
+    assert PPC(p).activate(X0, paper_reference(0.0), 0.0).neutral == ('theta',)
+    with pytest.raises(ValueError, match='funnel_init_outputs'):
+        PPCParams.paper(funnel_init_outputs='always')
+
+
 def test_paper_t0_widen_widens_v_theta_only_and_matches_hand_values():
     ref, h = _paper_t0_hand()
     ctl = PPC(PPCParams.paper(funnel_init='widen'))
@@ -350,7 +377,7 @@ def test_yaml_is_table_ii_and_paper_gains():
 def test_mapping_flat_nested_partial_and_unknown_keys():
     paper = PPCParams.paper()
     flat = paper.to_flat_dict()
-    assert len(flat) == 6 * 7 + 8 and flat["v_theta.kappa"] == 16.88   # 7 per loop, 8 policies
+    assert len(flat) == 6 * 7 + 9 and flat["v_theta.kappa"] == 16.88   # 7 per loop, 9 policies
     assert flat['theta.widen_margin'] == 0.1
     assert PPCParams.from_mapping(flat) == paper
     p = PPCParams.from_mapping({'q': {'kappa': 5}, 'v_theta.rho_0': 30.0,

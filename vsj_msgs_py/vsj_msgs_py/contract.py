@@ -57,6 +57,7 @@ THETA_K_MAX = 2.4             # [rad] stiffness motor upper hard stop (keeps (12
 # --- /vsj/ppc/signals layout -----------------------------------------------------------
 # Loops in cascade order of the contract (link chain first, then the stiffness chain).
 PPC_LOOPS = ('q', 'v_q', 'theta', 'v_theta', 'theta_k', 'v_k')
+PPC_OUTPUT_LOOPS = ('q', 'theta_k')      # the outputs' loops: their funnels are the specification
 PPC_LOOP_QUANTITIES = ('e', 'rho', 'ratio', 'eps')   # e_i, rho_i, e_i/rho_i, eps_i
 PPC_INTERMEDIATE = ('v_q', 'theta_r', 'v_theta', 'v_theta_k', 'u_m', 'u_k')
 

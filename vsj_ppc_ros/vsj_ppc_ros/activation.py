@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vsj_msgs_py.contract import PPC_LOOPS as LOOPS
+from vsj_msgs_py.contract import PPC_OUTPUT_LOOPS as OUTPUT_LOOPS
 from vsj_msgs_py.numeric import fmt_value
 from vsj_ppc_ros.equations import CHAINS, ArrayLawOps, band, cascade
 
@@ -41,11 +42,16 @@ class LoopInit:
         return bool(how == 'neutral') if how.ndim == 0 else how == 'neutral'
 
 
-def _reason(li, mode):
+OUTPUT_REPLACED = ('WARNING: this output funnel is the specification, and its rho_0 was '
+                   'replaced (funnel_init_outputs: neutral)')
+
+
+def _reason(li, mode, name=None):
     """Why loop `li` (one system) started where it did: the rule of the module docstring."""
     if li.how == 'neutral':
         return (f'neutral: rho_0 {li.rho_0:.6g} -> {li.rho_0_used:.6g} = 2|e|/(1 - M), '
-                f'e/rho = {li.e0 / li.rho_0_used:.6g}, eps = 0')
+                f'e/rho = {li.e0 / li.rho_0_used:.6g}, eps = 0'
+                + (f'; {OUTPUT_REPLACED}' if name in OUTPUT_LOOPS else ''))
     if li.how == 'widened':
         what = (f'widened: rho_0 {li.rho_0:.6g} -> {li.rho_0_used:.6g} = |e|/(1 - widen_margin)'
                 f' (e/rho_0 = {li.ratio0:.6g} is outside the band)')
@@ -55,6 +61,9 @@ def _reason(li, mode):
         return what
     if li.M == 1.0:
         why = 'neutral point is e = 0 (M = 1)' if li.e0 != 0.0 else 'at the neutral point'
+    elif name in OUTPUT_LOOPS:
+        why = ('an output funnel is the specification: kept as configured '
+               '(funnel_init_outputs: configured)')
     elif li.e0 == 0.0:
         why = 'e = 0 is not neutral for M < 1 and no rho moves it'
     else:
@@ -86,27 +95,38 @@ class ActivationReport:
         return tuple(name for name, li in self.loops.items()
                      if np.any(np.asarray(li.neutral) & np.asarray(self.applied)))
 
+    @property
+    def outputs_replaced(self):
+        """Output loops whose configured funnel was replaced (funnel_init_outputs neutral)."""
+        return tuple(name for name in self.neutral if name in OUTPUT_LOOPS)
+
     def __str__(self):
         lines = [f'PPC {self.cause} at t0 = {fmt_value(self.t0)} s (funnel_init {self.mode})']
         for name, li in self.loops.items():
             if np.ndim(li.e0) == 0:
-                what = _reason(li, self.mode)
+                what = _reason(li, self.mode, name)
             else:
                 counts = {h: int(np.sum(np.asarray(li.how) == h))
                           for h in ('neutral', 'widened', 'configured')}
                 what = ', '.join(f'{h} in {c}' for h, c in counts.items() if c) + (
                     f'; rho_0 used {fmt_value(li.rho_0_used)}')
+                if counts['neutral'] and name in OUTPUT_LOOPS:
+                    what += f'; {OUTPUT_REPLACED}'
+
             lines.append(f'  {name}: e(t0) = {fmt_value(li.e0)}, {what}')
         return '\n'.join(lines)
 
 
 
-def initial_funnels(fields, X, R, t, mode, violation_margin, vectorized, theta_i=None):
+def initial_funnels(fields, X, R, t, mode, violation_margin, vectorized, theta_i=None,
+                    outputs_neutral=False):
     """Initial funnels for states X (N, 6), references R (N, 2) at time t, in cascade order.
 
     fields: per loop {field: (N,) array} of LoopParams; mode: 'neutral' | 'widen' | 'strict'
     (the rule of the law's module docstring); vectorized: report (N,) arrays, else floats;
-    theta_i: (N,) integral part of theta_r kept through a re-arm (None: eq 17). Returns
+    theta_i: (N,) integral part of theta_r kept through a re-arm (None: eq 17);
+    outputs_neutral: 'neutral' may re-centre the output loops too (funnel_init_outputs).
+    Returns
     (consts per loop of (N,) arrays, report, zero_bad (N,) bool, failure messages). Nothing is raised here,
     so that a batch re-arm can skip the systems it cannot re-arm; a failure is the first
     loop of a chain that is refused (the loops after it in that chain are computed from a
@@ -129,7 +149,7 @@ def initial_funnels(fields, X, R, t, mode, violation_margin, vectorized, theta_i
         grow = outside if widen else np.zeros(n, dtype=bool)
         rho_0 = np.where(grow, np.abs(e0) / (1.0 - p['widen_margin']), p['rho_0'])
         neutral = np.zeros(n, dtype=bool)
-        if mode == 'neutral':
+        if mode == 'neutral' and (outputs_neutral or LOOPS[k] not in OUTPUT_LOOPS):
             with np.errstate(divide='ignore', invalid='ignore'):
                 rho_n = 2.0 * np.abs(e0) / (1.0 - M)        # e0 / x_n, x_n = branch (1-M)/2
             neutral = (M < 1.0) & (e0 != 0.0) & (rho_n > p['rho_inf'])

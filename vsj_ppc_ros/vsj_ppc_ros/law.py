@@ -42,7 +42,11 @@ order (the output of loop i feeds the error of loop i + 1) rho_i(t0) is chosen b
         decrease towards rho_i,inf). e_i(t0)/rho_i(t0) = x_n lies strictly inside the band.
         Where it is not attainable (M_i = 1: only e_i = 0 is neutral, whatever rho;
         2 |e_i(t0)| / (1 - M_i) <= rho_i,inf; e_i(t0) = 0 with 0 < M_i < 1) the loop is
-        started as by 'widen'. At the paper's x(0) the theta loop (M = 0, e = 1.0248 rad)
+        started as by 'widen'. The output loops (q, theta_k) are not re-centred: their
+        funnel is the user's specification, so they keep the configured rho_i0 (widened
+        only if e_i(t0) is outside), unless funnel_init_outputs = 'neutral' allows it (the
+        report then warns that an output rho_0 was replaced). At the paper's x(0) the theta
+        loop (M = 0, e = 1.0248 rad)
         gets rho_theta(t0) = 2.0496 instead of 2, so v_theta(t0) = 0, e_vtheta(t0) = 0 and
         no loop is widened (docs/findings.md#neutral-point-of-a-band).
     'widen': keep the configured rho_i0 where e_i(t0) lies strictly inside its funnel (1);
@@ -216,7 +220,8 @@ class PPC:
     # -- activation ------------------------------------------------------------------------
     def _initial_funnels(self, X, R, t, mode, theta_i=None):
         return initial_funnels(self._fields, X, R, t, mode, self.params.violation_margin,
-                               self.vectorized, theta_i)
+                               self.vectorized, theta_i,
+                               outputs_neutral=self.params.funnel_init_outputs == 'neutral')
 
     def _out(self, v):
         """An (N,) array as the caller sees it: a float/bool for one joint."""

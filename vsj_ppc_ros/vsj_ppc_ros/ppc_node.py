@@ -48,7 +48,8 @@ from vsj_msgs_py.views import (MessageError, command_msg, diagnostic_array,
 from vsj_ppc_ros import law, schema
 from vsj_ppc_ros.intake import ReferenceIntake, bound_gil_wait
 from vsj_ppc_ros.reference import Trajectory, TrajectoryError
-from vsj_ppc_ros.supervisor import LAW, ON_CLOCK_WINDOW_S, ZERO, Supervisor
+from vsj_ppc_ros.supervisor import (LAW, ON_CLOCK_WINDOW_S, ZERO, Supervisor,
+                                    activation_notes)
 
 PPC_PARAM_SPECS = schema.PPC_SPECS
 # A reference up to this size [bytes] (~1,000 points) is parsed on the loop's thread in well
@@ -285,9 +286,10 @@ class VsjPpcNode(ManagedNode):
                 self.trigger_configure()
             self.trigger_activate()
         self._sup.rearm_pending = False
-        response.success, response.message, _ = self._sup.activate('service')
-        self._log_note('activated' if response.success else 'activation_refused',
-                       response.message)
+        activation = self._sup.activate('service')
+        response.success, response.message, _ = activation
+        for kind, text in activation_notes(activation):
+            self._log_note(kind, text)
         if response.success:
             if self._sup.waiting:
                 self._control_step()

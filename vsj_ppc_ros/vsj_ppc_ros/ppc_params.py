@@ -73,7 +73,9 @@ class LoopParams:
 class PPCParams:
     """All parameters of the law: one LoopParams per loop of LOOPS and the policies.
 
-    funnel_init: 'neutral' | 'widen' | 'strict'; on_violation: 'continue' | 'zero_output' |
+    funnel_init: 'neutral' | 'widen' | 'strict'; funnel_init_outputs: 'configured' |
+    'neutral' (may 'neutral' replace an output loop's rho_0); on_violation: 'continue' |
+    'zero_output' |
     'rearm'; voltage_limit [V]; violation_margin [-] (see the law's module docstring);
     velocity_filter: 'none' | 'lowpass' | 'differentiator', velocity_filter_hz [Hz]
     (vsj_ppc_ros.filters); theta_r_integral k_I [1/s] (0: the paper's law; > 0: the
@@ -84,6 +86,7 @@ class PPCParams:
 
     loops: Mapping
     funnel_init: str = _default('funnel_init')
+    funnel_init_outputs: str = _default('funnel_init_outputs')
     on_violation: str = _default('on_violation')
     voltage_limit: float = _default('voltage_limit')
     violation_margin: float = _default('violation_margin')

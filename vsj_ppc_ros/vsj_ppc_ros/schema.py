@@ -18,6 +18,8 @@ from vsj_ppc_ros.filters import VELOCITY_FILTERS
 LOOP_FIELDS = ('rho_0', 'rho_inf', 'l', 'M', 'a', 'kappa', 'widen_margin')
 GAIN_FIELDS = LOOP_FIELDS[:6]    # Table II and the gains of Section IV
 FUNNEL_INIT_MODES = ('neutral', 'widen', 'strict')
+# How the output loops (q, theta_k) start under funnel_init 'neutral' (law module docstring).
+OUTPUT_FUNNEL_MODES = ('configured', 'neutral')
 ON_VIOLATION_MODES = ('continue', 'zero_output', 'rearm')
 WIDEN_MARGIN = 0.1          # |e(t0)/rho(0)| = 1 - widen_margin after widening (law docstring)
 VIOLATION_MARGIN = 1e-3     # clamp of x inside its band, fraction of the band width
@@ -63,6 +65,11 @@ POLICY_SPECS = (
     ParamSpec('funnel_init', 'neutral', 'initial funnels at activation: rho_i(t0) at the '
               "band's neutral point where attainable (else widened), widen rho_i(0) only if "
               'e_i(t0) is outside, or refuse', choices=FUNNEL_INIT_MODES),
+    ParamSpec('funnel_init_outputs', 'configured', "output loops (q, theta_k) under "
+              "funnel_init 'neutral': keep the configured output funnel (the specification; "
+              "widened only if e(t0) is outside), or re-centre it too (rho_0 replaced by "
+              "2|e(t0)|/(1 - M) where M < 1, reported as a warning)",
+              choices=OUTPUT_FUNNEL_MODES),
     ParamSpec('on_violation', 'continue', 'runtime funnel violation: keep going (clamped), '
               'latch 0 V, or re-arm from the current state', choices=ON_VIOLATION_MODES),
     ParamSpec('voltage_limit', VOLTAGE_LIMIT, 'output saturation', 'V', lo=0.0,

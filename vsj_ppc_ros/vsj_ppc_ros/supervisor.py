@@ -40,6 +40,19 @@ class Step(NamedTuple):
     notes: tuple = ()
 
 
+def activation_notes(activation):
+    """The (kind, text) notes of an activation (ok, message, report): 'activated' or
+    'activation_refused', and 'output_funnel_replaced' (a warning) when the activation
+    re-centred an output loop's funnel (funnel_init_outputs: neutral)."""
+    ok, message, report = activation
+    notes = [('activated' if ok else 'activation_refused', message)]
+    if report is not None and report.outputs_replaced:
+        notes.append(('output_funnel_replaced', 'activation replaced the configured output '
+                      f'funnel of {", ".join(report.outputs_replaced)} (funnel_init_outputs: '
+                      'neutral): the funnel the outputs are held to is not the one specified'))
+    return notes
+
+
 class Supervisor:
     """Owns the law's activation life cycle and the state bookkeeping of one controller.
 
@@ -277,8 +290,7 @@ class Supervisor:
                 and self.activation_failed is None and traj is not None):
             activation = self.activate('auto')
         if activation is not None:
-            notes.append(('activated' if activation[0] else 'activation_refused',
-                          activation[1]))
+            notes.extend(activation_notes(activation))
         if not self.ctl.active:
             if not self.ever_active:
                 return Step(SILENT, notes=tuple(notes))

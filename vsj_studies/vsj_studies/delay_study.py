@@ -29,13 +29,13 @@ import sys
 import numpy as np
 
 from vsj_msgs_py.contract import PPC_LOOPS
+from vsj_msgs_py.contract import PPC_OUTPUT_LOOPS as OUTPUTS
 from vsj_ppc_ros.law import PPCParams
 from vsj_sim_ros import model
 from vsj_studies import batch
 from vsj_studies.delays import DelayModel
 from vsj_studies.report import json_safe
 
-OUTPUTS = ('q', 'theta_k')
 
 
 def _layout(path):

@@ -5,8 +5,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vsj_msgs_py.contract import PPC_LOOPS
+from vsj_msgs_py.contract import PPC_OUTPUT_LOOPS as OUTPUT_LOOPS
 
-OUTPUT_LOOPS = ('q', 'theta_k')
 
 
 @dataclass

@@ -7,6 +7,7 @@ import math
 import numpy as np
 
 from vsj_msgs_py.contract import PPC_LOOPS, VOLTAGE_LIMIT
+from vsj_msgs_py.contract import PPC_OUTPUT_LOOPS as OUTPUT_LOOPS
 from vsj_msgs_py.contract import stiffness as _stiffness
 from vsj_ppc_ros.law import PAPER_LOOPS, LoopParams, PPCParams
 from vsj_ppc_ros.schema import GAIN_FIELDS
@@ -14,7 +15,6 @@ from vsj_sim_ros import model
 from vsj_sim_ros.model import PAPER_INITIAL_STATE
 
 
-OUTPUT_LOOPS = ('q', 'theta_k')
 # Policies of the law a candidate inherits from the start file (the tuner's --velocity-filter,
 # --filter-hz, --theta-r-integral override them).
 SENSING_POLICIES = ('velocity_filter', 'velocity_filter_hz', 'theta_r_integral',
