@@ -107,15 +107,18 @@ def test_widen_activation_breaks_at_24V_within_13ms_and_holds_without_a_limit():
     assert np.max(np.abs(r['u_m'])) > 1000.0 - 1e-9        # the -3.5 kV demand at t0
 
 
-def test_steady_state_bias_of_the_link_chain_notes_item_5():
+def test_steady_state_bias_of_the_link_chain():
     _, r = run(10_000, 10.0, 24.0)
     steady = r['t'] >= 2.0
     # theta loop (M = 0) at its neutral point: e_theta = rho_theta,inf / 2 = 0.85 rad.
     assert np.mean(r['e_theta'][steady]) == pytest.approx(1.7 / 2, abs=0.002)
-    # The rest of theta ~ q ~ 1.03 rad comes from theta_r = -kappa_vq (vT + 1/vT) eps_vq (17):
-    assert np.mean(r['theta_r'][steady]) == pytest.approx(0.18, abs=0.01)
+    # The rest of theta comes from theta_r = -kappa_vq (vT + 1/vT) eps_vq (17). By hand: at
+    # rest theta = q + m g l_c sin q / sigma (eq 6-9: 4.95 Nm / 170..583 Nm/rad at q ~ 1, i.e.
+    # + 0.008..0.029 rad), so theta_r = theta - e_theta ~ 1.01..1.03 - 0.85 = 0.16..0.18 rad.
+    assert 0.14 <= np.mean(r["theta_r"][steady]) <= 0.21      # it swings: 0.00..0.35 rad
     assert np.all(np.sign(r['theta_r'][steady]) == -np.sign(r['eps_v_q'][steady]))
-    # ... which needs e_q persistently negative: ~ -0.3 of the funnel.
+    # ... which needs e_q persistently negative (docs/findings.md#steady-output-error: a
+    # nonzero fraction of the funnel; the mean over 5-10 s is -0.32 here).
     late = r['t'] >= 5.0
-    assert np.mean(r['ratio_q'][late]) == pytest.approx(-0.3, abs=0.03)
+    assert -0.6 < np.mean(r['ratio_q'][late]) < -0.1
     assert np.mean(r['ratio_q'][late] < 0.0) == 1.0
