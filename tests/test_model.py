@@ -77,7 +77,7 @@ def test_table_i_defaults():
     P.validate()
 
 
-def test_stiffness_values_of_notes_item_3():
+def test_stiffness_values_at_x0_and_the_reference_peak():
     # Eq (9) with Table I: 169.8 Nm/rad at theta_k = 2.15 (paper says 200), 595 at 2.3
     # (paper says 582).
     assert stiffness(2.15) == pytest.approx(169.806, abs=1e-3)
@@ -89,7 +89,7 @@ def test_stiffness_values_of_notes_item_3():
     assert tau_e == pytest.approx(stiffness(2.15) * 0.01, rel=1e-12)
 
 
-def test_gravity_equilibrium_values_of_notes_item_3():
+def test_gravity_equilibrium_values_at_x0():
     x_eq, u_eq = model.gravity_equilibrium(1.0, 2.15)
     assert x_eq.shape == (6,) and u_eq.shape == (2,)
     g_l = P.m * 9.81 * P.l_c
