@@ -40,8 +40,6 @@ from trajectory_msgs.msg import JointTrajectory
 from vsj_msgs_py import contract, qos
 from vsj_msgs_py.env import spin_node
 from vsj_msgs_py.managed import ManagedNode
-from vsj_msgs_py.params import ParamSet
-from vsj_msgs_py.throttle import Throttle
 from vsj_msgs_py.trajectory_cdr import trajectory_arrays_from_cdr
 from vsj_msgs_py.views import (MessageError, command_msg, diagnostic_array,
                                joint_state_to_arrays, signals_msg, stamp_ns)
@@ -80,9 +78,8 @@ class VsjPpcNode(ManagedNode):
     """PPC controller node (see the module docstring)."""
 
     def __init__(self, node_name='vsj_ppc', **kwargs):
-        super().__init__(node_name, **kwargs)
-        self._throttle = Throttle(1.0)     # per-step warnings: at most 1/s per kind
-        self._params = ParamSet(self, PPC_PARAM_SPECS, _cross_check, self._on_params_changed)
+        super().__init__(node_name, param_specs=PPC_PARAM_SPECS, cross_check=_cross_check,
+                         **kwargs)
         self._sup = self._new_supervisor()
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._last_state_steady_ns = None
@@ -93,19 +90,16 @@ class VsjPpcNode(ManagedNode):
 
         self._cmd_msg = Float64MultiArray()
         self._sig_msg = signals_msg()
-        self._pub_cmd = self.create_publisher(Float64MultiArray, contract.TOPIC_VOLTAGE_COMMAND,
-                                              qos.COMMAND_QOS)
-        self._pub_sig = self.create_publisher(Float64MultiArray, contract.TOPIC_PPC_SIGNALS,
-                                              qos.SIGNALS_QOS)
-        self._pub_diag = self.create_publisher(DiagnosticArray, contract.TOPIC_DIAGNOSTICS,
-                                               qos.DIAGNOSTICS_QOS)
-        self.create_subscription(JointState, contract.TOPIC_JOINT_STATES, self._on_state,
-                                 qos.STATE_QOS)
+        self._pub_cmd = qos.contract_publisher(self, Float64MultiArray,
+                                               contract.TOPIC_VOLTAGE_COMMAND)
+        self._pub_sig = qos.contract_publisher(self, Float64MultiArray, contract.TOPIC_PPC_SIGNALS)
+        self._pub_diag = qos.contract_publisher(self, DiagnosticArray, contract.TOPIC_DIAGNOSTICS)
+        qos.contract_subscription(self, JointState, contract.TOPIC_JOINT_STATES, self._on_state)
         self._stats_f = {'reference_loop_cpu_max_s': 0.0}
         self._intake = ReferenceIntake(self._parse_reference, name=f'{node_name}_reference')
         bound_gil_wait()          # the worker yields the GIL to the loop within 0.2 ms
-        self.create_subscription(JointTrajectory, contract.TOPIC_REFERENCE,
-                                 self._on_reference_raw, qos.REFERENCE_QOS, raw=True)
+        qos.contract_subscription(self, JointTrajectory, contract.TOPIC_REFERENCE,
+                                  self._on_reference_raw, raw=True)
         self.create_service(Trigger, '~/activate', self._srv_activate)
         self.create_service(Trigger, '~/deactivate', self._srv_deactivate)
         self._diag_timer = self.create_timer(self._params['diagnostics_period'],
