@@ -31,6 +31,8 @@ studies use are imported here from the modules that own them.
 import contextlib
 import contextvars
 import time
+import warnings
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 
 import numpy as np
@@ -52,7 +54,7 @@ from vsj_studies.scenarios import (References, as_callable_reference, cross,
                                    scenario_states, subset_reference)
 from vsj_studies.spec import BatchSpec, LateCommands
 
-__all__ = ['simulate', 'BatchSpec', 'LateCommands', 'BatchResult', 'References',
+__all__ = ['simulate', 'using_engine', 'ENGINES', 'KernelFallbackWarning', 'BatchSpec', 'LateCommands', 'BatchResult', 'References',
            'reference_family', 'scenario_states', 'initial_states', 'is_paper_member',
            'cross', 'perturbed_plants', 'subset_plant', 'broadcast_plant',
            'feasible_theta_k_range', 'subset_ppc', 'stack_ppc', 'tile_ppc',
@@ -62,7 +64,7 @@ __all__ = ['simulate', 'BatchSpec', 'LateCommands', 'BatchResult', 'References',
 
 def simulate(ppc=None, plant=model.TABLE_I, reference=None, spec=None, *, workers=1,
              shards=None, progress=False, desc=None, backend=None, scheduler=None,
-             **fields):
+             engine=None, **fields):
     """Run N closed loops (see the module docstring).
 
     Parameters
@@ -90,6 +92,11 @@ def simulate(ppc=None, plant=model.TABLE_I, reference=None, spec=None, *, worker
     progress : bool
         A progress bar (of the first shard), labelled `desc`.
     desc : str, optional
+    engine : 'numpy', 'kernel' or None
+        'numpy': `loop.BatchLoop`, the reference implementation; 'kernel': the compiled
+        closed loop (`kernel`), the same results to rounding, its local shards in threads of
+        this process. None: as the enclosing `using_engine` says (default 'numpy'). Without
+        numba, 'kernel' warns (KernelFallbackWarning) and runs the numpy engine.
     **fields
         BatchSpec fields replacing those of `spec` (the keyword form).
 
@@ -114,6 +121,7 @@ def simulate(ppc=None, plant=model.TABLE_I, reference=None, spec=None, *, worker
     n = max(sizes) if spec.n is None else int(spec.n)
     x0 = np.broadcast_to(np.asarray(spec.x0, dtype=float), (n, 6))
     noise = np.broadcast_to(np.asarray(spec.noise_std, dtype=float), (n, 6)) if noisy else None
+    engine = _engine(engine)
     t_wall = time.perf_counter()
     if backend is None:
         backend, scheduler = _WHERE.get()
@@ -127,7 +135,7 @@ def simulate(ppc=None, plant=model.TABLE_I, reference=None, spec=None, *, worker
         count = 1                               # a callable of (N,) arrays cannot be split
     parts = np.array_split(np.arange(n), count)
     jobs = [delayed(_run_shard)(spec, *_inputs(ids, n, ppc, plant, reference, x0, noise),
-                                ids, progress and i == 0, desc)
+                                ids, progress and i == 0, desc, engine)
             for i, ids in enumerate(parts)]
     if client is not None:
         from joblib import parallel_config
@@ -137,6 +145,10 @@ def simulate(ppc=None, plant=model.TABLE_I, reference=None, spec=None, *, worker
         finally:
             if own:
                 client.close()
+    elif workers > 1 and count > 1 and engine == 'kernel':
+        # The kernel releases the GIL: the shards run in threads of this process.
+        with ThreadPoolExecutor(min(int(workers), count)) as pool:
+            results = list(pool.map(lambda job: job[0](*job[1], **job[2]), jobs))
     elif workers > 1 and count > 1:
         results = Parallel(n_jobs=min(int(workers), count), backend='loky')(jobs)
     else:
@@ -147,6 +159,40 @@ def simulate(ppc=None, plant=model.TABLE_I, reference=None, spec=None, *, worker
 
 
 _WHERE = contextvars.ContextVar('vsj_studies_backend', default=('local', None))
+_ENGINE = contextvars.ContextVar('vsj_studies_engine', default='numpy')
+ENGINES = ('numpy', 'kernel')
+
+
+class KernelFallbackWarning(RuntimeWarning):
+    """engine='kernel' was asked for and the numpy engine ran instead (the reason says why)."""
+
+
+@contextlib.contextmanager
+def using_engine(engine):
+    """Every `simulate` inside (with engine=None) runs on `engine` ('numpy' or 'kernel')."""
+    if engine not in ENGINES:
+        raise ValueError(f'engine {engine!r}: one of {", ".join(ENGINES)}')
+    token = _ENGINE.set(engine)
+    try:
+        yield
+    finally:
+        _ENGINE.reset(token)
+
+
+def _engine(engine):
+    """The engine a simulate runs on: as asked, the enclosing `using_engine`, or numpy
+    (loudly) when the kernel cannot run here."""
+    engine = _ENGINE.get() if engine is None else engine
+    if engine not in ENGINES:
+        raise ValueError(f'engine {engine!r}: one of {", ".join(ENGINES)}')
+    if engine == 'kernel':
+        from vsj_studies import kernel
+        reason = kernel.available()
+        if reason:
+            warnings.warn(f'engine kernel: {reason}; running the numpy engine instead',
+                          KernelFallbackWarning, stacklevel=3)
+            return 'numpy'
+    return engine
 
 
 @contextlib.contextmanager
@@ -181,5 +227,8 @@ def _inputs(ids, n, ppc, plant, reference, x0, noise):
             x0[ids], None if noise is None else noise[ids])
 
 
-def _run_shard(spec, ppc, plant, reference, x0, noise, ids, progress, desc):
+def _run_shard(spec, ppc, plant, reference, x0, noise, ids, progress, desc, engine='numpy'):
+    if engine == 'kernel':
+        from vsj_studies import kernel
+        return kernel.run_shard(spec, ppc, plant, reference, x0, noise, ids, progress, desc)
     return BatchLoop(spec, ppc, plant, reference, x0, noise, ids, desc).run(progress)

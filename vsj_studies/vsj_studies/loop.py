@@ -71,6 +71,75 @@ def _step_isolating(X, U, dt, plant, substeps):
     return out, bad
 
 
+def delay_line(spec, runs):
+    """The DelayLine of the runs `runs` (indices in the batch) of a batch with spec's
+    command_delay (None: every command acts from its sample)."""
+    delay = spec.command_delay
+    if delay is None:
+        return None
+    steps = spec.steps
+    m = len(runs)
+    if isinstance(delay, DelayModel):
+        if abs(delay.rate_hz - spec.rate_hz) > 1e-9 * delay.rate_hz:
+            raise ValueError(f'command_delay: a DelayModel of {delay.rate_hz:g} Hz for a '
+                             f'batch at {spec.rate_hz:g} Hz')
+        d = np.array([delay.draw(streams.run_generator(spec.late_seed, i, streams.DELAY),
+                                 steps) for i in np.asarray(runs).tolist()]).reshape(m, steps)
+    elif np.ndim(delay) == 2:
+        d = np.asarray(delay, dtype=float)
+        if d.shape[1] < steps:
+            raise ValueError(f'command_delay: sequences of {d.shape[1]} periods for a '
+                             f'batch of {steps}')
+        d = d[runs, :steps]
+    else:
+        d = np.asarray(delay, dtype=float)
+        d = constant_delays(np.full(m, float(d)) if d.ndim == 0 else d[runs], m, steps)
+    if np.any(d < 0.0) or np.any(np.isnan(d)):
+        raise ValueError('command_delay: delays must be >= 0 s (inf: lost)')
+    return DelayLine(d, 1.0 / spec.rate_hz, np.zeros((m, 2)), spec.hold_until_command)
+
+
+def empty_results(m):
+    """The per-run result arrays of m runs before any is written (see `batch_result`)."""
+    return dict(viol=np.zeros((6, m), dtype=np.int64), first=np.full((6, m), np.nan),
+                ratio=np.zeros((6, m)), e_after=np.full((m, 2), np.nan),
+                u=np.zeros((m, 2)), u_after=np.full((m, 2), np.nan),
+                stop=np.full(m, np.nan), div=np.zeros(m, dtype=bool),
+                x=np.full((m, 6), np.nan), true=np.zeros((m, 2)))
+
+
+def batch_result(spec, ppc, plant, runs, out, noisy, env, trace, trace_pos):
+    """The BatchResult of the runs `runs` from their result arrays `out` (`empty_results`
+    layout), the envelope {name: (min, max)} and the trace {name: (S, len(trace_pos))}."""
+    m = len(runs)
+    lim = applied_limit(ppc, plant, m)
+    steps = spec.steps
+    stamps = np.array([model.step_stamp_s(i, spec.rate_hz) for i in range(steps)])
+    return BatchResult(
+        rate_hz=spec.rate_hz, duration=spec.duration, steps=steps, n=m,
+        violations={name: out['viol'][j] for j, name in enumerate(PPC_LOOPS)},
+        first_violation={name: out['first'][j] for j, name in enumerate(PPC_LOOPS)},
+        max_ratio={name: out['ratio'][j] for j, name in enumerate(PPC_LOOPS)},
+        max_abs_e_after=out['e_after'], max_abs_u_demand=out['u'],
+        max_abs_u_demand_after=out['u_after'],
+        max_abs_u=np.minimum(out['u'], lim), max_abs_u_after=np.minimum(out['u_after'], lim),
+        stopped_at=out['stop'], diverged=out['div'], x_final=out['x'],
+        max_true_ratio=(out['true'] if noisy
+                        else np.column_stack((out['ratio'][_Q], out['ratio'][_THK]))),
+        t_converged=spec.t_converged, t_voltage=spec.t_voltage,
+        envelope_t=stamps if spec.envelope else None, envelope=env,
+        trace_t=stamps[::spec.trace_every] if spec.trace else None,
+        trace=trace if spec.trace else {},
+        trace_runs=np.asarray(runs)[trace_pos] if spec.trace else None)
+
+
+def trace_positions(spec, runs):
+    """Positions in `runs` of the traced runs (spec.trace_runs; default all)."""
+    runs = np.asarray(runs)
+    return (np.arange(len(runs)) if spec.trace_runs is None else
+            np.flatnonzero(np.isin(runs, np.asarray(spec.trace_runs))))
+
+
 class BatchLoop:
     """Some runs of a batch, stepped together; `run()` returns their BatchResult.
 
@@ -104,11 +173,7 @@ class BatchLoop:
         self.k_conv = math.ceil(spec.t_converged * spec.rate_hz - 1e-9)
         self.k_volt = math.ceil(spec.t_voltage * spec.rate_hz - 1e-9)
         # Results over these runs (index = position in `runs`), written when a run stops.
-        self.out = dict(viol=np.zeros((6, m), dtype=np.int64), first=np.full((6, m), np.nan),
-                        ratio=np.zeros((6, m)), e_after=np.full((m, 2), np.nan),
-                        u=np.zeros((m, 2)), u_after=np.full((m, 2), np.nan),
-                        stop=np.full(m, np.nan), div=np.zeros(m, dtype=bool),
-                        x=np.full((m, 6), np.nan), true=np.zeros((m, 2)))
+        self.out = empty_results(m)
         # Running values over the active rows (positions `act`).
         self.act = np.arange(m)
         self.run_max = dict(ratio=np.zeros((6, m)), e_after=np.zeros((m, 2)),
@@ -122,8 +187,7 @@ class BatchLoop:
         self.env_get = [signal_getter(s) for s in spec.envelope]
         self.tr_get = [signal_getter(s) for s in spec.trace]
         if spec.trace:
-            self.tr_pos = (np.arange(m) if spec.trace_runs is None else
-                           np.flatnonzero(np.isin(self.runs, np.asarray(spec.trace_runs))))
+            self.tr_pos = trace_positions(spec, self.runs)
             n_tr = (self.steps + spec.trace_every - 1) // spec.trace_every
             self.tr = {s: np.full((n_tr, len(self.tr_pos)), np.nan) for s in spec.trace}
             self.tr_col = np.full(m, -1)
@@ -144,38 +208,11 @@ class BatchLoop:
                            (0.0, 0.0, 0.0) if res is None else res,
                            (0.0,) * 6 if noise_std is None else np.max(noise_std, axis=0),
                            spec.velocity_source, 1.0 / spec.rate_hz))
-        self.delay_line = self._delay_line(spec.command_delay, m)
+        self.delay_line = delay_line(spec, self.runs)
         # Compaction re-activates the survivors, which reproduces them only while the law has
         # no state beyond its activation (a velocity filter has).
         self.can_compact = (subset_reference(reference, np.arange(m)) is not None
                             and ppc.velocity_filter == 'none')
-
-    def _delay_line(self, delay, m):
-        """The DelayLine of the runs (None: every command acts from its sample)."""
-        if delay is None:
-            return None
-        steps = self.steps
-        if isinstance(delay, DelayModel):
-            if abs(delay.rate_hz - self.spec.rate_hz) > 1e-9 * delay.rate_hz:
-                raise ValueError(f'command_delay: a DelayModel of {delay.rate_hz:g} Hz for a '
-                                 f'batch at {self.spec.rate_hz:g} Hz')
-            d = np.array([delay.draw(streams.run_generator(self.spec.late_seed, i,
-                                                           streams.DELAY), steps)
-                          for i in self.runs.tolist()]).reshape(m, steps)
-        elif np.ndim(delay) == 2:
-            d = np.asarray(delay, dtype=float)
-            if d.shape[1] < steps:
-                raise ValueError(f'command_delay: sequences of {d.shape[1]} periods for a '
-                                 f'batch of {steps}')
-            d = d[self.runs, :steps]
-        else:
-            d = np.asarray(delay, dtype=float)
-            d = constant_delays(np.full(m, float(d)) if d.ndim == 0 else d[self.runs], m,
-                                steps)
-        if np.any(d < 0.0) or np.any(np.isnan(d)):
-            raise ValueError('command_delay: delays must be >= 0 s (inf: lost)')
-        return DelayLine(d, 1.0 / self.spec.rate_hz, np.zeros((m, 2)),
-                         self.spec.hold_until_command)
 
     # -- the law for the active rows ---------------------------------------------------------
     def _loop(self, rows):
@@ -371,22 +408,6 @@ class BatchLoop:
         return loop, X[keep]
 
     def _result(self):
-        spec, out, m = self.spec, self.out, self.m
-        lim = applied_limit(self.ppc, self.plant, m)
-        stamps = np.array([model.step_stamp_s(i, spec.rate_hz) for i in range(self.steps)])
-        return BatchResult(
-            rate_hz=spec.rate_hz, duration=spec.duration, steps=self.steps, n=m,
-            violations={name: out['viol'][j] for j, name in enumerate(PPC_LOOPS)},
-            first_violation={name: out['first'][j] for j, name in enumerate(PPC_LOOPS)},
-            max_ratio={name: out['ratio'][j] for j, name in enumerate(PPC_LOOPS)},
-            max_abs_e_after=out['e_after'], max_abs_u_demand=out['u'],
-            max_abs_u_demand_after=out['u_after'],
-            max_abs_u=np.minimum(out['u'], lim), max_abs_u_after=np.minimum(out['u_after'], lim),
-            stopped_at=out['stop'], diverged=out['div'], x_final=out['x'],
-            max_true_ratio=(out['true'] if self.noise is not None
-                            else np.column_stack((out['ratio'][_Q], out['ratio'][_THK]))),
-            t_converged=spec.t_converged, t_voltage=spec.t_voltage,
-            envelope_t=stamps if spec.envelope else None, envelope=self.env,
-            trace_t=stamps[::spec.trace_every] if spec.trace else None,
-            trace=self.tr if spec.trace else {},
-            trace_runs=self.runs[self.tr_pos] if spec.trace else None)
+        return batch_result(self.spec, self.ppc, self.plant, self.runs, self.out,
+                            self.noise is not None, self.env, self.tr if self.spec.trace else {},
+                            self.tr_pos if self.spec.trace else None)
