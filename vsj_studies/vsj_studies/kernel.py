@@ -21,6 +21,7 @@ numba compiles `kernel_core` on first use and caches the machine code on disk be
 module (`cache=True`); `compile_seconds()` reports what loading or compiling took in this
 process.
 """
+import importlib.util
 import math
 import time
 
@@ -46,10 +47,8 @@ _COMPILE = {'seconds': None}
 
 def available():
     """'' when numba imports, else the reason the kernel cannot run."""
-    try:
-        import numba  # noqa: F401
-    except ImportError as exc:
-        return f'numba is not installed ({exc})'
+    if importlib.util.find_spec('numba') is None:
+        return 'numba is not installed (requirements.txt pins it)'
     return ''
 
 
@@ -111,9 +110,10 @@ def _reference_inputs(core, reference, m, stamps):
         return 1, np.ascontiguousarray(np.stack(
             [per_run(getattr(reference, f), m) for f in core.REF_FIELDS], axis=1)), empty
     values = [reference(float(t)) for t in stamps]
-    q = np.array([np.broadcast_to(np.asarray(v[0], dtype=float), (m,)) for v in values])
-    tk = np.array([np.broadcast_to(np.asarray(v[1], dtype=float), (m,)) for v in values])
-    table = np.ascontiguousarray(np.stack((q.T, tk.T), axis=2))          # (m, steps, 2)
+    w = m if any(np.size(v[0]) > 1 or np.size(v[1]) > 1 for v in values[:1]) else 1
+    q = np.array([np.broadcast_to(np.asarray(v[0], dtype=float), (w,)) for v in values])
+    tk = np.array([np.broadcast_to(np.asarray(v[1], dtype=float), (w,)) for v in values])
+    table = np.ascontiguousarray(np.stack((q.T, tk.T), axis=2))   # (m or 1, steps, 2)
     return 2, np.zeros((m, len(core.REF_FIELDS))), table
 
 

@@ -96,12 +96,28 @@ def _smoothstep5(s):
 
 
 @njit(cache=True)
-def reference_at(kind, rp, table, k, t, sigma, half_slope, p0, out):
-    """r(t_k) into out[0:2]: the paper's (kind 0), a References member rp (1), or sampled
-    (2: table[k])."""
+def common_reference(kind, stamps, sigma, half_slope):
+    """Per step what every run's reference shares: (q_d, theta_k_d) of the paper's (kind 0),
+    or P(t_k) of profiles.paper_steps in column 0 (kind 1)."""
+    steps = stamps.shape[0]
+    out = np.zeros((steps, 2))
+    for k in range(steps):
+        t = stamps[k]
+        if kind == 0:
+            out[k, 0] = PAPER_Q_OFFSET + PAPER_Q_AMPLITUDE * math.sin(t)
+            out[k, 1] = _steps(t, PAPER_THETA_K_BASE, PAPER_THETA_K_STEP, sigma, half_slope)
+        elif kind == 1:
+            out[k, 0] = _steps(t, 0.0, 1.0, sigma, half_slope)
+    return out
+
+
+@njit(cache=True)
+def reference_at(kind, rp, table, common, k, t, p0, out):
+    """r(t_k) into out[0:2]: the paper's (kind 0), the References member rp (1, as
+    scenarios.References.__call__), or sampled (2: table[k])."""
     if kind == 0:
-        out[0] = PAPER_Q_OFFSET + PAPER_Q_AMPLITUDE * math.sin(t)
-        out[1] = _steps(t, PAPER_THETA_K_BASE, PAPER_THETA_K_STEP, sigma, half_slope)
+        out[0] = common[k, 0]
+        out[1] = common[k, 1]
         return
     if kind == 2:
         out[0] = table[k, 0]
@@ -114,7 +130,7 @@ def reference_at(kind, rp, table, k, t, sigma, half_slope, p0, out):
     if q_ramp != 0.0 or q_start != q_off:
         s = t / max(q_ramp, 1e-9)
         q = q + (q_start - q_off) * (1.0 - _smoothstep5(s))
-    tk = tk_off + tk_step * _steps(t, 0.0, 1.0, sigma, half_slope)
+    tk = tk_off + tk_step * common[k, 0]
     if tk_amp != 0.0:
         tk = tk + tk_amp * math.sin(tk_freq * t + tk_phase)
     if tk_ramp > 0.0:
@@ -335,6 +351,7 @@ def run_runs(opt, fopt, stamps, x0s, lps, mvs, lims, kis, ilims, plants, refs, t
     n_tr = tr_ids.shape[0]
     record = n_env > 0 or n_tr > 0
     p0 = _steps(0.0, 0.0, 1.0, _SIGMA, _HALF_SLOPE)
+    common = common_reference(rkind, stamps, _SIGMA, _HALF_SLOPE)
     c = np.empty((6, 10))
     c_new = np.empty((6, 10))
     qq = np.empty((6, 4))
@@ -409,7 +426,7 @@ def run_runs(opt, fopt, stamps, x0s, lps, mvs, lims, kis, ilims, plants, refs, t
             else:
                 for j in range(6):
                     xm[j] = x[j]
-            reference_at(rkind, rp, table, k, t, _SIGMA, _HALF_SLOPE, p0, r)
+            reference_at(rkind, rp, table, common, k, t, p0, r)
             # -- velocity filter (filters.VelocityFilter) -------------------------------
             if fkind != 0:
                 if k == 0:

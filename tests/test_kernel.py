@@ -1,0 +1,206 @@
+"""The compiled engine (vsj_studies.kernel) against the numpy batch, the reference.
+
+Both run the same equations on the same numbers (the law of vsj_ppc_ros, the model of
+vsj_sim_ros, the same per-run random streams); they differ by the rounding of exp, log,
+sin and tanh (libm in the kernel, numpy's vector loops in the batch). Through a stable
+closed loop an ulp stays an ulp-sized error: over 10^3-10^4 steps the states agree to
+~1e-10 rad, so 1e-9 rad is the bound asserted up to each run's first violation, and the
+verdicts (held, first loop, first time, stop) must be the same. The cases are short runs
+with the paper's gains widened at t0 (they break v_theta at ~13 ms, NOTES item 4 of the
+batch tests), so every violation policy acts within the run.
+"""
+import dataclasses
+
+import numpy as np
+import pytest
+
+from vsj_ppc_ros.law import PPCParams
+from vsj_ppc_ros.profiles import paper_reference
+from vsj_sim_ros import model
+from vsj_studies import batch
+from vsj_studies.agreement import AGREEMENT_TRACE, STATE_TOL, compare, nudged
+from vsj_studies.delays import DelayModel
+from vsj_studies.plants import perturbed_plants
+from vsj_studies.scenarios import reference_family, scenario_states
+
+
+def both(ppc, plant=model.TABLE_I, reference='paper', **spec):
+    """(numpy result, kernel result, comparison) of the same runs."""
+    spec.setdefault('trace', AGREEMENT_TRACE)
+    a = batch.simulate(ppc, plant, reference, engine='numpy', **spec)
+    b = batch.simulate(ppc, plant, reference, engine='kernel', **spec)
+    spec['x0'] = nudged(spec.get('x0', model.PAPER_INITIAL_STATE), a.n)
+    c = batch.simulate(ppc, plant, reference, engine='kernel', **spec)
+    return a, b, compare(a, b, c)
+
+
+def assert_agree(a, b, c, after=True, sensitive=None, breaks=0):
+    """States up to the first violation (STATE_TOL, or a sensitive run's own rounding
+    sensitivity: at most `sensitive` such runs, None: any) and verdicts (at most `breaks`
+    runs break at
+    a time set by rounding); with `after`, also the counts and maxima over the whole run
+    (else only of the runs that held or stopped at a violation: past a violation a loop
+    kept near its stability edge amplifies an ulp)."""
+    assert sensitive is None or len(c['sensitive']) <= sensitive, c['sensitive']
+    assert len(c['chaotic_break']) <= breaks, c['chaotic_break']
+    assert c['max_state_diff'] <= STATE_TOL and c['state_differs'] == [], c
+    assert c['verdict_differs'] == [], c['verdict_differs']
+    calm = np.ones(a.n, dtype=bool)
+    calm[c['sensitive'] + c['chaotic_break']] = False
+    if after:
+        assert [i for i in c['counts_differ'] if calm[i]] == []
+    rows = (calm if after else a.ok | ~np.isnan(a.stopped_at)) & calm
+    for k in a.max_ratio:
+        np.testing.assert_allclose(b.max_ratio[k][rows], a.max_ratio[k][rows], rtol=1e-7,
+                                   atol=1e-12, err_msg=k)
+    np.testing.assert_allclose(b.max_abs_u_demand[rows], a.max_abs_u_demand[rows], rtol=1e-7,
+                               atol=1e-9)
+    np.testing.assert_array_equal(np.isnan(b.max_abs_e_after[calm]),
+                                  np.isnan(a.max_abs_e_after[calm]))
+    np.testing.assert_array_equal(np.isnan(b.stopped_at[calm]), np.isnan(a.stopped_at[calm]))
+    np.testing.assert_allclose(b.stopped_at[calm], a.stopped_at[calm], atol=1e-12)
+
+
+def test_paper_scenario_with_perturbed_plants():
+    ppc = PPCParams.from_yaml('config/ppc_1khz_exact.yaml')
+    plants, _ = perturbed_plants(12, 0.2, seed=3)
+    a, b, c = both(ppc, plants, duration=2.0, voltage_limit=24.0)
+    # Some of these runs move by ~1e-8 rad/s after a 2-ulp nudge of theta(0) (through the
+    # neutral activation), yet the engines agree to STATE_TOL on every run.
+    assert_agree(a, b, c)
+    assert c['max_state_diff_sensitive'] <= STATE_TOL
+    assert c['held'] >= 1 and c['chaotic_break'] == []
+    np.testing.assert_allclose(b.x_final, a.x_final, atol=STATE_TOL)
+    np.testing.assert_allclose(b.max_abs_e_after, a.max_abs_e_after, rtol=1e-6, atol=1e-12)
+
+
+@pytest.mark.parametrize('funnel_init', ['neutral', 'widen'])
+@pytest.mark.parametrize('on_violation', ['continue', 'zero_output', 'rearm'])
+def test_policies_and_activation_modes(funnel_init, on_violation):
+    ppc = PPCParams.paper(funnel_init=funnel_init, on_violation=on_violation)
+    a, b, c = both(ppc, duration=0.6, voltage_limit=24.0)
+    assert not a.ok[0]                    # 1 kHz: the paper's gains break v_theta
+    # Latched at 0 V after the violation the plant is open-loop stable: all agrees after it.
+    # Neutral: the loop reaches its stability edge before the break at ~0.48 s; the states
+    # there and the step of the break are set by rounding (chaotic).
+    edge = int(funnel_init == 'neutral')
+    assert_agree(a, b, c, after=on_violation == 'zero_output', sensitive=edge, breaks=edge)
+
+
+def test_reference_family_with_per_run_gains_early_stop_and_ratio_stop():
+    refs = reference_family('small')
+    x0 = scenario_states(refs)
+    ppc = PPCParams.from_yaml('config/ppc_1khz_exact.yaml')
+    k = np.linspace(0.8, 1.2, refs.n)
+    loops = dict(ppc.loops)
+    loops['q'] = dataclasses.replace(loops['q'], kappa=loops['q'].kappa * k)
+    ppc = dataclasses.replace(ppc, loops=loops, voltage_limit=np.linspace(20.0, 24.0, refs.n))
+    a, b, c = both(ppc, model.TABLE_I, refs, x0=x0, duration=3.0, early_stop=True,
+                   stop_output_ratio=0.9, t_converged=0.5)
+    # Members 1, 2 (q = 0.4 + 0.1 sin 2t, 0.6 + 0.3 sin 2t) run at their stability edge
+    # under these gains (the numpy batch departs from the scalar law path there too, test
+    # below) and their ratio stop comes at a step set by rounding; members 6 and 10
+    # transiently amplify rounding ~1e6-fold.
+    assert_agree(a, b, c, sensitive=4, breaks=2)
+
+
+def test_strict_activation_is_refused_as_the_law_refuses():
+    ppc = PPCParams.paper(funnel_init='strict')
+    with pytest.raises(ValueError) as numpy_error:
+        batch.simulate(ppc, duration=0.01, engine='numpy')
+    with pytest.raises(ValueError) as kernel_error:
+        batch.simulate(ppc, duration=0.01, engine='kernel')
+    assert str(kernel_error.value) == str(numpy_error.value)
+
+
+def test_sensors_filters_and_the_integral_extension():
+    """Noise (per-run streams), encoders, differenced velocities, both velocity filters and
+    the integral extension (config/ppc_1khz_encoder.yaml: low-pass 50 Hz, k_I > 0)."""
+    robust = PPCParams.from_yaml('config/ppc_1khz_robust.yaml')
+    encoder = PPCParams.from_yaml('config/ppc_1khz_encoder.yaml')
+    noise = np.array([1e-6, 1e-5] * 3)                                  # [rad, rad/s]
+    enc14 = 2 * np.pi / 2 ** 14                                          # [rad]
+    for p, sensing in [
+            (robust, dict(noise_std=np.outer(np.linspace(0.5, 1.5, 4), noise))),
+            (encoder, dict(noise_std=noise / 10, encoder_resolution=(enc14 / 4,) * 3)),
+            (dataclasses.replace(robust, velocity_filter='differentiator',
+                                 velocity_filter_hz=150.0),
+             dict(encoder_resolution=(enc14 / 4,) * 3, velocity_source='difference')),
+            (encoder, dict(encoder_resolution=(enc14,) * 3, velocity_source='difference')),
+            (encoder, dict(noise_std=noise / 10, velocity_source='difference'))]:
+        a, b, c = both(p, duration=1.0, voltage_limit=24.0, n=4, noise_seed=7, **sensing)
+        assert_agree(a, b, c)
+        # An encoder count flipped by rounding (a sensitive run) moves the maxima a little.
+        calm = np.setdiff1d(np.arange(a.n), c['sensitive'])
+        np.testing.assert_allclose(b.max_true_ratio[calm], a.max_true_ratio[calm], rtol=1e-7)
+        np.testing.assert_allclose(b.max_true_ratio, a.max_true_ratio, rtol=1e-2)
+
+
+def test_late_commands_delays_and_delay_models():
+    ppc = PPCParams.from_yaml('config/ppc_1khz.yaml')
+    rng = np.random.default_rng(1)
+    steps = 1000
+    seq = np.where(rng.random((3, steps)) < 0.02, 1.7e-3, 2e-4)          # [s]
+    seq[1, 500] = np.inf                                                   # one lost
+    dm = DelayModel([seq[0], seq[2]], 1000.0, block_s=0.1)
+    for spec in [dict(late_commands=(0.01, 0.002, 5.0, 0.5), late_seed=4),
+                 dict(command_delay=np.array([0.0, 3e-4, 1.2e-3])),
+                 dict(command_delay=seq, hold_until_command=True),
+                 dict(command_delay=dm, late_seed=2)]:
+        a, b, c = both(ppc, duration=1.0, voltage_limit=24.0, n=3, **spec)
+        assert_agree(a, b, c)
+
+
+def test_a_sampled_reference_and_envelopes():
+    def ref(t):
+        q, tk = paper_reference(t)
+        return q + 0.05 * np.sin(3.0 * t), tk
+
+    ppc = PPCParams.from_yaml('config/ppc_1khz_exact.yaml')
+    plants, _ = perturbed_plants(3, 0.1, seed=5)
+    a, b, c = both(ppc, plants, ref, duration=1.0, voltage_limit=24.0,
+                   envelope=('e_q_true', 'u_m', 'ratio_v_theta'))
+    assert_agree(a, b, c)
+    for name in a.envelope:
+        for j in (0, 1):
+            np.testing.assert_allclose(b.envelope[name][j], a.envelope[name][j], rtol=1e-6,
+                                       atol=1e-9, err_msg=name)
+
+
+def test_kernel_results_are_the_same_bits_for_any_workers_and_shards():
+    refs = reference_family('small')
+    ppc = PPCParams.from_yaml('config/ppc_1khz_exact.yaml')
+    spec = dict(x0=scenario_states(refs), duration=0.5, voltage_limit=24.0,
+                noise_std=(1e-4, 1e-3) * 3, engine='kernel')
+    one = batch.simulate(ppc, model.TABLE_I, refs, workers=1, **spec)
+    split = batch.simulate(ppc, model.TABLE_I, refs, workers=2, shards=5, **spec)
+    np.testing.assert_array_equal(one.x_final, split.x_final)
+    for k in one.max_ratio:
+        np.testing.assert_array_equal(one.max_ratio[k], split.max_ratio[k])
+
+
+def test_unknown_engine_is_refused():
+    with pytest.raises(ValueError, match='engine'):
+        batch.simulate(duration=0.01, engine='fortran')
+
+
+def test_the_kernel_is_the_scalar_law_path_of_the_nodes():
+    """On the run where the numpy batch amplifies its own rounding, the kernel follows the
+    scalar law + rk4_step_scalar (libm, as the kernel) to rounding for the whole run."""
+    from vsj_ppc_ros.law import PPC
+    from vsj_studies.closed_loop import ClosedLoop
+    refs = reference_family('small').subset([1])
+    x0 = scenario_states(refs)
+    ppc = dataclasses.replace(PPCParams.from_yaml('config/ppc_1khz_exact.yaml'), voltage_limit=24.0)
+    b = batch.simulate(ppc, model.TABLE_I, refs, engine='kernel', x0=x0, duration=2.0,
+                       voltage_limit=24.0, trace=AGREEMENT_TRACE)
+    ref = lambda t: tuple(float(np.reshape(v, -1)[0]) for v in refs(t))    # noqa: E731
+    loop = ClosedLoop(PPC(ppc), ref, 1000.0, model.TABLE_I.replace(voltage_limit=24.0))
+    x = tuple(float(v) for v in x0[0])
+    loop.activate(x)
+    worst = 0.0
+    for k in range(b.steps):
+        worst = max(worst, max(abs(x[j] - b.trace[s][k, 0]) for j, s in
+                               enumerate(AGREEMENT_TRACE[:6])))
+        _, x = loop.step(x, k)
+    assert worst <= 1e-12
