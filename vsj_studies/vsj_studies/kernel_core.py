@@ -160,21 +160,32 @@ def _loop(e, tau, c, k, q):
     return signal, (ratio <= lo) or (ratio >= hi)
 
 
+@njit(cache=True, inline='always')
+def _error(x, r, k, signal):
+    """e_k: loop k regulates x[k] to q_d (k = 0), theta_k_d (k = 4) or the signal of k - 1."""
+    if k == 0:
+        return x[0] - r[0]
+    if k == 4:
+        return x[4] - r[1]
+    return x[k] - signal
+
+
+@njit(cache=True, inline='always')
+def _signal(e, tau, c, k, q, integral, theta_i):
+    """(signal, violated) of loop k; theta_r (k = 1) plus theta_i with the integral."""
+    signal, bad = _loop(e, tau, c, k, q)
+    if k == 1 and integral:
+        signal = signal + theta_i
+    return signal, bad
+
+
 @njit(cache=True)
 def cascade(x, r, tau, c, integral, theta_i, q, sig, viol):
     """The six loops in cascade order (Fig. 4); returns True when some loop is violated."""
     signal = 0.0
     any_v = False
     for k in range(6):
-        if k == 0:
-            e = x[0] - r[0]
-        elif k == 4:
-            e = x[4] - r[1]
-        else:
-            e = x[k] - signal
-        signal, bad = _loop(e, tau, c, k, q)
-        if k == 1 and integral:
-            signal = signal + theta_i
+        signal, bad = _signal(_error(x, r, k, signal), tau, c, k, q, integral, theta_i)
         sig[k] = signal
         viol[k] = bad
         any_v = any_v or bad
@@ -193,12 +204,7 @@ def initial_funnels(x, r, mode, lp, mv, integral, theta_i, c, q):
     zero_bad_any = False
     refused = False
     for k in range(6):
-        if k == 0:
-            e0 = x[0] - r[0]
-        elif k == 4:
-            e0 = x[4] - r[1]
-        else:
-            e0 = x[k] - signal
+        e0 = _error(x, r, k, signal)
         rho_0, rho_inf, l, M, a, kappa, wm = (lp[k, 0], lp[k, 1], lp[k, 2], lp[k, 3],
                                               lp[k, 4], lp[k, 5], lp[k, 6])
         if e0 >= 0.0:
@@ -225,9 +231,7 @@ def initial_funnels(x, r, mode, lp, mv, integral, theta_i, c, q):
         c[k, 7] = lo + guard
         c[k, 8] = hi - guard
         c[k, 9] = a * (hi - lo)
-        signal, _ = _loop(e0, 0.0, c, k, q)
-        if k == 1 and integral:
-            signal = signal + theta_i
+        signal, _ = _signal(e0, 0.0, c, k, q, integral, theta_i)
         zero_bad_any = zero_bad_any or zero_bad
         refused = refused or zero_bad or (outside and mode == 2)
     return zero_bad_any, refused
