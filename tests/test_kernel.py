@@ -17,7 +17,7 @@ import pytest
 from vsj_ppc_ros.law import PPCParams
 from vsj_ppc_ros.profiles import paper_reference
 from vsj_sim_ros import model
-from vsj_studies import batch
+from vsj_studies import batch, kernel
 from vsj_studies.agreement import AGREEMENT_TRACE, STATE_TOL, compare, nudged
 from vsj_studies.delays import DelayModel
 from vsj_studies.plants import perturbed_plants
@@ -61,7 +61,14 @@ def assert_agree(a, b, c, after=True, sensitive=None, breaks=0):
     np.testing.assert_allclose(b.stopped_at[calm], a.stopped_at[calm], atol=1e-12)
 
 
-def test_paper_scenario_with_perturbed_plants():
+@pytest.fixture(params=['lanes', 'one-by-one'])
+def kernel_path(request, monkeypatch):
+    """Both compiled paths: runs side by side (kernel_lanes) and one by one (kernel_core)."""
+    monkeypatch.setattr(kernel, 'LANES_ENABLED', [request.param == 'lanes'])
+    return request.param
+
+
+def test_paper_scenario_with_perturbed_plants(kernel_path):
     ppc = PPCParams.from_yaml('config/ppc_1khz_exact.yaml')
     plants, _ = perturbed_plants(12, 0.2, seed=3)
     a, b, c = both(ppc, plants, duration=2.0, voltage_limit=24.0)
@@ -76,7 +83,7 @@ def test_paper_scenario_with_perturbed_plants():
 
 @pytest.mark.parametrize('funnel_init', ['neutral', 'widen'])
 @pytest.mark.parametrize('on_violation', ['continue', 'zero_output', 'rearm'])
-def test_policies_and_activation_modes(funnel_init, on_violation):
+def test_policies_and_activation_modes(funnel_init, on_violation, kernel_path):
     ppc = PPCParams.paper(funnel_init=funnel_init, on_violation=on_violation)
     a, b, c = both(ppc, duration=0.6, voltage_limit=24.0)
     assert not a.ok[0]                    # 1 kHz: the paper's gains break v_theta
@@ -87,7 +94,7 @@ def test_policies_and_activation_modes(funnel_init, on_violation):
     assert_agree(a, b, c, after=on_violation == 'zero_output', sensitive=edge, breaks=edge)
 
 
-def test_reference_family_with_per_run_gains_early_stop_and_ratio_stop():
+def test_reference_family_with_per_run_gains_early_stop_and_ratio_stop(kernel_path):
     refs = reference_family('small')
     x0 = scenario_states(refs)
     ppc = PPCParams.from_yaml('config/ppc_1khz_exact.yaml')
@@ -152,6 +159,7 @@ def test_late_commands_delays_and_delay_models():
 
 
 def test_a_sampled_reference_and_envelopes():
+    """A reference sampled at the stamps; with envelopes the runs go one by one."""
     def ref(t):
         q, tk = paper_reference(t)
         return q + 0.05 * np.sin(3.0 * t), tk
@@ -204,3 +212,37 @@ def test_the_kernel_is_the_scalar_law_path_of_the_nodes():
                                enumerate(AGREEMENT_TRACE[:6])))
         _, x = loop.step(x, k)
     assert worst <= 1e-12
+
+
+def test_a_sampled_reference_side_by_side():
+    def ref(t):
+        return 1.0 + 0.1 * np.sin(2.0 * t), 2.2 + 0.05 * np.cos(t)
+
+    plants, _ = perturbed_plants(20, 0.1, seed=6)
+    a, b, c = both(PPCParams.from_yaml('config/ppc_1khz_exact.yaml'), plants, ref,
+                   duration=1.0, voltage_limit=24.0)
+    assert_agree(a, b, c)
+
+
+def test_vectorized_exp_log_sin_are_within_an_ulp_of_libm():
+    import math
+    from numba import njit
+    from vsj_studies import kernel_math as km
+    rng = np.random.default_rng(0)
+
+    def ulps(got, want):
+        return np.max(np.abs(got - want) / np.spacing(np.abs(want)))
+
+    x = np.concatenate([rng.uniform(-60.0, 0.0, 20000), rng.uniform(-708.0, 709.0, 20000)])
+    y = x.copy()
+    scratch = np.empty(len(x))
+    km.vexp(y, scratch, scratch.view(np.int64), len(y))
+    assert ulps(y, np.array([math.exp(v) for v in x])) <= 1.0
+    x = np.exp(rng.uniform(-16.0, 16.0, 40000))          # (x - lo)/(hi - x) and wider
+    y = x.copy()
+    km.vlog(y, y.view(np.int64), np.empty(len(x)), len(y))
+    want = np.array([math.log(v) for v in x])
+    assert np.all(np.abs(y - want) <= 2.3e-16 * np.maximum(1.0, np.abs(want)))
+    sin = njit(lambda v: np.array([km.sin1(e) for e in v]))
+    x = np.concatenate([rng.uniform(-3.5, 3.5, 20000), rng.uniform(-100.0, 100.0, 20000)])
+    assert np.max(np.abs(sin(x) - np.array([math.sin(v) for v in x]))) <= 1.2e-16

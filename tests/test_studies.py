@@ -204,8 +204,10 @@ def test_montecarlo_cli_reports_fractions_per_noise_level(tmp_path, capsys):
     doc = json.loads((out / 'montecarlo.json').read_text())
     assert len(doc['levels']) == 2 and doc['levels'][1]['noise_std'][0] == 1e-4
     plants, _ = batch.perturbed_plants(6, 0.3, 0)
+    # The CLI runs the kernel engine (the paper's gains at 1 kHz amplify an ulp within these
+    # 50 steps, so the maxima are compared on the same engine).
     direct = batch.simulate(PPCParams.paper(), plants, batch.References.paper(),
-                            rate_hz=1000.0, duration=0.05, voltage_limit=24.0)
+                            rate_hz=1000.0, duration=0.05, voltage_limit=24.0, engine='kernel')
     assert int(np.sum(direct.ok)) == 5
     for level in doc['levels']:
         assert level['runs'] == 6 and level['fraction_held'] == pytest.approx(5 / 6)

@@ -196,14 +196,16 @@ def _engine(engine):
 
 
 @contextlib.contextmanager
-def running_on(backend='local', scheduler=None):
+def running_on(backend='local', scheduler=None, engine=None):
     """Every `simulate` inside runs its shards on `backend` ('local' processes, or 'dask' at
-    the scheduler address `scheduler`), as joblib's parallel_config does for Parallel."""
+    the scheduler address `scheduler`), as joblib's parallel_config does for Parallel, and
+    on `engine` (None: as enclosing, see `using_engine`)."""
     if backend not in ('local', 'dask'):
         raise ValueError(f'backend {backend!r}: local or dask')
     token = _WHERE.set((backend, scheduler))
     try:
-        yield
+        with (using_engine(engine) if engine is not None else contextlib.nullcontext()):
+            yield
     finally:
         _WHERE.reset(token)
 

@@ -33,7 +33,7 @@ from vsj_ppc_ros.law import PPCParams
 from vsj_sim_ros import model
 from vsj_studies import batch
 from vsj_studies.delays import DelayModel
-from vsj_studies.report import json_safe
+from vsj_studies.report import add_engine_argument, json_safe
 
 OUTPUTS = ('q', 'theta_k')
 
@@ -166,9 +166,11 @@ def main(args=None):
     ap.add_argument('--workers', type=int, default=1)
     ap.add_argument('--seed', type=int, default=0)
     ap.add_argument('--out', default=None, help='directory for delay_study.json')
+    add_engine_argument(ap)
     a = ap.parse_args(args)
     paths = sorted({p for g in a.recordings for p in (glob.glob(g) or [g])})
-    res = study(paths, PPCParams.from_yaml(a.config), a.draws, a.workers, a.seed)
+    with batch.using_engine(a.engine):
+        res = study(paths, PPCParams.from_yaml(a.config), a.draws, a.workers, a.seed)
     res['config'] = a.config
     print(table(res))
     if a.out:

@@ -41,6 +41,9 @@ from vsj_studies.runs import per_run
 from vsj_studies.scenarios import References
 
 CHUNK_VALUES = 1 << 22      # random values drawn per chunk of runs (32 MB of float64)
+# Runs without sensors, filters, late commands, delays or records go to kernel_lanes (the
+# runs side by side, vectorized); [False] sends every run to kernel_core.run_runs.
+LANES_ENABLED = [True]
 
 _COMPILE = {'seconds': None}
 
@@ -200,6 +203,12 @@ def _run_chunk(core, spec, ppc, plant, reference, x0, noise, runs, rec, shard_po
     out = np.zeros((m, core.N_OUT))
     for col in (core.OUT_EA, core.OUT_UA):          # nan: the run stopped before the window
         out[:, col:col + 2] = np.nan
+    plain = not any(opt[core.OPT[f]] for f in ('sensor', 'filter', 'late', 'delay'))
+    if plain and not rec and LANES_ENABLED[0]:
+        from vsj_studies import kernel_lanes
+        kernel_lanes.run_lanes(opt, fopt, stamps, np.ascontiguousarray(x0, dtype=float), lps,
+                               mvs, lims, kis, ilims, plants, refs, tables, stop_mask, out)
+        return out
     core.run_runs(opt, fopt, stamps, np.ascontiguousarray(x0, dtype=float), lps, mvs, lims,
                   kis, ilims, plants, refs, tables, noise_std, normals, res, late, arrivals,
                   stop_mask, env_ids, env, tr_ids, np.ascontiguousarray(tr_cols), tr, out)

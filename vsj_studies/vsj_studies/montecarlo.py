@@ -159,7 +159,7 @@ def main(args=None):
                     help='paper, or a family (run i gets member i mod size)')
     add_run_arguments(ap)
     a = ap.parse_args(args)
-    with batch.running_on(a.backend, a.scheduler):
+    with batch.running_on(a.backend, a.scheduler, a.engine):
         return _main(a, args)
 
 

@@ -209,7 +209,7 @@ def main(args=None):
         print(f'vsj-noise-study: --laws {a.laws!r}: known {list(LAWS)}', file=sys.stderr)
         return 2
     delays = [float(v) for v in a.delays.split(',') if v.strip()]
-    with batch.running_on(a.backend, a.scheduler):
+    with batch.running_on(a.backend, a.scheduler, a.engine):
         rows, delay_rows = study(a.configs.split(','), a.rate, a.filters.split(','),
                                  a.filter_hz, sensors, a.duration, a.voltage_limit, delays,
                                  a.workers, a.progress, laws)

@@ -280,7 +280,7 @@ def main(args=None):
                     help='instead of the table: per rate and mode the smallest supply in '
                     '[LO, HI] V at which every funnel holds (paper reference, to TOL V)')
     a = ap.parse_args(args)
-    with batch.running_on(a.backend, a.scheduler):
+    with batch.running_on(a.backend, a.scheduler, a.engine):
         return _main(ap, a, args)
 
 

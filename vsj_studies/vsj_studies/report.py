@@ -70,8 +70,9 @@ def machine_info():
 def add_run_arguments(parser, duration=10.0, voltage_limit=24.0, voltage_type=float,
                       voltage_help='[V]'):
     """The options every study command shares: simulated time, supply, where the runs go
-    (local processes or a Dask cluster: use `batch.running_on(args.backend,
-    args.scheduler)` around the study), output directory, progress bar."""
+    (local processes or a Dask cluster) and on which engine (use
+    `batch.running_on(args.backend, args.scheduler, args.engine)` around the study), output
+    directory, progress bar."""
     parser.add_argument('--duration', type=float, default=duration, help='[s] simulated')
     parser.add_argument('--voltage-limit', type=voltage_type, default=voltage_limit,
                         help=voltage_help)
@@ -153,10 +154,20 @@ def print_written(figures=(), data=(), file=None):
     print(f'figures: {shown}', file=file, flush=True)
 
 
+def add_engine_argument(parser):
+    """--engine kernel|numpy: the batch's compiled engine (default) or the numpy reference."""
+    parser.add_argument('--engine', choices=('kernel', 'numpy'), default='kernel',
+                        help='batch engine: the compiled closed loop (default) or the numpy '
+                             'reference implementation')
+
+
 def add_backend_arguments(parser):
-    """--workers (local processes), --backend local|dask and --scheduler ADDRESS."""
-    parser.add_argument('--workers', type=int, default=1, help='local processes')
+    """--workers (local processes, threads with the kernel), --backend local|dask,
+    --scheduler ADDRESS and --engine."""
+    parser.add_argument('--workers', type=int, default=1,
+                        help='local processes (numpy engine) or threads (kernel)')
     parser.add_argument('--backend', choices=('local', 'dask'), default='local',
                         help='local processes, or a Dask distributed cluster')
     parser.add_argument('--scheduler', default=None, metavar='ADDRESS',
                         help='Dask scheduler, e.g. tcp://host:8786 (with --backend dask)')
+    add_engine_argument(parser)

@@ -535,7 +535,7 @@ def main(args=None):
                         ('theta_r_integral', a.theta_r_integral)):
         if value is not None:
             policies[name] = value
-    with batch.running_on(a.backend, a.scheduler):
+    with batch.running_on(a.backend, a.scheduler, a.engine):
         result = _tune_from_args(a, search_m, x0, widen_margin, policies)
     command = 'vsj-tune ' + ' '.join(sys.argv[1:] if args is None else args)
     return _write_result(a, result, command)
