@@ -1,5 +1,6 @@
 """Batch shards on a Dask distributed cluster (a LocalCluster of 2 worker processes here)
-give the same bits as the local run: one random stream per run, whatever runs where."""
+give the same bits as the local run: one random stream per run, whatever runs where, on
+either engine."""
 import dataclasses
 
 import numpy as np
@@ -12,10 +13,11 @@ from vsj_studies import batch
 distributed = pytest.importorskip('dask.distributed')
 
 
-def test_local_cluster_equals_the_local_run():
+@pytest.mark.parametrize('engine', ['numpy', 'kernel'])
+def test_local_cluster_equals_the_local_run(engine):
     plants, _ = batch.perturbed_plants(12, 0.2, seed=3)
     kw = dict(rate_hz=2000.0, duration=0.2, noise_std=[1e-6, 1e-5] * 3, noise_seed=5,
-              early_stop=True)
+              early_stop=True, engine=engine)
     local = batch.simulate(PPCParams.paper(), plants, 'paper', **kw)
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                   host='127.0.0.1', dashboard_address=None) as cluster:

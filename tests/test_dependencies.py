@@ -12,7 +12,7 @@ PKGS = sorted(p.parent.name for p in ROOT.glob('vsj_*/package.xml'))
 # Import name -> rosdep key, where they differ (the ROS message packages keep their names).
 ROSDEP = {'numpy': 'python3-numpy', 'scipy': 'python3-scipy', 'yaml': 'python3-yaml',
           'matplotlib': 'python3-matplotlib', 'tqdm': 'python3-tqdm',
-          'joblib': 'python3-joblib', 'dask': 'python3-dask',
+          'joblib': 'python3-joblib', 'dask': 'python3-dask', 'numba': 'python3-numba',
           'foxglove': 'python3-foxglove-sdk-pip', 'rosbags': 'python3-rosbags-pip',
           'pytest': 'python3-pytest', 'mcap': 'python3-mcap-pip', 'mcap_ros2': 'python3-mcap-ros2-support-pip'}
 

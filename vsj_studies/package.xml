@@ -16,6 +16,7 @@
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-joblib</exec_depend>
   <exec_depend>python3-dask</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-yaml</test_depend>

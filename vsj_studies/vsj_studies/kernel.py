@@ -21,8 +21,10 @@ numba compiles `kernel_core` on first use and caches the machine code on disk be
 module (`cache=True`); `compile_seconds()` reports what loading or compiling took in this
 process.
 """
+import functools
 import importlib.util
 import math
+import threading
 import time
 
 import numpy as np
@@ -46,6 +48,25 @@ CHUNK_VALUES = 1 << 22      # random values drawn per chunk of runs (32 MB of fl
 LANES_ENABLED = [True]
 
 _COMPILE = {'seconds': None}
+# Seconds spent in this process since the last `take_timing()`: preparing the inputs and
+# drawing the random numbers (Python, numpy), and inside the compiled loop.
+_TIMING = {'prepare_s': 0.0, 'compiled_s': 0.0}
+_TIMING_LOCK = threading.Lock()
+
+
+def take_timing():
+    """{'prepare_s', 'compiled_s'} summed over the shards run since the last call (every
+    thread of this process), then reset."""
+    with _TIMING_LOCK:
+        out = dict(_TIMING)
+        for key in _TIMING:
+            _TIMING[key] = 0.0
+    return out
+
+
+def _account(key, seconds):
+    with _TIMING_LOCK:
+        _TIMING[key] += seconds
 
 
 def available():
@@ -69,11 +90,22 @@ def compile_seconds():
         from vsj_studies.batch import BatchSpec
         from vsj_ppc_ros.law import PPCParams
         spec = BatchSpec(duration=0.002)
-        _run_chunk(core, spec, PPCParams.paper(), model.TABLE_I, paper_reference,
-                   np.asarray(model.PAPER_INITIAL_STATE, dtype=float)[None], None,
-                   np.arange(1), {}, None)
+        x0 = np.asarray(model.PAPER_INITIAL_STATE, dtype=float)[None]
+        _run_chunk(core, spec, PPCParams.paper(), model.TABLE_I, paper_reference, x0, None,
+                   np.arange(1), {}, None)                              # kernel_lanes
+        _run_chunk(core, spec, PPCParams.paper(), model.TABLE_I, paper_reference, x0,
+                   np.zeros((1, 6)) + 1e-9, np.arange(1), {}, None)    # kernel_core
         _COMPILE['seconds'] = time.perf_counter() - t
+        take_timing()
     return _COMPILE['seconds']
+
+
+@functools.lru_cache(maxsize=8)
+def _stamps(steps, rate_hz):
+    """t_k [s] of the steps (model.step_stamp_s), read-only."""
+    t = np.array([model.step_stamp_s(k, rate_hz) for k in range(steps)])
+    t.flags.writeable = False
+    return t
 
 
 def _rows(value, m, width=None):
@@ -162,9 +194,10 @@ def _signal_ids(core, names):
 def _run_chunk(core, spec, ppc, plant, reference, x0, noise, runs, rec, shard_pos):
     """Run the runs `runs` (batch indices; ppc, plant, reference, x0, noise of these runs)
     into a kernel output matrix; `rec`: envelope/trace buffers of the shard (or {})."""
+    t_prep = time.perf_counter()
     m = len(runs)
     steps = spec.steps
-    stamps = np.array([model.step_stamp_s(k, spec.rate_hz) for k in range(steps)])
+    stamps = _stamps(steps, spec.rate_hz)
     opt, fopt, quantized = _options(core, spec, ppc, noise, m)
     lps, mvs, lims, kis, ilims = _law_inputs(ppc, m)
     plants = _plant_inputs(core, plant, m)
@@ -204,14 +237,18 @@ def _run_chunk(core, spec, ppc, plant, reference, x0, noise, runs, rec, shard_po
     for col in (core.OUT_EA, core.OUT_UA):          # nan: the run stopped before the window
         out[:, col:col + 2] = np.nan
     plain = not any(opt[core.OPT[f]] for f in ('sensor', 'filter', 'late', 'delay'))
+    x0 = np.ascontiguousarray(x0, dtype=float)
+    t_run = time.perf_counter()
+    _account('prepare_s', t_run - t_prep)
     if plain and not rec and LANES_ENABLED[0]:
         from vsj_studies import kernel_lanes
-        kernel_lanes.run_lanes(opt, fopt, stamps, np.ascontiguousarray(x0, dtype=float), lps,
-                               mvs, lims, kis, ilims, plants, refs, tables, stop_mask, out)
-        return out
-    core.run_runs(opt, fopt, stamps, np.ascontiguousarray(x0, dtype=float), lps, mvs, lims,
-                  kis, ilims, plants, refs, tables, noise_std, normals, res, late, arrivals,
-                  stop_mask, env_ids, env, tr_ids, np.ascontiguousarray(tr_cols), tr, out)
+        kernel_lanes.run_lanes(opt, fopt, stamps, x0, lps, mvs, lims, kis, ilims, plants, refs,
+                               tables, stop_mask, out)
+    else:
+        core.run_runs(opt, fopt, stamps, x0, lps, mvs, lims, kis, ilims, plants, refs, tables,
+                      noise_std, normals, res, late, arrivals, stop_mask, env_ids, env, tr_ids,
+                      np.ascontiguousarray(tr_cols), tr, out)
+    _account('compiled_s', time.perf_counter() - t_run)
     return out
 
 
