@@ -21,7 +21,7 @@ from vsj_ppc_ros.law import PPCParams
 from vsj_ppc_ros.profiles import paper_reference
 from vsj_sim_ros import model
 from vsj_studies import batch
-from vsj_studies.agreement import AGREEMENT_TRACE, compare, nudged
+from vsj_studies.agreement import AGREEMENT_TRACE, NUDGES, compare, nudged
 from vsj_studies.delays import DelayModel
 from vsj_studies.plants import perturbed_plants
 from vsj_studies.scenarios import cross, reference_family
@@ -109,8 +109,10 @@ def main(args=None):
         t = time.perf_counter()
         x = batch.simulate(ppc, plant, ref, engine='numpy', **spec)
         y = batch.simulate(ppc, plant, ref, engine='kernel', **spec)
-        spec['x0'] = nudged(spec.get('x0', model.PAPER_INITIAL_STATE), x.n)
-        z = batch.simulate(ppc, plant, ref, engine='kernel', **spec)
+        x0 = spec.get('x0', model.PAPER_INITIAL_STATE)
+        z = [batch.simulate(ppc, plant, ref, engine='kernel',
+                            **dict(spec, x0=nudged(x0, x.n, j)))
+             for j in range(len(NUDGES))]
         c = compare(x, y, z)
         c.update(group=name, numpy_s=x.wall_time_s, kernel_s=y.wall_time_s,
                  wall_s=time.perf_counter() - t)

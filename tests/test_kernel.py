@@ -18,7 +18,7 @@ from vsj_ppc_ros.law import PPCParams
 from vsj_ppc_ros.profiles import paper_reference
 from vsj_sim_ros import model
 from vsj_studies import batch, kernel
-from vsj_studies.agreement import AGREEMENT_TRACE, STATE_TOL, compare, nudged
+from vsj_studies.agreement import AGREEMENT_TRACE, NUDGES, STATE_TOL, compare, nudged
 from vsj_studies.delays import DelayModel
 from vsj_studies.plants import perturbed_plants
 from vsj_studies.scenarios import reference_family, scenario_states
@@ -29,8 +29,10 @@ def both(ppc, plant=model.TABLE_I, reference='paper', **spec):
     spec.setdefault('trace', AGREEMENT_TRACE)
     a = batch.simulate(ppc, plant, reference, engine='numpy', **spec)
     b = batch.simulate(ppc, plant, reference, engine='kernel', **spec)
-    spec['x0'] = nudged(spec.get('x0', model.PAPER_INITIAL_STATE), a.n)
-    c = batch.simulate(ppc, plant, reference, engine='kernel', **spec)
+    x0 = spec.get('x0', model.PAPER_INITIAL_STATE)
+    c = [batch.simulate(ppc, plant, reference, engine='kernel',
+                        **dict(spec, x0=nudged(x0, a.n, j)))
+         for j in range(len(NUDGES))]
     return a, b, compare(a, b, c)
 
 

@@ -2,7 +2,8 @@
 
     a = batch.simulate(..., engine='numpy', trace=AGREEMENT_TRACE)
     b = batch.simulate(..., engine='kernel', trace=AGREEMENT_TRACE)
-    c = batch.simulate(..., x0=nudged(x0), engine='kernel', trace=AGREEMENT_TRACE)
+    c = [batch.simulate(..., x0=nudged(x0, n, j), engine='kernel', trace=AGREEMENT_TRACE)
+         for j in range(len(NUDGES))]
     report = compare(a, b, c)
     report['max_state_diff'], report['verdict_differs'], report['chaotic']
 
@@ -13,8 +14,8 @@ a violation a run may be chaotic (a re-arm, or a funnel edge crossed by an ulp),
 verdict is compared: held or not, the loop of the first violation and its time.
 
 Some runs amplify rounding before any violation (a loop near its stability edge, a hard
-stop engaged a step earlier or later): a 2-ulp change of x(0) (`nudged`, the kernel run
-again) moves their states by more than STATE_TOL. Such a run is `sensitive`; its states
+stop engaged a step earlier or later): a 2-ulp change of x(0) (`nudged`: theta(0) up, q(0)
+down; the kernel run again) moves their states by more than STATE_TOL. Such a run is `sensitive`; its states
 must agree to SENSITIVITY_FACTOR times that move (its own rounding sensitivity) instead of
 STATE_TOL. A run whose verdict the nudge changes breaks at a time set by rounding
 (`chaotic_break`); its verdict is not compared. Both are counted and listed.
@@ -34,11 +35,16 @@ STATE_TOL = 1e-9    # [rad, rad/s]
 SENSITIVITY_FACTOR = 10.0
 
 
-def nudged(x0, n):
-    """x(0) of n runs with theta(0) raised by NUDGE_ULPS ulps (a rounding-sized change)."""
+NUDGES = ((2, np.inf), (0, -np.inf))   # (state index, direction) of each nudge
+
+
+def nudged(x0, n, which=0):
+    """x(0) of n runs with one state moved by NUDGE_ULPS ulps (a rounding-sized change):
+    nudge 0 raises theta(0), nudge 1 lowers q(0) (NUDGES)."""
+    j, direction = NUDGES[which]
     x = np.array(np.broadcast_to(np.asarray(x0, dtype=float), (n, 6)))
     for _ in range(NUDGE_ULPS):
-        x[:, 2] = np.nextafter(x[:, 2], np.inf)
+        x[:, j] = np.nextafter(x[:, j], direction)
     return x
 
 
@@ -75,8 +81,9 @@ def compare(a, b, c=None, tau_tol=None, tol=STATE_TOL):
     ----------
     a, b : BatchResult
         The numpy and the kernel engine.
-    c : BatchResult, optional
-        The kernel from `nudged` x(0) (None: no run is sensitive or chaotic).
+    c : BatchResult or list of them, optional
+        The kernel from `nudged` x(0) (each nudge of NUDGES; None: no run is sensitive or
+        chaotic).
     tau_tol : float, optional
         Largest difference of first-violation times counted as the same [s] (default: half
         a period).
@@ -94,11 +101,13 @@ def compare(a, b, c=None, tau_tol=None, tol=STATE_TOL):
         (runs whose violation counts differ).
     """
     tau_tol = 0.5 / a.rate_hz if tau_tol is None else tau_tol
-    move = np.zeros(a.n) if c is None else _state_diff(b, c)
+    nudges = [] if c is None else (list(c) if isinstance(c, (list, tuple)) else [c])
+    move = np.zeros(a.n)
     breaks = np.zeros(a.n, dtype=bool)
-    if c is not None:
-        breaks = np.array([not _same_verdict(b, c, i, tau_tol) for i in range(a.n)],
-                          dtype=bool)
+    for d in nudges:
+        move = np.maximum(move, _state_diff(b, d))
+        breaks |= np.array([not _same_verdict(b, d, i, tau_tol) for i in range(a.n)],
+                           dtype=bool)
     sensitive = move > tol
     diff = _state_diff(a, b)
     pos = _state_diff(a, b, POSITIONS)
