@@ -276,8 +276,12 @@ def run_shard(spec, ppc, plant, reference, x0, noise, ids, progress=False, desc=
         col = np.full(m, -1, dtype=np.int64)
         col[tr_pos] = np.arange(len(tr_pos))
         rec['tr_col'] = col
-    width = 6 * (noise is not None) + 2 * (spec.late_commands is not None) + 2
-    chunk = max(1, min(m, CHUNK_VALUES // max(1, steps * width)))
+    # Values per run and step held for a chunk: noise, late-command draws, arrival times, a
+    # sampled reference (none: the whole shard is one chunk).
+    width = (6 * (noise is not None) + 2 * (spec.late_commands is not None)
+             + (spec.command_delay is not None)
+             + 2 * (reference is not paper_reference and not isinstance(reference, References)))
+    chunk = m if width == 0 else max(1, min(m, CHUNK_VALUES // max(1, steps * width)))
     splittable = subset_reference(reference, [0]) is not None
     if not splittable:
         chunk = m
