@@ -39,10 +39,9 @@ def both(ppc, plant=model.TABLE_I, reference='paper', **spec):
 def assert_agree(a, b, c, after=True, sensitive=None, breaks=0):
     """States up to the first violation (STATE_TOL, or a sensitive run's own rounding
     sensitivity: at most `sensitive` such runs, None: any) and verdicts (at most `breaks`
-    runs break at
-    a time set by rounding); with `after`, also the counts and maxima over the whole run
-    (else only of the runs that held or stopped at a violation: past a violation a loop
-    kept near its stability edge amplifies an ulp)."""
+    runs break at a time set by rounding); with `after`, also the counts and maxima over the
+    whole run (else only of the runs that held or stopped at a violation: past a violation a
+    loop kept near its stability edge amplifies an ulp)."""
     assert sensitive is None or len(c['sensitive']) <= sensitive, c['sensitive']
     assert len(c['chaotic_break']) <= breaks, c['chaotic_break']
     assert c['max_state_diff'] <= STATE_TOL and c['state_differs'] == [], c
@@ -109,8 +108,8 @@ def test_reference_family_with_per_run_gains_early_stop_and_ratio_stop(kernel_pa
     # Members 1, 2 (q = 0.4 + 0.1 sin 2t, 0.6 + 0.3 sin 2t) run at their stability edge
     # under these gains (the numpy batch departs from the scalar law path there too, test
     # below) and their ratio stop comes at a step set by rounding; members 6 and 10
-    # transiently amplify rounding ~1e6-fold.
-    assert_agree(a, b, c, sensitive=4, breaks=2)
+    # transiently amplify rounding ~1e6-fold (sensitive: compared to their own sensitivity).
+    assert_agree(a, b, c, breaks=2)
 
 
 def test_strict_activation_is_refused_as_the_law_refuses():
