@@ -28,7 +28,7 @@ from vsj_msgs_py.contract import PPC_LOOPS, STATE_LABELS
 
 AGREEMENT_TRACE = STATE_LABELS + ('violations_total',)
 POSITIONS = ('q', 'theta', 'theta_k')
-NUDGE_ULPS = 2      # theta(0) raised by this many units in the last place
+NUDGE_ULPS = 2      # a nudged state moves by this many units in the last place
 STATE_TOL = 1e-9    # [rad, rad/s]
 # A sensitive run (its states move by more than STATE_TOL after a 2-ulp change of x(0))
 # agrees when the engines differ by at most this many times that move.
@@ -69,8 +69,14 @@ def _same_verdict(a, b, i, tau_tol):
 
 
 def verdict(res, i):
-    """(held, first loop, first tau [s], stopped) of run i."""
+    """(held, first loop, first violation [s], stopped) of run i; the first violation is
+    the time of the first step whose violations_total leaves 0 when traced (after a re-arm
+    the recorded first_violation taus restart from 0), else the run's first tau."""
     loop, tau = res.first(i)
+    total = res.trace.get('violations_total') if res.trace else None
+    if total is not None and loop is not None:
+        hit = np.flatnonzero(total[:, i] > 0.0)
+        tau = float(res.trace_t[hit[0]]) if len(hit) else tau
     return bool(res.ok[i]), loop, tau, not math.isnan(res.stopped_at[i])
 
 

@@ -41,9 +41,13 @@ OPT = {name: i for i, name in enumerate((
     'funnel_init', 'on_violation', 'integral', 'filter', 'sensor', 'noisy', 'quantized',
     'velocity_source', 'reference', 'late', 'delay', 'hold', 'window', 'early_stop',
     'k_conv', 'k_volt', 'substeps', 'steps', 'trace_every', 'n_signals'))}
+(_O_INIT, _O_POLICY, _O_INTEGRAL, _O_STEPS, _O_SUBSTEPS, _O_KCONV, _O_KVOLT) = (
+    OPT[k] for k in ('funnel_init', 'on_violation', 'integral', 'steps', 'substeps', 'k_conv',
+                     'k_volt'))
 # Layout of the float64 options vector.
 FOPT = {name: i for i, name in enumerate((
     'dt', 'stop_ratio', 'filter_hz', 'p', 'p_burst', 'burst_steps', 'p_in_burst'))}
+_F_DT = FOPT['dt']
 # Signals recorded per step (envelope, trace): the law's snapshot (PPC_SIGNAL_LABELS), then
 # the true state, then the true output errors.
 SIGNALS = PPC_SIGNAL_LABELS + STATE_LABELS + ('e_q_true', 'e_theta_k_true')
@@ -315,6 +319,15 @@ def _signals(buf, tau, q, sig, u_m, u_k, viol, total, r, x):
     buf[49] = x[4] - r[1]
 
 
+@njit(cache=True)
+def options(opt, fopt):
+    """(steps, dt [s], substeps, funnel_init, on_violation, re-arm funnel rule, integral,
+    k_conv, k_volt) of the option vectors (a re-arm never refuses: strict re-arms widened)."""
+    mode = opt[_O_INIT]
+    return (opt[_O_STEPS], fopt[_F_DT], opt[_O_SUBSTEPS], mode, opt[_O_POLICY],
+            1 if mode == 2 else mode, opt[_O_INTEGRAL] != 0, opt[_O_KCONV], opt[_O_KVOLT])
+
+
 @njit(cache=True, nogil=True)
 def run_runs(opt, fopt, stamps, x0s, lps, mvs, lims, kis, ilims, plants, refs, tables,
              noise_std, normals, res, late_draws, arrivals, stop_mask, env_ids, env,
@@ -327,13 +340,7 @@ def run_runs(opt, fopt, stamps, x0s, lps, mvs, lims, kis, ilims, plants, refs, t
     refs (m, 13), tables (m or 1, steps, 2), noise_std (m, 6), normals (m, steps, 6),
     res (m, 3), late_draws (m, steps, 2), arrivals (m, steps). Unused inputs may be empty.
     """
-    steps = opt[17]
-    dt = fopt[0]
-    substeps = opt[16]
-    mode = opt[0]
-    policy = opt[1]
-    rearm_mode = 1 if mode == 2 else mode
-    integral = opt[2] != 0
+    steps, dt, substeps, mode, policy, rearm_mode, integral, k_conv, k_volt = options(opt, fopt)
     fkind = opt[3]
     sensor = opt[4] != 0
     noisy = opt[5] != 0
@@ -345,8 +352,6 @@ def run_runs(opt, fopt, stamps, x0s, lps, mvs, lims, kis, ilims, plants, refs, t
     hold = opt[11] != 0
     window = opt[12]
     early = opt[13] != 0
-    k_conv = opt[14]
-    k_volt = opt[15]
     trace_every = opt[18]
     stop_ratio = fopt[1]
     use_ratio_stop = not math.isnan(stop_ratio)

@@ -255,17 +255,10 @@ def run_lanes(opt, fopt, stamps, x0s, lps, mvs, lims, kis, ilims, plants, refs, 
               stop_mask, out):
     """kernel_core.run_runs for the runs without sensors, filters, late commands, delays or
     records (those options must be off in opt); same inputs and outputs."""
-    steps = opt[17]
-    dt = fopt[0]
-    substeps = opt[16]
-    mode = opt[0]
-    policy = opt[1]
-    rearm_mode = 1 if mode == 2 else mode
-    integral = opt[2] != 0
+    steps, dt, substeps, mode, policy, rearm_mode, integral, k_conv, k_volt = kc.options(
+        opt, fopt)
     rkind = opt[8]
     early = opt[13] != 0
-    k_conv = opt[14]
-    k_volt = opt[15]
     stop_ratio = fopt[1]
     use_ratio_stop = not math.isnan(stop_ratio)
     p0 = kc._steps(0.0, 0.0, 1.0, kc._SIGMA, kc._HALF_SLOPE)
