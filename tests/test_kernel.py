@@ -2,12 +2,14 @@
 
 Both run the same equations on the same numbers (the law of vsj_ppc_ros, the model of
 vsj_sim_ros, the same per-run random streams); they differ by the rounding of exp, log,
-sin and tanh (libm in the kernel, numpy's vector loops in the batch). Through a stable
-closed loop an ulp stays an ulp-sized error: over 10^3-10^4 steps the states agree to
-~1e-10 rad, so 1e-9 rad is the bound asserted up to each run's first violation, and the
-verdicts (held, first loop, first time, stop) must be the same. The cases are short runs
-with the paper's gains widened at t0 (they break v_theta at ~13 ms, NOTES item 4 of the
-batch tests), so every violation policy acts within the run.
+sin and tanh (libm or kernel_math in the kernel, numpy's vector loops in the batch).
+Through a stable closed loop an ulp stays an ulp-sized error: the states agree to ~1e-10
+over 10^3 steps, so 1e-9 [rad, rad/s] is the bound asserted up to each run's first
+violation, and the verdicts (held, first loop, first violation step, stop) must be the
+same. A run that amplifies rounding (found by nudging x(0) by 2 ulps, vsj_studies.agreement)
+is held to its own sensitivity instead. The policy cases are short runs with the paper's
+gains widened at t0, which break v_theta at 13 ms at 1 kHz (tests/test_batch.py), so every
+violation policy acts within the run.
 """
 import dataclasses
 
