@@ -242,6 +242,13 @@ def initial_funnels(x, r, mode, lp, mv, integral, theta_i, c, q):
 
 
 # --- the plant (vsj_sim_ros.model) -------------------------------------------------------------
+@njit(cache=True, inline='always', error_model='numpy')
+def rk4_sum(y, h6, d1, d2, d3, d4):
+    """y + h/6 (d1 + 2 d2 + 2 d3 + d4): the RK4 update of one state component."""
+    return y + h6 * (d1 + 2.0 * d2 + 2.0 * d3 + d4)
+
+
+
 @njit(cache=True, inline='always')
 def _acc(q, dq, th, dth, tk, dtk, tau_m, tau_k, p):
     """(q'', theta'', theta_k'') of eqs (6)-(8), torques (9)-(10) at clamped theta_k."""
@@ -282,12 +289,12 @@ def rk4(x, u_m, u_k, dt, substeps, p):
         t4, dt4 = th + h * dt3, dth + h * a3t
         k4, dk4 = tk + h * dk3, dtk + h * a3k
         a4q, a4t, a4k = _acc(q4, dq4, t4, dt4, k4, dk4, tau_m, tau_k, p)
-        q = q + h6 * (dq + 2.0 * dq2 + 2.0 * dq3 + dq4)
-        dq = dq + h6 * (a1q + 2.0 * a2q + 2.0 * a3q + a4q)
-        th = th + h6 * (dth + 2.0 * dt2 + 2.0 * dt3 + dt4)
-        dth = dth + h6 * (a1t + 2.0 * a2t + 2.0 * a3t + a4t)
-        tk = tk + h6 * (dtk + 2.0 * dk2 + 2.0 * dk3 + dk4)
-        dtk = dtk + h6 * (a1k + 2.0 * a2k + 2.0 * a3k + a4k)
+        q = rk4_sum(q, h6, dq, dq2, dq3, dq4)
+        dq = rk4_sum(dq, h6, a1q, a2q, a3q, a4q)
+        th = rk4_sum(th, h6, dth, dt2, dt3, dt4)
+        dth = rk4_sum(dth, h6, a1t, a2t, a3t, a4t)
+        tk = rk4_sum(tk, h6, dtk, dk2, dk3, dk4)
+        dtk = rk4_sum(dtk, h6, a1k, a2k, a3k, a4k)
         at_lower = tk <= p[14]
         at_upper = tk >= p[15]
         tk = _clip(tk, p[14], p[15])

@@ -19,6 +19,7 @@ import numpy as np
 from numba import njit
 
 from vsj_studies import kernel_core as kc
+from vsj_studies.kernel_core import rk4_sum
 from vsj_studies.kernel_math import sin1, vexp, vlog
 
 LANES = 16
@@ -184,12 +185,12 @@ def _rk4_lanes(X, um, uk, P, dt, substeps, ok, Y):
             a4q = _ddq(q4, dq4, tE, P, b)
             a4t = _ddth(dt4, tau_m, tE, P, b)
             a4k = _ddtk(dk4, tau_k, tR, P, b)
-            q = q + h6 * (dq + 2.0 * dq2 + 2.0 * dq3 + dq4)
-            dq = dq + h6 * (a1q + 2.0 * a2q + 2.0 * a3q + a4q)
-            th = th + h6 * (dth + 2.0 * dt2 + 2.0 * dt3 + dt4)
-            dth = dth + h6 * (a1t + 2.0 * a2t + 2.0 * a3t + a4t)
-            tk = tk + h6 * (dtk + 2.0 * dk2 + 2.0 * dk3 + dk4)
-            dtk = dtk + h6 * (a1k + 2.0 * a2k + 2.0 * a3k + a4k)
+            q = rk4_sum(q, h6, dq, dq2, dq3, dq4)
+            dq = rk4_sum(dq, h6, a1q, a2q, a3q, a4q)
+            th = rk4_sum(th, h6, dth, dt2, dt3, dt4)
+            dth = rk4_sum(dth, h6, a1t, a2t, a3t, a4t)
+            tk = rk4_sum(tk, h6, dtk, dk2, dk3, dk4)
+            dtk = rk4_sum(dtk, h6, a1k, a2k, a3k, a4k)
             lo = P[14, b]
             hi = P[15, b]
             dtk = 0.0 if (tk >= hi and dtk > 0.0) or (tk <= lo and dtk < 0.0) else dtk
