@@ -204,8 +204,10 @@ def test_montecarlo_cli_reports_fractions_per_noise_level(tmp_path, capsys):
     doc = json.loads((out / 'montecarlo.json').read_text())
     assert len(doc['levels']) == 2 and doc['levels'][1]['noise_std'][0] == 1e-4
     plants, _ = batch.perturbed_plants(6, 0.3, 0)
+    # The CLI runs the kernel engine (the paper's gains at 1 kHz amplify an ulp within these
+    # 50 steps, so the maxima are compared on the same engine).
     direct = batch.simulate(PPCParams.paper(), plants, batch.References.paper(),
-                            rate_hz=1000.0, duration=0.05, voltage_limit=24.0)
+                            rate_hz=1000.0, duration=0.05, voltage_limit=24.0, engine='kernel')
     assert int(np.sum(direct.ok)) == 5
     for level in doc['levels']:
         assert level['runs'] == 6 and level['fraction_held'] == pytest.approx(5 / 6)
@@ -378,13 +380,14 @@ def test_shipped_config_holds_the_paper_scenario_in_the_batch_simulator(name):
 
 def _perturbed_mc(name, spread, n=1000, **fields):
     """vsj-montecarlo's plants (+-spread, seed 0) on the paper reference, 10 s, +-24 V, each
-    run under the seeded perturbation (or the noise in `fields`)."""
+    run under the seeded perturbation (or the noise in `fields`), on the compiled engine the
+    study commands use (tests/test_kernel.py: its agreement with the numpy engine)."""
     plants, _ = batch.perturbed_plants(n, spread, 0) if spread else (batch.model.TABLE_I,
                                                                     None)
     fields = {'noise_std': PERTURB, **fields}
     return batch.simulate(_shipped_params(name), plants, batch.References.paper(),
                           rate_hz=SHIPPED[name], duration=10.0, voltage_limit=24.0, n=n,
-                          noise_seed=PERTURB_SEED, workers=2, **fields)
+                          noise_seed=PERTURB_SEED, workers=2, engine='kernel', **fields)
 
 
 @pytest.mark.parametrize('name', sorted(SHIPPED))
@@ -405,7 +408,8 @@ def test_shipped_config_reference_family_coverage_as_claimed(name):
     fam = batch.reference_family('standard')
     res = batch.simulate(_shipped_params(name), batch.model.TABLE_I, fam, rate_hz=rate,
                          duration=10.0, x0=batch.scenario_states(fam), voltage_limit=24.0,
-                         noise_std=PERTURB, noise_seed=PERTURB_SEED, workers=2)
+                         noise_std=PERTURB, noise_seed=PERTURB_SEED, workers=2,
+                         engine='kernel')
     assert res.n == 48
     assert int(np.sum(res.meets(0.8))) >= CLAIMS[name]['family']
     assert res.meets(0.8)[0]
