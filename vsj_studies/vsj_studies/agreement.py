@@ -15,10 +15,10 @@ verdict is compared: held or not, the loop of the first violation and its time.
 
 Some runs amplify rounding before any violation (a loop near its stability edge, a hard
 stop engaged a step earlier or later): a 2-ulp change of x(0) (`nudged`: theta(0) up, q(0)
-down; the kernel run again) moves their states by more than STATE_TOL. Such a run is `sensitive`; its states
-must agree to SENSITIVITY_FACTOR times that move (its own rounding sensitivity) instead of
-STATE_TOL. A run whose verdict the nudge changes breaks at a time set by rounding
-(`chaotic_break`); its verdict is not compared. Both are counted and listed.
+down; the kernel run again) moves their states by more than STATE_TOL. Such a run is
+`sensitive`; its states must agree to SENSITIVITY_FACTOR times that move (its own rounding
+sensitivity) instead of STATE_TOL. A run whose verdict the nudge changes breaks at a time set
+by rounding (`chaotic_break`); its verdict is not compared. Both are counted and listed.
 """
 import math
 

@@ -308,11 +308,12 @@ def run_lanes(opt, fopt, stamps, x0s, lps, mvs, lims, kis, ilims, plants, refs, 
     r1 = np.empty(2)
     nxt = 0
     active = 0
+    lane = (REF, LIM, KI, ILIM, TI, lims, kis, ilims)      # per-lane copies, their sources
     for b in range(L):
         nxt, started = _start(b, nxt, m, run, kk, X, C, t0, t_prev, theta_i, latched, counts,
                               first, rmax, e_after, umax, uafter, P, x0s, plants, lps, mvs,
-                              (REF, LIM, KI, ILIM, TI, lims, kis, ilims), refs, tables, common, stamps, rkind, mode, integral, p0, out,
-                              c1, q1, x1, r1)
+                              lane, refs, tables, common, stamps, rkind, mode, integral, p0,
+                              out, c1, q1, x1, r1)
         active += started
     while active > 0:
         for b in range(L):
@@ -422,8 +423,8 @@ def run_lanes(opt, fopt, stamps, x0s, lps, mvs, lims, kis, ilims, plants, refs, 
             if run[b] < 0 and nxt < m:
                 nxt, started = _start(b, nxt, m, run, kk, X, C, t0, t_prev, theta_i, latched,
                                       counts, first, rmax, e_after, umax, uafter, P, x0s,
-                                      plants, lps, mvs, (REF, LIM, KI, ILIM, TI, lims, kis, ilims), refs, tables, common, stamps, rkind,
-                                      mode, integral, p0, out, c1, q1, x1, r1)
+                                      plants, lps, mvs, lane, refs, tables, common, stamps,
+                                      rkind, mode, integral, p0, out, c1, q1, x1, r1)
                 active += started
 
 
