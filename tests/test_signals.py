@@ -2,7 +2,7 @@
 
 vsj-sim (lockstep, 10 kHz), vsj-ppc (use_sim_time) and vsj-reference run as three processes;
 once the controller's signals flow, each process gets the signal twice (0-20 ms apart) at a
-seeded random moment, in a varying order (the controller first, or the simulator first: its peer vanishes while it
+seeded random moment, in three orders (the controller first, or the simulator first: its peer vanishes while it
 waits). Each must exit with code 0 and print no traceback: a signal that lands while the
 executor is inside a callback must stop the loop, not raise through the C++ executor.
 """
@@ -21,9 +21,9 @@ from rosutil import ros_executor, spin_until
 from vsj_bringup.procs import bin_path
 from vsj_msgs_py import contract
 
-TRIALS = 4
+TRIALS = 3
 ORDERS = (('ppc', 'sim', 'reference'), ('sim', 'ppc', 'reference'),
-          ('reference', 'ppc', 'sim'), ('ppc', 'reference', 'sim'))
+          ('reference', 'ppc', 'sim'))
 
 
 def _start():

@@ -128,6 +128,17 @@ def _ppc_diag(diag_msgs):
     return values
 
 
+def _activation_t0(col):
+    """The t0_s [s] the controller's diagnostics report so far (None: none yet)."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    for m in _decode(list(col.raw['diag']), DiagnosticArray):
+        v = _ppc_diag([m]).get('t0_s')
+        if v not in (None, 'None'):
+            return float(v)
+    return None
+
+
 def _signals_arrays(msgs):
     if not msgs:
         return np.zeros((0, len(contract.PPC_SIGNAL_LABELS))), list(contract.PPC_SIGNAL_LABELS)
@@ -242,6 +253,12 @@ def run(seconds, layout='two-process', ppc_params=None, rate_hz=1000.0,
             res['long_reference'] = {'at_s': tau, 'points': len(msg.points)}
             col.pub_ref.publish(msg)
         time.sleep(max(0.0, seconds - (time.monotonic() - t_act)))
+        # The answer delays need the controller's t0, from its diagnostics (one per
+        # diagnostics_period on its steady clock): a controller that could not keep up may
+        # not have sent one since it activated. Wait a little for it rather than drop them.
+        deadline = time.monotonic() + 5.0
+        while res['activated'] and not _activation_t0(col) and time.monotonic() < deadline:
+            time.sleep(0.05)
     finally:
         stop(procs)
         stop_spin.set()
