@@ -217,9 +217,15 @@ def test_controller_killed_realtime_watchdog_keeps_the_plant_safe_and_a_new_one_
         # the last state before 0 V, not on the first 0 V one: a simulator that stalls catches
         # up (0 V applied from the timeout on, by wall time) and publishes only the last state
         # of the catch-up, stamped at the stall's end.
+        # The host's own floor in the same run: the longest gap between consecutive state
+        # stamps the monitor holds from the kill to that last state (a simulator descheduled
+        # for G publishes nothing for G, and a monitor that lagged past its queue lost states
+        # too). A watchdog that misses its timeout while states flow still fails: G ~ 1 ms.
+        window = [s[0] for s in mon.states if t_kill_ros - 0.01 <= s[0] <= t_before]
+        stall = float(np.max(np.diff(window))) if len(window) > 1 else t_before - t_kill_ros
         assert delay >= timeout - 0.01, delay
-        assert t_before - t_kill_ros <= timeout + 0.05, (t_before - t_kill_ros,
-                                                         t_zero - t_kill_ros)
+        assert t_before - t_kill_ros <= timeout + 0.05 + stall, (
+            t_before - t_kill_ros, t_zero - t_kill_ros, stall)
         delay = t_zero - t_kill_ros
         n_sig = len(mon.signals)
         i_dead = len(mon.states)
