@@ -128,15 +128,21 @@ def _ppc_diag(diag_msgs):
     return values
 
 
-def _activation_t0(col):
-    """The t0_s [s] the controller's diagnostics report so far (None: none yet)."""
-    from diagnostic_msgs.msg import DiagnosticArray
-
-    for m in _decode(list(col.raw['diag']), DiagnosticArray):
+def _first_t0(diag_msgs):
+    """The first t0_s the controller's diagnostics report (its text; None: none yet): the
+    first activation's (re-arms move it)."""
+    for m in diag_msgs:
         v = _ppc_diag([m]).get('t0_s')
         if v not in (None, 'None'):
-            return float(v)
+            return v
     return None
+
+
+def _activation_t0(col):
+    """The t0_s the controller's diagnostics report so far (None: none yet)."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    return _first_t0(_decode(list(col.raw['diag']), DiagnosticArray))
 
 
 def _signals_arrays(msgs):
@@ -278,10 +284,9 @@ def run(seconds, layout='two-process', ppc_params=None, rate_hz=1000.0,
     signals, labels = _signals_arrays(_decode(col.raw['signals'], Float64MultiArray))
     diag_msgs = _decode(col.raw['diag'], DiagnosticArray)
     diag = _ppc_diag(diag_msgs)
-    firsts = [v for v in (_ppc_diag([m]).get('t0_s') for m in diag_msgs)
-              if v not in (None, 'None')]
-    if firsts:
-        diag['t0_s'] = firsts[0]                  # the first activation (re-arms move it)
+    first = _first_t0(diag_msgs)
+    if first is not None:
+        diag['t0_s'] = first
     ex.shutdown()
     col.node.destroy_node()
     rclpy.try_shutdown(context=context)
