@@ -1,0 +1,204 @@
+"""The reference envelope: the class of references a gain set is for. ROS-free, model-free.
+
+A config states the references it was verified for as bounds on the desired outputs and
+their first two derivatives (`ENVELOPE_SPECS`, parameters `reference_envelope.*`):
+
+    q_d       in q_range              [rad]      |dq_d/dt|       <= dq_max        [rad/s]
+    |d2q_d/dt2| <= ddq_max             [rad/s^2]
+    theta_kd  in theta_k_range        [rad]      |dtheta_kd/dt|  <= dtheta_k_max  [rad/s]
+    |d2theta_kd/dt2| <= ddtheta_k_max  [rad/s^2]
+
+Start condition: a reference is for the envelope from where the joint's outputs are; one
+that starts elsewhere is entered by the controller's blend (`reference_blend_rate`, which
+the node's cross-check keeps within dq_max, dtheta_k_max).
+
+`check_points` judges what the controller will follow: the C1 cubic Hermite interpolant of
+a trajectory's points (`reference.Trajectory`), exactly -- positions and velocities at the
+points and at their extremes between points, accelerations at both ends of every segment
+(a cubic's second derivative is linear, so its extremes are there). Before the first point
+and after the last the trajectory is held (a setpoint), which is not judged here.
+
+The defaults are the envelope of `config/ppc_1khz.yaml` (docs/studies.md); the paper's
+reference (Section IV) is inside it.
+"""
+from dataclasses import dataclass
+
+import numpy as np
+
+from vsj_msgs_py.contract import THETA_K_MAX, THETA_K_MIN
+from vsj_msgs_py.spec import ParamSpec
+
+PREFIX = 'reference_envelope.'
+ENVELOPE_POLICIES = ('refuse', 'warn', 'off')
+
+# bound -> (default, unit, what it bounds)
+_BOUNDS = {
+    'q_range': ([0.4, 1.5], 'rad', 'q_d must lie in [min, max]'),
+    'dq_max': (0.5, 'rad/s', 'bound of |dq_d/dt|'),
+    'ddq_max': (1.5, 'rad/s^2', 'bound of |d2q_d/dt2|'),
+    'theta_k_range': ([2.1, 2.3], 'rad', 'theta_kd must lie in [min, max]'),
+    'dtheta_k_max': (0.8, 'rad/s', 'bound of |dtheta_kd/dt|'),
+    'ddtheta_k_max': (6.0, 'rad/s^2', 'bound of |d2theta_kd/dt2|'),
+}
+BOUNDS = tuple(_BOUNDS)
+
+
+def _spec(name):
+    default, unit, doc = _BOUNDS[name]
+    if isinstance(default, list):
+        lo, hi = (THETA_K_MIN, THETA_K_MAX) if name == 'theta_k_range' else (-10.0, 10.0)
+        return ParamSpec(PREFIX + name, default, f'reference envelope: {doc}', unit, lo=lo,
+                         hi=hi, length=2)
+    return ParamSpec(PREFIX + name, float(default), f'reference envelope: {doc}', unit,
+                     lo=0.0, lo_open=True)
+
+
+ENVELOPE_SPECS = tuple(_spec(name) for name in BOUNDS) + (
+    ParamSpec('reference_envelope_policy', 'refuse', 'a reference outside the envelope: '
+              'refuse it (one line naming the bound, the value and the time), take it with '
+              'a warning, or do not check', choices=ENVELOPE_POLICIES),
+)
+
+
+@dataclass(frozen=True)
+class Violation:
+    """The first time `bound` is exceeded: value there, its limit, time [s] from start."""
+
+    bound: str
+    value: float
+    limit: object
+    t: float
+    unit: str
+
+    def text(self):
+        what = {'q_range': 'q_d', 'theta_k_range': 'theta_kd', 'dq_max': '|dq_d/dt|',
+                'ddq_max': '|d2q_d/dt2|', 'dtheta_k_max': '|dtheta_kd/dt|',
+                'ddtheta_k_max': '|d2theta_kd/dt2|'}[self.bound]
+        if isinstance(self.limit, (list, tuple)):
+            lim = f'outside {PREFIX}{self.bound} = [{self.limit[0]:g}, {self.limit[1]:g}]'
+        else:
+            lim = f'> {PREFIX}{self.bound} = {self.limit:g}'
+        return (f'reference outside the envelope: {what} = {self.value:.6g} {self.unit} at '
+                f't = {self.t:.4f} s {lim} {self.unit}')
+
+
+@dataclass(frozen=True)
+class Envelope:
+    """Bounds of the references a config is for (module docstring); defaults: _BOUNDS."""
+
+    q_range: tuple = tuple(_BOUNDS['q_range'][0])                  # [rad]
+    dq_max: float = _BOUNDS['dq_max'][0]                           # [rad/s]
+    ddq_max: float = _BOUNDS['ddq_max'][0]                         # [rad/s^2]
+    theta_k_range: tuple = tuple(_BOUNDS['theta_k_range'][0])      # [rad]
+    dtheta_k_max: float = _BOUNDS['dtheta_k_max'][0]               # [rad/s]
+    ddtheta_k_max: float = _BOUNDS['ddtheta_k_max'][0]             # [rad/s^2]
+
+    def __post_init__(self):
+        for name in BOUNDS:
+            value = getattr(self, name)
+            value = tuple(float(v) for v in value) if name.endswith('range') else float(value)
+            object.__setattr__(self, name, value)
+            bad = _spec(name).check(list(value) if isinstance(value, tuple) else value)
+            if bad:
+                raise ValueError(bad)
+            if name.endswith('range') and not value[0] < value[1]:
+                raise ValueError(f'parameter {PREFIX}{name} = {list(value)!r} refused: need '
+                                 'min < max')
+
+    @classmethod
+    def from_params(cls, values):
+        """From {name: value} with the `reference_envelope.*` names (missing: default)."""
+        return cls(**{n: values.get(PREFIX + n, getattr(cls, n)) for n in BOUNDS})
+
+    def params(self):
+        """{`reference_envelope.<bound>`: value} (lists for the ranges), for a params file."""
+        return {PREFIX + n: (list(v) if isinstance(v, tuple) else v)
+                for n, v in ((n, getattr(self, n)) for n in BOUNDS)}
+
+    def scaled(self, **factors):
+        """A copy with bounds multiplied (`dq_max=1.5`) or replaced (`q_range=(0.4, 1.6)`)."""
+        kw = {}
+        for name, f in factors.items():
+            kw[name] = f if name.endswith('range') else getattr(self, name) * float(f)
+        return Envelope(**{**{n: getattr(self, n) for n in BOUNDS}, **kw})
+
+    def check_points(self, times, positions, velocities):
+        """Violations of the Hermite interpolant of points (K,), (K, 2), (K, 2) [s, rad,
+        rad/s]: a list of `Violation`, the first in time of each bound, sorted by time."""
+        return check_points(self, times, positions, velocities)
+
+    def check_trajectory(self, traj):
+        """Violations of a `reference.Trajectory` (its points and slopes)."""
+        return check_points(self, traj.times, traj.positions, traj.velocities)
+
+
+def _segment_extremes(t, p, m):
+    """Per segment of the cubic Hermite interpolant of (t, p, m) (K,): accelerations at its
+    two ends (K-1,) x 2, the velocity at its interior extreme (or NaN), and the positions
+    at its interior extremes (two candidates, NaN where none) with their times."""
+    h = np.diff(t)
+    delta = np.diff(p) / h
+    m0, m1 = m[:-1], m[1:]
+    a0 = (6.0 * delta - 4.0 * m0 - 2.0 * m1) / h              # p'' at the segment's start
+    a1 = (-6.0 * delta + 2.0 * m0 + 4.0 * m1) / h             # ... and end
+    with np.errstate(divide='ignore', invalid='ignore'):
+        # v(tau) = m0 + a0 tau + c tau^2, c = (a1 - a0) / (2 h): extreme where p'' = 0.
+        c = (a1 - a0) / (2.0 * h)
+        tau_v = np.where(a0 * a1 < 0.0, a0 / (a0 - a1) * h, np.nan)
+        v_ext = m0 + a0 * tau_v + c * tau_v * tau_v
+        # Positions' interior extremes: roots of v(tau) = 0 in (0, h).
+        disc = a0 * a0 - 4.0 * c * m0
+        root = np.sqrt(np.where(disc >= 0.0, disc, np.nan))
+        lin = np.abs(c) < 1e-300
+        r1 = np.where(lin, -m0 / a0, (-a0 - root) / (2.0 * c))
+        r2 = np.where(lin, np.nan, (-a0 + root) / (2.0 * c))
+    taus = []
+    for r in (r1, r2):
+        taus.append(np.where((r > 0.0) & (r < h), r, np.nan))
+    pos = [p[:-1] + m0 * r + 0.5 * a0 * r * r + (a1 - a0) * r ** 3 / (6.0 * h) for r in taus]
+    return a0, a1, v_ext, tau_v, pos, taus
+
+
+def check_points(env, times, positions, velocities):
+    """Envelope.check_points (module docstring)."""
+    t = np.asarray(times, dtype=float).reshape(-1)
+    pos = np.asarray(positions, dtype=float).reshape(len(t), 2)
+    vel = np.asarray(velocities, dtype=float).reshape(len(t), 2)
+    found = []
+    for col, (rng, vmax, amax) in enumerate((('q_range', 'dq_max', 'ddq_max'),
+                                             ('theta_k_range', 'dtheta_k_max',
+                                              'ddtheta_k_max'))):
+        p, m = pos[:, col], vel[:, col]
+        lo, hi = getattr(env, rng)
+        # candidates: (time, value) pairs per bound
+        cand_p = [(t, p)]
+        cand_v = [(t, np.abs(m))]
+        cand_a = []
+        if len(t) > 1:
+            a0, a1, v_ext, tau_v, pos_ext, taus = _segment_extremes(t, p, m)
+            cand_a = [(t[:-1], np.abs(a0)), (t[1:], np.abs(a1))]
+            cand_v.append((t[:-1] + tau_v, np.abs(v_ext)))
+            cand_p += [(t[:-1] + tau, pe) for tau, pe in zip(taus, pos_ext)]
+        out_p = [(tt, vv) for tt, vv in cand_p]
+        v = _first(out_p, lambda x: (x < lo) | (x > hi))
+        if v is not None:
+            found.append(Violation(rng, v[1], (lo, hi), v[0], 'rad'))
+        for name, cands, unit in ((vmax, cand_v, 'rad/s'), (amax, cand_a, 'rad/s^2')):
+            lim = getattr(env, name)
+            v = _first(cands, lambda x, lim=lim: x > lim * (1.0 + 1e-9))
+            if v is not None:
+                found.append(Violation(name, v[1], lim, v[0], unit))
+    return sorted(found, key=lambda v: v.t)
+
+
+def _first(cands, bad):
+    """(time, value) of the earliest candidate for which bad(value), or None."""
+    best = None
+    for tt, vv in cands:
+        with np.errstate(invalid='ignore'):
+            mask = bad(vv) & np.isfinite(vv)
+        if np.any(mask):
+            k = int(np.argmax(mask))
+            if best is None or tt[k] < best[0]:
+                best = (float(tt[k]), float(vv[k]))
+    return best
