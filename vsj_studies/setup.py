@@ -6,6 +6,7 @@ setup(
     name=package_name,
     version='0.1.0',
     packages=find_packages(exclude=['test']),
+    package_data={package_name: ['data/*.npz']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
@@ -25,6 +26,7 @@ setup(
             'vsj-batch-bench = vsj_studies.bench:main',
             'vsj-noise-study = vsj_studies.noise_study:main',
             'vsj-delay-study = vsj_studies.delay_study:main',
+            'vsj-envelope-mc = vsj_studies.envelope_mc:main',
         ],
     },
 )

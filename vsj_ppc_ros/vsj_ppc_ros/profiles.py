@@ -90,6 +90,16 @@ def smoothstep5(s):
 SMOOTHSTEP5_MAX_SLOPE = 15.0 / 8.0
 
 
+def smoothstep5_derivatives(s):
+    """(S'(s), S''(s)) of `smoothstep5` for an array s: 30 s^2 (1 - s)^2 and
+    60 s (1 - s) (1 - 2 s) on [0, 1], 0 outside."""
+    s = np.asarray(s, dtype=float)
+    inside = (s > 0.0) & (s < 1.0)
+    u = np.where(inside, s, 0.0)
+    return (np.where(inside, 30.0 * u * u * (1.0 - u) ** 2, 0.0),
+            np.where(inside, 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u), 0.0))
+
+
 def smoothed_step(t, offset, amplitude, step_time, step_duration):
     """offset -> offset + amplitude, by `smoothstep5` (C2) over [step_time,
     step_time + step_duration]."""

@@ -157,6 +157,9 @@ def _reference_inputs(core, reference, m, stamps):
     if isinstance(reference, References):
         return 1, np.ascontiguousarray(np.stack(
             [per_run(getattr(reference, f), m) for f in core.REF_FIELDS], axis=1)), empty
+    if hasattr(reference, 'table'):         # sampled at every stamp at once (m, steps, 2)
+        return 2, np.zeros((m, len(core.REF_FIELDS))), np.ascontiguousarray(
+            reference.table(stamps), dtype=float)
     values = [reference(float(t)) for t in stamps]
     w = m if any(np.size(v[0]) > 1 or np.size(v[1]) > 1 for v in values[:1]) else 1
     q = np.array([np.broadcast_to(np.asarray(v[0], dtype=float), (w,)) for v in values])

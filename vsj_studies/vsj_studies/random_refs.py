@@ -1,0 +1,229 @@
+"""Random smooth references over a reference envelope (vsj_ppc_ros.envelope), seeded.
+
+Each member's outputs c = q_d, theta_kd are its start value plus a scaled deviation:
+
+    c(t) = c0 + s_c d_c(t),   d_c(t) = w_c(t) sum_i a_i (sin(w_i t + phi_i) - sin phi_i)
+                                       + sum_j h_j S((t - t_j) / T_j)
+
+S = profiles.smoothstep5 (a C2 step), w_c(t) = S(t / T_in) a fade-in of the sinusoids
+(T_in = 0: none, the reference starts moving as the paper's does). d_c(0) = 0, so every
+member starts at its (c0_q, c0_k), where the joint is at rest (`initial_states`). The shapes
+cover oscillating (1-3 sinusoids, 0.3-8 rad/s), step-like (1-3 smoothsteps of 0.2-3 s),
+mixed and constant channels; slow and fast; small and, for a third of the members, at the
+edge of the envelope (`fill` 0.9-0.98 of the bound that binds first). Half the members start
+at the paper's x(0) outputs (1, 2.15) rad, the others anywhere in the envelope's ranges, a
+quarter of those near the top of q_range (where the gravity stiffness m g l cos q vanishes).
+
+The scale s_c is the largest that keeps c, dc/dt and d2c/dt2 inside the envelope (maxima on
+a 1-ms grid, derivatives in closed form), times `fill`: every member is inside the envelope
+by construction (tests check it with Envelope.check_points, exactly on the Hermite
+interpolant of its 1-kHz samples).
+
+Seeds: member i of seed k is drawn from its own stream (k, i), so it does not depend on how
+many members are drawn. Gains are trained on TRAINING_SEED and verified on
+VERIFICATION_SEED (disjoint streams).
+"""
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from vsj_ppc_ros.envelope import Envelope
+from vsj_ppc_ros.profiles import smoothstep5, smoothstep5_derivatives
+from vsj_sim_ros import model
+
+TRAINING_SEED = 1
+VERIFICATION_SEED = 1001
+PAPER_START = (1.0, 2.15)          # [rad] q, theta_k of the paper's x(0)
+N_SIN = 3                          # sinusoids per channel (unused ones have a = 0)
+N_STEP = 3                         # smoothsteps per channel (unused ones have h = 0)
+SHAPES = ('oscillating', 'step-like', 'mixed', 'constant')
+_GRID_S = 2e-3                     # grid of the scale's maxima [s]
+_CHUNK = 16                       # members per chunk of the grid evaluation
+
+
+@dataclass(frozen=True)
+class EnvelopeReferences:
+    """N references (module docstring); arrays with the member first, channel (q, theta_k)
+    second. Callable like scenarios.References: t [s] -> (q_d, theta_kd) (N,) [rad]."""
+
+    start: np.ndarray          # (N, 2) c0 [rad]
+    scale: np.ndarray          # (N, 2) s_c [-]
+    sin_a: np.ndarray          # (N, 2, N_SIN) [rad, before scaling]
+    sin_w: np.ndarray          # (N, 2, N_SIN) [rad/s]
+    sin_phi: np.ndarray        # (N, 2, N_SIN) [rad]
+    fade_s: np.ndarray         # (N, 2) T_in [s], 0 = none
+    step_h: np.ndarray         # (N, 2, N_STEP) [rad, before scaling]
+    step_t: np.ndarray         # (N, 2, N_STEP) [s]
+    step_T: np.ndarray         # (N, 2, N_STEP) [s]
+    shape: np.ndarray          # (N, 2) index into SHAPES
+    fill: np.ndarray           # (N,) share of the binding bound used
+    seed: int = VERIFICATION_SEED
+    duration: float = 10.0     # [s]
+
+    @property
+    def n(self):
+        return len(self.start)
+
+    def subset(self, idx):
+        idx = np.asarray(idx).reshape(-1)
+        kw = {f.name: getattr(self, f.name) for f in fields(self)}
+        for name, value in kw.items():
+            if isinstance(value, np.ndarray):
+                kw[name] = value[idx]
+        return EnvelopeReferences(**kw)
+
+    def _deviation(self, t, order):
+        """d_c and its derivatives up to `order` at times t (M,): (order + 1, M, N, 2)."""
+        t = np.asarray(t, dtype=float).reshape(-1)[:, None, None, None]     # (M, 1, 1, 1)
+        arg = self.sin_w * t + self.sin_phi                                  # (M, N, 2, K)
+        a, w = self.sin_a, self.sin_w
+        sn = np.sin(arg)
+        osc = [(a * (sn - np.sin(self.sin_phi))).sum(-1)]
+        if order >= 1:
+            osc.append((a * w * np.cos(arg)).sum(-1))
+        if order >= 2:
+            osc.append((-a * w * w * sn).sum(-1))
+        T_in = self.fade_s
+        on = T_in > 0.0
+        T_on = np.where(on, T_in, 1.0)
+        u = t[..., 0] / T_on                                                 # (M, N, 2)
+        S = [np.where(on, smoothstep5(u), 1.0)]
+        if order >= 1:
+            S1, S2 = smoothstep5_derivatives(u)
+            S += [np.where(on, S1 / T_on, 0.0), np.where(on, S2 / T_on ** 2, 0.0)]
+        d = [S[0] * osc[0]]
+        if order >= 1:
+            d.append(S[1] * osc[0] + S[0] * osc[1])
+        if order >= 2:
+            d.append(S[2] * osc[0] + 2.0 * S[1] * osc[1] + S[0] * osc[2])
+        v = (t - self.step_t) / self.step_T
+        steps = [(self.step_h * smoothstep5(v)).sum(-1)]
+        if order >= 1:
+            P1, P2 = smoothstep5_derivatives(v)
+            steps += [(self.step_h * P1 / self.step_T).sum(-1),
+                      (self.step_h * P2 / self.step_T ** 2).sum(-1)]
+        return np.stack([d[k] + steps[k] for k in range(order + 1)])
+
+    def derivatives(self, t, order=2):
+        """(c, dc/dt, d2c/dt2)[:order + 1] at times t (M,): (order + 1, M, N, 2) [rad, rad/s,
+        rad/s^2]."""
+        d = self._deviation(t, order) * self.scale
+        d[0] += self.start
+        return d
+
+    def table(self, t):
+        """(q_d, theta_kd) at the times t (M,) for every member: (N, M, 2) [rad] (the
+        kernel's sampled-reference input, one call instead of one per step)."""
+        out = np.empty((self.n, len(np.reshape(t, -1)), 2))
+        for lo in range(0, self.n, _CHUNK):
+            part = self.subset(np.arange(lo, min(self.n, lo + _CHUNK)))
+            out[lo:lo + part.n] = part.derivatives(t, order=0)[0].transpose(1, 0, 2)
+        return out
+
+    def __call__(self, t):
+        c = self.derivatives([float(t)], order=0)[0, 0]
+        return c[:, 0], c[:, 1]
+
+    def points(self, i, rate_hz=1000.0, duration=None):
+        """Member i sampled at rate_hz over [0, duration]: times (K,), positions (K, 2),
+        velocities (K, 2) (exact derivatives), as a trajectory file or message holds them."""
+        duration = self.duration if duration is None else duration
+        t = np.arange(int(round(duration * rate_hz)) + 1) / rate_hz
+        d = self.subset([i]).derivatives(t, order=1)
+        return t, d[0, :, 0, :], d[1, :, 0, :]
+
+    def write_csv(self, i, path, rate_hz=1000.0):
+        """Member i as a `t,q_d,theta_kd,dq_d,dtheta_kd` CSV (vsj-verify, vsj-reference)."""
+        t, pos, vel = self.points(i, rate_hz)
+        np.savetxt(path, np.column_stack([t, pos, vel]), delimiter=',',
+                   header='t,q_d,theta_kd,dq_d,dtheta_kd', comments='', fmt='%.12g')
+
+    def initial_states(self, plant=model.TABLE_I):
+        """x(0) (N, 6): at rest at the gravity equilibrium (model.gravity_equilibrium) of
+        `plant` (fields float or (N,)) at each member's start outputs: a joint holding its
+        first reference point."""
+        x, _ = model.gravity_equilibrium(self.start[:, 0], self.start[:, 1], plant)
+        return x
+
+    def describe(self, i):
+        shape = '/'.join(SHAPES[k] for k in self.shape[i])
+        return (f'seed {self.seed} member {i}: {shape}, start ({self.start[i, 0]:.3f}, '
+                f'{self.start[i, 1]:.3f}) rad, fill {self.fill[i]:.2f}')
+
+
+def _channel(rng, shape, fade_mode):
+    """Unscaled components of one channel: sinusoids (a, w, phi), fade, steps (h, t, T)."""
+    a = np.zeros(N_SIN)
+    w = np.ones(N_SIN)
+    phi = np.zeros(N_SIN)
+    h = np.zeros(N_STEP)
+    ts = np.full(N_STEP, -1.0)
+    T = np.ones(N_STEP)
+    n_sin = {'oscillating': rng.integers(1, 4), 'mixed': rng.integers(1, 3)}.get(shape, 0)
+    n_step = {'step-like': rng.integers(1, 4), 'mixed': rng.integers(1, 3)}.get(shape, 0)
+    a[:n_sin] = rng.uniform(0.2, 1.0, n_sin) * rng.choice([-1.0, 1.0], n_sin)
+    w[:n_sin] = np.exp(rng.uniform(np.log(0.3), np.log(8.0), n_sin))         # [rad/s]
+    phi[:n_sin] = rng.uniform(0.0, 2.0 * np.pi, n_sin)
+    fade = rng.uniform(0.3, 2.0) if rng.random() < 0.5 else 0.0              # [s]
+    fade = {'mixed': fade, 'never': 0.0}.get(fade_mode, fade or rng.uniform(0.3, 2.0))
+    h[:n_step] = rng.uniform(-1.0, 1.0, n_step)
+    T[:n_step] = np.exp(rng.uniform(np.log(0.2), np.log(3.0), n_step))      # [s]
+    ts[:n_step] = rng.uniform(0.2, 8.0, n_step)                             # [s]
+    return a, w, phi, fade, h, ts, T
+
+
+def random_references(n, seed=VERIFICATION_SEED, envelope=None, duration=10.0,
+                      start_mode='mixed', fade_mode='mixed'):
+    """n members over `envelope` (default Envelope()), seeded (module docstring).
+
+    start_mode: 'mixed' (the module docstring's) or 'paper' (every member at PAPER_START);
+    fade_mode: 'mixed', 'always' (every channel fades its sinusoids in) or 'never'. The draws of
+    a member are the same whatever these say (only their use differs).
+    """
+    env = Envelope() if envelope is None else envelope
+    n = int(n)
+    shp = (n, 2)
+    start = np.empty(shp)
+    fill = np.empty(n)
+    shape = np.empty(shp, dtype=np.int64)
+    fade = np.empty(shp)
+    sa, sw, sp = (np.empty(shp + (N_SIN,)) for _ in range(3))
+    sh, st, sT = (np.empty(shp + (N_STEP,)) for _ in range(3))
+    ranges = (env.q_range, env.theta_k_range)
+    for i in range(n):
+        rng = np.random.default_rng([int(seed), i])
+        for c in range(2):
+            kind = rng.choice(len(SHAPES), p=[0.3, 0.3, 0.3, 0.1])
+            shape[i, c] = kind
+            comps = _channel(rng, SHAPES[kind], fade_mode)
+            sa[i, c], sw[i, c], sp[i, c], fade[i, c], sh[i, c], st[i, c], sT[i, c] = comps
+        at_paper = rng.random() < 0.5
+        for c, (lo, hi) in enumerate(ranges):
+            margin = 0.05 * (hi - lo)
+            top = c == 0 and rng.random() < 0.25
+            start[i, c] = rng.uniform(hi - 4 * margin if top else lo + margin, hi - margin)
+        if at_paper or start_mode == 'paper':
+            start[i] = PAPER_START
+        fill[i] = rng.uniform(0.9, 0.98) if rng.random() < 1.0 / 3.0 else rng.uniform(0.2, 0.9)
+    refs = EnvelopeReferences(start, np.ones(shp), sa, sw, sp, fade, sh, st, sT, shape, fill,
+                              int(seed), float(duration))
+    scale = np.zeros(shp)
+    t = np.arange(int(round(duration / _GRID_S)) + 1) * _GRID_S
+    bounds = ((env.dq_max, env.ddq_max), (env.dtheta_k_max, env.ddtheta_k_max))
+    for lo_i in range(0, n, _CHUNK):
+        idx = np.arange(lo_i, min(n, lo_i + _CHUNK))
+        d = refs.subset(idx)._deviation(t, 2)                          # (3, M, n_c, 2)
+        for c in range(2):
+            lo, hi = ranges[c]
+            c0 = start[idx, c]
+            dmax, dmin = d[0, :, :, c].max(0), d[0, :, :, c].min(0)
+            with np.errstate(divide='ignore'):
+                ratios = np.stack([
+                    np.where(dmax > 0, (hi - c0) / dmax, np.inf),
+                    np.where(dmin < 0, (c0 - lo) / -dmin, np.inf),
+                    bounds[c][0] / np.abs(d[1, :, :, c]).max(0),
+                    bounds[c][1] / np.abs(d[2, :, :, c]).max(0)])
+            s = ratios.min(0)
+            scale[idx, c] = np.where(np.isfinite(s), s * fill[idx], 0.0)
+    return EnvelopeReferences(start, scale, sa, sw, sp, fade, sh, st, sT, shape, fill,
+                              int(seed), float(duration))
