@@ -25,9 +25,9 @@ $(STAMP): requirements.txt $(PKG_META) Makefile
 	@touch $(STAMP)
 	@echo "setup: $(VENV) ready ($$($(BIN)/python --version))"
 
-# The soak runs 90 simulated seconds here (about 1.5 min wall on a 2-core VM); `make soak` runs 10 minutes.
+# The soak runs 40 simulated seconds here (under a minute wall on a 2-core VM); `make soak` runs 10 minutes.
 test: setup
-	VSJ_SOAK_SECONDS=$${VSJ_SOAK_SECONDS:-90} $(BIN)/python -m pytest -q --durations=15 tests
+	VSJ_SOAK_SECONDS=$${VSJ_SOAK_SECONDS:-40} $(BIN)/python -m pytest -q --durations=15 tests
 
 # The suite twice: numpy's SIMD dispatch as this CPU allows, then narrowed to the x86-64-v2
 # baseline (no AVX2/FMA3/AVX-512 kernels: other last bits of exp, log, sums), as another

@@ -10,7 +10,7 @@ received every step at the end; the law's event log is bounded).
 
 Configuration: 1 kHz, 24 V, the tuned gains (config/ppc_1khz_exact.yaml) or, without that file,
 tests/data/ppc_soak_1khz.yaml (see `soak_config`).
-VSJ_SOAK_SECONDS sets the simulated length (default 600; `make test` 90, `make soak` 600).
+VSJ_SOAK_SECONDS sets the simulated length (default 600; `make test` 40, `make soak` 600).
 """
 import gc
 import os
