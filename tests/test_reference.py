@@ -13,7 +13,7 @@ from vsj_msgs_py.views import trajectory_from_msg
 from vsj_ppc_ros import profiles
 from vsj_ppc_ros.profiles import paper_reference
 from vsj_ppc_ros.reference import (Blended, Trajectory, TrajectoryError, blend_duration,
-                                   pchip_slopes, sampled, smoothstep5)
+                                   pchip_slopes, sample_points, sampled, smoothstep5)
 from vsj_ppc_ros.reference_node import VsjReferenceNode, build_message
 
 
@@ -172,3 +172,53 @@ def test_pchip_slopes_are_scipys_pchip_at_the_knots():
         y[k // 2] = y[k // 2 - 1]                          # a flat segment too
         expected = PchipInterpolator(t, y, axis=0).derivative()(t)
         np.testing.assert_allclose(pchip_slopes(t, y), expected, rtol=1e-12, atol=1e-12)
+
+
+def test_file_profile_publishes_the_csv_points(tmp_path):
+    from vsj_ppc_ros.reference import write_csv
+    t = np.arange(301) * 0.01
+    pos, vel = sample_points(paper_reference, t)
+    write_csv(tmp_path / 'ref.csv', t, pos, vel)
+    with ros_executor() as (executor, context):
+        got = []
+        listener = Node('ref_listener', context=context)
+        listener.create_subscription(JointTrajectory, contract.TOPIC_REFERENCE, got.append,
+                                     qos.REFERENCE_QOS)
+        ref = VsjReferenceNode(context=context, parameter_overrides=[
+            Parameter('profile', value='file'), Parameter('file', value=str(tmp_path / 'ref.csv')),
+            Parameter('wait_for_node', value='ref_listener')])
+        executor.add_node(ref)
+        executor.add_node(listener)
+        assert spin_until(executor, lambda: got, 5.0)
+        assert ref.get_parameter('file').value == str(tmp_path / 'ref.csv')
+    _, names, times, p, v = trajectory_from_msg(got[0])
+    assert names == [contract.JOINT_LINK, contract.JOINT_STIFFNESS_MOTOR]
+    np.testing.assert_allclose(times, t, atol=1e-9)          # Duration: integer ns
+    assert np.array_equal(p, pos) and np.array_equal(v, vel)
+    assert got[0].header.stamp.sec == 0 and got[0].header.stamp.nanosec == 0
+
+
+@pytest.mark.parametrize('content, override, fragment', [
+    (None, {}, "parameter file = '' refused"),
+    (None, {'file': 'MISSING'}, 'unreadable'),
+    ('t,q_d,theta_kd\n0,1.0,2.2\n0.5,x,2.2\n', {}, 'ref.csv:3: column 2 (q_d)'),
+    ('t,q_d,theta_kd\n0,1.0,2.2\n1.0,1.0,2.45\n', {}, 'the actuator allows'),
+    ('t,q_d,theta_kd\n0,1.0,2.2\n', {'units': 'stiffness'}, "parameter units = 'stiffness'"),
+])
+def test_file_profile_refuses_a_missing_or_bad_file_naming_parameter_and_value(
+        tmp_path, content, override, fragment):
+    path = tmp_path / 'ref.csv'
+    if content is not None:
+        path.write_text(content)
+    values = {'file': str(path) if content is not None else ''}
+    values.update({k: (str(tmp_path / 'missing.csv') if v == 'MISSING' else v)
+                   for k, v in override.items()})
+    with ros_executor() as (executor, context):
+        with pytest.raises(ValueError) as err:
+            VsjReferenceNode(context=context, parameter_overrides=[
+                Parameter('profile', value='file')] + [Parameter(k, value=v)
+                                                       for k, v in values.items()])
+    text = str(err.value)
+    assert fragment in text
+    name = 'units' if 'units' in override else 'file'
+    assert f'parameter {name} = {values[name]!r}' in text

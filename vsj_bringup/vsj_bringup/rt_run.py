@@ -78,12 +78,11 @@ def node_reference(until_s):
     from rclpy.serialization import serialize_message
 
     from vsj_msgs_py.trajectory_cdr import trajectory_arrays_from_cdr
-    from vsj_ppc_ros.reference import Trajectory
+    from vsj_ppc_ros.reference import Trajectory, outputs_from_joints
 
     _, names, times, pos, vel = trajectory_arrays_from_cdr(
         serialize_message(_reference_msg(0.0, until_s)))
-    i = names.index(contract.JOINT_LINK)
-    return Trajectory(0.0, times, pos[:, [i, 1 - i]], vel[:, [i, 1 - i]])
+    return Trajectory(0.0, times, *outputs_from_joints(names, pos, vel))
 
 
 class _Collector:

@@ -28,8 +28,6 @@ import math
 import sys
 import time
 
-import numpy as np
-
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
@@ -45,7 +43,7 @@ from vsj_msgs_py.views import (MessageError, command_msg, diagnostic_array,
                                joint_state_to_arrays, signals_msg, stamp_ns)
 from vsj_ppc_ros import law, schema
 from vsj_ppc_ros.intake import ReferenceIntake, bound_gil_wait
-from vsj_ppc_ros.reference import Trajectory, TrajectoryError
+from vsj_ppc_ros.reference import Trajectory, TrajectoryError, outputs_from_joints
 from vsj_ppc_ros.supervisor import (LAW, ON_CLOCK_WINDOW_S, ZERO, Supervisor,
                                     activation_notes)
 
@@ -230,27 +228,16 @@ class VsjPpcNode(ManagedNode):
         """Serialized JointTrajectory -> (stamp [ns], Trajectory with start NaN). Runs on
         the intake's worker thread while the law runs (reads parameters only)."""
         stamp, names, times, pos, vel = trajectory_arrays_from_cdr(raw)
-        i_link = names.index(contract.JOINT_LINK)
-        i_k = 1 - i_link
-        q_d, tk_d = pos[:, i_link], pos[:, i_k]
-        dq_d = None if vel is None else vel[:, i_link]
-        dtk_d = None if vel is None else vel[:, i_k]
-        if names[i_k] == contract.JOINT_STIFFNESS:      # Nm/rad -> rad, exact inverse of (9)
-            K_E, Delta, n = (self._params[f'stiffness_map.{k}'] for k in ('K_E', 'Delta', 'n'))
-            if tk_d.min() <= 0.0:
-                raise MessageError('out_of_range', f'stiffness {tk_d.min()} Nm/rad <= 0')
-            sigma = tk_d
-            tk_d = contract.theta_k_from_stiffness(sigma, K_E, Delta, n)
-            if dtk_d is not None:
-                dtk_d = contract.theta_k_rate_from_stiffness(sigma, dtk_d, K_E, Delta, n)
+        geometry = tuple(self._params[f'stiffness_map.{k}'] for k in ('K_E', 'Delta', 'n'))
+        pos2, vel2 = outputs_from_joints(names, pos, vel, geometry)
+        tk_d = pos2[:, 1]
         lo, hi = self._params['reference_theta_k_limits']
         if tk_d.min() < lo or tk_d.max() > hi:
             raise MessageError('out_of_range', f'theta_k_d spans [{tk_d.min():.4f}, '
                                f'{tk_d.max():.4f}] rad; the actuator allows [{lo}, {hi}] rad '
                                f'(stiffness {contract.stiffness(lo):.3g} .. '
                                f'{contract.stiffness(hi):.4g} Nm/rad)')
-        vel2 = None if vel is None else np.column_stack([dq_d, dtk_d])
-        return stamp, Trajectory(math.nan, times, np.column_stack([q_d, tk_d]), vel2)
+        return stamp, Trajectory(math.nan, times, pos2, vel2)
 
     # --- lifecycle (vsj_msgs_py.managed) ------------------------------------------------
     def on_managed_configure(self):

@@ -13,11 +13,20 @@ rather than a global spline: a point only influences its two neighbouring segmen
 long sampled trajectory costs O(1) per sample with a moving cursor. Before the first point
 the first point is held; after the last point the last is held (zero slope), as a setpoint.
 A single point (time_from_start 0 or not) is a setpoint.
+
+Files: `load_csv` reads a reference from a CSV file (header `t,q_d,theta_kd`, optionally
+`dq_d,dtheta_kd`; s, rad, rad/s) into a Trajectory that starts on receipt, as a received
+message does; `write_csv` writes one (every number with 17 significant digits, so a file
+written and read back gives the same points). `outputs_from_joints` orders the joints of a
+JointTrajectory's arrays into (q, theta_k) columns, converting a stiffness joint [Nm/rad]
+to the stiffness motor angle [rad] by the exact inverse of eq (9).
 """
 import bisect
+import csv
 
 import numpy as np
 
+from vsj_msgs_py import contract
 from vsj_ppc_ros.profiles import SMOOTHSTEP5_MAX_SLOPE, smoothstep5
 
 
@@ -219,3 +228,164 @@ class Blended:
 def blend_duration(offset, max_rate, minimum_s=0.05):
     """Blend time [s] so the blend's added slope stays below max_rate (2,) [rad/s]."""
     return max(minimum_s, *(SMOOTHSTEP5_MAX_SLOPE * abs(o) / r for o, r in zip(offset, max_rate)))
+
+
+# --- files ----------------------------------------------------------------------------------
+CSV_COLUMNS = ('t', 'q_d', 'theta_kd')               # [s], [rad], [rad]
+CSV_VELOCITY_COLUMNS = ('dq_d', 'dtheta_kd')         # [rad/s], [rad/s], both or neither
+
+
+def load_csv(path):
+    """A reference from a CSV file, as a Trajectory that starts on receipt (start_s NaN).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Comma-separated, one header line naming the columns `t,q_d,theta_kd` [s, rad, rad]
+        and optionally `dq_d,dtheta_kd` [rad/s] (both or neither; any order), then one row
+        per point with t increasing. Lines that are empty or start with '#' are skipped.
+        Without velocities the slopes are PCHIP's (`pchip_slopes`), as for a message.
+
+    Returns
+    -------
+    Trajectory
+        Times from the file's t (the first point is held before its time).
+
+    Raises
+    ------
+    TrajectoryError
+        Reason 'unreadable' (no such file, not text), 'csv_header' (a missing, unknown or
+        repeated column, or dq_d without dtheta_kd), 'csv_row' (a row with another number
+        of cells than the header), 'csv_cell' (a cell that is not a finite number),
+        'non_increasing_time', 'empty'; the detail names the file, the line and, for a
+        cell, the column.
+    """
+    name = str(path)
+    try:
+        with open(path, encoding='utf-8', newline='') as fh:
+            lines = [(n, line) for n, line in enumerate(fh, 1)
+                     if line.strip() and not line.lstrip().startswith('#')]
+    except (OSError, UnicodeDecodeError) as exc:
+        raise TrajectoryError('unreadable', f'{name}: {getattr(exc, "strerror", None) or exc}'
+                              ) from None
+    if not lines:
+        raise TrajectoryError('empty', f'{name}: no header line (need '
+                              f'{",".join(CSV_COLUMNS)}[,{",".join(CSV_VELOCITY_COLUMNS)}])')
+    try:
+        rows = list(csv.reader([line for _, line in lines]))
+    except csv.Error as exc:                       # e.g. a NUL byte: not a text table
+        raise TrajectoryError('unreadable', f'{name}: not a CSV table ({exc})') from None
+    line_of = [n for n, _ in lines]
+    header = [c.strip() for c in rows[0]]
+    columns = _csv_columns(name, line_of[0], header)
+    if len(rows) == 1:
+        raise TrajectoryError('empty', f'{name}: a header and no points')
+    values = np.empty((len(rows) - 1, len(header)))
+    for k, row in enumerate(rows[1:]):
+        line = line_of[k + 1]
+        if len(row) != len(header):
+            raise TrajectoryError('csv_row', f'{name}:{line}: {len(row)} cells, the header '
+                                  f'has {len(header)} ({",".join(header)})')
+        for j, cell in enumerate(row):
+            try:
+                v = float(cell)
+            except ValueError:
+                v = float('nan')
+            if not np.isfinite(v):
+                raise TrajectoryError('csv_cell', f'{name}:{line}: column {j + 1} '
+                                      f'({header[j]}): {cell.strip()!r} is not a finite '
+                                      'number')
+            values[k, j] = v
+    t = values[:, columns['t']]
+    dt = np.diff(t)
+    if np.any(dt <= 0.0):
+        k = int(np.argmax(dt <= 0.0))
+        raise TrajectoryError('non_increasing_time', f'{name}:{line_of[k + 2]}: column '
+                              f'{columns["t"] + 1} (t): t = {float(t[k + 1])!r} s after '
+                              f'{float(t[k])!r} s on line {line_of[k + 1]}; t must increase')
+    positions = values[:, [columns['q_d'], columns['theta_kd']]]
+    velocities = (values[:, [columns['dq_d'], columns['dtheta_kd']]] if 'dq_d' in columns
+                  else None)
+    return Trajectory(float('nan'), t, positions, velocities)
+
+
+def _csv_columns(name, line, header):
+    """{column name: index} of a CSV header, or TrajectoryError('csv_header')."""
+    allowed = CSV_COLUMNS + CSV_VELOCITY_COLUMNS
+    need = f'{",".join(CSV_COLUMNS)}[,{",".join(CSV_VELOCITY_COLUMNS)}]'
+    unknown = [c for c in header if c not in allowed]
+    repeated = sorted({c for c in header if header.count(c) > 1})
+    missing = [c for c in CSV_COLUMNS if c not in header]
+    half = [c for c in CSV_VELOCITY_COLUMNS if c in header]
+    problem = (f'unknown column {unknown[0]!r}' if unknown
+               else f'column {repeated[0]!r} twice' if repeated
+               else f'no column {missing[0]!r}' if missing
+               else f'{half[0]} without {(set(CSV_VELOCITY_COLUMNS) - set(half)).pop()}'
+               if len(half) == 1 else None)
+    if problem:
+        raise TrajectoryError('csv_header', f'{name}:{line}: header {",".join(header)!r}: '
+                              f'{problem}; need {need}')
+    return {c: j for j, c in enumerate(header)}
+
+
+def write_csv(path, times, positions, velocities=None):
+    """Write points as a CSV reference that `load_csv` reads back exactly.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    times : (K,) array [s]
+    positions : (K, 2) array [rad]
+        q_d, theta_kd.
+    velocities : (K, 2) array [rad/s], optional
+        dq_d, dtheta_kd; None: the columns are left out (PCHIP slopes when read).
+    """
+    t = np.asarray(times, dtype=float).reshape(-1)
+    cols = [t, *np.asarray(positions, dtype=float).reshape(len(t), 2).T]
+    header = list(CSV_COLUMNS)
+    if velocities is not None:
+        cols += list(np.asarray(velocities, dtype=float).reshape(len(t), 2).T)
+        header += CSV_VELOCITY_COLUMNS
+    with open(path, 'w', encoding='utf-8', newline='') as fh:
+        fh.write(','.join(header) + '\n')
+        for row in zip(*(c.tolist() for c in cols)):
+            fh.write(','.join(f'{v:.17g}' for v in row) + '\n')
+
+
+def outputs_from_joints(names, positions, velocities=None, stiffness_map=None):
+    """A JointTrajectory's arrays as (q, theta_k) columns: positions (K, 2) [rad] and
+    velocities (K, 2) [rad/s] or None.
+
+    Parameters
+    ----------
+    names : list of str
+        The joints (vsj_link and one of vsj_stiffness_motor [rad], vsj_stiffness [Nm/rad]),
+        as `views.check_trajectory_arrays` admits them.
+    positions, velocities : (K, 2) arrays
+        In the order of `names`; velocities may be None.
+    stiffness_map : (K_E, Delta, n), optional
+        Geometry of eq (9) for a vsj_stiffness joint (default: the contract's).
+
+    Raises
+    ------
+    TrajectoryError
+        'out_of_range' for a stiffness <= 0 Nm/rad.
+    """
+    i_link = list(names).index(contract.JOINT_LINK)
+    i_k = 1 - i_link
+    pos = np.asarray(positions, dtype=float)
+    vel = None if velocities is None else np.asarray(velocities, dtype=float)
+    q_d, tk_d = pos[:, i_link], pos[:, i_k]
+    dq_d = None if vel is None else vel[:, i_link]
+    dtk_d = None if vel is None else vel[:, i_k]
+    if names[i_k] == contract.JOINT_STIFFNESS:      # Nm/rad -> rad, exact inverse of (9)
+        geometry = stiffness_map or (contract.K_E_DEFAULT, contract.DELTA_DEFAULT,
+                                     contract.N_DEFAULT)
+        if tk_d.min() <= 0.0:
+            raise TrajectoryError('out_of_range', f'stiffness {tk_d.min()} Nm/rad <= 0')
+        sigma = tk_d
+        tk_d = contract.theta_k_from_stiffness(sigma, *geometry)
+        if dtk_d is not None:
+            dtk_d = contract.theta_k_rate_from_stiffness(sigma, dtk_d, *geometry)
+    return (np.column_stack([q_d, tk_d]),
+            None if vel is None else np.column_stack([dq_d, dtk_d]))

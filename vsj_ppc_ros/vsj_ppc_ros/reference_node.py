@@ -5,16 +5,22 @@ Profiles (`profile`), each for both outputs with the parameters `q.*` and `theta
   constant  `offset`;
   sine      `offset + amplitude sin(2 pi frequency_hz t)`;
   step      `offset` -> `offset + amplitude` by a quintic smoothstep over
-            [`step_time`, `step_time + step_duration`].
+            [`step_time`, `step_time + step_duration`];
+  file      the points of the CSV file `file` (vsj_ppc_ros.reference.load_csv: header
+            t,q_d,theta_kd[,dq_d,dtheta_kd] in s, rad, rad/s), published as they are
+            (its own times; PCHIP slopes where it has no velocities); `duration`,
+            `sample_dt` and the q.* / theta_k.* values do not apply, theta_kd is in rad.
 `units`: `rad` (the theta_k values are stiffness motor angles, joint vsj_stiffness_motor) or
 `stiffness` (the theta_k values are joint stiffness in Nm/rad, joint vsj_stiffness; the
 controller converts with the exact inverse of eq 9). A profile whose theta_k (after that
 conversion) leaves `theta_k_limits` (the actuator's hard stops, limits 11-12) is refused at
 start with the achievable range in the chosen unit.
 
-The trajectory is sampled every `sample_dt` for `duration` with velocities (so the
-controller's cubic Hermite interpolation reproduces it to O(dt^4)) and stamped 0: it starts
-on receipt, i.e. at the controller's activation. It is published once, as soon as the
+The trajectory of a formula profile is sampled every `sample_dt` for `duration` with
+velocities (so the controller's cubic Hermite interpolation reproduces it to O(dt^4)); every
+trajectory is stamped 0: it starts on receipt, i.e. at the controller's activation. A file
+that cannot be read or is not a reference is refused at start with the parameter, its value
+and what is wrong (file, line, column). It is published once, as soon as the
 controller (`wait_for_node`, default vsj_ppc) subscribes; the node then stays up
 (publishing again would restart it).
 """
@@ -30,10 +36,10 @@ from vsj_msgs_py.env import spin_node
 from vsj_msgs_py.params import ParamSet, ParamSpec
 from vsj_msgs_py.views import trajectory_msg
 from vsj_ppc_ros import profiles
-from vsj_ppc_ros.reference import sampled
+from vsj_ppc_ros.reference import TrajectoryError, load_csv, sampled
 from vsj_ppc_ros.schema import STIFFNESS_MAP_SPECS
 
-PROFILES = ('paper', 'constant', 'sine', 'step')
+PROFILES = ('paper', 'constant', 'sine', 'step', 'file')
 
 
 def _output_specs(name, unit_doc, offset):
@@ -49,6 +55,8 @@ def _output_specs(name, unit_doc, offset):
 
 REFERENCE_PARAM_SPECS = [
     ParamSpec('profile', 'paper', 'reference profile', choices=PROFILES, read_only=True),
+    ParamSpec('file', '', 'profile file: the CSV reference to publish (header '
+              't,q_d,theta_kd[,dq_d,dtheta_kd]; s, rad, rad/s)', read_only=True),
     ParamSpec('units', 'rad', 'theta_k values in rad (stiffness motor angle) or as joint '
               'stiffness in Nm/rad', choices=('rad', 'stiffness'), read_only=True),
     ParamSpec('duration', 10.0, 'length of the published trajectory', 's', lo=0.0, hi=3600.0,
@@ -99,16 +107,37 @@ def check_limits(values, theta_k_channel):
         lo_v, hi_v, unit = lo, hi, 'rad'
     vmin, vmax = float(np.min(theta_k_channel)), float(np.max(theta_k_channel))
     if vmin < lo_v or vmax > hi_v:
-        raise ValueError(f'parameters theta_k.* refused: the {values["profile"]} profile spans '
+        what = (f'parameter file = {values["file"]!r}' if values['profile'] == 'file'
+                else 'parameters theta_k.*')
+        raise ValueError(f'{what} refused: the {values["profile"]} profile spans '
                          f'[{vmin:.6g}, {vmax:.6g}] {unit}; the actuator allows '
                          f'[{lo_v:.6g}, {hi_v:.6g}] {unit} (theta_k_limits = {[lo, hi]} rad)')
 
 
+def file_trajectory(values):
+    """The Trajectory of the `file` profile, or ValueError naming the parameter, its value
+    and what is wrong (vsj_ppc_ros.reference.load_csv)."""
+    path = values['file']
+    if values['units'] != 'rad':
+        raise ValueError(f'parameter units = {values["units"]!r} refused with profile file: '
+                         'the file\'s theta_kd column is in rad')
+    if not path:
+        raise ValueError("parameter file = '' refused: profile file needs the path of a CSV "
+                         'reference (-p file:=PATH)')
+    try:
+        return load_csv(path)
+    except TrajectoryError as exc:
+        raise ValueError(f'parameter file = {path!r} refused: {exc}') from None
+
+
 def build_message(values):
     """The JointTrajectory a parameter set describes (stamp 0: start on receipt)."""
-    fn = profile_function(values)
-    dt = values['sample_dt'] if values['profile'] != 'constant' else values['duration']
-    traj = sampled(fn, values['duration'], dt)
+    if values['profile'] == 'file':
+        traj = file_trajectory(values)
+    else:
+        fn = profile_function(values)
+        dt = values['sample_dt'] if values['profile'] != 'constant' else values['duration']
+        traj = sampled(fn, values['duration'], dt)
     check_limits(values, traj.positions[:, 1])
     joint = (contract.JOINT_STIFFNESS if values['units'] == 'stiffness'
              and values['profile'] != 'paper' else contract.JOINT_STIFFNESS_MOTOR)
@@ -141,9 +170,10 @@ class VsjReferenceNode(Node):
         self._pub.publish(self._msg)
         self.published = True
         self._timer.cancel()
+        end = self._msg.points[-1].time_from_start
         self.get_logger().info(f'published {self._params["profile"]} reference: '
-                               f'{len(self._msg.points)} points over '
-                               f'{self._params["duration"]:g} s (start on receipt)')
+                               f'{len(self._msg.points)} points to '
+                               f'{end.sec + end.nanosec * 1e-9:g} s (start on receipt)')
 
 
 def main(args=None):
