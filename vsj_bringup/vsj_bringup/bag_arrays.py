@@ -17,8 +17,6 @@ vsj_bringup.bag_metrics : metrics.json content from these arrays.
 vsj_bringup.bag_figures : figures from these arrays.
 vsj_bringup.analyze : the `vsj-analyze` command.
 """
-from pathlib import Path
-
 import numpy as np
 import yaml
 from rosbags.highlevel import AnyReader
@@ -45,7 +43,8 @@ def _receive_clock(path):
 
 
 def load_bag(path):
-    """Read the contract topics of a bag into arrays.
+    """Read the contract topics of a bag (its directory, or its .mcap / .db3 file:
+    `vsj_msgs_py.bag.bag_directory`) into arrays.
 
     Returns a dict:
       state_t (K,) [s] distinct /vsj/joint_states header stamps (first receipt of each,
@@ -61,12 +60,10 @@ def load_bag(path):
       receive_clock 'system' | 'ros' | 'unknown', topic_counts {topic: messages},
       rejected {topic: malformed messages}, notes [str], path.
     """
-    path = Path(path)
-    if not path.exists():
-        raise AnalyzeError(f'{path} does not exist')
-    if path.is_dir() and not (path / 'metadata.yaml').exists():
-        raise AnalyzeError(f'{path} has no metadata.yaml (recorder killed?): run '
-                           f'`vsj-record --recover {path}` first')
+    try:
+        path = bag.bag_directory(path)
+    except bag.BagError as exc:
+        raise AnalyzeError(str(exc)) from None
     notes, rejected = [], {}
     raw_states, stiff, sig_rows, commands = [], [], [], []
     try:
