@@ -25,6 +25,7 @@ setup(
             'vsj-batch-bench = vsj_studies.bench:main',
             'vsj-noise-study = vsj_studies.noise_study:main',
             'vsj-delay-study = vsj_studies.delay_study:main',
+            'vsj-verify = vsj_studies.verify:main',
         ],
     },
 )

@@ -48,14 +48,14 @@ from vsj_studies.plants import (broadcast_plant, feasible_theta_k_range, perturb
                                 subset_plant)
 from vsj_studies.report import json_safe, machine_info
 from vsj_studies.results import BatchResult, merge
-from vsj_studies.scenarios import (References, as_callable_reference, cross,
-                                   initial_states, is_paper_member, reference_family,
+from vsj_studies.scenarios import (References, TrajectoryReference, as_callable_reference,
+                                   cross, initial_states, is_paper_member, reference_family,
                                    scenario_states, subset_reference)
 from vsj_studies.spec import BatchSpec, LateCommands
 
 __all__ = ['simulate', 'using_engine', 'ENGINES', 'KernelFallbackWarning', 'BatchSpec', 'LateCommands', 'BatchResult', 'References',
-           'reference_family', 'scenario_states', 'initial_states', 'is_paper_member',
-           'cross', 'perturbed_plants', 'subset_plant', 'broadcast_plant',
+           'TrajectoryReference', 'reference_family', 'scenario_states', 'initial_states',
+           'is_paper_member', 'cross', 'perturbed_plants', 'subset_plant', 'broadcast_plant',
            'feasible_theta_k_range', 'subset_ppc', 'stack_ppc', 'tile_ppc',
            'with_voltage_limit', 'json_safe', 'machine_info', 'model',
            'PAPER_INITIAL_STATE']
@@ -72,10 +72,12 @@ def simulate(ppc=None, plant=model.TABLE_I, reference=None, spec=None, *, worker
         The law's parameters, fields float or (N,); default the paper's.
     plant : VSAParams
         Plant parameters, fields float or (N,).
-    reference : 'paper', None, References or callable
-        'paper' / None: profiles.paper_reference; a References family; or a callable
-        t -> (q_d, theta_k_d) [rad] of floats or (N,) arrays (give it a `subset(idx)` method
-        to allow early-stop compaction and shards).
+    reference : 'paper', None, References, Trajectory or callable
+        'paper' / None: profiles.paper_reference; a References family; a
+        vsj_ppc_ros.reference.Trajectory (every run follows it from its start at t = 0:
+        `scenarios.TrajectoryReference`); or a callable t -> (q_d, theta_k_d) [rad] of
+        floats or (N,) arrays (give it a `subset(idx)` method to allow early-stop
+        compaction and shards).
     spec : BatchSpec, optional
         What is simulated (default BatchSpec()).
     workers : int

@@ -108,12 +108,18 @@ def summarize(res, factors, noise):
 
 
 def plot(res, path, title, ppc):
-    """Left: histogram of each run's worst output max |e|/rho (clipped at 2) with the 0.8
-    margin and the funnel edge 1.0, and the share of runs that hold every funnel. Right: the
-    envelope (min/max over the runs) of the true e_q(t) [rad] against +-rho_q(t) of the
-    configuration. Written as PNG to `path`; returns the path."""
+    """Left: `plot_worst_ratios`; right: `plot_error_envelope`. Written as PNG to `path`;
+    returns the path."""
     fig, axes = new_figure(1, 2, (11.0, 4.0))
-    ax = axes[0, 0]
+    plot_worst_ratios(axes[0, 0], res)
+    plot_error_envelope(axes[0, 1], res, ppc)
+    fig.suptitle(title, fontsize=10)
+    return save_figure(fig, path, dpi=110)
+
+
+def plot_worst_ratios(ax, res):
+    """On `ax`: histogram of each run's worst output max |e|/rho (clipped at 2) with the 0.8
+    margin and the funnel edge 1.0, and the share of runs that hold every funnel."""
     worst = res.worst_output_ratio
     held, meet = np.mean(res.ok) * 100.0, np.mean(res.meets(0.8)) * 100.0
     ax.hist(np.minimum(worst, 2.0), bins=40, color='C0')
@@ -126,7 +132,11 @@ def plot(res, path, title, ppc):
     ax.set_ylabel('runs')
     ax.legend(fontsize=8, loc='center right')
     ax.set_title('worst output |e|/rho per run', fontsize=9)
-    ax = axes[0, 1]
+
+
+def plot_error_envelope(ax, res, ppc):
+    """On `ax`: the envelope (min/max over the runs) of the true e_q(t) [rad] (a batch with
+    envelope 'e_q_true') against +-rho_q(t) of the configuration."""
     t = res.envelope_t
     lo, hi = res.envelope['e_q_true']
     lp = ppc.loops['q']
@@ -139,8 +149,6 @@ def plot(res, path, title, ppc):
     ax.set_ylabel('e_q [rad]')
     ax.legend(fontsize=8, loc='upper right')
     ax.set_title('link error envelope (rho_0 may be widened at activation)', fontsize=9)
-    fig.suptitle(title, fontsize=10)
-    return save_figure(fig, path, dpi=110)
 
 
 def main(args=None):

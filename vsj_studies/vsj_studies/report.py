@@ -146,13 +146,13 @@ def save_figure(fig, path, dpi=120):
     return os.fspath(path)
 
 
-def print_written(figures=(), data=(), file=None):
+def print_written(figures=(), data=(), file=None, none='no --out given'):
     """The closing lines of a long command on stderr: `data: ...` (when any) and
-    `figures: ...` (`figures: none` when there are none, e.g. without --out)."""
+    `figures: ...` (`figures: none (<none>)` when there are none, e.g. without --out)."""
     file = sys.stderr if file is None else file
     if data:
         print('data: ' + ', '.join(os.fspath(p) for p in data), file=file, flush=True)
-    shown = ', '.join(os.fspath(p) for p in figures) if figures else 'none (no --out given)'
+    shown = ', '.join(os.fspath(p) for p in figures) if figures else f'none ({none})'
     print(f'figures: {shown}', file=file, flush=True)
 
 

@@ -3,7 +3,9 @@
 A `References` family holds one reference per run (fields float or (N,)); calling it at a
 time t [s] gives (q_d, theta_k_d) [rad] for every run. `reference_family` is the set used
 for tuning and verification; `scenario_states` gives each member's x(0); `cross` pairs
-members with plants.
+members with plants. `TrajectoryReference` is a trajectory as the controller follows it
+(vsj_ppc_ros.reference.Trajectory: a CSV file, a recorded message) as the reference of
+every run.
 """
 from dataclasses import dataclass
 
@@ -12,6 +14,7 @@ import numpy as np
 from vsj_ppc_ros.profiles import (PAPER_Q_AMPLITUDE, PAPER_Q_OFFSET, PAPER_THETA_K_BASE,
                                   PAPER_THETA_K_STEP, paper_reference, paper_steps,
                                   smoothstep5)
+from vsj_ppc_ros.reference import Trajectory
 from vsj_sim_ros import model
 from vsj_sim_ros.model import PAPER_INITIAL_STATE
 from vsj_studies.plants import broadcast_plant, nominal, subset_plant
@@ -216,26 +219,31 @@ def is_paper_member(refs):
 
 
 def scenario_states(refs, plant=model.TABLE_I, kind='paper-like'):
-    """x(0) per member of a References family.
+    """x(0) per member of a References family, or of another batch reference with `n`
+    members (a `TrajectoryReference` or a Trajectory: one).
 
-    'paper-like' (default): the paper's x(0) for the paper's reference; for the others the
-    paper's link deflection at q_d(0), theta_k(0) = theta_k_d(0), at rest:
-    (q_d(0), 0, q_d(0) + 0.0248, 0, theta_k_d(0), 0). With the family's members all starting
-    at q_d(0) = 1 (q_start = 1, a smooth move to their offset), the activation transient of
-    the link chain is the paper's for every member. 'equilibrium': at rest at the gravity
-    equilibrium of the nominal plant at (q_d(0), theta_k_d(0)).
+    'paper-like' (default): the paper's x(0) for the paper's reference (a member of a
+    References family); for the others the paper's link deflection at q_d(0),
+    theta_k(0) = theta_k_d(0), at rest: (q_d(0), 0, q_d(0) + 0.0248, 0, theta_k_d(0), 0).
+    With the family's members all starting at q_d(0) = 1 (q_start = 1, a smooth move to
+    their offset), the activation transient of the link chain is the paper's for every
+    member. 'equilibrium': at rest at the gravity equilibrium of the nominal plant at
+    (q_d(0), theta_k_d(0)). Returns (n, 6) [rad, rad/s].
     """
-    q0, tk0 = refs(0.0)
-    q0 = per_run(q0, refs.n)
-    tk0 = per_run(tk0, refs.n)
+    reference = as_callable_reference(refs)
+    n = getattr(reference, 'n', 1)
+    q0, tk0 = reference(0.0)
+    q0 = per_run(q0, n)
+    tk0 = per_run(tk0, n)
     if kind == 'equilibrium':
-        x = np.atleast_2d(initial_states(refs, plant, 'equilibrium'))
-        x = np.broadcast_to(x, (refs.n, 6)).copy()
+        x = np.atleast_2d(initial_states(reference, plant, 'equilibrium'))
+        x = np.broadcast_to(x, (n, 6)).copy()
     else:
-        dz = np.zeros(refs.n)
+        dz = np.zeros(n)
         deflection = PAPER_INITIAL_STATE[2] - PAPER_INITIAL_STATE[0]      # [rad]
         x = np.stack([q0, dz, q0 + deflection, dz, tk0, dz], axis=1)
-    x[is_paper_member(refs)] = PAPER_INITIAL_STATE
+    if isinstance(reference, References):
+        x[is_paper_member(reference)] = PAPER_INITIAL_STATE
     return x
 
 
@@ -252,10 +260,39 @@ def cross(refs, plants, n_plants):
     return r, p, x0
 
 
+class TrajectoryReference:
+    """A Trajectory (vsj_ppc_ros.reference) as the reference of every run of a batch.
+
+    Batch time t [s] is time since the trajectory's start, as for a reference stamped 0 that
+    the controller takes at its activation: (q_d, theta_k_d) = trajectory.sample(t) [rad],
+    the C1 Hermite interpolant the node follows (the first point held before its time, the
+    last after it). One member (`n` = 1) common to every run: `subset` returns itself, so
+    a batch splits it into shards.
+    """
+
+    n = 1
+
+    def __init__(self, trajectory):
+        # A copy started at 0 (a Trajectory read from a file or a message starts on receipt,
+        # start_s NaN), with its own sampling cursor.
+        self.trajectory = Trajectory(0.0, trajectory.times, trajectory.positions,
+                                     trajectory.velocities)
+
+    def __call__(self, t):
+        """(q_d, theta_k_d) [rad] at batch time t [s] (a float): two floats."""
+        return self.trajectory.sample(float(t))
+
+    def subset(self, idx):
+        return self
+
+
 def as_callable_reference(reference):
-    """'paper' or None -> profiles.paper_reference; anything else as given."""
+    """'paper' or None -> profiles.paper_reference; a Trajectory -> TrajectoryReference;
+    anything else as given."""
     if reference is None or (isinstance(reference, str) and reference == 'paper'):
         return paper_reference
+    if isinstance(reference, Trajectory):
+        return TrajectoryReference(reference)
     return reference
 
 
