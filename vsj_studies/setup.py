@@ -27,6 +27,7 @@ setup(
             'vsj-noise-study = vsj_studies.noise_study:main',
             'vsj-delay-study = vsj_studies.delay_study:main',
             'vsj-envelope-mc = vsj_studies.envelope_mc:main',
+            'vsj-verify = vsj_studies.verify:main',
         ],
     },
 )
