@@ -18,8 +18,8 @@ points and at their extremes between points, accelerations at both ends of every
 (a cubic's second derivative is linear, so its extremes are there). Before the first point
 and after the last the trajectory is held (a setpoint), which is not judged here.
 
-The defaults are the envelope of `config/ppc_1khz.yaml` (docs/studies.md); the paper's
-reference (Section IV) is inside it.
+The defaults are the envelope `config/ppc_1khz.yaml` states (every shipped config states
+them); the paper's reference (Section IV) sampled at 1 ms is inside it (tests/test_envelope.py).
 """
 from dataclasses import dataclass
 
@@ -30,6 +30,9 @@ from vsj_msgs_py.spec import ParamSpec
 
 PREFIX = 'reference_envelope.'
 ENVELOPE_POLICIES = ('refuse', 'warn', 'off')
+# A bound counts as exceeded beyond this fraction of it (of the width for a range): the
+# rounding of the extremes' arithmetic, so that a reference on a bound is inside.
+REL_TOL = 1e-9
 
 # bound -> (default, unit, what it bounds)
 _BOUNDS = {
@@ -62,7 +65,8 @@ ENVELOPE_SPECS = tuple(_spec(name) for name in BOUNDS) + (
 
 @dataclass(frozen=True)
 class Violation:
-    """The first time `bound` is exceeded: value there, its limit, time [s] from start."""
+    """Where `bound` is exceeded first among the judged instants (the points, and the
+    interpolant's extremes between them): the value there, its limit, time [s] from start."""
 
     bound: str
     value: float
@@ -96,12 +100,17 @@ class Envelope:
     def __post_init__(self):
         for name in BOUNDS:
             value = getattr(self, name)
-            value = tuple(float(v) for v in value) if name.endswith('range') else float(value)
-            object.__setattr__(self, name, value)
-            bad = _spec(name).check(list(value) if isinstance(value, tuple) else value)
+            ranged = name.endswith('range')
+            try:        # judged as given (a bool or text is refused, not converted)
+                bad = _spec(name).check(list(value) if ranged else value)
+            except TypeError:               # a number where a range belongs
+                bad = f'parameter {PREFIX}{name} = {value!r} refused: allowed ' \
+                      f'{_spec(name).allowed()}'
             if bad:
                 raise ValueError(bad)
-            if name.endswith('range') and not value[0] < value[1]:
+            value = tuple(float(v) for v in value) if ranged else float(value)
+            object.__setattr__(self, name, value)
+            if ranged and not value[0] < value[1]:
                 raise ValueError(f'parameter {PREFIX}{name} = {list(value)!r} refused: need '
                                  'min < max')
 
@@ -146,12 +155,14 @@ def _segment_extremes(t, p, m):
         c = (a1 - a0) / (2.0 * h)
         tau_v = np.where(a0 * a1 < 0.0, a0 / (a0 - a1) * h, np.nan)
         v_ext = m0 + a0 * tau_v + c * tau_v * tau_v
-        # Positions' interior extremes: roots of v(tau) = 0 in (0, h).
+        # Positions' interior extremes: roots of v(tau) = 0 in (0, h), in the form without
+        # cancellation (w = -(a0 + sign(a0) sqrt(disc))/2, roots m0/w and w/c), which also
+        # gives the root of the linear case c = 0.
         disc = a0 * a0 - 4.0 * c * m0
         root = np.sqrt(np.where(disc >= 0.0, disc, np.nan))
-        lin = np.abs(c) < 1e-300
-        r1 = np.where(lin, -m0 / a0, (-a0 - root) / (2.0 * c))
-        r2 = np.where(lin, np.nan, (-a0 + root) / (2.0 * c))
+        w = -0.5 * (a0 + np.copysign(root, a0))
+        r1 = m0 / w
+        r2 = w / c
     taus = []
     for r in (r1, r2):
         taus.append(np.where((r > 0.0) & (r < h), r, np.nan))
@@ -170,22 +181,21 @@ def check_points(env, times, positions, velocities):
                                               'ddtheta_k_max'))):
         p, m = pos[:, col], vel[:, col]
         lo, hi = getattr(env, rng)
-        # candidates: (time, value) pairs per bound
+        # (times, values) of the candidates per bound
         cand_p = [(t, p)]
-        cand_v = [(t, np.abs(m))]
-        cand_a = []
+        cand_v, cand_a = [], []     # a single point is a setpoint: its velocity is not used
         if len(t) > 1:
             a0, a1, v_ext, tau_v, pos_ext, taus = _segment_extremes(t, p, m)
             cand_a = [(t[:-1], np.abs(a0)), (t[1:], np.abs(a1))]
-            cand_v.append((t[:-1] + tau_v, np.abs(v_ext)))
+            cand_v = [(t, np.abs(m)), (t[:-1] + tau_v, np.abs(v_ext))]
             cand_p += [(t[:-1] + tau, pe) for tau, pe in zip(taus, pos_ext)]
-        out_p = [(tt, vv) for tt, vv in cand_p]
-        v = _first(out_p, lambda x: (x < lo) | (x > hi))
+        slack = REL_TOL * (hi - lo)
+        v = _first(cand_p, lambda x: (x < lo - slack) | (x > hi + slack))
         if v is not None:
             found.append(Violation(rng, v[1], (lo, hi), v[0], 'rad'))
         for name, cands, unit in ((vmax, cand_v, 'rad/s'), (amax, cand_a, 'rad/s^2')):
             lim = getattr(env, name)
-            v = _first(cands, lambda x, lim=lim: x > lim * (1.0 + 1e-9))
+            v = _first(cands, lambda x, lim=lim: x > lim * (1.0 + REL_TOL))
             if v is not None:
                 found.append(Violation(name, v[1], lim, v[0], unit))
     return sorted(found, key=lambda v: v.t)
