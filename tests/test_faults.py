@@ -477,7 +477,12 @@ PPC_BAD_RUNTIME = [('q.kappa', -1.0), ('v_theta.a', 0.0), ('q.l', -4.0), ('q.rho
                    ('theta_k.rho_inf', 0.1), ('v_q.M', 1.5), ('theta.M', -0.5),
                    ('reference_theta_k_limits', [0.3, 2.6]), ('funnel_init', 'loose'),
                    ('on_violation', 'explode'), ('voltage_limit', -24.0),
-                   ('state_timeout', 0.0)]
+                   ('state_timeout', 0.0), ('reference_envelope.dq_max', 0.0),
+                   ('reference_envelope.q_range', [1.5, 0.4]),
+                   ('reference_envelope.theta_k_range', [2.0, 2.5]),
+                   ('reference_envelope.dtheta_k_max', 0.4),     # < reference_blend_rate
+                   ('reference_blend_rate', [0.6, 0.5]),         # > reference_envelope.dq_max
+                   ('reference_envelope_policy', 'ignore')]
 SIM_BAD_RUNTIME = [('plant.M', -1.0), ('plant.theta_k_max', 2.6), ('plant.K_E', 0.0),
                    ('voltage_limit', 0.0), ('substeps', 0), ('command_timeout', -1.0),
                    ('initial_state', [1.0, 0.0, 1.0, 0.0, 2.45, 0.0]),

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rcl_interfaces.msg import Log
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -19,6 +20,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from claims import (PAPER_1KHZ_BREAK_S, PAPER_10KHZ_RATIO_Q, PAPER_10KHZ_RATIO_THETA_K,
                     RHO_INF_OUTPUTS, within)
+from envelope_cases import EXPECTED, only_one_bound_violated
 from rosutil import ros_executor, spin_future, spin_until
 from vsj_bringup.harness import closed_loop, paper_trajectory_msg
 from vsj_bringup.procs import stop
@@ -403,3 +405,192 @@ def test_a_reference_jump_outside_the_funnel_is_blended_in():
         assert traj.sample(traj.duration_s) == pytest.approx((1.3, 2.2))
         mid = np.array(traj.sample(traj.duration_s / 2))
         assert np.all(mid > (1.01, 2.15)) and np.all(mid < (1.3, 2.2))
+
+
+# --- the reference envelope (vsj_ppc_ros.envelope) -------------------------------------------
+def _outside_msg(bound):
+    """A JointTrajectory violating the default envelope's `bound` alone (envelope_cases)."""
+    t, pos, vel = only_one_bound_violated()[bound]
+    return trajectory_msg(t, pos[:, 0], pos[:, 1], vel[:, 0], vel[:, 1])
+
+
+class RosoutListener(Node):
+    """/rosout of the test's context: WARN (or worse) lines of vsj_ppc."""
+
+    def __init__(self, context):
+        super().__init__('rosout_listener', context=context)
+        self.logs = []
+        self.create_subscription(Log, '/rosout', self.logs.append,
+                                 QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+
+    def warnings(self, text):
+        return [m.msg for m in self.logs if m.name == 'vsj_ppc' and m.level >= Log.WARN
+                and text in m.msg]
+
+
+@contextlib.contextmanager
+def running_loop(**params):
+    """ppc_and_plant with the law running on a setpoint (references go to the intake's
+    worker from here on) and a /rosout listener."""
+    with ppc_and_plant(**params) as (executor, ppc, plant):
+        rosout = RosoutListener(plant.context)
+        executor.add_node(rosout)
+        plant.ref_pub.publish(setpoint())
+        plant.state(0.0)
+        assert spin_until(executor, lambda: ppc.controller.active and plant.commands, 5.0)
+        yield executor, ppc, plant, rosout
+
+
+def test_a_reference_inside_the_envelope_is_taken_and_nothing_is_counted():
+    with running_loop() as (executor, ppc, plant, _):
+        plant.ref_pub.publish(paper_trajectory_msg(2.0))
+        assert spin_until(executor, lambda: ppc.stats['references'] == 2, 5.0)
+        assert ppc.stats['rejected_references'] == {}
+        assert ppc.stats['references_outside_envelope'] == 0
+        assert spin_until(executor, lambda: plant.ppc_diag()[1].get(
+            'references_outside_envelope') == '0' and plant.ppc_diag()[0].level ==
+            DiagnosticStatus.OK, 5.0)
+
+
+@pytest.mark.parametrize('bound', list(EXPECTED))
+def test_a_reference_outside_one_bound_is_refused_naming_the_bound_value_and_time(bound):
+    """Default policy refuse, while the law runs (parsed and judged on the intake's worker):
+    rejected as outside_envelope, the last valid reference kept, one warning line naming
+    the bound, the value and the time."""
+    with running_loop() as (executor, ppc, plant, rosout):
+        good = ppc.supervisor.trajectory
+        plant.ref_pub.publish(_outside_msg(bound))
+        assert spin_until(executor, lambda: ppc.stats['rejected_references'], 5.0)
+        assert ppc.stats['rejected_references'] == {'outside_envelope': 1}
+        assert ppc._intake.submitted == 1                # judged on the worker, off the loop
+        assert ppc.supervisor.trajectory is good and ppc.stats['references'] == 1
+        assert spin_until(executor, lambda: rosout.warnings('outside_envelope'), 5.0)
+        line = rosout.warnings('outside_envelope')[0]
+        value_text = EXPECTED[bound][1]
+        assert line.startswith('rejected reference (outside_envelope): reference outside the '
+                               f'envelope: {value_text} at t = 0.0000 s'), line
+        assert f'reference_envelope.{bound} = ' in line and 'also' not in line, line
+        assert spin_until(executor, lambda: plant.ppc_diag()[1].get(
+            'rejected_reference_outside_envelope') == '1', 5.0)
+        plant.state(1e-3)                       # the loop goes on with the kept reference
+        assert spin_until(executor, lambda: len(plant.commands) == 2, 5.0)
+
+
+def test_policy_warn_takes_the_reference_counts_it_and_warns_once():
+    with running_loop(reference_envelope_policy='warn') as (executor, ppc, plant, rosout):
+        plant.ref_pub.publish(_outside_msg('dq_max'))
+        assert spin_until(executor, lambda: ppc.stats['references'] == 2, 5.0)
+        assert ppc.stats['references_outside_envelope'] == 1
+        assert ppc.stats['rejected_references'] == {}
+        assert ppc.supervisor.trajectory is not None
+        assert spin_until(executor, lambda: rosout.warnings('reference_envelope_policy warn'),
+                          5.0)
+        (line,) = rosout.warnings('reference outside the envelope')
+        assert '|dq_d/dt| = 0.6 rad/s at t = 0.0000 s > reference_envelope.dq_max' in line
+        assert spin_until(executor, lambda: plant.ppc_diag()[1].get(
+            'references_outside_envelope') == '1', 5.0)
+        status = plant.ppc_diag()[0]
+        assert status.level == DiagnosticStatus.WARN and 'outside the envelope' in \
+            status.message
+
+
+def test_policy_off_takes_the_reference_without_judging_it():
+    with ppc_and_plant(reference_envelope_policy='off') as (executor, ppc, plant):
+        plant.ref_pub.publish(_outside_msg('ddq_max'))     # before any state: parsed at once
+        assert spin_until(executor, lambda: ppc.stats['references'] == 1, 5.0)
+        assert ppc.stats['references_outside_envelope'] == 0
+        assert ppc.stats['rejected_references'] == {}
+
+
+def test_the_envelope_and_its_policy_are_read_when_a_reference_comes():
+    """Before activation (parsed on the executor's thread) and while the law runs (on the
+    intake's worker): a runtime change of a bound or of the policy applies to the next
+    reference."""
+    with ppc_and_plant() as (executor, ppc, plant):
+        plant.ref_pub.publish(_outside_msg('q_range'))
+        assert spin_until(executor, lambda: ppc.stats['rejected_references'], 5.0)
+        assert ppc.stats['rejected_references'] == {'outside_envelope': 1}
+        assert ppc.set_parameters([Parameter('reference_envelope.q_range',
+                                             value=[0.4, 1.7])])[0].successful
+        plant.ref_pub.publish(_outside_msg('q_range'))
+        assert spin_until(executor, lambda: ppc.stats['references'] == 1, 5.0)
+        plant.ref_pub.publish(setpoint())
+        assert spin_until(executor, lambda: ppc.stats['references'] == 2, 5.0)
+        plant.state(0.0)
+        assert spin_until(executor, lambda: ppc.controller.active, 5.0)
+        plant.ref_pub.publish(_outside_msg('theta_k_range'))
+        assert spin_until(executor, lambda: sum(ppc.stats['rejected_references'].values())
+                          == 2, 5.0)
+        assert ppc.set_parameters([Parameter('reference_envelope_policy',
+                                             value='warn')])[0].successful
+        plant.ref_pub.publish(_outside_msg('theta_k_range'))
+        assert spin_until(executor, lambda: ppc.stats['references'] == 3, 5.0)
+        assert ppc.stats['references_outside_envelope'] == 1
+        assert ppc.stats['rejected_references'] == {'outside_envelope': 2}
+
+
+def test_a_reference_outside_several_bounds_names_the_first_and_lists_the_others():
+    with running_loop() as (executor, ppc, plant, rosout):
+        t = np.array([0.0, 0.1])
+        plant.ref_pub.publish(trajectory_msg(t, [1.0, 1.6], [2.2, 2.2], [0.0, 0.0],
+                                             [0.0, 0.0]))
+        assert spin_until(executor, lambda: rosout.warnings('outside_envelope'), 5.0)
+        line = rosout.warnings('outside_envelope')[0]
+        # 0.6 rad in h = 0.1 s from rest to rest (chord 6 rad/s): |d2q/dt2| = 6 * 6 / h =
+        # 360 rad/s^2 at t = 0 first, then |dq/dt| = 1.5 * 6 rad/s at t = 0.05 s, then
+        # q_d = 1.6 rad at t = 0.1 s.
+        assert '|d2q_d/dt2| = 360 rad/s^2 at t = 0.0000 s' in line, line
+        assert line.endswith('; also reference_envelope.dq_max, reference_envelope.q_range'), line
+
+
+@pytest.mark.parametrize('params, text', [
+    ({'reference_envelope.dq_max': 0.0}, 'reference_envelope.dq_max = 0.0 refused: allowed '
+     '(0, inf) rad/s'),
+    ({'reference_envelope.ddtheta_k_max': -6.0}, 'reference_envelope.ddtheta_k_max = -6.0'),
+    ({'reference_envelope.q_range': [1.5, 0.4]}, 'reference_envelope.q_range = [1.5, 0.4] '
+     'refused: need min < max'),
+    ({'reference_envelope.q_range': [0.4, 1.5, 2.0]}, 'reference_envelope.q_range = '
+     '[0.4, 1.5, 2.0] refused: allowed 2 values'),
+    ({'reference_envelope.theta_k_range': [2.0, 2.5]}, 'reference_envelope.theta_k_range = '
+     '[2.0, 2.5] refused: allowed 2 values, each in [0.3, 2.4] rad'),
+    ({'reference_envelope_policy': 'ignore'}, 'reference_envelope_policy = \'ignore\' '
+     'refused: allowed one of refuse | warn | off'),
+    # the cross-checks: the envelope within the hard stops, the blend within its rates
+    ({'reference_theta_k_limits': [0.3, 2.25]}, 'parameters reference_envelope.theta_k_range = '
+     '[2.1, 2.3], reference_theta_k_limits = [0.3, 2.25] refused: allowed '
+     'reference_envelope.theta_k_range within reference_theta_k_limits'),
+    ({'reference_envelope.theta_k_range': [0.25, 2.3]}, 'reference_envelope.theta_k_range = '
+     '[0.25, 2.3] refused'),
+    ({'reference_blend_rate': [0.6, 0.5]}, 'parameters reference_blend_rate = [0.6, 0.5], '
+     'reference_envelope.dq_max = 0.5 refused: allowed reference_blend_rate of q in (0, '
+     'reference_envelope.dq_max] = (0, 0.5] rad/s'),
+    ({'reference_blend_rate': [0.5, 0.9]}, 'reference_envelope.dtheta_k_max = 0.8 refused: '
+     'allowed reference_blend_rate of theta_k in (0, reference_envelope.dtheta_k_max]'),
+    ({'reference_envelope.dtheta_k_max': 0.4}, 'parameters reference_blend_rate = [0.5, 0.5], '
+     'reference_envelope.dtheta_k_max = 0.4 refused'),
+])
+def test_bad_envelope_parameters_are_refused_at_start_and_at_runtime(params, text):
+    with ros_executor() as (executor, context):
+        with pytest.raises(ValueError) as err:
+            _ppc(context, **params)
+        assert text in str(err.value)
+        ppc = _ppc(context)
+        executor.add_node(ppc)
+        before = dict(ppc._params.values)
+        res = ppc.set_parameters_atomically([Parameter(k, value=v) for k, v in params.items()])
+        assert not res.successful and text in res.reason, res.reason
+        assert ppc._params.values == before
+
+
+def test_the_envelope_and_the_blend_change_together_atomically():
+    with ros_executor() as (executor, context):
+        ppc = _ppc(context, **{'reference_envelope.dq_max': 0.3,
+                               'reference_blend_rate': [0.3, 0.5]})
+        executor.add_node(ppc)
+        assert not ppc.set_parameters([Parameter('reference_envelope.dq_max',
+                                                 value=0.2)])[0].successful
+        res = ppc.set_parameters_atomically([
+            Parameter('reference_envelope.dq_max', value=0.2),
+            Parameter('reference_blend_rate', value=[0.2, 0.5])])
+        assert res.successful, res.reason
+        assert ppc._params['reference_envelope.dq_max'] == 0.2

@@ -23,6 +23,11 @@ nothing here imports the plant).
   state (the state stream was interrupted: a restarted real-time simulator) gets 0 V and a
   report; the law then re-arms (bumpless, funnels re-initialized) from the next valid state.
   A malformed state or reference is rejected, counted and reported.
+* Envelope: a reference is judged against `reference_envelope.*` (vsj_ppc_ros.envelope: q_d,
+  theta_kd and their first two derivatives on the interpolant the law follows) on the
+  intake's thread, before the loop sees it. `reference_envelope_policy` refuse (default:
+  rejected as `outside_envelope`, naming the bound, the value and the time), warn (taken,
+  one warning, counted as `references_outside_envelope`) or off.
 """
 import math
 import sys
@@ -44,6 +49,7 @@ from vsj_msgs_py.trajectory_cdr import trajectory_arrays_from_cdr
 from vsj_msgs_py.views import (MessageError, command_msg, diagnostic_array,
                                joint_state_to_arrays, signals_msg, stamp_ns)
 from vsj_ppc_ros import law, schema
+from vsj_ppc_ros.envelope import PREFIX as ENV_PREFIX, Envelope
 from vsj_ppc_ros.intake import ReferenceIntake, bound_gil_wait
 from vsj_ppc_ros.reference import Trajectory, TrajectoryError
 from vsj_ppc_ros.supervisor import (LAW, ON_CLOCK_WINDOW_S, ZERO, Supervisor,
@@ -71,6 +77,23 @@ def _cross_check(values):
         return (f'parameter reference_theta_k_limits = {[lo, hi]!r} refused: need 0 < min < '
                 f'max < stiffness_map.Delta/stiffness_map.n = {delta!r}/{n!r} = {bound:.6g} '
                 f'rad (eq 12)')
+    try:
+        env = Envelope.from_params(values)
+    except ValueError as exc:
+        return str(exc)
+    tk_lo, tk_hi = env.theta_k_range
+    if not lo <= tk_lo < tk_hi <= hi:
+        return (f'parameters {ENV_PREFIX}theta_k_range = {list(env.theta_k_range)!r}, '
+                f'reference_theta_k_limits = {[lo, hi]!r} refused: allowed '
+                f'{ENV_PREFIX}theta_k_range within reference_theta_k_limits [rad]')
+    rate = values['reference_blend_rate']
+    # A blend enters a reference at most this fast: within the envelope's rates.
+    for k, (output, bound) in enumerate((('q', 'dq_max'), ('theta_k', 'dtheta_k_max'))):
+        limit = getattr(env, bound)
+        if rate[k] > limit:
+            return (f'parameters reference_blend_rate = {list(rate)!r}, {ENV_PREFIX}{bound} = '
+                    f'{limit!r} refused: allowed reference_blend_rate of {output} in (0, '
+                    f'{ENV_PREFIX}{bound}] = (0, {limit:g}] rad/s')
     return None
 
 
@@ -84,7 +107,7 @@ class VsjPpcNode(ManagedNode):
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._last_state_steady_ns = None
         self._violations_logged = 0
-        self._stats = {'commands': 0}
+        self._stats = {'commands': 0, 'references_outside_envelope': 0}
         self._rejected_states = {}
         self._rejected_refs = {}
 
@@ -202,7 +225,10 @@ class VsjPpcNode(ManagedNode):
             if self._throttle('reference_rejected'):
                 self.get_logger().warning(f'rejected reference ({reason}): {detail}')
             return
-        stamp, new = parsed
+        stamp, new, outside = parsed
+        if outside is not None:             # reference_envelope_policy warn: taken, counted
+            self._stats['references_outside_envelope'] += 1
+            outside += ' (taken: reference_envelope_policy warn)'
         old, _, blend = self._sup.switch_reference(new, stamp,
                                                    self._params['reference_blend_margin'],
                                                    self._params['reference_blend_rate'])
@@ -210,14 +236,16 @@ class VsjPpcNode(ManagedNode):
                 f'at {new.start_s:.4f} s{blend}')
         if self._sup.active:        # off the loop's thread: the old one is freed there too
             self._intake.defer(self._log_and_release, text, old)
-            return
-        del old
-        if self._sup.waiting:
-            self._control_step()            # the waiting state gets its command first
-        if self._sup.active:                # just activated: the loop runs from here on
-            self._intake.defer(self._log_info, text)
         else:
-            self._log_info(text)
+            del old
+            if self._sup.waiting:
+                self._control_step()            # the waiting state gets its command first
+            if self._sup.active:                # just activated: the loop runs from here on
+                self._intake.defer(self._log_info, text)
+            else:
+                self._log_info(text)
+        if outside is not None:             # after the command, deferred while the law runs
+            self._log_note('reference_outside_envelope', outside)
 
     def _log_and_release(self, text, old):
         """On the intake's worker: log, then free the replaced reference a chunk at a time
@@ -227,8 +255,9 @@ class VsjPpcNode(ManagedNode):
             old.release()
 
     def _parse_reference(self, raw):
-        """Serialized JointTrajectory -> (stamp [ns], Trajectory with start NaN). Runs on
-        the intake's worker thread while the law runs (reads parameters only)."""
+        """Serialized JointTrajectory -> (stamp [ns], Trajectory with start NaN, text of its
+        envelope violation under policy warn or None). Runs on the intake's worker thread
+        while the law runs (reads parameters only)."""
         stamp, names, times, pos, vel = trajectory_arrays_from_cdr(raw)
         i_link = names.index(contract.JOINT_LINK)
         i_k = 1 - i_link
@@ -250,7 +279,25 @@ class VsjPpcNode(ManagedNode):
                                f'(stiffness {contract.stiffness(lo):.3g} .. '
                                f'{contract.stiffness(hi):.4g} Nm/rad)')
         vel2 = None if vel is None else np.column_stack([dq_d, dtk_d])
-        return stamp, Trajectory(math.nan, times, np.column_stack([q_d, tk_d]), vel2)
+        traj = Trajectory(math.nan, times, np.column_stack([q_d, tk_d]), vel2)
+        return stamp, traj, self._judge_envelope(traj)
+
+    def _judge_envelope(self, traj):
+        """`traj` against the envelope of the current parameters, under
+        `reference_envelope_policy`: None if inside (or off); raises MessageError
+        ('outside_envelope', the first violation's line) under refuse; that line under warn."""
+        policy = self._params['reference_envelope_policy']
+        if policy == 'off':
+            return None
+        found = Envelope.from_params(self._params.values).check_trajectory(traj)
+        if not found:
+            return None
+        text = found[0].text()
+        if len(found) > 1:
+            text += '; also ' + ', '.join(ENV_PREFIX + v.bound for v in found[1:])
+        if policy == 'refuse':
+            raise MessageError('outside_envelope', text)
+        return text
 
     # --- lifecycle (vsj_msgs_py.managed) ------------------------------------------------
     def on_managed_configure(self):
@@ -395,6 +442,10 @@ class VsjPpcNode(ManagedNode):
         elif (self._rejected_states or self._rejected_refs or stats['stale_states']
               or stats['stamp_backwards'] or stats['stamp_jumps']):
             level, text = DiagnosticStatus.WARN, 'rejected, stale or discontinuous input'
+        elif stats['references_outside_envelope']:
+            level = DiagnosticStatus.WARN
+            text = (f'{stats["references_outside_envelope"]} references outside the envelope '
+                    f'taken (reference_envelope_policy warn)')
         else:
             level = DiagnosticStatus.OK
             text = 'active' if sup.active else (

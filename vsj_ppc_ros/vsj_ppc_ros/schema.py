@@ -13,6 +13,7 @@ a [-] of the transformation (5); kappa [-] of (15)-(20); widen_margin [-] of act
 from vsj_msgs_py.contract import (DELTA_DEFAULT, K_E_DEFAULT, N_DEFAULT, PPC_LOOPS,
                                   THETA_K_MAX, THETA_K_MIN, VOLTAGE_LIMIT, VOLTAGE_LIMIT_MAX)
 from vsj_msgs_py.spec import AUTOSTART_SPEC, ParamSpec
+from vsj_ppc_ros.envelope import ENVELOPE_SPECS
 from vsj_ppc_ros.filters import VELOCITY_FILTERS
 
 LOOP_FIELDS = ('rho_0', 'rho_inf', 'l', 'M', 'a', 'kappa', 'widen_margin')
@@ -116,7 +117,7 @@ NODE_SPECS = STIFFNESS_MAP_SPECS + (
     ParamSpec('reference_theta_k_limits', [THETA_K_MIN, THETA_K_MAX], 'theta_k_d must lie '
               'in [min, max] (the actuator hard stops; limits 11-12)', 'rad', lo=0.0,
               length=2),
-)
+) + ENVELOPE_SPECS      # the references a config is for (vsj_ppc_ros.envelope)
 
 PPC_SPECS = LOOP_SPECS + POLICY_SPECS + NODE_SPECS
 SPECS = {spec.name: spec for spec in PPC_SPECS}
