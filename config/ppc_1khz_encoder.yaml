@@ -91,3 +91,12 @@ vsj_ppc:
     theta_r_integral: 22.343154119154104
     theta_r_integral_limit: 3.0
     state_timeout: 0.1
+    # The class of references this config is for (vsj_ppc_ros.envelope, the defaults);
+    # reference_envelope_policy (default refuse) decides about a reference outside it.
+    reference_envelope:
+      q_range: [0.4, 1.5]
+      dq_max: 0.5
+      ddq_max: 1.5
+      theta_k_range: [2.1, 2.3]
+      dtheta_k_max: 0.8
+      ddtheta_k_max: 6.0

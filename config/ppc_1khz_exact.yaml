@@ -86,3 +86,12 @@ vsj_ppc:
     on_violation: continue
     voltage_limit: 24.0
     state_timeout: 0.1
+    # The class of references this config is for (vsj_ppc_ros.envelope, the defaults);
+    # reference_envelope_policy (default refuse) decides about a reference outside it.
+    reference_envelope:
+      q_range: [0.4, 1.5]
+      dq_max: 0.5
+      ddq_max: 1.5
+      theta_k_range: [2.1, 2.3]
+      dtheta_k_max: 0.8
+      ddtheta_k_max: 6.0

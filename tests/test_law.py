@@ -15,6 +15,7 @@ import pytest
 import yaml
 
 from vsj_msgs_py.contract import PPC_LOOPS, PPC_SIGNAL_INDEX, PPC_SIGNAL_LABELS
+from vsj_ppc_ros.envelope import Envelope
 from vsj_ppc_ros.law import (LOOPS, FunnelInitError, LoopParams, PPC, PPCParams, band,
                              performance, performance_rate, transform, transform_dx,
                              transform_inv)
@@ -353,7 +354,12 @@ def test_yaml_is_table_ii_and_paper_gains():
     path = ROOT / 'config' / 'ppc_paper.yaml'
     section = yaml.safe_load(path.read_text())['vsj_ppc']['ros__parameters']
     assert set(section) == set(LOOPS) | {'funnel_init', 'on_violation', 'voltage_limit',
-                                         'state_timeout'}
+                                         'state_timeout', 'reference_envelope'}
+    # The default envelope, as floats (ROS double and double array).
+    assert {f'reference_envelope.{k}': v for k, v in section['reference_envelope'].items()} \
+        == Envelope().params()
+    assert all(type(x) is float for v in section['reference_envelope'].values()
+               for x in (v if isinstance(v, list) else [v]))
     for loop in LOOPS:
         assert set(section[loop]) == {'rho_0', 'rho_inf', 'l', 'M', 'a', 'kappa'}
         assert all(type(v) is float for v in section[loop].values())   # ROS double
@@ -597,7 +603,7 @@ def test_vectorized_with_n_1_and_shapes():
 
 # --- model-free by construction ---------------------------------------------------------------
 ROS_FREE = ('law', 'equations', 'activation', 'ppc_params', 'schema', 'supervisor', 'filters',
-            'reference', 'profiles')
+            'reference', 'profiles', 'envelope')
 
 
 def test_law_imports_neither_ros_nor_the_plant():

@@ -11,10 +11,11 @@ from rosutil import ros_executor, spin_until
 from vsj_msgs_py import contract, qos
 from vsj_msgs_py.views import trajectory_from_msg
 from vsj_ppc_ros import profiles
+from vsj_ppc_ros.envelope import Envelope
 from vsj_ppc_ros.profiles import paper_reference
 from vsj_ppc_ros.reference import (Blended, Trajectory, TrajectoryError, blend_duration,
                                    pchip_slopes, sampled, smoothstep5)
-from vsj_ppc_ros.reference_node import VsjReferenceNode, build_message
+from vsj_ppc_ros.reference_node import PROFILES, VsjReferenceNode, build_message
 
 
 def cubic(t):
@@ -138,6 +139,18 @@ def test_reference_messages_for_each_profile_and_unit():
                                                               'theta_k.frequency_hz': 1.0})):
         with pytest.raises(ValueError, match='actuator allows'):
             build_message(bad)
+
+
+@pytest.mark.parametrize('profile', PROFILES)
+def test_every_profile_with_its_defaults_is_inside_the_default_envelope(profile):
+    """What vsj-reference publishes with default parameters (the default profile is the
+    paper's: 10 s every 1 ms) is taken by a controller with the default envelope, judged as
+    the node judges it (the message's points and velocities, vsj_ppc_ros.envelope)."""
+    _, names, times, pos, vel = trajectory_from_msg(build_message(_values(profile=profile)))
+    assert names == [contract.JOINT_LINK, contract.JOINT_STIFFNESS_MOTOR]
+    assert Envelope().check_trajectory(Trajectory(0.0, times, pos, vel)) == []
+    if profile == 'paper':
+        assert len(times) == 10001 and times[1] == pytest.approx(1e-3)
 
 
 def test_reference_node_publishes_once_its_controller_is_matched():

@@ -8,6 +8,7 @@ from rclpy.parameter import Parameter, parameter_dict_from_yaml_file
 
 from vsj_msgs_py.spec import load_params_file, write_params_file
 from vsj_ppc_ros import law, ppc_node, schema
+from vsj_ppc_ros.envelope import ENVELOPE_SPECS, Envelope
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 PPC_CONFIGS = sorted((ROOT / 'config').glob('ppc_*.yaml')) + sorted(
@@ -46,6 +47,28 @@ def test_every_ppc_config_reads_writes_and_reads_back_identically(path, tmp_path
     assert law.PPCParams.from_yaml(out) == params
     assert load_params_file(out, 'vsj_ppc') == {**params.to_flat_dict(), **node_values}
     assert out.read_text().startswith('# written by the test\nvsj_ppc:\n  ros__parameters:\n')
+
+
+@pytest.mark.parametrize('path', sorted((ROOT / 'config').glob('ppc_*.yaml')),
+                         ids=lambda p: p.name)
+def test_every_shipped_ppc_config_states_its_reference_envelope(path):
+    """Every bound under `reference_envelope:`, as floats (ROS double, double array); the
+    node's schema holds them and its cross-check accepts the whole file."""
+    values = load_params_file(path, 'vsj_ppc')
+    env = Envelope().params()
+    assert set(env) <= set(values) and set(env) <= set(schema.NODE_KEYS)
+    for name in env:
+        assert all(type(x) is float for x in (values[name] if isinstance(values[name], list)
+                                              else [values[name]])), name
+    assert ppc_node._cross_check({**{s.name: s.default for s in schema.PPC_SPECS},
+                                  **values}) is None
+    if path.name == 'ppc_1khz.yaml':      # the defaults are this config's envelope
+        assert Envelope.from_params(values) == Envelope()
+
+
+def test_the_envelope_specs_are_the_nodes():
+    assert all(spec in schema.NODE_SPECS for spec in ENVELOPE_SPECS)
+    assert all(schema.SPECS[spec.name] is spec for spec in ENVELOPE_SPECS)
 
 
 def test_reader_follows_ros_precedence_as_rclpy_does(tmp_path):

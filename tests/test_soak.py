@@ -30,6 +30,7 @@ from vsj_msgs_py import contract
 from vsj_msgs_py.env import close_executor, make_executor
 from vsj_msgs_py.params import load_params_file
 from vsj_msgs_py.views import stamp_ns, trajectory_msg
+from vsj_ppc_ros.envelope import Envelope
 from vsj_ppc_ros.ppc_node import VsjPpcNode
 from vsj_ppc_ros.reference import sampled
 from vsj_sim_ros.sim_node import VsjSimNode
@@ -46,6 +47,11 @@ def soak_reference(t):
     20) rad (period 20 s, stiffness 170 -> 110..290 Nm/rad)."""
     t = np.asarray(t, dtype=float)
     return 1.0 + 0.1745 * np.sin(t), 2.15 + 0.1 * np.sin(2.0 * np.pi * t / 20.0)
+
+
+# [rad] Its theta_kd reaches 2.05 rad, below the shipped envelope (reference_envelope.
+# theta_k_range); the soak widens the envelope's lower end to this, for its own reference.
+SOAK_THETA_K_MIN = 2.0
 
 
 SOAK_GAINS = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'data',
@@ -112,6 +118,9 @@ def _rss_kb():
 @pytest.mark.slow
 def test_soak_lockstep_no_violation_bounded_memory_no_growing_queues():
     rate, vlim, ppc_params, label = soak_config()
+    env = Envelope.from_params(ppc_params)
+    ppc_params.update(env.scaled(theta_k_range=(SOAK_THETA_K_MIN, env.theta_k_range[1]))
+                      .params())
     traj = sampled(soak_reference, SOAK_S + 30.0, 0.01)       # velocities: C1 Hermite, 10 ms
     ref = trajectory_msg(traj.times, traj.positions[:, 0], traj.positions[:, 1],
                          traj.velocities[:, 0], traj.velocities[:, 1])
@@ -183,6 +192,7 @@ def test_soak_lockstep_no_violation_bounded_memory_no_growing_queues():
     assert counter.nonfinite == 0
     assert counter.max_ratio['q'] < 1.0 and counter.max_ratio['theta_k'] < 1.0
     assert stats['activations'] == 1 and stats['stale_states'] == 0
+    assert stats['rejected_references'] == {} and stats['references_outside_envelope'] == 0
     assert stats['commands'] == steps and counter.rows >= steps - 1
     # No growing queues: the loop never stalled, nothing is left behind.
     assert sim_stats['republished'] == republished0 and stats['repeated_stamps'] == 0

@@ -51,6 +51,7 @@ from vsj_studies.report import (add_backend_arguments, add_progress_argument, ne
 from vsj_studies.montecarlo import noise_vector
 from vsj_msgs_py.contract import PPC_LOOPS, VOLTAGE_LIMIT
 from vsj_ppc_ros import schema
+from vsj_ppc_ros.envelope import Envelope
 from vsj_ppc_ros.law import PPCParams
 from vsj_studies.tune_space import (INTEGRAL_BOUNDS, INTERMEDIATE, OUTPUT_LOOPS,
                                     SENSING_POLICIES, Space,
@@ -565,9 +566,10 @@ def _tune_from_args(a, search_m, x0, widen_margin, policies):
 
 
 def _write_result(a, result, command):
-    # The one params-file writer (PPCParams.to_yaml): every law parameter, read back exactly.
+    # The one params-file writer (PPCParams.to_yaml): every law parameter, read back exactly;
+    # the default reference envelope as in every shipped config (not searched here).
     result['params'].to_yaml(a.out, header_text(a.rate, a.voltage_limit, result, command),
-                             node_values={'state_timeout': 0.1})
+                             node_values={'state_timeout': 0.1, **Envelope().params()})
     print(f'verified: {result["verified"]}')
     data = [a.out]
     if a.report:
