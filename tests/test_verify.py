@@ -201,15 +201,15 @@ def test_a_reference_outside_the_envelope_names_the_bound_and_fails(tmp_path, ca
     assert v.bound == 'dq_max' and t_cross <= v.t <= t_cross + DT
     assert 0.5 < v.value <= 0.5 + 1.2 * math.cos(2.0 * t_cross) * DT
     assert fig.read_bytes().startswith(b'\x89PNG')
-    # A config that states a wider bound takes it (the others keep their defaults).
+    # A config that states a wider bound takes it (the others as the config states them).
     values = load_params_file(EXACT, 'vsj_ppc')
     values['reference_envelope.dq_max'] = 0.7
     wider = tmp_path / 'wider.yaml'
     write_params_file(wider, 'vsj_ppc', values)
     report = verify.verify(wider, load_csv(csv_path), plants=2, duration_s=0.2,
                            noise_rad=1e-9)
-    assert report.inside and report.envelope_from_config == ('dq_max',)
-    assert report.envelope.ddq_max == Envelope().ddq_max
+    assert report.inside and 'dq_max' in report.envelope_from_config
+    assert report.envelope.dq_max == 0.7 and report.envelope.ddq_max == Envelope().ddq_max
 
 
 def test_margins_bisect_to_the_documented_resolution():

@@ -23,6 +23,7 @@ Seeds: member i of seed k is drawn from its own stream (k, i), so it does not de
 many members are drawn. Gains are trained on TRAINING_SEED and verified on
 VERIFICATION_SEED (disjoint streams).
 """
+import threading
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -72,6 +73,30 @@ class EnvelopeReferences:
                 kw[name] = value[idx]
         return EnvelopeReferences(**kw)
 
+    def tile(self, reps):
+        """Each member repeated `reps` times consecutively (member i -> runs i*reps..)."""
+        return self.subset(np.repeat(np.arange(self.n), reps))
+
+    def repeat(self, reps):
+        """The whole set repeated `reps` times (member i -> runs i, i + n, ...)."""
+        return self.subset(np.tile(np.arange(self.n), reps))
+
+    @classmethod
+    def concat(cls, refs):
+        """The members of several sets, in order (seed and duration of the first)."""
+        kw = {f.name: getattr(refs[0], f.name) for f in fields(cls)}
+        for name, value in kw.items():
+            if isinstance(value, np.ndarray):
+                kw[name] = np.concatenate([getattr(r, name) for r in refs])
+        return cls(**kw)
+
+    def _keys(self):
+        """One bytes key per member: its defining numbers (equal keys, equal references)."""
+        rows = np.concatenate([getattr(self, f.name).reshape(self.n, -1).astype(float)
+                               for f in fields(self)
+                               if isinstance(getattr(self, f.name), np.ndarray)], axis=1)
+        return [r.tobytes() for r in rows]
+
     def _deviation(self, t, order):
         """d_c and its derivatives up to `order` at times t (M,): (order + 1, M, N, 2)."""
         t = np.asarray(t, dtype=float).reshape(-1)[:, None, None, None]     # (M, 1, 1, 1)
@@ -113,11 +138,26 @@ class EnvelopeReferences:
 
     def table(self, t):
         """(q_d, theta_kd) at the times t (M,) for every member: (N, M, 2) [rad] (the
-        kernel's sampled-reference input, one call instead of one per step)."""
-        out = np.empty((self.n, len(np.reshape(t, -1)), 2))
-        for lo in range(0, self.n, _CHUNK):
-            part = self.subset(np.arange(lo, min(self.n, lo + _CHUNK)))
-            out[lo:lo + part.n] = part.derivatives(t, order=0)[0].transpose(1, 0, 2)
+        kernel's sampled-reference input, one call instead of one per step). A member met
+        before at the same times is copied from a cache (a tuner runs each of its references
+        once per candidate)."""
+        t = np.asarray(t, dtype=float).reshape(-1)
+        tkey = (len(t), t[0], t[-1]) if len(t) else (0,)
+        keys = [(tkey, k) for k in self._keys()]
+        out = np.empty((self.n, len(t), 2))
+        with _TABLES_LOCK:
+            todo = []
+            for i, k in enumerate(keys):
+                if k in _TABLES:
+                    out[i] = _TABLES[k]
+                else:
+                    todo.append(i)
+        for lo in range(0, len(todo), _CHUNK):
+            idx = np.array(todo[lo:lo + _CHUNK])
+            out[idx] = self.subset(idx).derivatives(t, order=0)[0].transpose(1, 0, 2)
+            with _TABLES_LOCK:
+                for i in idx:
+                    _remember(keys[i], out[i])
         return out
 
     def __call__(self, t):
@@ -149,6 +189,18 @@ class EnvelopeReferences:
         shape = '/'.join(SHAPES[k] for k in self.shape[i])
         return (f'seed {self.seed} member {i}: {shape}, start ({self.start[i, 0]:.3f}, '
                 f'{self.start[i, 1]:.3f}) rad, fill {self.fill[i]:.2f}')
+
+
+_TABLES = {}                       # (times, member key) -> (M, 2) table, oldest first
+_TABLES_LOCK = threading.Lock()    # the kernel's shards sample in threads
+_TABLE_VALUES = 5e7                # values kept in _TABLES (400 MB of float64)
+
+
+def _remember(key, row):
+    """Keep a member's table, dropping the oldest beyond _TABLE_VALUES."""
+    _TABLES[key] = row.copy()
+    while len(_TABLES) * row.size > _TABLE_VALUES and len(_TABLES) > 1:
+        del _TABLES[next(iter(_TABLES))]
 
 
 def _channel(rng, shape, fade_mode):
