@@ -251,13 +251,24 @@ def cross(refs, plants, n_plants):
     """All (reference, plant) pairs, reference-major: run i*n_plants + j = member i, plant j.
 
     Returns (References (R*P,), VSAParams (R*P,), x0 (R*P, 6)); x0 from `scenario_states`
-    with the nominal plant (the same start whatever the perturbed plant is).
+    with the nominal plant (the same start whatever the perturbed plant is); for a set of
+    `random_refs` references, at rest on each run's own plant (`start_states`).
     """
     r = refs.tile(n_plants)
     idx = np.tile(np.arange(n_plants), refs.n)
     p = subset_plant(broadcast_plant(plants, n_plants), idx)
+    if hasattr(refs, 'initial_states'):     # random_refs: each joint at rest on its plant
+        return r, p, r.initial_states(p)
     x0 = np.repeat(scenario_states(refs), n_plants, axis=0)
     return r, p, x0
+
+
+def start_states(refs, plants):
+    """x(0) of runs (refs, plants) paired one to one: a random_refs set at rest on each
+    run's plant (`EnvelopeReferences.initial_states`), a family by `scenario_states`."""
+    if hasattr(refs, 'initial_states'):
+        return refs.initial_states(plants)
+    return scenario_states(refs)
 
 
 class TrajectoryReference:

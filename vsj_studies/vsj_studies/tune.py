@@ -49,6 +49,8 @@ from vsj_studies.delays import DelayModel
 from vsj_studies.report import (add_backend_arguments, add_progress_argument, new_figure,
                                 print_written, progress_bar, save_figure)
 from vsj_studies.montecarlo import noise_vector
+from vsj_studies.random_refs import TRAINING_SEED, random_references
+from vsj_studies.scenarios import start_states
 from vsj_msgs_py.contract import PPC_LOOPS, VOLTAGE_LIMIT
 from vsj_ppc_ros import schema
 from vsj_ppc_ros.envelope import Envelope
@@ -63,7 +65,10 @@ __all__ = ['tune', 'main', 'evaluate', 'Scenarios', 'Space', 'space_bounds',
            'OUTPUT_LOOPS', 'INTERMEDIATE', 'FAMILIES', 'CORNERS', 'CHAINS', 'INTEGRAL_BOUNDS',
            'conditions_from_args']
 
-FAMILIES = ('paper', 'small', 'standard', 'mixed-small', 'mixed-standard')
+FAMILIES = ('paper', 'small', 'standard', 'mixed-small', 'mixed-standard', 'envelope')
+# 'envelope' (`training_set`): references of random_refs in training and in the tuner's
+# verification.
+ENVELOPE_REFS = (12, 40)
 RATIO_OUT = 0.8          # spec: max |e|/rho of both outputs
 RATIO_INTER = 0.95       # soft margin of the intermediate loops in the score
 
@@ -99,14 +104,14 @@ class Scenarios:
 
     @classmethod
     def from_lists(cls, ref_list, plant_list):
-        refs = batch.References.concat(ref_list)
+        refs = type(ref_list[0]).concat(ref_list)
         plants = batch.model.VSAParams(**{
             f: np.array([float(np.asarray(getattr(p, f)).reshape(-1)[0]) for p in plant_list])
             for f in batch.model.PARAM_SPECS})
         obj = cls.__new__(cls)
         obj.refs = refs
         obj.plants = plants
-        obj.x0 = batch.scenario_states(refs)
+        obj.x0 = start_states(refs, plants)
         obj.n = refs.n
         return obj
 
@@ -182,19 +187,31 @@ def corner_plant(name, spread, base=None):
                            for k, sign in CORNERS[name].items()})
 
 
-def training_set(spread, n_plants, seed, kind='small', corners=False):
+def training_set(spread, n_plants, seed, kind='small', corners=False, role='train'):
     """Family `kind` x (nominal plant, the two corner plants if `corners`, n_plants random
     plants at +-spread).
 
     kind 'mixed-small' / 'mixed-standard': the union of the paper's reference x those
     plants (the Monte Carlo of the issue's spec) and the family 'small' / 'standard' x
     the nominal (and corner) plants only, so that plant and reference robustness are
-    asked for at the cost of (plants + family) runs instead of (plants x family)."""
+    asked for at the cost of (plants + family) runs instead of (plants x family).
+
+    kind 'envelope': ENVELOPE_REFS references of random_refs over the default envelope,
+    seed TRAINING_SEED (role 'train') or TRAINING_SEED + 1 (role 'verify'): never its
+    VERIFICATION_SEED, on which the joint Monte Carlo (vsj-envelope-mc) verifies."""
+    if kind == 'envelope':
+        verify = role == 'verify'
+        refs = random_references(ENVELOPE_REFS[int(verify)], TRAINING_SEED + int(verify))
+        return _with_plants(refs, spread, n_plants, seed, corners)
     if kind.startswith('mixed-'):
         fam = training_set(spread, 0, seed, kind.split('-', 1)[1], corners)
         mc = training_set(spread, n_plants, seed, 'paper', corners)
         return Scenarios.union(mc, fam)
-    refs = batch.reference_family(kind)
+    return _with_plants(batch.reference_family(kind), spread, n_plants, seed, corners)
+
+
+def _with_plants(refs, spread, n_plants, seed, corners):
+    """Scenarios of refs x (nominal plant, corners if asked, n_plants random plants)."""
     plants, _ = batch.perturbed_plants(n_plants, spread, seed)
     fixed = [batch.model.TABLE_I] + ([corner_plant(c, spread) for c in CORNERS]
                                      if corners else [])
@@ -207,7 +224,7 @@ def training_set(spread, n_plants, seed, kind='small', corners=False):
 
 def verification_set(spread, n_plants, seed, kind='standard'):
     """Family `kind` x (nominal plant + n_plants fresh random plants at +-spread)."""
-    return training_set(spread, n_plants, seed + 1000, kind, corners=False)
+    return training_set(spread, n_plants, seed + 1000, kind, corners=False, role='verify')
 
 
 def _population(space, start, size, scale, seed):
