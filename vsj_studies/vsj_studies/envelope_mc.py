@@ -35,7 +35,6 @@ import argparse
 import math
 import os
 import sys
-from importlib import resources
 
 import numpy as np
 
@@ -53,17 +52,16 @@ from vsj_studies.report import (add_run_arguments, command_line, new_figure, pri
 DELAYS = ('constant', 'model')
 SENSING = ('exact', 'enc14')
 CORNERS = tuple((d, s) for d in DELAYS for s in SENSING)
-SHIPPED_DELAYS = 'answer_delays_1khz.npz'
+SHIPPED_DELAYS = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'data',
+                              'answer_delays_1khz.npz')
 
 
 def shipped_delay_model(block_s=2.0):
     """The DelayModel of the real-time runs recorded for this package
     (vsj_studies/data/answer_delays_1khz.npz; its `provenance` says how they were made)."""
-    ref = resources.files('vsj_studies').joinpath('data', SHIPPED_DELAYS)
-    with resources.as_file(ref) as path:
-        with np.load(path) as z:
-            seqs = [z[k].astype(float) * 1e-6 for k in sorted(z.files) if k.startswith('run')]
-            rate = float(z['rate_hz'])
+    with np.load(SHIPPED_DELAYS) as z:
+        seqs = [z[k].astype(float) * 1e-6 for k in sorted(z.files) if k.startswith('run')]
+        rate = float(z['rate_hz'])
     return DelayModel(seqs, rate, block_s)
 
 
