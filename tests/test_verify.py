@@ -23,6 +23,7 @@ from vsj_ppc_ros.envelope import Envelope
 from vsj_ppc_ros.profiles import paper_reference
 from vsj_ppc_ros.reference import (TrajectoryError, load_csv, pchip_slopes, sample_points,
                                    write_csv)
+from vsj_sim_ros import model
 from vsj_studies import verify
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -164,7 +165,11 @@ def test_paper_reference_passes_and_the_library_call_agrees_with_the_cli(tmp_pat
     assert doc['max_abs_u_V']['u_m'] <= contract.VOLTAGE_LIMIT
     # x(0): the paper's structure at the reference's first point.
     q0, tk0 = paper_reference(0.0)
-    np.testing.assert_allclose(doc['x0'], [q0, 0.0, q0 + 0.0248, 0.0, tk0, 0.0], atol=1e-12)
+    # At rest holding the first point: (6) gives sigma(theta_k) (theta - q) = m g l_c sin q.
+    p = model.TABLE_I
+    sigma = model.stiffness(tk0, p.K_E, p.Delta, p.n)
+    np.testing.assert_allclose(doc['x0'], [q0, 0.0, q0 + p.g_l * math.sin(q0) / sigma, 0.0,
+                                           tk0, 0.0], atol=1e-12)
     traj, source = verify.load_reference(csv_path)
     report = verify.verify(EXACT, traj, rate_hz=1000.0, plants=20, noise_rad=1e-9,
                            source=source)

@@ -264,8 +264,8 @@ def cross(refs, plants, n_plants):
 
 
 def start_states(refs, plants):
-    """x(0) of runs (refs, plants) paired one to one: a random_refs set at rest on each
-    run's plant (`EnvelopeReferences.initial_states`), a family by `scenario_states`."""
+    """x(0) of runs (refs, plants) paired one to one: a random_refs set or a trajectory at
+    rest on each run's plant (their `initial_states`), a family by `scenario_states`."""
     if hasattr(refs, 'initial_states'):
         return refs.initial_states(plants)
     return scenario_states(refs)
@@ -295,6 +295,14 @@ class TrajectoryReference:
 
     def subset(self, idx):
         return self
+
+    def initial_states(self, plant=model.TABLE_I):
+        """x(0) (N, 6) of a joint at rest holding the first point: the gravity equilibrium
+        (model.gravity_equilibrium) of `plant` (fields float or (N,)) there."""
+        q0, tk0 = self(0.0)
+        n = max([np.size(getattr(plant, f)) for f in model.PARAM_SPECS])
+        x, _ = model.gravity_equilibrium(np.full(n, q0), np.full(n, tk0), plant)
+        return x
 
 
 def as_callable_reference(reference):

@@ -19,8 +19,9 @@ first; read by the controller's own reader, a stiffness joint converted with the
   but Delta and n scaled by U(1 - spread, 1 + spread), `plants.perturbed_plants(seed)`, as
   vsj-montecarlo) that hold every funnel for `--duration` (default: to the reference's last
   point; 10 s for a single point) at `--rate` with the +-24 V supply, from x(0) at the
-  reference's start (`scenarios.scenario_states`: the paper's x(0) structure, q and theta_k
-  at the first point, at rest), on the compiled batch engine. Sensors: 'exact' = the
+  reference's start (at rest at the gravity equilibrium of each run's own plant at the
+  first point, `TrajectoryReference.initial_states`, as vsj-envelope-mc), on the compiled
+  batch engine. Sensors: 'exact' = the
   state with Gaussian noise `--noise` (default 1e-6 rad on q, theta, theta_k and 10 times
   that in rad/s on the velocities, `montecarlo.noise_vector`); 'enc14' = 14-bit encoders
   on q, theta, theta_k (2 pi / 2^14 rad) with velocities by backward difference
@@ -59,6 +60,7 @@ from vsj_ppc_ros.envelope import BOUNDS, ENVELOPE_SPECS, PREFIX, Envelope
 from vsj_ppc_ros.law import PPCParams
 from vsj_ppc_ros.reference import Trajectory, load_csv, outputs_from_joints
 from vsj_studies import batch
+from vsj_studies.scenarios import start_states
 from vsj_studies.montecarlo import noise_vector, plot_worst_ratios, summarize
 from vsj_studies.noise_study import sensor_fields
 from vsj_studies.report import (add_backend_arguments, add_progress_argument, command_line,
@@ -324,6 +326,7 @@ def monte_carlo(ppc, reference, x0, cond, *, early_stop=False, workers=1, engine
                 progress=False, desc=None):
     """(BatchResult, plant factors) of one condition (module docstring)."""
     plants, factors = batch.perturbed_plants(cond.plants, cond.spread, cond.seed)
+    x0 = start_states(reference, plants) if x0 is None else x0
     res = batch.simulate(ppc, plants, reference, rate_hz=cond.rate_hz,
                          duration=cond.duration_s, x0=x0, voltage_limit=cond.voltage_limit,
                          noise_seed=cond.seed,
@@ -417,9 +420,9 @@ def verify(config, trajectory, *, rate_hz=1000.0, delay_s=0.0, sensor='exact',
                      plants=plants, spread=spread, seed=seed, duration_s=duration_s,
                      voltage_limit=voltage_limit)
     reference = batch.TrajectoryReference(trajectory)
-    x0 = batch.scenario_states(reference)[0]
+    x0 = reference.initial_states()[0]          # the nominal plant's, for the report
     violations = envelope.check_trajectory(trajectory)
-    res, factors = monte_carlo(ppc, reference, x0, cond, workers=workers, engine=engine,
+    res, factors = monte_carlo(ppc, reference, None, cond, workers=workers, engine=engine,
                                progress=progress, desc='verify')
     summary = summarize(res, factors, cond.sensing().get('noise_std'))
     ok = np.asarray(res.ok, dtype=bool)
@@ -447,7 +450,7 @@ def verify(config, trajectory, *, rate_hz=1000.0, delay_s=0.0, sensor='exact',
 
         def hold_probability(c):
             if c not in seen:
-                r, _ = monte_carlo(ppc, reference, x0, c, early_stop=True, workers=workers,
+                r, _ = monte_carlo(ppc, reference, None, c, early_stop=True, workers=workers,
                                    engine=engine, progress=progress, desc='verify margin')
                 seen[c] = float(np.mean(r.ok))
             return seen[c]
