@@ -22,8 +22,9 @@ from vsj_sim_ros import model
 from vsj_studies import batch, kernel
 from vsj_studies.agreement import AGREEMENT_TRACE, NUDGES, STATE_TOL, compare, nudged
 from vsj_studies.delays import DelayModel
+from vsj_studies.montecarlo import noise_vector
 from vsj_studies.plants import perturbed_plants
-from vsj_studies.scenarios import reference_family, scenario_states
+from vsj_studies.scenarios import References, reference_family, scenario_states
 
 
 def both(ppc, plant=model.TABLE_I, reference='paper', **spec):
@@ -144,6 +145,42 @@ def test_sensors_filters_and_the_integral_extension():
         calm = np.setdiff1d(np.arange(a.n), c['sensitive'])
         np.testing.assert_allclose(b.max_true_ratio[calm], a.max_true_ratio[calm], rtol=1e-7)
         np.testing.assert_allclose(b.max_true_ratio, a.max_true_ratio, rtol=1e-2)
+
+
+def test_bumpless_activation_of_the_integral_extension(monkeypatch):
+    """theta_r_integral_init 'bumpless' (theta_i(t0) by kernel_core.bumpless_theta_i):
+    setpoints held from rest at poses 0.4 ... 1.5 rad. The encoder set (low-pass, integral,
+    1e-9 rad of noise) runs one by one (kernel_core); without its filter and noise, and with
+    k_I = 0 in one run (no integral there: theta_i = 0; it breaks v_theta), the runs go one
+    by one when traced and side by side (kernel_lanes) when not."""
+    q0 = np.array([0.4, 0.6, 0.8, 1.0, 1.2, 1.4, 1.5])
+    refs = References(q_off=q0, q_amp=0.0, tk_off=2.15, tk_step=0.0)
+    x0, _ = model.gravity_equilibrium(q0, 2.15)
+    enc = dataclasses.replace(PPCParams.from_yaml('config/ppc_1khz_encoder.yaml'),
+                              theta_r_integral_init='bumpless')
+    k_i = np.full(len(q0), enc.theta_r_integral)
+    k_i[3] = 0.0
+    plain = dataclasses.replace(enc, velocity_filter='none', theta_r_integral=k_i)
+    spec = dict(x0=x0, duration=1.0, voltage_limit=24.0)
+    for p, sensing in [(enc, dict(noise_std=noise_vector(1e-9), noise_seed=3)), (plain, {})]:
+        a, b, c = both(p, model.TABLE_I, refs, **spec, **sensing)
+        assert_agree(a, b, c)
+        assert c['sensitive'] == [] and c['max_state_diff'] <= STATE_TOL
+        assert a.ok.sum() >= len(q0) - 1
+    from vsj_studies import kernel_lanes
+    calls = []
+    run_lanes = kernel_lanes.run_lanes
+    monkeypatch.setattr(kernel, 'LANES_ENABLED', [True])
+    monkeypatch.setattr(kernel_lanes, 'run_lanes',
+                        lambda *args: calls.append(1) or run_lanes(*args))
+    lanes = batch.simulate(plain, model.TABLE_I, refs, engine='kernel', **spec)
+    assert calls
+    assert [lanes.first(i)[0] for i in range(a.n)] == [a.first(i)[0] for i in range(a.n)]
+    assert a.first(3)[0] == 'v_theta' and not a.ok[3]
+    np.testing.assert_array_equal(lanes.ok, a.ok)
+    np.testing.assert_allclose(lanes.x_final[a.ok], a.x_final[a.ok], rtol=0, atol=STATE_TOL)
+    for k in a.max_ratio:
+        np.testing.assert_allclose(lanes.max_ratio[k], a.max_ratio[k], rtol=1e-7, atol=1e-12)
 
 
 def test_late_commands_delays_and_delay_models():

@@ -377,7 +377,7 @@ def test_yaml_is_table_ii_and_paper_gains():
 def test_mapping_flat_nested_partial_and_unknown_keys():
     paper = PPCParams.paper()
     flat = paper.to_flat_dict()
-    assert len(flat) == 6 * 7 + 9 and flat["v_theta.kappa"] == 16.88   # 7 per loop, 9 policies
+    assert len(flat) == 6 * 7 + 10 and flat["v_theta.kappa"] == 16.88   # 7 per loop, 10 policies
     assert flat['theta.widen_margin'] == 0.1
     assert PPCParams.from_mapping(flat) == paper
     p = PPCParams.from_mapping({'q': {'kappa': 5}, 'v_theta.rho_0': 30.0,

@@ -314,6 +314,7 @@ def test_controller_parameters_are_validated_at_start_and_at_runtime():
         for name, value, text in (('q.rho_0', 0.005, 'q.rho_0'), ('theta.M', 1.5, 'theta.M'),
                                   ('v_k.kappa', -1.0, 'v_k.kappa'),
                                   ('on_violation', 'explode', 'on_violation'),
+                                  ('theta_r_integral_init', 'warm', 'theta_r_integral_init'),
                                   ('reference_theta_k_limits', [0.3, 2.6],
                                    'reference_theta_k_limits')):
             with pytest.raises(ValueError, match=text.replace('.', r'\.')):
@@ -326,6 +327,11 @@ def test_controller_parameters_are_validated_at_start_and_at_runtime():
             assert not res.successful and loop in res.reason and field in res.reason, res.reason
         assert ppc.set_parameters([Parameter('q.kappa', value=10.0)])[0].successful
         assert ppc.controller.params.loops['q'].kappa == 10.0   # inactive: applied at once
+        res = ppc.set_parameters([Parameter('theta_r_integral_init', value='warm')])[0]
+        assert not res.successful and 'zero | bumpless' in res.reason, res.reason
+        assert ppc.set_parameters([Parameter('theta_r_integral_init',
+                                             value='bumpless')])[0].successful
+        assert ppc.controller.params.theta_r_integral_init == 'bumpless'
 
 
 def test_three_processes_sim_ppc_reference(tmp_path):

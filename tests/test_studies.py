@@ -299,7 +299,7 @@ def test_tuner_writes_a_loadable_params_file(tmp_path, capsys):
     # Every law parameter (the shipped file leaves the defaulted ones out), read back exactly.
     assert set(params) == set(ref) | {'funnel_init_outputs', 'violation_margin',
                                       'velocity_filter', 'velocity_filter_hz', 'theta_r_integral',
-                                      'theta_r_integral_limit'}
+                                      'theta_r_integral_limit', 'theta_r_integral_init'}
     assert params['theta_r_integral'] == 0.0                # the paper's law unless asked
     assert PPCParams.from_yaml(rc_path).to_flat_dict() == report['params']
     for loop in PPC_LOOPS:

@@ -1,7 +1,8 @@
-"""Activation of the law: the initial funnels rho_i(t0) and the report of what was chosen.
+"""Activation of the law: the initial funnels rho_i(t0), the integral part theta_i(t0) of
+theta_r, and the report of what was chosen.
 
-The rule (funnel_init 'neutral' | 'widen' | 'strict') and its equations are in the module
-docstring of vsj_ppc_ros.law.
+The rules (funnel_init 'neutral' | 'widen' | 'strict'; theta_r_integral_init 'zero' |
+'bumpless') and their equations are in the module docstring of vsj_ppc_ros.law.
 """
 from dataclasses import dataclass
 
@@ -10,7 +11,10 @@ import numpy as np
 from vsj_msgs_py.contract import PPC_LOOPS as LOOPS
 from vsj_msgs_py.contract import PPC_OUTPUT_LOOPS as OUTPUT_LOOPS
 from vsj_msgs_py.numeric import fmt_value
-from vsj_ppc_ros.equations import CHAINS, ArrayLawOps, band, cascade
+from vsj_ppc_ros.equations import CHAINS, SIGNAL_THETA_R, ArrayLawOps, band, cascade
+
+
+THETA = LOOPS.index('theta')
 
 
 class FunnelInitError(ValueError):
@@ -82,6 +86,7 @@ class ActivationReport:
     cause: str = 'activate'     # 'activate' or 'rearm'
     applied: object = True
     mode: str = 'neutral'
+    theta_i: object = None      # theta_i(t0) [rad] with the integral extension, else None
 
     @property
     def widened(self):
@@ -114,18 +119,42 @@ class ActivationReport:
                     what += f'; {OUTPUT_REPLACED}'
 
             lines.append(f'  {name}: e(t0) = {fmt_value(li.e0)}, {what}')
+        if self.theta_i is not None:
+            lines.append(f'  theta_i(t0) = {fmt_value(self.theta_i)} rad (integral part of '
+                         f'theta_r)')
         return '\n'.join(lines)
+
+
+def bumpless_theta_i(theta, s_vq, M, rho_0, limit):
+    """theta_i(t0) of theta_r_integral_init 'bumpless' (law module docstring, Integral
+    extension): the theta loop starts at the neutral point of its configured funnel,
+
+        theta_i(t0) = clip(theta(t0) - s_vq(t0) - x_n rho_0, +-limit),
+        x_n = branch (1 - M)/2,  branch = +1 if theta(t0) - s_vq(t0) >= 0 else -1,
+
+    theta [rad], s_vq [rad] the v_q loop's signal at t0 (eq 17's right side), M, rho_0 [rad]
+    of the theta loop, limit [rad] = theta_r_integral_limit (floats or (N,) arrays). The
+    resulting error theta - s_vq - theta_i has the sign `branch` whether or not the clip
+    acts, so x_n is the neutral point of the band that error selects."""
+    d = theta - s_vq
+    x_n = np.where(d >= 0.0, 1.0, -1.0) * (1.0 - M) / 2.0
+    return np.clip(d - x_n * rho_0, -limit, limit)
 
 
 
 def initial_funnels(fields, X, R, t, mode, violation_margin, vectorized, theta_i=None,
-                    outputs_neutral=False):
+                    outputs_neutral=False, bumpless=None):
     """Initial funnels for states X (N, 6), references R (N, 2) at time t, in cascade order.
 
     fields: per loop {field: (N,) array} of LoopParams; mode: 'neutral' | 'widen' | 'strict'
     (the rule of the law's module docstring); vectorized: report (N,) arrays, else floats;
-    theta_i: (N,) integral part of theta_r kept through a re-arm (None: eq 17);
-    outputs_neutral: 'neutral' may re-centre the output loops too (funnel_init_outputs).
+    theta_i: (N,) integral part of theta_r (0 at a 'zero' activation, kept through a
+    re-arm; None: eq 17 without the integral extension); outputs_neutral: 'neutral' may
+    re-centre the output loops too (funnel_init_outputs); bumpless: None, or (mask (N,)
+    bool, limit (N,) [rad]): where mask, theta_i is replaced by `bumpless_theta_i` of the
+    v_q loop's signal s_vq(t0) (computed by this activation's cascade: it does not depend
+    on theta_i), and the funnels are then chosen with it. The theta_i used is the report's
+    `theta_i` ((N,) or a float; None without the integral).
     Returns
     (consts per loop of (N,) arrays, report, zero_bad (N,) bool, failure messages). Nothing is raised here,
     so that a batch re-arm can skip the systems it cannot re-arm; a failure is the first
@@ -163,6 +192,12 @@ def initial_funnels(fields, X, R, t, mode, violation_margin, vectorized, theta_i
                     lo, hi, zero_bad, outside)
         return consts[k]
 
+    if bumpless is not None:
+        mask, limit = bumpless
+        _, signals, _ = cascade(X.T, R.T, np.zeros(n), None, ArrayLawOps, init, np.zeros(n))
+        p = fields[THETA]                       # loop k regulates state component k
+        theta_i = np.where(mask, bumpless_theta_i(X[:, THETA], signals[SIGNAL_THETA_R],
+                                                  p['M'], p['rho_0'], limit), 0.0)
     cascade(X.T, R.T, np.zeros(n), None, ArrayLawOps, init, theta_i)
     failures = []
     for chain in CHAINS:
@@ -187,6 +222,8 @@ def initial_funnels(fields, X, R, t, mode, violation_margin, vectorized, theta_i
             break
     report = ActivationReport(t0=t, loops={
         LOOPS[k]: LoopInit(*(v if vectorized else v[0].item() for v in inits[k][:9])) for k in range(6)},
-        mode=mode)
+        mode=mode, theta_i=(None if theta_i is None else
+                            np.asarray(theta_i, dtype=float) if vectorized
+                            else float(np.reshape(theta_i, -1)[0])))
     zero_bad_any = np.any([inits[k][11] for k in range(6)], axis=0)
     return consts, report, zero_bad_any, failures

@@ -87,19 +87,50 @@ counted and logged, and `on_violation` applies:
                    'continue'.
 
 Integral extension (NOT the paper; theta_r_integral = k_I > 0 [1/s], default 0 = off).
-Eq (17) has no reference term (docs/findings.md#steady-output-error): the motor angle that holds the link where q_d
-asks must come out of e_vq, hence out of e_q, so the chain q -> u_m needs a large gain
-(docs/ppc.md gives its size), which amplifies measurement noise and quantization.
+Eq (17) has no reference term (docs/findings.md#steady-output-error): the motor angle that
+holds the link where q_d asks must come out of e_vq, hence out of e_q, so the chain
+q -> u_m needs a large gain (docs/ppc.md gives its size), which amplifies measurement noise
+and quantization.
 The extension adds an integral of the v_q loop's own signal s_vq (the right side of (17)):
 
     theta_r = s_vq + theta_i,   d theta_i/dt = k_I s_vq,   |theta_i| <= theta_r_integral_limit
 
 (rectangle rule: each update adds k_I s_vq (t - t_prev) after computing its command;
-theta_i = 0 at activation, kept through a re-arm and included in the theta loop's error
-there; held while 'zero_output' latches 0 V). The bias theta_r needs then comes from
-theta_i, and s_vq, e_vq and e_q can be small with small loop gains. It is model-free (it
-integrates a signal of the law). The paper's guarantees are not claimed for it: it is
-verified by simulation (docs/ppc.md).
+kept through a re-arm and included in the theta loop's error there; held while
+'zero_output' latches 0 V). The bias theta_r needs then comes from theta_i, and s_vq, e_vq
+and e_q can be small with small loop gains. It is model-free (it integrates a signal of the
+law). The paper's guarantees are not claimed for it: it is verified by simulation
+(docs/ppc.md).
+
+theta_i(t0) at activation (`PPC.activate`: also every activation of the node, its
+re-activation after ~/deactivate and its re-arm after a stale state) is set by
+theta_r_integral_init:
+
+    'zero' (default): theta_i(t0) = 0, so theta_r(t0) = s_vq(t0).
+    'bumpless': theta_i(t0) = clip(theta(t0) - s_vq(t0) - x_n rho_theta,0,
+                                   +-theta_r_integral_limit)   [rad],
+        x_n = branch (1 - M_theta)/2,  branch = +1 if theta(t0) - s_vq(t0) >= 0, else -1,
+        s_vq(t0) the right side of (17) in this activation's cascade (loops q and v_q, with
+        their funnels as funnel_init chooses them: it does not depend on theta_i),
+        rho_theta,0 the configured rho_0 of the theta loop. The funnels are then chosen by
+        funnel_init with this theta_i. Unless the clip acts, e_theta(t0) = x_n rho_theta,0:
+        the theta loop starts at the neutral point of its configured funnel (under
+        'neutral' rho_theta(t0) = rho_theta,0; for M_theta = 1, x_n = 0 and theta_r(t0) =
+        theta(t0)), eps_theta(t0) = 0 and v_theta(t0) = 0, whatever the pose. Clipped or
+        not, the error theta - s_vq - theta_i has the sign `branch`.
+
+Why 'bumpless': M_theta = 0 in Table II, so e_theta/rho_theta must stay in (0, 1), theta_r
+below theta by less than rho_theta. With theta_i(t0) = 0 a joint at rest at its setpoint q0
+starts from theta_r(t0) = s_vq(t0) = 0 (e_q = e_vq = 0), so e_theta(t0) = theta(t0) ~ q0 +
+g_l sin(q0)/sigma(theta_k) (the spring deflection that holds the link). Where
+2 theta(t0) <= rho_theta,inf the neutral point is out of reach and the configured funnel puts
+e/rho below 1/2 (eps_theta(t0) < 0: a large v_theta(t0) > 0 that can saturate the motor);
+above, the theta loop starts neutral at rho_theta(t0) = 2 theta(t0) and its error has to
+follow the shrinking funnel while theta_i grows from 0 towards theta, a transient that grows
+with the pose (docs/ppc.md, Integral extension). 'bumpless' starts every pose at the same
+point of the same theta funnel. A re-arm keeps theta_i (it is not re-initialized). Without
+the integral (theta_r_integral = 0, or k_I = 0 in a system of a batch)
+theta_r_integral_init has no effect.
 
 Violation counts (`violations`, `violations_total`) and the event log run over the life of
 the PPC object: neither activation nor re-arming resets them.
@@ -218,10 +249,11 @@ class PPC:
         self._signals = None
 
     # -- activation ------------------------------------------------------------------------
-    def _initial_funnels(self, X, R, t, mode, theta_i=None):
+    def _initial_funnels(self, X, R, t, mode, theta_i=None, bumpless=None):
         return initial_funnels(self._fields, X, R, t, mode, self.params.violation_margin,
                                self.vectorized, theta_i,
-                               outputs_neutral=self.params.funnel_init_outputs == 'neutral')
+                               outputs_neutral=self.params.funnel_init_outputs == 'neutral',
+                               bumpless=bumpless)
 
     def _out(self, v):
         """An (N,) array as the caller sees it: a float/bool for one joint."""
@@ -257,9 +289,10 @@ class PPC:
     def activate(self, state, reference, t):
         """Activate (or re-activate) at time t [s] from the current state and reference.
 
-        Selects T_i by the sign of e_i(t0), checks/widens the funnels in cascade order
-        (see the module docstring), resets the zero_output latch and returns an
-        ActivationReport (also kept as `self.report`). Raises FunnelInitError when strict
+        Selects T_i by the sign of e_i(t0), sets theta_i(t0) of the integral extension
+        (theta_r_integral_init), checks/widens the funnels in cascade order (see the module
+        docstring), resets the zero_output latch and returns an ActivationReport (also kept
+        as `self.report`). Raises FunnelInitError when strict
         and some e_i(t0) is outside, or when M_i = 0 with e_i(t0) = 0; the controller then
         stays as it was.
         """
@@ -269,13 +302,25 @@ class PPC:
         if self._filter.kind != 'none':
             self._filter.reset()
             X = self._filter(X if self.vectorized else X[0], t).reshape(self.n, STATE_DIM)
-        consts, report, _, failures = self._initial_funnels(X, R, t, self.params.funnel_init)
+        theta_i = bumpless = None
+        if self._integral:
+            theta_i = np.zeros(self.n)
+            if self.params.theta_r_integral_init == 'bumpless':
+                shape = (self.n,)
+                bumpless = (np.broadcast_to(self._ki, shape) > 0.0,
+                            np.broadcast_to(self._i_limit, shape))
+        consts, report, _, failures = self._initial_funnels(X, R, t, self.params.funnel_init,
+                                                            theta_i, bumpless)
         if failures:
             raise FunnelInitError('PPC activation refused: ' + '; '.join(m for _, m in failures),
                                   [name for name, _ in failures])
         self._install(consts)
         self.t0 = np.full(self.n, t) if self.vectorized else t
-        self._theta_i = np.zeros(self.n) if self.vectorized else 0.0
+        if report.theta_i is None:
+            self._theta_i = np.zeros(self.n) if self.vectorized else 0.0
+        else:
+            self._theta_i = (np.array(report.theta_i, dtype=float) if self.vectorized
+                             else report.theta_i)
         self._t_prev = t
         self._latched = np.zeros(self.n, dtype=bool) if self.vectorized else False
         self.active = True
@@ -422,12 +467,14 @@ class PPC:
                             for cn, co in zip(consts, self._consts)]
             self.t0 = np.where(take, t, self.t0)
             self.rearms += take
-            self.report = ActivationReport(report.t0, report.loops, 'rearm', take, report.mode)
+            self.report = ActivationReport(report.t0, report.loops, 'rearm', take, report.mode,
+                                           report.theta_i)
         else:
             self._install(consts)
             self.t0 = t
             self.rearms += 1
-            self.report = ActivationReport(report.t0, report.loops, 'rearm', mode=report.mode)
+            self.report = ActivationReport(report.t0, report.loops, 'rearm', mode=report.mode,
+                                           theta_i=report.theta_i)
         return True
 
     @property

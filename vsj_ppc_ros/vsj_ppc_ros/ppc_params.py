@@ -80,8 +80,9 @@ class PPCParams:
     velocity_filter: 'none' | 'lowpass' | 'differentiator', velocity_filter_hz [Hz]
     (vsj_ppc_ros.filters); theta_r_integral k_I [1/s] (0: the paper's law; > 0: the
     integral extension of the law's module docstring, not the paper), theta_r_integral_limit
-    [rad] (its anti-windup bound); voltage_limit and theta_r_integral may be (N,) arrays for
-    N systems. Names, defaults and ranges: vsj_ppc_ros.schema.
+    [rad] (its anti-windup bound), theta_r_integral_init: 'zero' | 'bumpless' (theta_i at
+    activation; no effect without the integral); voltage_limit and theta_r_integral may be
+    (N,) arrays for N systems. Names, defaults and ranges: vsj_ppc_ros.schema.
     """
 
     loops: Mapping
@@ -94,6 +95,7 @@ class PPCParams:
     velocity_filter_hz: float = _default('velocity_filter_hz')
     theta_r_integral: float = _default('theta_r_integral')
     theta_r_integral_limit: float = _default('theta_r_integral_limit')
+    theta_r_integral_init: str = _default('theta_r_integral_init')
 
     def __post_init__(self):
         missing = [k for k in LOOPS if k not in self.loops]

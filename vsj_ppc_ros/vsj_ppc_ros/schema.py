@@ -21,6 +21,8 @@ FUNNEL_INIT_MODES = ('neutral', 'widen', 'strict')
 # How the output loops (q, theta_k) start under funnel_init 'neutral' (law module docstring).
 OUTPUT_FUNNEL_MODES = ('configured', 'neutral')
 ON_VIOLATION_MODES = ('continue', 'zero_output', 'rearm')
+# theta_i of the integral extension at activation (law module docstring, Integral extension).
+THETA_R_INTEGRAL_INITS = ('zero', 'bumpless')
 WIDEN_MARGIN = 0.1          # |e(t0)/rho(0)| = 1 - widen_margin after widening (law docstring)
 VIOLATION_MARGIN = 1e-3     # clamp of x inside its band, fraction of the band width
 
@@ -88,6 +90,11 @@ POLICY_SPECS = (
     ParamSpec('theta_r_integral_limit', 3.0, 'bound of the integral part of theta_r '
               '(anti-windup; used when theta_r_integral > 0)', 'rad', lo=0.0, hi=100.0,
               lo_open=True),
+    ParamSpec('theta_r_integral_init', 'zero', 'integral part theta_i of theta_r at '
+              'activation (used when theta_r_integral > 0; a re-arm keeps theta_i): 0, or '
+              'bumpless = clip(theta - s_vq - x_n rho_theta_0) so that the theta loop starts '
+              'at the neutral point x_n = branch (1 - M)/2 of its configured funnel',
+              choices=THETA_R_INTEGRAL_INITS),
 )
 
 # The stiffness map eq (9) for references in Nm/rad (vsj-ppc and vsj-reference).

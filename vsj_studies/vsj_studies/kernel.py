@@ -7,9 +7,9 @@ rounding of the transcendental functions. Everything the numpy engine simulates 
 plants, law parameters and x(0) per run, the paper's reference, `scenarios.References`
 families and any other reference (sampled at the step stamps here), voltage limits, the
 activation rules and re-arms, violation policies, early stops, the velocity filters, the
-integral extension, sensors (noise from the same per-run streams, `streams`; encoders;
-differenced velocities), late commands, command delays (constants, sequences,
-`delays.DelayModel`), envelopes and traces.
+integral extension (both theta_r_integral_init rules), sensors (noise from the same per-run
+streams, `streams`; encoders; differenced velocities), late commands, command delays
+(constants, sequences, `delays.DelayModel`), envelopes and traces.
 
 The runs are independent in the kernel (no compaction: a stopped run just ends), and a
 shard runs in one thread with the GIL released, so `batch.simulate` runs the shards of a
@@ -32,7 +32,8 @@ import numpy as np
 from vsj_msgs_py.contract import PPC_LOOPS, PPC_OUTPUT_LOOPS
 from vsj_ppc_ros.filters import VELOCITY_FILTERS
 from vsj_ppc_ros.profiles import paper_reference
-from vsj_ppc_ros.schema import FUNNEL_INIT_MODES, LOOP_FIELDS, ON_VIOLATION_MODES
+from vsj_ppc_ros.schema import (FUNNEL_INIT_MODES, LOOP_FIELDS, ON_VIOLATION_MODES,
+                                THETA_R_INTEGRAL_INITS)
 from vsj_sim_ros import model
 from vsj_sim_ros.sensors import VELOCITY_SOURCES
 from vsj_studies import streams
@@ -180,6 +181,7 @@ def _options(core, spec, ppc, noise, m):
     set_ = dict(funnel_init=FUNNEL_INIT_MODES.index(ppc.funnel_init),
                 on_violation=ON_VIOLATION_MODES.index(ppc.on_violation),
                 integral=int(np.any(np.asarray(ppc.theta_r_integral) > 0.0)),
+                integral_init=THETA_R_INTEGRAL_INITS.index(ppc.theta_r_integral_init),
                 filter=VELOCITY_FILTERS.index(ppc.velocity_filter),
                 sensor=int(sensor), noisy=int(noise is not None), quantized=int(quantized),
                 velocity_source=VELOCITY_SOURCES.index(spec.velocity_source),

@@ -15,7 +15,8 @@ functions (libm here, numpy's vector loops there):
     tau_E = K_E theta_k^2 (theta - q) / (Delta - n theta_k)^2                        (9)
     tau_R = K_R theta_k (theta - q)^2 / (Delta - n theta_k)^3                        (10)
 
-with the activation rule (funnel_init), the violation policies, the integral extension and
+with the activation rule (funnel_init), the violation policies, the integral extension (its
+theta_i(t0) by theta_r_integral_init: `bumpless_theta_i`, also used by `kernel_lanes`) and
 the velocity filters of `vsj_ppc_ros.law` / `vsj_ppc_ros.filters`, the sensor model of
 `vsj_sim_ros.sensors`, late commands (`spec.LateCommands`) and the command delay line of
 `vsj_studies.delays`. Random numbers and delay sequences are drawn outside (per run,
@@ -24,6 +25,7 @@ the `BatchResult`.
 
 Codes of the integer options (`OPT` indices into the int64 options vector):
 funnel_init 0 neutral, 1 widen, 2 strict; on_violation 0 continue, 1 zero_output, 2 rearm;
+integral_init (theta_r_integral_init) 0 zero, 1 bumpless;
 velocity filter 0 none, 1 lowpass, 2 differentiator; velocity source 0 model, 1 difference;
 reference 0 the paper's (profiles.paper_reference), 1 a References family, 2 sampled.
 """
@@ -40,10 +42,11 @@ from vsj_ppc_ros.profiles import (PAPER_Q_AMPLITUDE, PAPER_Q_OFFSET, PAPER_SIGMA
 OPT = {name: i for i, name in enumerate((
     'funnel_init', 'on_violation', 'integral', 'filter', 'sensor', 'noisy', 'quantized',
     'velocity_source', 'reference', 'late', 'delay', 'hold', 'window', 'early_stop',
-    'k_conv', 'k_volt', 'substeps', 'steps', 'trace_every', 'n_signals'))}
-(_O_INIT, _O_POLICY, _O_INTEGRAL, _O_STEPS, _O_SUBSTEPS, _O_KCONV, _O_KVOLT) = (
+    'k_conv', 'k_volt', 'substeps', 'steps', 'trace_every', 'n_signals', 'integral_init'))}
+(_O_INIT, _O_POLICY, _O_INTEGRAL, _O_STEPS, _O_SUBSTEPS, _O_KCONV, _O_KVOLT,
+ _O_INTEGRAL_INIT) = (
     OPT[k] for k in ('funnel_init', 'on_violation', 'integral', 'steps', 'substeps', 'k_conv',
-                     'k_volt'))
+                     'k_volt', 'integral_init'))
 # Layout of the float64 options vector.
 FOPT = {name: i for i, name in enumerate((
     'dt', 'stop_ratio', 'filter_hz', 'p', 'p_burst', 'burst_steps', 'p_in_burst'))}
@@ -196,6 +199,40 @@ def cascade(x, r, tau, c, integral, theta_i, q, sig, viol):
     return any_v
 
 
+@njit(cache=True, inline='always')
+def _init_loop(k, e0, mode, lp, mv, c):
+    """The funnel of loop k at an activation with error e0 into c[k] (lp, mode, mv as in
+    initial_funnels). Returns (zero_bad, outside): M = 0 with e0 = 0; e0 outside the
+    configured funnel."""
+    rho_0, rho_inf, l, M, a, kappa, wm = (lp[k, 0], lp[k, 1], lp[k, 2], lp[k, 3],
+                                          lp[k, 4], lp[k, 5], lp[k, 6])
+    if e0 >= 0.0:
+        lo, hi = -M, 1.0
+    else:
+        lo, hi = -1.0, M
+    ratio0 = e0 / rho_0
+    zero_bad = (M == 0.0) and (e0 == 0.0)
+    outside = (not ((ratio0 > lo) and (ratio0 < hi))) and not zero_bad
+    grow = outside and mode != 2
+    rho0u = abs(e0) / (1.0 - wm) if grow else rho_0
+    if mode == 0 and M < 1.0 and e0 != 0.0:
+        rho_n = 2.0 * abs(e0) / (1.0 - M)           # e0 / x_n, x_n = branch (1 - M)/2
+        if rho_n > rho_inf:
+            rho0u = rho_n
+    guard = mv * (hi - lo)
+    c[k, 0] = rho0u - rho_inf
+    c[k, 1] = rho_inf
+    c[k, 2] = l
+    c[k, 3] = a
+    c[k, 4] = kappa
+    c[k, 5] = lo
+    c[k, 6] = hi
+    c[k, 7] = lo + guard
+    c[k, 8] = hi - guard
+    c[k, 9] = a * (hi - lo)
+    return zero_bad, outside
+
+
 @njit(cache=True)
 def initial_funnels(x, r, mode, lp, mv, integral, theta_i, c, q):
     """Funnels of an activation at x, r (activation.initial_funnels for one run) into c.
@@ -209,36 +246,28 @@ def initial_funnels(x, r, mode, lp, mv, integral, theta_i, c, q):
     refused = False
     for k in range(6):
         e0 = _error(x, r, k, signal)
-        rho_0, rho_inf, l, M, a, kappa, wm = (lp[k, 0], lp[k, 1], lp[k, 2], lp[k, 3],
-                                              lp[k, 4], lp[k, 5], lp[k, 6])
-        if e0 >= 0.0:
-            lo, hi = -M, 1.0
-        else:
-            lo, hi = -1.0, M
-        ratio0 = e0 / rho_0
-        zero_bad = (M == 0.0) and (e0 == 0.0)
-        outside = (not ((ratio0 > lo) and (ratio0 < hi))) and not zero_bad
-        grow = outside and mode != 2
-        rho0u = abs(e0) / (1.0 - wm) if grow else rho_0
-        if mode == 0 and M < 1.0 and e0 != 0.0:
-            rho_n = 2.0 * abs(e0) / (1.0 - M)           # e0 / x_n, x_n = branch (1 - M)/2
-            if rho_n > rho_inf:
-                rho0u = rho_n
-        guard = mv * (hi - lo)
-        c[k, 0] = rho0u - rho_inf
-        c[k, 1] = rho_inf
-        c[k, 2] = l
-        c[k, 3] = a
-        c[k, 4] = kappa
-        c[k, 5] = lo
-        c[k, 6] = hi
-        c[k, 7] = lo + guard
-        c[k, 8] = hi - guard
-        c[k, 9] = a * (hi - lo)
+        zero_bad, outside = _init_loop(k, e0, mode, lp, mv, c)
         signal, _ = _signal(e0, 0.0, c, k, q, integral, theta_i)
         zero_bad_any = zero_bad_any or zero_bad
         refused = refused or zero_bad or (outside and mode == 2)
     return zero_bad_any, refused
+
+
+@njit(cache=True)
+def bumpless_theta_i(x, r, mode, lp, mv, ilim, c, q):
+    """theta_i(t0) of theta_r_integral_init 'bumpless' (activation.bumpless_theta_i) at an
+    activation at x, r: s_vq(t0) from the q and v_q loops with their funnels as
+    initial_funnels chooses them (into c, q rows 0 and 1), then
+    clip(theta - s_vq - x_n rho_theta_0, +-ilim), x_n = branch (1 - M_theta)/2 with
+    branch = +1 if theta - s_vq >= 0, else -1 (lp, mode, mv as in initial_funnels)."""
+    signal = 0.0
+    for k in range(2):
+        e0 = _error(x, r, k, signal)
+        _init_loop(k, e0, mode, lp, mv, c)
+        signal, _ = _loop(e0, 0.0, c, k, q)
+    d = x[2] - signal
+    x_n = (1.0 if d >= 0.0 else -1.0) * (1.0 - lp[2, 3]) / 2.0
+    return _clip(d - x_n * lp[2, 0], -ilim, ilim)
 
 
 # --- the plant (vsj_sim_ros.model) -------------------------------------------------------------
@@ -329,10 +358,13 @@ def _signals(buf, tau, q, sig, u_m, u_k, viol, total, r, x):
 @njit(cache=True)
 def options(opt, fopt):
     """(steps, dt [s], substeps, funnel_init, on_violation, re-arm funnel rule, integral,
-    k_conv, k_volt) of the option vectors (a re-arm never refuses: strict re-arms widened)."""
+    bumpless, k_conv, k_volt) of the option vectors (a re-arm never refuses: strict re-arms
+    widened; bumpless: theta_r_integral_init 'bumpless' with the integral on)."""
     mode = opt[_O_INIT]
+    integral = opt[_O_INTEGRAL] != 0
     return (opt[_O_STEPS], fopt[_F_DT], opt[_O_SUBSTEPS], mode, opt[_O_POLICY],
-            1 if mode == 2 else mode, opt[_O_INTEGRAL] != 0, opt[_O_KCONV], opt[_O_KVOLT])
+            1 if mode == 2 else mode, integral, integral and opt[_O_INTEGRAL_INIT] == 1,
+            opt[_O_KCONV], opt[_O_KVOLT])
 
 
 @njit(cache=True, nogil=True)
@@ -347,7 +379,8 @@ def run_runs(opt, fopt, stamps, x0s, lps, mvs, lims, kis, ilims, plants, refs, t
     refs (m, 13), tables (m or 1, steps, 2), noise_std (m, 6), normals (m, steps, 6),
     res (m, 3), late_draws (m, steps, 2), arrivals (m, steps). Unused inputs may be empty.
     """
-    steps, dt, substeps, mode, policy, rearm_mode, integral, k_conv, k_volt = options(opt, fopt)
+    (steps, dt, substeps, mode, policy, rearm_mode, integral, bumpless, k_conv,
+     k_volt) = options(opt, fopt)
     fkind = opt[3]
     sensor = opt[4] != 0
     noisy = opt[5] != 0
@@ -462,7 +495,9 @@ def run_runs(opt, fopt, stamps, x0s, lps, mvs, lims, kis, ilims, plants, refs, t
                     xm[2 * pi + 1] = fv[pi]
             # -- activation at k = 0 (law.PPC.activate) --------------------------------
             if k == 0:
-                _, refused = initial_funnels(xm, r, mode, lp, mv, integral, 0.0, c, qq)
+                if bumpless and ki > 0.0:
+                    theta_i = bumpless_theta_i(xm, r, mode, lp, mv, ilim, c, qq)
+                _, refused = initial_funnels(xm, r, mode, lp, mv, integral, theta_i, c, qq)
                 if refused:
                     status = 1.0
                     break

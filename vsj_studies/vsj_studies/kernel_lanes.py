@@ -256,8 +256,8 @@ def run_lanes(opt, fopt, stamps, x0s, lps, mvs, lims, kis, ilims, plants, refs, 
               stop_mask, out):
     """kernel_core.run_runs for the runs without sensors, filters, late commands, delays or
     records (those options must be off in opt); same inputs and outputs."""
-    steps, dt, substeps, mode, policy, rearm_mode, integral, k_conv, k_volt = kc.options(
-        opt, fopt)
+    (steps, dt, substeps, mode, policy, rearm_mode, integral, bumpless, k_conv,
+     k_volt) = kc.options(opt, fopt)
     rkind = opt[8]
     early = opt[13] != 0
     stop_ratio = fopt[1]
@@ -312,8 +312,8 @@ def run_lanes(opt, fopt, stamps, x0s, lps, mvs, lims, kis, ilims, plants, refs, 
     for b in range(L):
         nxt, started = _start(b, nxt, m, run, kk, X, C, t0, t_prev, theta_i, latched, counts,
                               first, rmax, e_after, umax, uafter, P, x0s, plants, lps, mvs,
-                              lane, refs, tables, common, stamps, rkind, mode, integral, p0,
-                              out, c1, q1, x1, r1)
+                              lane, refs, tables, common, stamps, rkind, mode, integral,
+                              bumpless, p0, out, c1, q1, x1, r1)
         active += started
     while active > 0:
         for b in range(L):
@@ -424,14 +424,14 @@ def run_lanes(opt, fopt, stamps, x0s, lps, mvs, lims, kis, ilims, plants, refs, 
                 nxt, started = _start(b, nxt, m, run, kk, X, C, t0, t_prev, theta_i, latched,
                                       counts, first, rmax, e_after, umax, uafter, P, x0s,
                                       plants, lps, mvs, lane, refs, tables, common, stamps,
-                                      rkind, mode, integral, p0, out, c1, q1, x1, r1)
+                                      rkind, mode, integral, bumpless, p0, out, c1, q1, x1, r1)
                 active += started
 
 
 @njit(cache=True, error_model='numpy')
 def _start(b, nxt, m, run, kk, X, C, t0, t_prev, theta_i, latched, counts, first, rmax,
            e_after, umax, uafter, P, x0s, plants, lps, mvs, lane, refs, tables, common, stamps,
-           rkind, mode, integral, p0, out, c1, q1, x1, r1):
+           rkind, mode, integral, bumpless, p0, out, c1, q1, x1, r1):
     """Put the next run that activates into lane b (law.PPC.activate at t_0); a refused
     activation is marked in out (status 1). Returns (next run, 1 if a run started)."""
     while nxt < m:
@@ -443,7 +443,11 @@ def _start(b, nxt, m, run, kk, X, C, t0, t_prev, theta_i, latched, counts, first
         tb = tables[i if tables.shape[0] > 1 else 0]
         r1[0] = _ref_q(rkind, refs[i], tb, common, 0, t)
         r1[1] = _ref_tk(rkind, refs[i], tb, common, 0, t, p0)
-        _, refused = kc.initial_funnels(x1, r1, mode, lps[i], mvs[i], integral, 0.0, c1, q1)
+        REF, LIM, KI, ILIM, TI, lims, kis, ilims = lane
+        ti0 = 0.0
+        if bumpless and kis[i] > 0.0:
+            ti0 = kc.bumpless_theta_i(x1, r1, mode, lps[i], mvs[i], ilims[i], c1, q1)
+        _, refused = kc.initial_funnels(x1, r1, mode, lps[i], mvs[i], integral, ti0, c1, q1)
         if refused:
             out[i, kc.OUT_STATUS] = 1.0
             continue
@@ -462,7 +466,6 @@ def _start(b, nxt, m, run, kk, X, C, t0, t_prev, theta_i, latched, counts, first
             uafter[j, b] = 0.0
         for j in range(plants.shape[1]):
             P[j, b] = plants[i, j]
-        REF, LIM, KI, ILIM, TI, lims, kis, ilims = lane
         for j in range(refs.shape[1]):
             REF[j, b] = refs[i, j]
         LIM[b] = lims[i]
@@ -471,7 +474,7 @@ def _start(b, nxt, m, run, kk, X, C, t0, t_prev, theta_i, latched, counts, first
         TI[b] = i
         t0[b] = t
         t_prev[b] = t
-        theta_i[b] = 0.0
+        theta_i[b] = ti0
         latched[b] = False
         return nxt, 1
     run[b] = -1

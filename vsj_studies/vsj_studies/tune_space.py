@@ -16,9 +16,9 @@ from vsj_sim_ros.model import PAPER_INITIAL_STATE
 
 
 # Policies of the law a candidate inherits from the start file (the tuner's --velocity-filter,
-# --filter-hz, --theta-r-integral override them).
+# --filter-hz, --theta-r-integral override them); the integral's theta_r_integral_init too.
 SENSING_POLICIES = ('velocity_filter', 'velocity_filter_hz', 'theta_r_integral',
-                    'theta_r_integral_limit')
+                    'theta_r_integral_limit', 'theta_r_integral_init')
 # The integral extension's k_I [1/s] when searched (Space(search_integral=True)); it belongs
 # to the link chain (the dimension is listed under v_q, whose signal it integrates).
 INTEGRAL_BOUNDS = ('v_q', 'k_I', 0.1, 300.0)
