@@ -215,6 +215,29 @@ def test_early_stop_and_workers_do_not_change_the_surviving_runs():
     assert np.all(full.violations_total[dead] >= early.violations_total[dead])
 
 
+def test_early_stop_with_the_integral_extension_does_not_change_the_surviving_runs():
+    """The integral extension's theta_i is state beyond the activation, which a compaction
+    (re-activation of the survivors at t0) would reset, so with it the batch does not compact.
+    config/ppc_1khz_encoder.yaml without its velocity filter, setpoints held from rest: at
+    q0 = 0.4, 0.6 rad the theta loop cannot start neutral with theta_i(t0) = 0 and v_theta
+    breaks early (tests/test_bumpless.py); the runs at 1.0, 1.2, 1.4 rad hold."""
+    q0 = np.array([0.4, 1.0, 0.6, 1.2, 1.4])
+    refs = batch.References(q_off=q0, q_amp=0.0, tk_off=2.15, tk_step=0.0)
+    x0, _ = model.gravity_equilibrium(q0, 2.15)
+    ppc = dataclasses.replace(PPCParams.from_yaml(os.path.join(CONFIG, 'ppc_1khz_encoder.yaml')),
+                              velocity_filter='none')
+    kw = dict(rate_hz=1000.0, duration=0.5, voltage_limit=24.0, x0=x0)
+    full = batch.simulate(ppc, model.TABLE_I, refs, **kw)
+    early = batch.simulate(ppc, model.TABLE_I, refs, early_stop=True, **kw)
+    np.testing.assert_array_equal(full.ok, q0 > 0.8)
+    alive = full.ok
+    np.testing.assert_array_equal(early.ok, full.ok)
+    np.testing.assert_array_equal(early.x_final[alive], full.x_final[alive])
+    for loop in PPC_LOOPS:
+        np.testing.assert_array_equal(early.max_ratio[loop][alive], full.max_ratio[loop][alive])
+    assert np.all(~np.isnan(early.stopped_at[~alive]))
+
+
 def test_noise_is_seeded_and_independent_of_batching():
     fam = batch.References.concat([batch.References.paper()] * 4)
     plants, _ = batch.perturbed_plants(4, 0.2, seed=3)

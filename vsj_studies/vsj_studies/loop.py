@@ -6,7 +6,9 @@ lockstep protocol of the nodes. Around them: the law's view of the state with se
 late commands, the per-run maxima and first violations read from the law's `snapshot`,
 early stops, and compaction: when enough runs have stopped, the law is rebuilt for the
 survivors, `PPC(params[alive], n).activate(x(0)[alive], r(0)[alive], 0)`, which reproduces
-them exactly (they never violated, so they were never latched or re-armed).
+them exactly (they never violated, so they were never latched or re-armed) when the law has
+no state beyond its activation (no velocity filter, no integral extension; otherwise the
+batch does not compact).
 
 A stopped run counts nothing after its stop (no maxima, first violations, envelope or trace
 values), so the results do not depend on when compaction happens, nor on which other runs
@@ -210,9 +212,11 @@ class BatchLoop:
                            spec.velocity_source, 1.0 / spec.rate_hz))
         self.delay_line = delay_line(spec, self.runs)
         # Compaction re-activates the survivors, which reproduces them only while the law has
-        # no state beyond its activation (a velocity filter has).
+        # no state beyond its activation (a velocity filter has, and so has the integral
+        # extension: theta_i and the time of its last update).
         self.can_compact = (subset_reference(reference, np.arange(m)) is not None
-                            and ppc.velocity_filter == 'none')
+                            and ppc.velocity_filter == 'none'
+                            and not np.any(np.asarray(ppc.theta_r_integral) > 0.0))
 
     # -- the law for the active rows ---------------------------------------------------------
     def _loop(self, rows):
