@@ -499,7 +499,9 @@ def test_foxglove_client_reads_the_loop_by_name():
             # --- a trajectory on /vsj/reference arrives as one message ---------------------
             traj = JointTrajectory(joint_names=[contract.JOINT_LINK,
                                                 contract.JOINT_STIFFNESS_MOTOR])
-            traj.points = [JointTrajectoryPoint(positions=[1.0 + 0.1 * i, 2.0],
+            # Inside the controller's default envelope (theta_kd in [2.1, 2.3] rad), so the
+            # loop's controller takes it too.
+            traj.points = [JointTrajectoryPoint(positions=[1.0 + 0.1 * i, 2.2],
                                                 time_from_start=Duration(sec=i))
                            for i in range(3)]
             assert _until(lambda: ref_pub.get_subscription_count() >= 2, 10.0, spin)
