@@ -132,3 +132,26 @@ def test_joint_monte_carlo_runs_every_corner_and_the_paper_check():
     paper = em.paper_check(ppc, runs=2, model=mdl, duration=0.3)
     assert set(paper) == set(em.CORNERS) and all(r.n == 2 for r in paper.values())
     assert not math.isnan(em.summarize(paper[('constant', 'exact')])['fraction_held'])
+
+
+def test_shipped_delay_model_is_the_recorded_one():
+    mdl = em.shipped_delay_model()
+    assert mdl.rate_hz == 1000.0 and len(mdl.sequences) >= 2
+    st = mdl.stats()
+    # composed real-time answers: most within a period, a tail of late and lost ones
+    assert 2e2 < st['p50_us'] < 1e3 and st['p99_us'] < 1e4 and 0.0 < st['lost_fraction'] < 0.05
+
+
+def test_cli_writes_its_report_and_says_whether_the_target_is_met(tmp_path, capsys):
+    out = tmp_path / 'mc'
+    rc = em.main(['--config', 'config/ppc_1khz_encoder.yaml', '--n', '8', '--duration', '0.3',
+                  '--paper-runs', '1', '--workers', '1', '--no-progress', '--out', str(out),
+                  '--envelope', 'dq_max=0.3', 'q_range=0.8,1.2'])
+    text = capsys.readouterr().out
+    assert rc in (0, 1) and ('meets' in text) == (rc == 0)
+    import json
+    doc = json.loads((out / 'envelope_mc.json').read_text())
+    assert doc['envelope']['reference_envelope.dq_max'] == 0.3
+    assert doc['envelope']['reference_envelope.q_range'] == [0.8, 1.2]
+    assert doc['all']['runs'] == 8 and set(doc['paper']) == {f'{d}/{s}' for d, s in em.CORNERS}
+    assert (out / 'envelope_mc.png').read_bytes().startswith(b'\x89PNG')
