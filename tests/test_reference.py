@@ -14,7 +14,8 @@ from vsj_ppc_ros import profiles
 from vsj_ppc_ros.envelope import Envelope
 from vsj_ppc_ros.profiles import paper_reference
 from vsj_ppc_ros.reference import (Blended, Trajectory, TrajectoryError, blend_duration,
-                                   pchip_slopes, sample_points, sampled, smoothstep5)
+                                   pchip_slopes, sample_points, sampled, smoothstep5,
+                                   write_csv)
 from vsj_ppc_ros.reference_node import PROFILES, VsjReferenceNode, build_message
 
 
@@ -142,11 +143,18 @@ def test_reference_messages_for_each_profile_and_unit():
 
 
 @pytest.mark.parametrize('profile', PROFILES)
-def test_every_profile_with_its_defaults_is_inside_the_default_envelope(profile):
+def test_every_profile_with_its_defaults_is_inside_the_default_envelope(profile, tmp_path):
     """What vsj-reference publishes with default parameters (the default profile is the
-    paper's: 10 s every 1 ms) is taken by a controller with the default envelope, judged as
-    the node judges it (the message's points and velocities, vsj_ppc_ros.envelope)."""
-    _, names, times, pos, vel = trajectory_from_msg(build_message(_values(profile=profile)))
+    paper's: 10 s every 1 ms; the file profile: the paper's reference written to a CSV) is
+    taken by a controller with the default envelope, judged as the node judges it (the
+    message's points and velocities, vsj_ppc_ros.envelope)."""
+    extra = {}
+    if profile == 'file':
+        t = np.arange(10001) * 1e-3
+        write_csv(tmp_path / 'paper.csv', t, *sample_points(paper_reference, t))
+        extra = {'file': str(tmp_path / 'paper.csv')}
+    _, names, times, pos, vel = trajectory_from_msg(build_message(_values(profile=profile,
+                                                                          **extra)))
     assert names == [contract.JOINT_LINK, contract.JOINT_STIFFNESS_MOTOR]
     assert Envelope().check_trajectory(Trajectory(0.0, times, pos, vel)) == []
     if profile == 'paper':
