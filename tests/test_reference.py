@@ -196,7 +196,6 @@ def test_pchip_slopes_are_scipys_pchip_at_the_knots():
 
 
 def test_file_profile_publishes_the_csv_points(tmp_path):
-    from vsj_ppc_ros.reference import write_csv
     t = np.arange(301) * 0.01
     pos, vel = sample_points(paper_reference, t)
     write_csv(tmp_path / 'ref.csv', t, pos, vel)
