@@ -132,17 +132,31 @@ class Scenarios:
 
 def evaluate(ppc, scen, rate_hz, duration, voltage_limit, workers=1, early_stop=True,
              desc=None, progress=False, loops=PPC_LOOPS, noise_seed=0, command_delay=None,
-             **conditions):
+             corners=None, **conditions):
     """Simulate candidates ppc (fields float or (P,)) on every scenario.
 
     conditions: what the runs meet besides plant and reference, as `BatchSpec` fields
     (noise_std, late_commands, encoder_resolution, velocity_source); command_delay as
-    BatchSpec's or a DelayModel (one draw per scenario, the same for every candidate).
+    BatchSpec's, an (S,) array (one constant per scenario) or a DelayModel (one draw per
+    scenario), the same for every candidate. corners: a list of functions m -> (BatchSpec
+    fields, _) (`envelope_mc.corner_fields` with all but m bound): every scenario is run
+    under each, in turn, on top of `conditions`.
     Returns (BatchResult over P*S runs, candidate-major, scores (P, S)) judged on `loops`;
-    with early_stop a run stops at its first violation of one of `loops`."""
+    with early_stop a run stops at its first violation of one of `loops`. With C corners:
+    scores (P, C*S), corner-major, and the result of the runs corner after corner (for one
+    candidate, run i is scenario i mod S)."""
+    if corners:
+        parts = [evaluate(ppc, scen, rate_hz, duration, voltage_limit, workers, early_stop,
+                          desc, progress, loops, noise_seed,
+                          **{**conditions, **corner(scen.n)[0]}) for corner in corners]
+        total = sum(r.n for r, _ in parts)
+        return (batch.merge([r for r, _ in parts], np.arange(total)),
+                np.concatenate([sc for _, sc in parts], axis=1))
     p_count = max(np.size(getattr(lp, f)) for lp in ppc.loops.values()
                   for f in ('rho_0', 'rho_inf', 'l', 'M', 'a', 'kappa'))
     s = scen.n
+    if np.ndim(command_delay) == 1:
+        command_delay = np.tile(command_delay, p_count)        # per scenario, every candidate
     if isinstance(command_delay, DelayModel):
         # Common random numbers: every candidate meets the same delays on a scenario.
         steps = int(round(duration * rate_hz))
@@ -407,7 +421,7 @@ def tune(rate_hz, voltage_limit=VOLTAGE_LIMIT, duration=10.0, spread=0.2, train_
         refs = [train.refs.subset([i]) for i in range(train.n)]
         plants = [batch.subset_plant(train.plants, [i]) for i in range(train.n)]
         for i in bad:
-            r, p = verify.pair(i)
+            r, p = verify.pair(i % verify.n)          # with corners: run i is scenario i mod S
             refs.append(r)
             plants.append(p)
         train = Scenarios.from_lists(refs, plants)
@@ -504,6 +518,12 @@ def main(args=None):
                     help='tune against command delays drawn from the DelayModel of these '
                     'recorded real-time runs (vsj-bench --save-dir); each scenario gets its '
                     'own draw, the same for every candidate')
+    ap.add_argument('--joint-corners', action='store_true',
+                    help='run every scenario in the four corners of vsj-envelope-mc (constant '
+                    'delay U[0, --joint-delay-max-ms], the shipped delay model; exact + 1e-6 '
+                    'rad, 14-bit encoders with differenced velocities) instead of one '
+                    'condition')
+    ap.add_argument('--joint-delay-max-ms', type=float, default=2.5)
     ap.add_argument('--encoder-bits', type=int, default=None, metavar='BITS',
                     help='encoders of this many bits on q, theta, theta_k (2 pi / 2^BITS '
                     'rad) in training and verification')
@@ -569,6 +589,17 @@ def conditions_from_args(a):
         'velocity_source': a.velocity_source}
     if a.encoder_bits:
         conditions['encoder_resolution'] = [2.0 * math.pi / 2 ** a.encoder_bits] * 3
+    if a.joint_corners:
+        # The four corners of the joint Monte Carlo (vsj-envelope-mc), each scenario run in
+        # every one: constant delays drawn per scenario, the shipped recorded delay model,
+        # exact sensing with 1e-6 rad, 14-bit encoders with differenced velocities.
+        from functools import partial
+        from vsj_studies import envelope_mc
+        model = envelope_mc.shipped_delay_model()
+        conditions['corners'] = [
+            partial(lambda m, d, s: envelope_mc.corner_fields(
+                d, s, m, a.seed, a.joint_delay_max_ms * 1e-3, model, 1e-6, 14), d=d, s=s)
+            for d, s in envelope_mc.CORNERS]
     return conditions
 
 
