@@ -589,7 +589,7 @@ def conditions_from_args(a):
         'velocity_source': a.velocity_source}
     if a.encoder_bits:
         conditions['encoder_resolution'] = [2.0 * math.pi / 2 ** a.encoder_bits] * 3
-    if a.joint_corners:
+    if getattr(a, 'joint_corners', False):
         # The four corners of the joint Monte Carlo (vsj-envelope-mc), each scenario run in
         # every one: constant delays drawn per scenario, the shipped recorded delay model,
         # exact sensing with 1e-6 rad, 14-bit encoders with differenced velocities.
