@@ -2,23 +2,28 @@
 # joint Monte Carlo of docs/studies.md ("The reference envelope and the joint Monte Carlo"),
 # and NOT a deployable one (95 % is the target). Integral extension (theta_r_integral, not
 # the paper's law) started bumpless (theta_r_integral_init), 150-Hz velocity low-pass.
-# Found by vsj-tune in two steps:
-#   1. start = config/ppc_1khz_encoder.yaml with theta_r_integral_init: bumpless and
+# Found by vsj-tune in three steps (docs/studies.md "Toward a deployable set"):
+#   1. START = config/ppc_1khz_encoder.yaml with theta_r_integral_init: bumpless and
 #      velocity_filter_hz: 150 (dataclasses.replace of PPCParams, PPCParams.to_yaml);
-#   2. vsj-tune --rate 1000 --out FILE --start START --stages 234 --rounds 1
+#   2. vsj-tune --rate 1000 --out STEP2 --start START --stages 234 --rounds 1
 #        --train-family envelope --verify-family envelope --train-plants 1 --verify-plants 1
 #        --joint-corners --search-integral --popsize 24 --maxiter 30 --patience 10
-#        --init-scale 0.4 --workers 2 --seed 11     (440 s; its verification: 214 of 320)
+#        --init-scale 0.4 --workers 2 --seed 11     (440 s; 62.6 % of the Monte Carlo below)
+#   3. vsj-tune --rate 1000 --out FILE --start STEP2 --stages 4 --rounds 1
+#        --train-family envelope --verify-family envelope --train-plants 3 --corners
+#        --verify-plants 1 --joint-corners --search-integral --popsize 24 --maxiter 30
+#        --patience 10 --init-scale 0.25 --workers 2 --seed 13   (505 s; its verification:
+#        244 of 320 runs held)
 # Output funnels q, theta_k: exactly Table II; M of every loop as Table II; funnel_init
 # neutral. Measured (vsj-envelope-mc --config config/ppc_1khz_envelope.yaml --n 2000
 # --workers 2; references of the verification seed over the envelope below, +-20 % plants,
 # 1 kHz, +-24 V, 10 s), share holding every funnel [95 % interval]:
-#   * constant delay U[0, 2.5 ms]: exact + 1e-6 rad 68.0 % [63.8, 71.9], 14-bit encoders
-#     55.0 % [50.6, 59.3]; recorded delay model: exact 73.4 % [69.4, 77.1], encoders 54.2 %
-#     [49.8, 58.5]; all 2,000: 62.6 % [60.5, 64.7] (config/ppc_1khz.yaml: 9.4 %, the best
-#     of the other shipped sets 19.2 %); first broken: theta_k 19 %, v_theta 11 %, v_q 7 %;
+#   * constant delay U[0, 2.5 ms]: exact + 1e-6 rad 82.0 % [78.4, 85.1], 14-bit encoders
+#     63.8 % [59.5, 67.9]; recorded delay model: exact 89.0 % [86.0, 91.5], encoders 65.0 %
+#     [60.7, 69.1]; all 2,000: 75.0 % [73.0, 76.8] (config/ppc_1khz.yaml: 9.4 %, the best
+#     of the sets tuned before 19.2 %); first broken: v_k 13 %, v_theta 9 %, v_q 3 %;
 #   * the paper's reference from the paper's x(0), nominal plant, 25 runs per corner:
-#     96 / 72 / 100 / 68 % (same order).
+#     88 / 80 / 100 / 60 % (same order).
 # Pick it for references beyond the paper's with command delays and real sensors; the paper
 # scenario alone is held with more margin by the other sets.
 # Every number is a float so that ROS 2 types the parameters as double.
@@ -29,48 +34,48 @@ vsj_ppc:
       rho_inf: 0.01
       l: 4.0
       M: 1.0
-      a: 0.002915186370742716
-      kappa: 84.76349264244321
+      a: 0.003299849194738064
+      kappa: 70.33256006948176
       widen_margin: 0.1
     v_q:
-      rho_0: 13.936241242824307
-      rho_inf: 4.960692738136174
-      l: 25.451204998979563
+      rho_0: 18.452663575637455
+      rho_inf: 6.80897523277202
+      l: 5.612480180950587
       M: 1.0
-      a: 0.6464256669086813
-      kappa: 0.029089152340448343
+      a: 0.7306290489282058
+      kappa: 0.03554624406725537
       widen_margin: 0.1
     theta:
-      rho_0: 1.496672891172962
-      rho_inf: 1.4518422340788282
-      l: 3.652095770044827
+      rho_0: 1.4009984325025004
+      rho_inf: 1.2903481563126322
+      l: 1.0849532469807768
       M: 0.0
-      a: 6.79734283626949
-      kappa: 1.970512112532643
+      a: 5.485021128517862
+      kappa: 1.4464116286298583
       widen_margin: 0.1
     v_theta:
-      rho_0: 94.02536423851976
-      rho_inf: 39.150351470883486
-      l: 27.576470977934616
+      rho_0: 87.56496997637592
+      rho_inf: 33.163894700139465
+      l: 36.79389746332822
       M: 1.0
-      a: 54.38457197049623
-      kappa: 0.4834522947735635
+      a: 43.45205973337478
+      kappa: 1.6708506045472222
       widen_margin: 0.1
     theta_k:
       rho_0: 0.1
       rho_inf: 0.01
       l: 4.0
       M: 1.0
-      a: 0.0005822191676144181
-      kappa: 268.60332761248355
+      a: 0.004294938806530476
+      kappa: 156.66819703211172
       widen_margin: 0.1
     v_k:
-      rho_0: 90.0398766501668
-      rho_inf: 33.48043908198198
-      l: 2.5285736905280496
+      rho_0: 7.590948649667407
+      rho_inf: 3.4461570499054073
+      l: 2.07229709806344
       M: 1.0
-      a: 10.789998027882708
-      kappa: 1.926132919710746
+      a: 1.1325832286581576
+      kappa: 1.4189742168663557
       widen_margin: 0.1
     funnel_init: neutral
     funnel_init_outputs: configured
@@ -79,7 +84,7 @@ vsj_ppc:
     violation_margin: 0.001
     velocity_filter: lowpass
     velocity_filter_hz: 150.0
-    theta_r_integral: 22.388541945726352
+    theta_r_integral: 16.218668409095585
     theta_r_integral_limit: 3.0
     theta_r_integral_init: bumpless
     state_timeout: 0.1

@@ -159,9 +159,9 @@ def test_cli_writes_its_report_and_says_whether_the_target_is_met(tmp_path, caps
 
 def test_the_envelope_set_holds_the_envelope_far_better_than_the_real_time_set():
     """The joint Monte Carlo's claim for config/ppc_1khz_envelope.yaml against
-    config/ppc_1khz.yaml (docs/studies.md "The shipped sets over the envelope": 62.6 % and
-    9.4 % of 2,000 runs). On 200 runs a share's binomial spread is at most 3.5 %: the floors
-    below are 5 and 7 spreads from the measured shares, the same runs for both sets."""
+    config/ppc_1khz.yaml (docs/studies.md "Toward a deployable set": 75.0 % and 9.4 % of
+    2,000 runs). On 200 runs a share's binomial spread is at most 3.5 %: the bounds below
+    are 4.5 spreads from the measured shares, the same runs for both sets."""
     from vsj_ppc_ros.law import PPCParams
     shares = {}
     for name in ('ppc_1khz_envelope', 'ppc_1khz'):
@@ -170,5 +170,5 @@ def test_the_envelope_set_holds_the_envelope_far_better_than_the_real_time_set()
         with with_engine:
             out = em.run(ppc, 200, workers=2)
         shares[name] = em.merged_summary(out)['fraction_held']
-    assert shares['ppc_1khz_envelope'] >= 0.45, shares
+    assert shares['ppc_1khz_envelope'] >= 0.6, shares
     assert shares['ppc_1khz'] <= 0.25, shares
