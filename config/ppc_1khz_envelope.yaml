@@ -22,6 +22,8 @@
 #     63.8 % [59.5, 67.9]; recorded delay model: exact 89.0 % [86.0, 91.5], encoders 65.0 %
 #     [60.7, 69.1]; all 2,000: 75.0 % [73.0, 76.8] (config/ppc_1khz.yaml: 9.4 %, the best
 #     of the sets tuned before 19.2 %); first broken: v_k 13 %, v_theta 9 %, v_q 3 %;
+#   * the same on 10,000 runs (--n 10000): 82.5 / 65.7 / 90.5 / 64.7 %, all 75.8 %
+#     [75.0, 76.7];
 #   * the paper's reference from the paper's x(0), nominal plant, 25 runs per corner:
 #     88 / 80 / 100 / 60 % (same order).
 # Pick it for references beyond the paper's with command delays and real sensors; the paper
