@@ -29,7 +29,7 @@ import numpy as np
 from vsj_ppc_ros.envelope import Envelope
 from vsj_ppc_ros.law import PPCParams
 from vsj_studies import batch
-from vsj_studies.envelope_mc import wilson
+from vsj_studies.envelope_mc import summarize
 from vsj_studies.montecarlo import noise_vector
 from vsj_studies.noise_study import sensor_fields
 from vsj_studies.plants import perturbed_plants
@@ -46,14 +46,10 @@ def cell(ppc, rate, refs, plant=None, x0=None, **fields):
     res = batch.simulate(ppc, plant, refs, rate_hz=rate, duration=refs.duration, x0=x0,
                          noise_seed=VERIFICATION_SEED, late_seed=VERIFICATION_SEED,
                          early_stop=True, workers=2, n=refs.n, **fields)
-    k = int(np.sum(res.ok))
-    loops = {}
-    for i in np.flatnonzero(~res.ok):
-        loop, _ = res.first(int(i))
-        loops[loop or 'diverged'] = loops.get(loop or 'diverged', 0) + 1
-    top = max(loops, key=loops.get) if loops else '-'
-    return {'runs': int(res.n), 'held': k, 'share': k / res.n, 'wilson_95': wilson(k, res.n),
-            'first_broken': loops, 'mostly': top}
+    sm = summarize(res)
+    loops = sm['first_broken']
+    return {**sm, 'share': sm['fraction_held'],
+            'mostly': max(loops, key=loops.get) if loops else '-'}
 
 
 def rows_for(ppc, rate, n):

@@ -21,7 +21,7 @@ and after the last the trajectory is held (a setpoint), which is not judged here
 The defaults are the envelope `config/ppc_1khz.yaml` states (every shipped config states
 them); the paper's reference (Section IV) sampled at 1 ms is inside it (tests/test_envelope.py).
 """
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -126,10 +126,9 @@ class Envelope:
 
     def scaled(self, **factors):
         """A copy with bounds multiplied (`dq_max=1.5`) or replaced (`q_range=(0.4, 1.6)`)."""
-        kw = {}
-        for name, f in factors.items():
-            kw[name] = f if name.endswith('range') else getattr(self, name) * float(f)
-        return Envelope(**{**{n: getattr(self, n) for n in BOUNDS}, **kw})
+        return replace(self, **{name: f if name.endswith('range')
+                                else getattr(self, name) * float(f)
+                                for name, f in factors.items()})
 
     def check_points(self, times, positions, velocities):
         """Violations of the Hermite interpolant of points (K,), (K, 2), (K, 2) [s, rad,

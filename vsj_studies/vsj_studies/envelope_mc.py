@@ -32,6 +32,7 @@ that broke first, the worst output |e|/rho (median, p99) and with --out a JSON a
 (hold share per corner, and against the constant delay). ROS-free.
 """
 import argparse
+import dataclasses
 import math
 import os
 import sys
@@ -150,29 +151,23 @@ def paper_check(ppc, runs=25, seed=VERIFICATION_SEED, delay_max_s=2.5e-3, model=
 
 def summarize(res):
     """Share held (with its interval), first-broken loops, worst output ratios of a result."""
-    held = res.ok
-    k, m = int(np.sum(held)), int(res.n)
-    loops = {}
-    for i in np.flatnonzero(~held):
-        loop, _ = res.first(int(i))
-        loops[loop or 'diverged'] = loops.get(loop or 'diverged', 0) + 1
-    worst = res.worst_output_ratio
-    return {'runs': m, 'held': k, 'fraction_held': k / m if m else math.nan,
-            'wilson_95': wilson(k, m), 'first_broken': loops,
-            'worst_output_ratio_p50': float(np.median(worst)),
-            'worst_output_ratio_p99': float(np.percentile(worst, 99)),
-            'worst_output_ratio_max': float(np.max(worst))}
+    return _summary([res])
 
 
 def merged_summary(results):
-    """summarize over every corner together."""
-    k = sum(int(np.sum(r.ok)) for r, _, _ in results.values())
-    m = sum(int(r.n) for r, _, _ in results.values())
+    """summarize over every corner of `run`'s results together."""
+    return _summary([r for r, _, _ in results.values()])
+
+
+def _summary(parts):
+    held = np.concatenate([r.ok for r in parts])
+    k, m = int(np.sum(held)), len(held)
     loops = {}
-    for r, _, _ in results.values():
-        for loop, c in summarize(r)['first_broken'].items():
-            loops[loop] = loops.get(loop, 0) + c
-    worst = np.concatenate([r.worst_output_ratio for r, _, _ in results.values()])
+    for r in parts:
+        for i in np.flatnonzero(~r.ok):
+            loop = r.first(int(i))[0] or 'diverged'
+            loops[loop] = loops.get(loop, 0) + 1
+    worst = np.concatenate([r.worst_output_ratio for r in parts])
     return {'runs': m, 'held': k, 'fraction_held': k / m if m else math.nan,
             'wilson_95': wilson(k, m), 'first_broken': loops,
             'worst_output_ratio_p50': float(np.median(worst)),
@@ -223,7 +218,7 @@ def _envelope_args(items, base):
             raise SystemExit(f'--envelope {item!r}: bound one of {", ".join(BOUNDS)}')
         kw[name] = tuple(float(v) for v in value.split(',')) if name.endswith('range') \
             else float(value)
-    return Envelope(**{**{b: getattr(base, b) for b in BOUNDS}, **kw})
+    return dataclasses.replace(base, **kw)
 
 
 def main(args=None):

@@ -24,12 +24,13 @@ many members are drawn. Gains are trained on TRAINING_SEED and verified on
 VERIFICATION_SEED (disjoint streams).
 """
 import threading
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
 from vsj_ppc_ros.envelope import Envelope
 from vsj_ppc_ros.profiles import smoothstep5, smoothstep5_derivatives
+from vsj_ppc_ros.reference import write_csv
 from vsj_sim_ros import model
 
 TRAINING_SEED = 1
@@ -67,11 +68,7 @@ class EnvelopeReferences:
 
     def subset(self, idx):
         idx = np.asarray(idx).reshape(-1)
-        kw = {f.name: getattr(self, f.name) for f in fields(self)}
-        for name, value in kw.items():
-            if isinstance(value, np.ndarray):
-                kw[name] = value[idx]
-        return EnvelopeReferences(**kw)
+        return replace(self, **{f: getattr(self, f)[idx] for f in _ARRAYS})
 
     def tile(self, reps):
         """Each member repeated `reps` times consecutively (member i -> runs i*reps..)."""
@@ -84,17 +81,13 @@ class EnvelopeReferences:
     @classmethod
     def concat(cls, refs):
         """The members of several sets, in order (seed and duration of the first)."""
-        kw = {f.name: getattr(refs[0], f.name) for f in fields(cls)}
-        for name, value in kw.items():
-            if isinstance(value, np.ndarray):
-                kw[name] = np.concatenate([getattr(r, name) for r in refs])
-        return cls(**kw)
+        return replace(refs[0], **{f: np.concatenate([getattr(r, f) for r in refs])
+                                   for f in _ARRAYS})
 
     def _keys(self):
         """One bytes key per member: its defining numbers (equal keys, equal references)."""
-        rows = np.concatenate([getattr(self, f.name).reshape(self.n, -1).astype(float)
-                               for f in fields(self)
-                               if isinstance(getattr(self, f.name), np.ndarray)], axis=1)
+        rows = np.concatenate([getattr(self, f).reshape(self.n, -1).astype(float)
+                               for f in _ARRAYS], axis=1)
         return [r.tobytes() for r in rows]
 
     def _deviation(self, t, order):
@@ -173,10 +166,9 @@ class EnvelopeReferences:
         return t, d[0, :, 0, :], d[1, :, 0, :]
 
     def write_csv(self, i, path, rate_hz=1000.0):
-        """Member i as a `t,q_d,theta_kd,dq_d,dtheta_kd` CSV (vsj-verify, vsj-reference)."""
-        t, pos, vel = self.points(i, rate_hz)
-        np.savetxt(path, np.column_stack([t, pos, vel]), delimiter=',',
-                   header='t,q_d,theta_kd,dq_d,dtheta_kd', comments='', fmt='%.12g')
+        """Member i as a reference CSV (vsj_ppc_ros.reference.write_csv: vsj-verify,
+        vsj-reference)."""
+        write_csv(path, *self.points(i, rate_hz))
 
     def initial_states(self, plant=model.TABLE_I):
         """x(0) (N, 6): at rest at the gravity equilibrium (model.gravity_equilibrium) of
@@ -191,6 +183,8 @@ class EnvelopeReferences:
                 f'{self.start[i, 1]:.3f}) rad, fill {self.fill[i]:.2f}')
 
 
+# The per-member arrays (member first); the other fields are common to the set.
+_ARRAYS = tuple(f.name for f in fields(EnvelopeReferences) if f.type is np.ndarray)
 _TABLES = {}                       # (times, member key) -> (M, 2) table, oldest first
 _TABLES_LOCK = threading.Lock()    # the kernel's shards sample in threads
 _TABLE_VALUES = 5e7                # values kept in _TABLES (400 MB of float64)

@@ -257,10 +257,7 @@ def cross(refs, plants, n_plants):
     r = refs.tile(n_plants)
     idx = np.tile(np.arange(n_plants), refs.n)
     p = subset_plant(broadcast_plant(plants, n_plants), idx)
-    if hasattr(refs, 'initial_states'):     # random_refs: each joint at rest on its plant
-        return r, p, r.initial_states(p)
-    x0 = np.repeat(scenario_states(refs), n_plants, axis=0)
-    return r, p, x0
+    return r, p, start_states(r, p)
 
 
 def start_states(refs, plants):

@@ -597,8 +597,9 @@ def conditions_from_args(a):
         from vsj_studies import envelope_mc
         model = envelope_mc.shipped_delay_model()
         conditions['corners'] = [
-            partial(lambda m, d, s: envelope_mc.corner_fields(
-                d, s, m, a.seed, a.joint_delay_max_ms * 1e-3, model, 1e-6, 14), d=d, s=s)
+            partial(envelope_mc.corner_fields, d, s, seed=a.seed,
+                    delay_max_s=a.joint_delay_max_ms * 1e-3, model=model, noise_std=1e-6,
+                    encoder_bits=14)
             for d, s in envelope_mc.CORNERS]
     return conditions
 
