@@ -65,6 +65,21 @@ class Watcher:
     def spin_until(self, condition, timeout_s):
         return spin_serving(self.executor, self.reference, condition, timeout_s)
 
+    def spin_until_quiet(self, count, quiet_s, timeout_s):
+        """Spin until `count()` has not changed for `quiet_s` [s] (True) or `timeout_s` [s]
+        has passed (False)."""
+        deadline = time.monotonic() + timeout_s
+        last, since = count(), time.monotonic()
+
+        def quiet():
+            nonlocal last, since
+            now, n = time.monotonic(), count()
+            if n != last:
+                last, since = n, now
+            return now - since >= quiet_s
+
+        return self.spin_until(quiet, max(0.0, deadline - time.monotonic()))
+
     def close(self):
         close_executor(self.executor, self.context)
 
@@ -128,7 +143,10 @@ def test_controller_killed_lockstep_simulator_holds_new_controller_activates_and
         procs[1].kill()
         procs[1].wait()
         n_sig = len(mon.signals)
-        watcher.spin_until(lambda: False, 0.3)
+        # The states the simulator sent before the kill may still be queued for this process
+        # (10 kHz of states, commands and signals): wait until none has come for 0.3 s.
+        assert watcher.spin_until_quiet(lambda: len(mon.states), 0.3, 30.0), \
+            'states still arriving 30 s after the controller was killed'
         k_kill = len(mon.states)
         stamp_kill = mon.states[-1][0]
         # Safe: 1.2 s without a controller, no step taken (republished state only).
