@@ -39,6 +39,21 @@ def test_bench_quick_reports_every_section(tmp_path):
         assert sum(rt['arrival_delay_hist']['counts']) > 0
         assert 0.0 <= rt['commands_in_time_fraction'] <= 1.0
         assert rt['ppc']['references'] == '2'                           # the long one, half way
+        # The host's floor in the same window: the probe ran through it, every tick of the
+        # window recorded (their count is the window's length x rate, to the tick at either
+        # end), and the loop's periods counted the same way beside it.
+        probe, loop = rt['host_probe'], rt['loop_late']
+        assert probe['window_s'] >= 3.0 and probe['rate_hz'] == rt['rate_hz']
+        assert abs(probe['periods'] - probe['window_s'] * probe['rate_hz']) <= 1
+        assert {'p50', 'p99', 'p99.9', 'max'} == set(probe['lateness_ms'])
+        for fig in (probe, loop):
+            assert 0.0 <= fig['very_late_fraction'] <= fig['late_fraction'] <= 1.0
+            assert fig['stalls'] >= 0 and fig['longest_stall_ms'] >= 0.0
+        assert set(rt['ratio_to_probe']) == {'late_fraction', 'answer_delay_p99', 'stalls',
+                                             'longest_stall'}
+        assert all(v is None or v >= 0.0 for v in rt['ratio_to_probe'].values())
+        assert rt['late_target_met'] in (True, False)
+    assert 'beside the host probe (loop | probe | ratio)' in proc.stderr
     assert 'ping-pong' in proc.stderr and 'real time' in proc.stderr
     # Beside the JSON its figure (the distributions the JSON holds), named at the end.
     assert_written(proc.stderr, [tmp_path / 'bench.png'], [out])

@@ -26,6 +26,7 @@ setup(
             'vsj-record = vsj_bringup.record:main',
             'vsj-analyze = vsj_bringup.analyze:main',
             'vsj-bench = vsj_bringup.bench:main',
+            'vsj-host-probe = vsj_bringup.host_probe:main',
             'vsj-loop = vsj_bringup.loop:main',
             'vsj-live = vsj_bringup.live:main',
         ],

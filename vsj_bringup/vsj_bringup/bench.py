@@ -12,7 +12,10 @@ Measured in one run (JSON to stdout or --out, and a human table on stderr):
     composed in vsj-loop), --runs times for --realtime-seconds: periods on time (the
     command arrived within the period of its state), state-to-command latency p50/p99/max,
     arrival-delay distribution, violations per minute and the time to the first, the
-    controller's loop-thread CPU on the long reference sent half way;
+    controller's loop-thread CPU on the long reference sent half way; beside each run
+    the host's floor in the same window (`rt_run`'s `host_probe`: a plain sleeping probe
+    at the loop's rate and scheduling class) and the loop's late fraction, answer-delay
+    p99 and stalls as ratios to the probe's (`--no-host-probe`: without it);
   * machine info.
 `--quick` shortens every part so the whole run takes under a minute. One progress line on
 stderr names the running part (`--no-progress` hides it). With --out FILE.json, beside it
@@ -221,13 +224,14 @@ def sim_only(executor_kind, steps, processes):
 
 # --- real time -----------------------------------------------------------------------------------
 def realtime(executor_kind, seconds, rt_priority=0, layout='two-process', save=None,
-             command_timing='arrival', ppc_params=None):
+             command_timing='arrival', ppc_params=None, host_probe=True):
     """1 kHz real time (vsj_bringup.rt_run): the simulator and the controller as two
     processes or composed (vsj-loop), the paper reference from this process and, half way,
-    the same reference again as 10,001 points at 1 kHz (the cost of a long reference)."""
+    the same reference again as 10,001 points at 1 kHz (the cost of a long reference);
+    `host_probe`: the host's floor beside it (rt_run.run's)."""
     res = rt_run.run(seconds, layout=layout, ppc_params=ppc_params or _ppc_config(),
                      command_timing=command_timing, long_reference_at=seconds / 2.0,
-                     executor=executor_kind, rt_priority=rt_priority)
+                     executor=executor_kind, rt_priority=rt_priority, host_probe=host_probe)
     if save:
         rt_run.save_arrays(res, save)
         res['saved'] = save
@@ -251,9 +255,10 @@ def machine_info():
 
 def run(quick=False, executors=('events', 'single'), realtime_seconds=None, rt_priority=0,
         layouts=('two-process', 'composed'), runs=1, realtime_only=False, save_dir=None,
-        command_timing='arrival', ppc_params=None, progress=False):
+        command_timing='arrival', ppc_params=None, progress=False, host_probe=True):
     """Every part of the module docstring; returns the JSON dict. `progress`: one line on
-    stderr naming the running part."""
+    stderr naming the running part; `host_probe`: the host's floor beside each real-time
+    run."""
     n_ping = 2000 if quick else 20000
     n_lock = 3000 if quick else 30000
     rt_s = realtime_seconds or (5.0 if quick else 60.0)
@@ -281,7 +286,7 @@ def run(quick=False, executors=('events', 'single'), realtime_seconds=None, rt_p
                 bar.set_description(f'vsj-bench real time {layout} {i + 1}/{runs}, {rt_s:g} s')
                 save = (os.path.join(save_dir, f'{layout}_{i}.npz') if save_dir else None)
                 out['realtime'].append(realtime(executors[0], rt_s, rt_priority, layout, save,
-                                                command_timing, ppc_params))
+                                                command_timing, ppc_params, host_probe))
                 bar.write(_realtime_line(out['realtime'][-1]), file=sys.stderr)
                 bar.update(1)
     finally:
@@ -301,7 +306,29 @@ def _realtime_line(r):
             f"{d.get('max', float('nan')):.0f} us, violations/min "
             f"{r.get('violations_per_minute', float('nan')):.0f}, first violation "
             f"{'none' if first is None else f'{first:.3f} s'}, reference loop CPU "
-            f"{r['ppc'].get('reference_loop_cpu_max_us')} us")
+            f"{r['ppc'].get('reference_loop_cpu_max_us')} us{_probe_part(r)}")
+
+
+def _probe_part(r):
+    """The host probe's part of a real-time line: the loop's figures beside the probe's
+    and their ratios ('' without a probe)."""
+    probe = r.get('host_probe')
+    if not probe:
+        return ''
+    if 'error' in probe:
+        return f"; host probe failed: {probe['error'][:200]}"
+    loop, q, nan = r.get('loop_late') or {}, r['ratio_to_probe'], float('nan')
+    x = {k: 'n/a' if v is None else f'x{v:.2f}' for k, v in q.items()}
+    met = {True: 'met', False: 'missed', None: 'n/a'}[r.get('late_target_met')]
+    return (f"; beside the host probe (loop | probe | ratio): late > 1 ms "
+            f"{100 * loop.get('late_fraction', nan):.3f} | {100 * probe['late_fraction']:.3f} % "
+            f"| {x['late_fraction']} (target x{rt_run.LATE_RATIO_TARGET:g}: {met}), "
+            f"answer delay / lateness p99 "
+            f"{(r.get('answer_delay_us') or {}).get('p99', nan) / 1e3:.3f} | "
+            f"{probe['lateness_ms']['p99']:.3f} ms | {x['answer_delay_p99']}, stalls "
+            f"{loop.get('stalls', 'n/a')} | {probe['stalls']} | {x['stalls']}, longest "
+            f"stall {loop.get('longest_stall_ms', nan):g} | {probe['longest_stall_ms']:g} ms | "
+            f"{x['longest_stall']}, probe > 2.5 ms {100 * probe['very_late_fraction']:.3f} %")
 
 
 def figure_path(out):
@@ -391,6 +418,8 @@ def main(args=None):
                         choices=('arrival', 'next_period', 'retroactive'))
     parser.add_argument('--ppc-params', help='controller params file (default '
                         'config/ppc_1khz.yaml)')
+    parser.add_argument('--no-host-probe', dest='host_probe', action='store_false',
+                        help='real-time part: without the host probe beside each run')
     parser.add_argument('--pong', action='store_true', help=argparse.SUPPRESS)
     report.add_progress_argument(parser)
     opts = parser.parse_args(args)
@@ -405,7 +434,7 @@ def main(args=None):
         parser.error(f'--layouts {opts.layouts}: each one of {", ".join(rt_run.LAYOUTS)}')
     res = run(opts.quick, executors, opts.realtime_seconds, opts.rt_priority, layouts,
               opts.runs, opts.realtime_only, opts.save_dir, opts.command_timing,
-              opts.ppc_params, opts.progress)
+              opts.ppc_params, opts.progress, opts.host_probe)
     print(table(res), file=sys.stderr)
     text = json.dumps(res, indent=2)
     if not opts.out:

@@ -19,7 +19,19 @@ microseconds each); they are decoded after the run. Measured (`run` returns a di
   * per controller step (/vsj/ppc/signals): violations of every loop, time to the first;
     the delay after its sampling instant with which each answered state's command arrived
     (`answer_delays`: the input of `vsj_studies` delay sequences);
-  * the controller's diagnostics (references, CPU time its loop thread spent on them).
+  * the controller's diagnostics (references, CPU time its loop thread spent on them);
+  * with `host_probe` (default), the host's floor in the same window: a plain sleeping
+    probe at `rate_hz` in its own process under the loop's scheduling class
+    (`vsj_bringup.host_probe`), started before the nodes and stopped after them, counted
+    from activation to the end of the run. Its ticks and the loop's periods are counted
+    alike (`host_probe.late_figures`): a period is late when the command of its state
+    arrived more than 1 ms after the state's ideal sampling instant k T, or never (a state
+    the controller skipped, or a period the simulator caught up without publishing a
+    state); a tick when it woke more than 1 ms after its instant k T. At 1 kHz that is the
+    complement of "periods on time" with those periods counted late.
+    `ratio_to_probe`: the loop's late fraction, its answer-delay p99 and its stalls (count,
+    longest) over the probe's late fraction, lateness p99 and stalls; `late_target_met`:
+    the loop's late fraction <= LATE_RATIO_TARGET x the probe's.
 """
 import json
 import os
@@ -30,6 +42,7 @@ import time
 
 import numpy as np
 
+from vsj_bringup.host_probe import HostProbe, late_figures, ratio
 from vsj_bringup.procs import bin_path, stop
 from vsj_msgs_py import contract
 
@@ -39,6 +52,7 @@ CONFIG_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(
 REFERENCE_DT = 0.01          # [s] spacing of the run's reference points
 LONG_DT = 0.001              # [s] spacing of the mid-run reference's first 10 s
 LONG_SPAN = 10.0             # [s]
+LATE_RATIO_TARGET = 1.5      # the loop's late fraction at most this times the host probe's
 
 
 def _commands(layout, ppc_params, rate_hz, command_timing, log, executor, rt_priority,
@@ -204,9 +218,11 @@ def _first_violations(signals, labels):
 
 def run(seconds, layout='two-process', ppc_params=None, rate_hz=1000.0,
         command_timing='arrival', long_reference_at=None, executor='events', rt_priority=0,
-        want_states=False, settle_s=3.0):
+        want_states=False, settle_s=3.0, host_probe=True):
     """One real-time run; see the module docstring. Returns a dict (JSON-able) and, under
-    the key 'arrays', the per-step arrays (not JSON-able; pop it before dumping)."""
+    the key 'arrays', the per-step arrays (not JSON-able; pop it before dumping).
+    `host_probe`: measure the host's floor beside the run (`HostProbe` at `rate_hz` and
+    `rt_priority`)."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.experimental import EventsExecutor
@@ -217,9 +233,15 @@ def run(seconds, layout='two-process', ppc_params=None, rate_hz=1000.0,
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     log = tempfile.NamedTemporaryFile(suffix='.json', delete=False).name
     errlog = tempfile.TemporaryFile()
-    procs = [subprocess.Popen(c, stdout=subprocess.DEVNULL, stderr=errlog) for c in
-             _commands(layout, ppc_params, rate_hz, command_timing, log, executor,
-                       rt_priority)]
+    probe = HostProbe(rate_hz, rt_priority).start() if host_probe else None
+    try:
+        procs = [subprocess.Popen(c, stdout=subprocess.DEVNULL, stderr=errlog) for c in
+                 _commands(layout, ppc_params, rate_hz, command_timing, log, executor,
+                           rt_priority)]
+    except BaseException:
+        if probe is not None:
+            probe.stop()
+        raise
     context = rclpy.Context()
     rclpy.init(context=context)
     col = _Collector(context, want_states)
@@ -248,6 +270,8 @@ def run(seconds, layout='two-process', ppc_params=None, rate_hz=1000.0,
             time.sleep(0.01)
         res['activated'] = bool(col.raw['signals'])
         t_act = time.monotonic()
+        if probe is not None:
+            probe.begin()
         if long_reference_at is not None:
             time.sleep(max(0.0, long_reference_at - (time.monotonic() - t_act)))
             t0_text = _ppc_diag(_decode(col.raw['diag'][-3:], DiagnosticArray)).get('t0_ns')
@@ -265,9 +289,17 @@ def run(seconds, layout='two-process', ppc_params=None, rate_hz=1000.0,
         while res['activated'] and not _activation_t0(col) and time.monotonic() < deadline:
             time.sleep(0.05)
     finally:
+        if probe is not None:
+            probe.end()
         stop(procs)
         stop_spin.set()
         th.join(2.0)
+        probe_error = None
+        if probe is not None:
+            try:
+                probe.stop()
+            except RuntimeError as exc:        # the run's own figures still count
+                probe_error = str(exc)
     try:
         with open(log, encoding='utf-8') as fh:
             res['sim_timing'] = json.load(fh)
@@ -296,6 +328,9 @@ def run(seconds, layout='two-process', ppc_params=None, rate_hz=1000.0,
     answer = (answer_delays(signals, labels, timing, t0_s, dt)
               if len(signals) and len(timing) and np.isfinite(t0_s) else None)
     res.update(summary(signals, labels, timing, t0_s, dt, answer))
+    if probe is not None:
+        res.update(beside_probe(res, probe.summary()) if probe_error is None else
+                   {'host_probe': {'error': probe_error}})
     arrays = {'timing': timing, 'signals': signals, 'labels': np.array(labels)}
     if answer is not None:
         arrays['answer_step'], arrays['answer_delay_s'] = answer
@@ -343,11 +378,36 @@ def summary(signals, labels, timing, t0_s, dt_s, answer=None):
             fin = np.isfinite(d)
             out['answered_fraction'] = float(fin.mean())
             out['on_time_fraction'] = float(np.mean(d < dt_s))
+            out['loop_late'] = late_figures(period_delays(k, d), dt_s)
             if fin.any():
                 out['answer_delay_us'] = {f'p{p}': float(np.percentile(d[fin], p) * 1e6)
                                           for p in (50, 99, 99.9)}
                 out['answer_delay_us']['max'] = float(d[fin].max() * 1e6)
     return out
+
+
+def period_delays(k, delay_s):
+    """Per period since activation (0..max k), the answer delay [s] of its state (`k`,
+    `delay_s`: `answer_delays`); inf for a period without an answered state (skipped by the
+    controller, or caught up by the simulator without a state)."""
+    seq = np.full(int(k.max()) + 1 if len(k) else 0, np.inf)
+    seq[k] = delay_s
+    return seq
+
+
+def beside_probe(res, probe):
+    """The host probe's figures of the run's window and the loop's beside them: keys
+    `host_probe` (`HostProbe.summary`), `ratio_to_probe` and `late_target_met` (None without
+    the loop's figures) of the module docstring, from a run's summary `res`."""
+    loop = res.get('loop_late') or {}
+    answer_p99_ms = (res.get('answer_delay_us') or {}).get('p99', float('nan')) * 1e-3
+    ratios = {'late_fraction': ratio(loop.get('late_fraction'), probe['late_fraction']),
+              'answer_delay_p99': ratio(answer_p99_ms, probe['lateness_ms']['p99']),
+              'stalls': ratio(loop.get('stalls'), probe['stalls']),
+              'longest_stall': ratio(loop.get('longest_stall_ms'), probe['longest_stall_ms'])}
+    met = (bool(loop['late_fraction'] <= LATE_RATIO_TARGET * probe['late_fraction'])
+           if loop else None)
+    return {'host_probe': probe, 'ratio_to_probe': ratios, 'late_target_met': met}
 
 
 def _hist(values_us, edges_us=(0, 100, 200, 300, 400, 500, 600, 800, 1000, 2000, 5000,
@@ -367,10 +427,5 @@ def save_arrays(res, path):
     answer = (a.pop('answer_step'), a.pop('answer_delay_s')) if 'answer_step' in a else None
     if answer is None and len(a['signals']) and len(a['timing']) and np.isfinite(a['t0_s']):
         answer = answer_delays(a['signals'], labels, a['timing'], a['t0_s'], dt)
-    if answer is not None:
-        k, d = answer
-        seq = np.full(int(k.max()) + 1, np.inf)
-        seq[k] = d                                  # steps the controller skipped: inf
-    else:
-        seq = np.zeros(0)
+    seq = period_delays(*answer) if answer is not None else np.zeros(0)
     np.savez_compressed(path, answer_delay=seq, rate_hz=res['rate_hz'], **a)
