@@ -90,6 +90,12 @@ vsj_ppc:
     theta_r_integral_limit: 3.0
     theta_r_integral_init: bumpless
     state_timeout: 0.1
+    # Activation far from the reference enters it from the measured outputs, at most
+    # 0.2 rad/s fast: from rest at q0 = 0 ... 1.6 rad into (1, 2.15) rad every run held every
+    # funnel at 0.2 and 0.3 rad/s, none at 0.5 (scripts/blend_entry.py, docs/studies.md
+    # "Entering the reference from elsewhere"); mid-run reference switches blend as fast.
+    activation_entry: blend
+    reference_blend_rate: [0.2, 0.2]
     reference_envelope:
       q_range: [0.4, 1.5]
       dq_max: 0.5

@@ -154,3 +154,37 @@ def test_wall_clock_stamps_keep_sub_microsecond_time_on_the_controllers_axis():
     sup.on_state(wall, X_IN, wall)
     assert sup.epoch_ns == 1_797_349_000_000_000_000 and sup.stamp_of(sup.t) == wall
     assert sup.time_of(wall + 1) - sup.time_of(wall) == pytest.approx(1e-9, rel=1e-3)
+
+
+# --- activation_entry: blend ------------------------------------------------------------------
+ENTRY = (0.1, (0.2, 0.2))             # reference_blend_margin, reference_blend_rate [rad/s]
+X_FALLEN = (0.3, 0.0, 0.32, 0.0, 2.05, 0.0)   # 0.7 rad below R_IN's q_d, 0.1 rad below theta_kd
+
+
+def test_entry_blend_starts_the_output_errors_at_zero_and_reaches_the_reference_in_time():
+    """e_q = -0.7 rad is 7 rho_0 away: blended from the measured outputs, e(t0) = 0 on both
+    outputs, no funnel widened; the blend lasts 15/8 * 0.7 / 0.2 = 6.5625 s (the quintic
+    smoothstep's largest slope 15/8, rate 0.2 rad/s), then the reference is exactly R_IN."""
+    sup = make(entry_blend=ENTRY)
+    step = sup.on_state(T0, X_FALLEN, T0)
+    assert step.action == LAW and sup.stats['activation_entries'] == 1
+    assert 'by a blend over 6.562 s' in step.notes[0][1] and 'q: e/rho_0 would be -7' in \
+        step.notes[0][1]
+    t0 = sup.ctl.t0
+    assert sup.trajectory.sample(t0) == pytest.approx((0.3, 2.05), abs=1e-15)
+    assert sup.ctl.snapshot.e_q == pytest.approx(0.0, abs=1e-15)
+    assert sup.ctl.snapshot.e_theta_k == pytest.approx(0.0, abs=1e-15)
+    assert not any(sup.report.loops[lp].widened for lp in ('q', 'theta_k'))
+    assert sup.trajectory.sample(t0 + 6.5625) == pytest.approx(R_IN, abs=1e-12)
+    mid = sup.trajectory.sample(t0 + 6.5625 / 2)       # smoothstep5(1/2) = 1/2
+    assert mid == pytest.approx((0.65, 2.1), abs=1e-12)
+
+
+def test_entry_blend_leaves_a_near_reference_alone_and_off_by_default():
+    near = (1.05, 0.0, 1.05, 0.0, 2.15, 0.0)          # e_q/rho_0 = 0.5 < 1 - margin
+    sup = make(entry_blend=ENTRY)
+    sup.on_state(T0, near, T0)
+    assert sup.stats['activation_entries'] == 0 and isinstance(sup.trajectory, Trajectory)
+    sup = make()                                       # entry_blend None (activation_entry off)
+    sup.on_state(T0, X_FALLEN, T0)
+    assert sup.stats['activation_entries'] == 0 and sup.report.loops['q'].widened

@@ -134,7 +134,15 @@ class VsjPpcNode(ManagedNode):
 
     def _new_supervisor(self):
         return Supervisor(law.PPC(_law_params(self._params.values)),
-                          self._params['state_timeout'], self._params['auto_activate'])
+                          self._params['state_timeout'], self._params['auto_activate'],
+                          self._entry_blend())
+
+    def _entry_blend(self):
+        """The supervisor's entry_blend from activation_entry and the blend parameters."""
+        if self._params['activation_entry'] != 'blend':
+            return None
+        return (self._params['reference_blend_margin'],
+                tuple(self._params['reference_blend_rate']))
 
     # --- read-only views for tests and tools ---------------------------------------------
     @property
@@ -164,6 +172,8 @@ class VsjPpcNode(ManagedNode):
             self._sup.state_timeout = changed['state_timeout']
         if 'auto_activate' in changed:
             self._sup.auto_activate = changed['auto_activate']
+        if {'activation_entry', 'reference_blend_margin', 'reference_blend_rate'} & set(changed):
+            self._sup.entry_blend = self._entry_blend()
         if 'diagnostics_period' in changed:
             self._diag_timer.timer_period_ns = int(changed['diagnostics_period'] * 1e9)
 

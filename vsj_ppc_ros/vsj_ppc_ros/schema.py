@@ -24,6 +24,8 @@ OUTPUT_FUNNEL_MODES = ('configured', 'neutral')
 ON_VIOLATION_MODES = ('continue', 'zero_output', 'rearm')
 # theta_i of the integral extension at activation (law module docstring, Integral extension).
 THETA_R_INTEGRAL_INITS = ('zero', 'bumpless')
+# How an activation far from the reference starts (Supervisor.entry_blend).
+ACTIVATION_ENTRIES = ('off', 'blend')
 WIDEN_MARGIN = 0.1          # |e(t0)/rho(0)| = 1 - widen_margin after widening (law docstring)
 VIOLATION_MARGIN = 1e-3     # clamp of x inside its band, fraction of the band width
 
@@ -121,6 +123,11 @@ NODE_SPECS = STIFFNESS_MAP_SPECS + (
     ParamSpec('reference_blend_margin', WIDEN_MARGIN, 'a new reference is taken at once only '
               'if it keeps each output error within |e/rho| < 1 - margin of its band, '
               'otherwise it is blended in', lo=0.0, hi=1.0, lo_open=True, hi_open=True),
+    ParamSpec('activation_entry', 'off', 'blend: an activation (or re-arm) whose output '
+              'errors would be outside reference_blend_margin of the configured output '
+              'funnels enters the reference by a C2 blend from the measured outputs at most '
+              'reference_blend_rate fast; off: the funnels start at the errors as they are',
+              choices=ACTIVATION_ENTRIES),
     ParamSpec('reference_theta_k_limits', [THETA_K_MIN, THETA_K_MAX], 'theta_k_d must lie '
               'in [min, max] (the actuator hard stops; limits 11-12)', 'rad', lo=0.0,
               length=2),

@@ -61,10 +61,14 @@ class Supervisor:
     `start_s` attribute (nan = start on receipt). Counters are in `stats`.
     """
 
-    def __init__(self, ctl, state_timeout, auto_activate=True):
+    def __init__(self, ctl, state_timeout, auto_activate=True, entry_blend=None):
         self.ctl = ctl
         self.state_timeout = float(state_timeout)
         self.auto_activate = bool(auto_activate)
+        # (margin, rate (2,) [rad/s]): an activation whose output errors would be outside
+        # `margin` of the configured output funnels enters the reference by a blend from the
+        # measured outputs at most `rate` fast (activation_entry: blend); None: no entry blend.
+        self.entry_blend = entry_blend
         self.trajectory = None
         self.x = None                  # latest valid state (6 floats)
         self.t = None                  # its stamp [s] on the controller's time axis (time_of)
@@ -79,7 +83,7 @@ class Supervisor:
         self._clock_note_given = False
         self.stats = {'states': 0, 'activations': 0, 'stale_states': 0, 'stamp_backwards': 0,
                       'stamp_jumps': 0, 'repeated_stamps': 0, 'references': 0,
-                      'references_blended': 0}
+                      'references_blended': 0, 'activation_entries': 0}
 
     # --- what the node reports (the law is reached through here only) ----------------------
     @property
@@ -181,17 +185,44 @@ class Supervisor:
             return False, 'cannot activate: need a state and a reference first', None
         if self._pending_ctl is not None:
             self.ctl, self._pending_ctl = self._pending_ctl, None
+        trajectory, entry = self._entry(self.trajectory)
         try:
-            report = self.ctl.activate(self.x, self.trajectory.sample(self.t), self.t)
+            report = self.ctl.activate(self.x, trajectory.sample(self.t), self.t)
         except ValueError as exc:          # law.FunnelInitError: strict, or M = 0 and e = 0
             self.activation_failed = str(exc)
             return False, f'activation ({reason}) refused: {exc}', None
+        self.trajectory = trajectory
         self.activation_failed = None
         self.ever_active = True
         self.rearm_pending = False
         self.stats['activations'] += 1
         return (True, f'activated ({reason}) at t0 = {self.stamp_of(self.t) * 1e-9:.4f} s '
-                f'(stamp); {report}', report)
+                f'(stamp){entry}; {report}', report)
+
+    def _entry(self, trajectory):
+        """The reference an activation follows, and a note: with `entry_blend`, a reference
+        whose output errors at the latest state would be outside `margin` of the configured
+        output funnels (|e/rho_0| >= 1 - margin) is entered by a `Blended` from the measured
+        outputs (the errors start at 0, as a joint trajectory controller starts from the
+        current position), at most `rate` fast."""
+        if self.entry_blend is None:
+            return trajectory, ''
+        margin, rate = self.entry_blend
+        r = trajectory.sample(self.t)
+        if not all(math.isfinite(float(v)) for v in (*r, self.x[0], self.x[4])):
+            return trajectory, ''           # the law's activation refuses and says why
+        ratios = [(loop, (float(self.x[i_x]) - float(r[k]))
+                   / float(self.ctl.params.loops[loop].rho_0))
+                  for k, (loop, i_x) in enumerate((('q', 0), ('theta_k', 4)))]
+        if all(abs(ratio) < 1.0 - margin for _, ratio in ratios):
+            return trajectory, ''
+        offset = (float(self.x[0]) - float(r[0]), float(self.x[4]) - float(r[1]))
+        duration = blend_duration(offset, rate)
+        self.stats['activation_entries'] += 1
+        return (Blended(trajectory, self.t, offset, duration),
+                '; entering the reference from the measured outputs ('
+                + ', '.join(f'{loop}: e/rho_0 would be {ratio:.3g}' for loop, ratio in ratios)
+                + f') by a blend over {duration:.3f} s')
 
     def deactivate(self):
         """Deactivated by request: 0 V at every state, no automatic re-arm."""
@@ -291,6 +322,7 @@ class Supervisor:
             activation = self.activate('auto')
         if activation is not None:
             notes.extend(activation_notes(activation))
+            traj = self.trajectory            # an entry blend replaced it
         if not self.ctl.active:
             if not self.ever_active:
                 return Step(SILENT, notes=tuple(notes))

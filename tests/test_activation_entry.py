@@ -1,0 +1,64 @@
+"""Start from anywhere: a controller activated on a joint at rest far from its reference
+(`activation_entry`, vsj_ppc_ros.supervisor.Supervisor.entry_blend), simulator and
+controller in one process in lockstep at 1 kHz with config/ppc_1khz_envelope.yaml.
+
+The joint rests at the gravity equilibrium at q = 0.4 rad (0.6 rad below the paper
+reference's q_d(0) = 1 rad, 6 rho_q(0)); the paper's reference is published as a user
+would. With `activation_entry: off` the output funnel is widened around the error and then
+shrinks faster than the link can follow; with `blend` (the file's setting) the reference is
+entered from the measured outputs at 0.2 rad/s (15/8 * 0.6 / 0.2 = 5.625 s) and every funnel
+holds (scripts/blend_entry.py measures the same entry into a setpoint in the batch).
+"""
+import numpy as np
+import pytest
+
+from faultutil import CONFIG, IDX, loop, max_abs_ratio
+from vsj_msgs_py.spec import load_params_file
+from vsj_ppc_ros.profiles import paper_reference
+from vsj_sim_ros.model import gravity_equilibrium
+
+RATE = 1000.0                  # [Hz]
+Q0 = 0.4                       # [rad] where the joint rests
+BLEND_S = 15 / 8 * 0.6 / 0.2   # [s] the entry blend (largest slope 15/8 of the smoothstep)
+
+
+def _params(entry):
+    params = {k: v for k, v in load_params_file(f'{CONFIG}/ppc_1khz_envelope.yaml',
+                                                'vsj_ppc').items() if k != 'use_sim_time'}
+    params['activation_entry'] = entry
+    return params
+
+
+@pytest.mark.parametrize('entry', ['blend', 'off'])
+def test_a_joint_at_rest_far_from_the_reference_is_entered_by_a_blend(entry):
+    x0, _ = gravity_equilibrium(Q0, 2.15)
+    sim = {'mode': 'lockstep', 'rate_hz': RATE, 'voltage_limit': 24.0,
+           'initial_state': [float(v) for v in x0]}
+    seconds = 7.0 if entry == 'blend' else 0.5
+    with loop(sim=sim, ppc=_params(entry), reference_s=10.0) as lp:
+        lp.run_seconds(seconds)
+        rows = lp.monitor.signal_array()
+        stats = lp.ppc.stats
+    first = rows[0]
+    assert first[IDX['t']] == 0.0
+    if entry == 'off':
+        # Widened around e_q = -0.6 rad, then shrinking onto it: q is lost within 0.1 s.
+        assert stats['activation_entries'] == 0
+        assert first[IDX['e_q']] == pytest.approx(Q0 - 1.0, abs=1e-9)
+        broke = np.flatnonzero(rows[:, IDX['violations_total']] > 0)
+        assert len(broke) and rows[broke[0], IDX['t']] < 0.1
+        return
+    assert stats['activation_entries'] == 1
+    # Entered from the measured outputs: both output errors start at 0.
+    assert first[IDX['e_q']] == pytest.approx(0.0, abs=1e-12)
+    assert first[IDX['e_theta_k']] == pytest.approx(0.0, abs=1e-12)
+    assert first[IDX['q_d']] == pytest.approx(Q0, abs=1e-12)
+    assert rows[-1, IDX['violations_total']] == 0, 'a funnel was violated'
+    assert all(abs(r) < 1.0 for r in max_abs_ratio(rows).values())
+    # After the blend the desired value is the paper's reference itself.
+    t = rows[:, IDX['t']]
+    late = rows[t > BLEND_S + 0.05]
+    assert len(late) > 0.9 * RATE
+    q_d, theta_kd = paper_reference(late[:, IDX['t']])
+    assert np.max(np.abs(late[:, IDX['q_d']] - q_d)) < 1e-6
+    assert np.max(np.abs(late[:, IDX['theta_k_d']] - theta_kd)) < 1e-6
