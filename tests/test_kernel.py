@@ -86,7 +86,7 @@ def test_paper_scenario_with_perturbed_plants(kernel_path):
 
 
 @pytest.mark.parametrize('funnel_init', ['neutral', 'widen'])
-@pytest.mark.parametrize('on_violation', ['continue', 'zero_output', 'rearm'])
+@pytest.mark.parametrize('on_violation', ['continue', 'zero_output', 'rearm', 'recover'])
 def test_policies_and_activation_modes(funnel_init, on_violation, kernel_path):
     ppc = PPCParams.paper(funnel_init=funnel_init, on_violation=on_violation)
     a, b, c = both(ppc, duration=0.6, voltage_limit=24.0)

@@ -406,7 +406,7 @@ def _violate(ctl, t=T_V):
     return ctl.update((1.5,) + X_IN[1:], R_IN, t)
 
 
-@pytest.mark.parametrize('mode', ['continue', 'zero_output', 'rearm'])
+@pytest.mark.parametrize('mode', ['continue', 'zero_output', 'rearm', 'recover'])
 def test_forced_violation_is_finite_flagged_counted_and_logged(mode):
     ctl = PPC(PPCParams.paper(on_violation=mode))
     ctl.activate(X_IN, R_IN, 0.0)
@@ -480,6 +480,42 @@ def test_rearm_reactivates_widened_from_the_current_state():
     assert ctl.activate(X_IN, R_IN, 1.0).loops['q'].rho_0_used == 0.1
 
 
+def test_recover_keeps_the_output_funnels_that_hold_and_re_arms_the_rest():
+    """An inner violation (the link 40 rad/s fast: v_q far outside) at t = 0.05 s: q and
+    theta_k keep their funnels (rho on the curve of eq 2 from t0 = 0, by hand), the inner
+    loops are re-armed at t0 = 0.05 s; then an output violation re-arms q as 'rearm' does."""
+    ctl = PPC(PPCParams.paper(on_violation='recover'))
+    ctl.activate(X_IN, R_IN, 0.0)
+    fast = (X_IN[0], 40.0) + X_IN[2:]
+    ctl.update(fast, R_IN, 0.05)
+    assert sig(ctl, 'violated_v_q') == 1.0 and sig(ctl, 'violated_q') == 0.0
+    assert ctl.rearms == 1 and ctl.t0 == 0.05 and ctl.report.cause == 'rearm'
+    assert ctl.report.loops['q'].how == 'kept' and ctl.report.loops['theta_k'].how == 'kept'
+    assert ctl.report.loops['v_q'].how != 'kept'
+    assert "kept: the funnel as it was" in str(ctl.report)
+    for t in (0.05, 0.06, 0.3):
+        ctl.update(fast, R_IN, t)                    # the state the inner loops re-armed at
+        assert sig(ctl, 'rho_q') == pytest.approx(0.09 * math.exp(-4 * t) + 0.01, rel=1e-12)
+        assert sig(ctl, 'rho_theta_k') == pytest.approx(
+            0.09 * math.exp(-4 * t) + 0.01, rel=1e-12)
+        if t == 0.05:
+            # The inner loops restarted at 0.05 s, v_q widened around e_v_q = 40 rad/s.
+            assert ctl.rearms == 1
+            assert ctl.report.loops['v_q'].rho_0_used == pytest.approx(40.0 / 0.9, rel=1e-12)
+            assert sig(ctl, 'rho_v_q') == pytest.approx(40.0 / 0.9, rel=1e-12)
+    # The frozen state keeps breaking the shrinking inner funnels (v_theta re-arms at 0.06
+    # s and later); the output funnels stay on their curve through every re-arm.
+    assert ctl.rearms > 1 and ctl.violations['q'] == 0 and ctl.violations['theta_k'] == 0
+    # An output violation (0.5 rad off): q is re-armed widened, theta_k kept.
+    rearms = ctl.rearms
+    ctl.update((1.5,) + X_IN[1:], R_IN, 0.6)
+    assert sig(ctl, 'violated_q') == 1.0 and ctl.rearms == rearms + 1 and ctl.t0 == 0.6
+    assert ctl.report.loops['q'].how == 'widened'
+    assert ctl.report.loops['theta_k'].how == 'kept'
+    assert sig(ctl, 'rho_theta_k') == pytest.approx(0.09 * math.exp(-4 * 0.6) + 0.01,
+                                                    rel=1e-12)
+
+
 def test_rearm_that_is_impossible_falls_back_to_continue():
     params = with_loop(PPCParams.paper(on_violation='rearm'), 'q', M=0.0)
     ctl = PPC(params)
@@ -526,7 +562,7 @@ def test_non_finite_input_raises(bad):
 
 
 # --- vectorized path == scalar path -------------------------------------------------------------
-@pytest.mark.parametrize('mode', ['continue', 'zero_output', 'rearm'])
+@pytest.mark.parametrize('mode', ['continue', 'zero_output', 'rearm', 'recover'])
 def test_vectorized_equals_looped_scalar(mode):
     rng = np.random.default_rng(7)
     n = 5
@@ -567,7 +603,8 @@ def test_vectorized_equals_looped_scalar(mode):
         assert bool(vec.latched[i]) == c.latched
     assert sum(map(sum, vec.violations.values())) > 0
     exercised = {'continue': True, 'zero_output': vec.latched.any() and not vec.latched.all(),
-                 'rearm': 0 < vec.rearms.sum() and vec.rearms.min() == 0}
+                 'rearm': 0 < vec.rearms.sum() and vec.rearms.min() == 0,
+                 'recover': 0 < vec.rearms.sum() and vec.rearms.min() == 0}
     assert exercised[mode]                 # the mode acted on some systems, not on all
     events = [e for e in vec.violation_events if e.system == 0]
     assert [(e.loop, e.tau) for e in events] == [

@@ -35,7 +35,8 @@ class LoopInit:
     rho_0_used: object  # rho_i(0) of this activation (> rho_0 where widened)
     ratio0: object      # e_i(t0) / rho_0 with the configured rho_0
     widened: object     # bool: rho_0 raised to |e_i(t0)| / (1 - widen_margin)
-    how: object = 'configured'   # 'neutral' | 'widened' | 'configured' (str or (N,) array)
+    how: object = 'configured'   # 'neutral' | 'widened' | 'configured' | 'kept' (a re-arm
+    #                              of on_violation 'recover' kept the funnel; str or (N,))
     M: object = None             # overshoot bound of the loop, for the report's reasons
     rho_inf: object = None
 
@@ -56,6 +57,9 @@ def _reason(li, mode, name=None):
         return (f'neutral: rho_0 {li.rho_0:.6g} -> {li.rho_0_used:.6g} = 2|e|/(1 - M), '
                 f'e/rho = {li.e0 / li.rho_0_used:.6g}, eps = 0'
                 + (f'; {OUTPUT_REPLACED}' if name in OUTPUT_LOOPS else ''))
+    if li.how == 'kept':
+        return (f'kept: the funnel as it was (rho = {li.rho_0_used:.6g} now, e/rho = '
+                f'{li.e0 / li.rho_0_used:.6g}; on_violation recover)')
     if li.how == 'widened':
         what = (f'widened: rho_0 {li.rho_0:.6g} -> {li.rho_0_used:.6g} = |e|/(1 - widen_margin)'
                 f' (e/rho_0 = {li.ratio0:.6g} is outside the band)')
@@ -112,7 +116,7 @@ class ActivationReport:
                 what = _reason(li, self.mode, name)
             else:
                 counts = {h: int(np.sum(np.asarray(li.how) == h))
-                          for h in ('neutral', 'widened', 'configured')}
+                          for h in ('neutral', 'widened', 'configured', 'kept')}
                 what = ', '.join(f'{h} in {c}' for h, c in counts.items() if c) + (
                     f'; rho_0 used {fmt_value(li.rho_0_used)}')
                 if counts['neutral'] and name in OUTPUT_LOOPS:
@@ -143,7 +147,7 @@ def bumpless_theta_i(theta, s_vq, M, rho_0, limit):
 
 
 def initial_funnels(fields, X, R, t, mode, violation_margin, vectorized, theta_i=None,
-                    outputs_neutral=False, bumpless=None):
+                    outputs_neutral=False, bumpless=None, keep=None):
     """Initial funnels for states X (N, 6), references R (N, 2) at time t, in cascade order.
 
     fields: per loop {field: (N,) array} of LoopParams; mode: 'neutral' | 'widen' | 'strict'
@@ -154,7 +158,10 @@ def initial_funnels(fields, X, R, t, mode, violation_margin, vectorized, theta_i
     bool, limit (N,) [rad]): where mask, theta_i is replaced by `bumpless_theta_i` of the
     v_q loop's signal s_vq(t0) (computed by this activation's cascade: it does not depend
     on theta_i), and the funnels are then chosen with it. The theta_i used is the report's
-    `theta_i` ((N,) or a float; None without the integral).
+    `theta_i` ((N,) or a float; None without the integral). keep: None, or {loop index:
+    (mask (N,) bool, consts of that loop)}: where mask, the loop keeps those constants (the
+    funnel it had, at the re-arm's time: on_violation 'recover' keeps the output funnels
+    that hold), and the cascade's later loops are chosen from its signal with them.
     Returns
     (consts per loop of (N,) arrays, report, zero_bad (N,) bool, failure messages). Nothing is raised here,
     so that a batch re-arm can skip the systems it cannot re-arm; a failure is the first
@@ -188,6 +195,15 @@ def initial_funnels(fields, X, R, t, mode, violation_margin, vectorized, theta_i
         consts[k] = (rho_0 - p['rho_inf'], p['rho_inf'], p['l'], p['a'], p['kappa'],
                      lo, hi, lo + guard, hi - guard, p['a'] * (hi - lo))
         how = np.where(neutral, 'neutral', np.where(grow, 'widened', 'configured'))
+        if keep is not None and k in keep:
+            mask, kept = keep[k]
+            consts[k] = tuple(np.where(mask, a, b) for a, b in zip(kept, consts[k]))
+            lo, hi = consts[k][5], consts[k][6]
+            branch = np.where(mask, np.where(kept[6] == 1.0, 1.0, -1.0), branch)
+            rho_0 = np.where(mask, kept[0] + kept[1], rho_0)
+            grow = grow & ~mask
+            outside = outside & ~mask
+            how = np.where(mask, 'kept', how)
         inits[k] = (e0, branch, p['rho_0'], rho_0, ratio0, grow, how, M, p['rho_inf'],
                     lo, hi, zero_bad, outside)
         return consts[k]

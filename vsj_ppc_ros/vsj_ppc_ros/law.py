@@ -85,6 +85,11 @@ counted and logged, and `on_violation` applies:
                    with the violated flags of the violation. If re-activation is
                    impossible (M_i = 0 with e_i = 0 exactly) that step falls back to
                    'continue'.
+    'recover'      as 'rearm', but an output funnel (q, theta_k) whose own loop was not
+                   violated is kept as it was (rho(t) and its decay unchanged: the output
+                   bound stays the specified one) and only the others are re-armed, the
+                   loops after it chosen from its signal; a violated output loop is
+                   re-armed as by 'rearm'. The report names the kept loops ('kept').
 
 Integral extension (NOT the paper; theta_r_integral = k_I > 0 [1/s], default 0 = off).
 Eq (17) has no reference term (docs/findings.md#steady-output-error): the motor angle that
@@ -145,7 +150,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from vsj_msgs_py.contract import PPC_LOOPS, STATE_DIM
+from vsj_msgs_py.contract import PPC_LOOPS, PPC_OUTPUT_LOOPS as OUTPUT_LOOPS, STATE_DIM
 from vsj_ppc_ros.activation import (ActivationReport, FunnelInitError, LoopInit,
                                     initial_funnels)
 from vsj_ppc_ros.equations import (SIGNAL_THETA_R, SIGNAL_U_K, SIGNAL_U_M, ArrayLawOps,
@@ -249,11 +254,28 @@ class PPC:
         self._signals = None
 
     # -- activation ------------------------------------------------------------------------
-    def _initial_funnels(self, X, R, t, mode, theta_i=None, bumpless=None):
+    def _initial_funnels(self, X, R, t, mode, theta_i=None, bumpless=None, keep=None):
         return initial_funnels(self._fields, X, R, t, mode, self.params.violation_margin,
                                self.vectorized, theta_i,
                                outputs_neutral=self.params.funnel_init_outputs == 'neutral',
-                               bumpless=bumpless)
+                               bumpless=bumpless, keep=keep)
+
+    def _kept_outputs(self, flags, t):
+        """on_violation 'recover': {loop index: (mask, constants)} of the output funnels a
+        re-arm at t keeps, each where its own loop was not violated: rho_i(t) unchanged and
+        the same exponential on (eq 2 from rho_i(t) with l_i, rho_inf_i is the funnel it was
+        on), its band and gains as they were."""
+        tau = np.broadcast_to(np.maximum(t - np.asarray(self.t0, dtype=float), 0.0),
+                              (self.n,))
+        keep = {}
+        for k, name in enumerate(LOOPS):
+            if name not in OUTPUT_LOOPS:
+                continue
+            c = [np.broadcast_to(np.asarray(v, dtype=float), (self.n,)) for v in
+                 self._consts[k]]
+            c[0] = c[0] * np.exp(-c[2] * tau)          # rho - rho_inf at t
+            keep[k] = (~np.asarray(flags[k], dtype=bool).reshape(self.n), tuple(c))
+        return keep
 
     def _out(self, v):
         """An (N,) array as the caller sees it: a float/bool for one joint."""
@@ -454,11 +476,13 @@ class PPC:
         if mode == 'zero_output':
             self._latched = self._latched | hit if self.vectorized else True
             return False
-        if mode != 'rearm':
+        if mode not in ('rearm', 'recover'):
             return False
         theta_i = (np.broadcast_to(self._theta_i, (X.shape[0],)).astype(float)
                    if self._integral else None)
-        consts, report, zero_bad, _ = self._initial_funnels(X, R, t, self._rearm_mode, theta_i)
+        keep = self._kept_outputs(flags, t) if mode == 'recover' else None
+        consts, report, zero_bad, _ = self._initial_funnels(X, R, t, self._rearm_mode, theta_i,
+                                                            keep=keep)
         take = hit & ~zero_bad
         if not take.any():
             return False

@@ -21,7 +21,7 @@ GAIN_FIELDS = LOOP_FIELDS[:6]    # Table II and the gains of Section IV
 FUNNEL_INIT_MODES = ('neutral', 'widen', 'strict')
 # How the output loops (q, theta_k) start under funnel_init 'neutral' (law module docstring).
 OUTPUT_FUNNEL_MODES = ('configured', 'neutral')
-ON_VIOLATION_MODES = ('continue', 'zero_output', 'rearm')
+ON_VIOLATION_MODES = ('continue', 'zero_output', 'rearm', 'recover')
 # theta_i of the integral extension at activation (law module docstring, Integral extension).
 THETA_R_INTEGRAL_INITS = ('zero', 'bumpless')
 # How an activation far from the reference starts (Supervisor.entry_blend).
@@ -76,7 +76,8 @@ POLICY_SPECS = (
               "2|e(t0)|/(1 - M) where M < 1, reported as a warning)",
               choices=OUTPUT_FUNNEL_MODES),
     ParamSpec('on_violation', 'continue', 'runtime funnel violation: keep going (clamped), '
-              'latch 0 V, or re-arm from the current state', choices=ON_VIOLATION_MODES),
+              'latch 0 V, re-arm from the current state, or re-arm keeping the output '
+              'funnels that hold (recover)', choices=ON_VIOLATION_MODES),
     ParamSpec('voltage_limit', VOLTAGE_LIMIT, 'output saturation', 'V', lo=0.0,
               hi=VOLTAGE_LIMIT_MAX, lo_open=True),
     ParamSpec('violation_margin', VIOLATION_MARGIN, 'clamp of e/rho inside its band, '

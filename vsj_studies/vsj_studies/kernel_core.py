@@ -24,7 +24,8 @@ the velocity filters of `vsj_ppc_ros.law` / `vsj_ppc_ros.filters`, the sensor mo
 the `BatchResult`.
 
 Codes of the integer options (`OPT` indices into the int64 options vector):
-funnel_init 0 neutral, 1 widen, 2 strict; on_violation 0 continue, 1 zero_output, 2 rearm;
+funnel_init 0 neutral, 1 widen, 2 strict; on_violation 0 continue, 1 zero_output, 2 rearm,
+3 recover;
 integral_init (theta_r_integral_init) 0 zero, 1 bumpless;
 velocity filter 0 none, 1 lowpass, 2 differentiator; velocity source 0 model, 1 difference;
 reference 0 the paper's (profiles.paper_reference), 1 a References family, 2 sampled.
@@ -241,12 +242,28 @@ def initial_funnels(x, r, mode, lp, mv, integral, theta_i, c, q):
     1 widen, 2 strict. Returns (zero_bad, refused): some loop has M = 0 with e(t0) = 0; the
     activation is refused (zero_bad, or strict with e(t0) outside its funnel).
     """
+    return rearm_funnels(x, r, mode, lp, mv, integral, theta_i, c, 0.0,
+                         np.zeros(6, dtype=np.bool_), False, c, q)
+
+
+@njit(cache=True)
+def rearm_funnels(x, r, mode, lp, mv, integral, theta_i, c_old, tau, viol, recover, c, q):
+    """initial_funnels; with `recover` (on_violation 'recover', law.PPC._kept_outputs) the
+    output loops (q, theta_k) not violated (viol[k] False) keep their funnel c_old[k] at
+    tau [s] after its t0 (rho - rho_inf scaled by exp(-l tau)), and the loops after them
+    are chosen from their signal. Same returns."""
     signal = 0.0
     zero_bad_any = False
     refused = False
     for k in range(6):
         e0 = _error(x, r, k, signal)
-        zero_bad, outside = _init_loop(k, e0, mode, lp, mv, c)
+        if recover and (k == 0 or k == 4) and not viol[k]:
+            for jj in range(10):
+                c[k, jj] = c_old[k, jj]
+            c[k, 0] = c_old[k, 0] * math.exp(-c_old[k, 2] * tau)
+            zero_bad, outside = False, False
+        else:
+            zero_bad, outside = _init_loop(k, e0, mode, lp, mv, c)
         signal, _ = _signal(e0, 0.0, c, k, q, integral, theta_i)
         zero_bad_any = zero_bad_any or zero_bad
         refused = refused or zero_bad or (outside and mode == 2)
@@ -512,9 +529,10 @@ def run_runs(opt, fopt, stamps, x0s, lps, mvs, lims, kis, ilims, plants, refs, t
                         counts[j] += 1.0
                 if policy == 1:
                     latched = True
-                elif policy == 2:              # re-arm from here (funnels as at activation)
-                    zero_bad, _ = initial_funnels(xm, r, rearm_mode, lp, mv, integral,
-                                                  theta_i, c_new, q_new)
+                elif policy >= 2:      # re-arm from here (funnels as at activation; 3:
+                    #                        recover, keeping the output funnels that hold)
+                    zero_bad, _ = rearm_funnels(xm, r, rearm_mode, lp, mv, integral, theta_i,
+                                                c, tau, viol, policy == 3, c_new, q_new)
                     if not zero_bad:
                         c[:, :] = c_new
                         t0 = t

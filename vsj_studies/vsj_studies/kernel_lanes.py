@@ -301,6 +301,7 @@ def run_lanes(opt, fopt, stamps, x0s, lps, mvs, lims, kis, ilims, plants, refs, 
     lbuf = np.zeros(L)                  # log arguments ...
     lbits = lbuf.view(np.int64)         # ... as int64
     c1 = np.empty((6, 10))
+    c0 = np.empty((6, 10))
     q1 = np.empty((6, 4))
     s1 = np.empty(6)
     v1 = np.zeros(6, dtype=np.bool_)
@@ -341,12 +342,15 @@ def run_lanes(opt, fopt, stamps, x0s, lps, mvs, lims, kis, ilims, plants, refs, 
                 counts[j, b] += V[j, b]
             if policy == 1:
                 latched[b] = True
-            elif policy == 2:
+            elif policy >= 2:
                 for j in range(6):
                     x1[j] = X[j, b]
+                    v1[j] = V[j, b] != 0.0
+                    for jj in range(10):
+                        c0[j, jj] = C[j, jj, b]
                 r1[0], r1[1] = R0[b], R1[b]
-                zero_bad, _ = kc.initial_funnels(x1, r1, rearm_mode, lps[i], mvs[i], integral,
-                                                 theta_i[b], c1, q1)
+                zero_bad, _ = kc.rearm_funnels(x1, r1, rearm_mode, lps[i], mvs[i], integral,
+                                               theta_i[b], c0, tau[b], v1, policy == 3, c1, q1)
                 if not zero_bad:
                     t0[b] = T[b]
                     tau[b] = 0.0
