@@ -3,6 +3,9 @@
 import json
 import subprocess
 
+import numpy as np
+import pytest
+
 from cliutil import assert_written
 from vsj_bringup.procs import bin_path
 
@@ -53,8 +56,35 @@ def test_bench_quick_reports_every_section(tmp_path):
                                              'longest_stall'}
         assert all(v is None or v >= 0.0 for v in rt['ratio_to_probe'].values())
         assert rt['late_target_met'] in (True, False)
+        assert 0.0 <= rt['outputs_within_spec_fraction'] <= 1.0
+        assert rt['output_excursions'] >= 0 and rt['longest_output_excursion_s'] >= 0.0
     assert 'beside the host probe (loop | probe | ratio)' in proc.stderr
     assert 'ping-pong' in proc.stderr and 'real time' in proc.stderr
     # Beside the JSON its figure (the distributions the JSON holds), named at the end.
     assert_written(proc.stderr, [tmp_path / 'bench.png'], [out])
     assert 'vsj-bench lockstep events 2 proc' in proc.stderr      # the progress line
+
+
+def test_within_spec_counts_steps_and_excursions_through_a_re_arm():
+    """Hand-made signals: 1 kHz, q's funnel rho = 0.09 exp(-4 t) + 0.01 [rad] from t = 0;
+    e_q 0.005 rad (inside) but 0.02 rad at steps 300-309 of the first run (rho(0.3) = 0.037:
+    inside) and at steps 1000-1049 (rho ~ 0.0117: outside); a re-arm at step 1200 restarts
+    tau, the run time goes on (rho ~ 0.0107 there): e_q 0.02 at its steps 0-19 is outside."""
+    from vsj_bringup.rt_run import within_spec
+    from vsj_msgs_py.contract import PPC_SIGNAL_LABELS
+
+    labels = list(PPC_SIGNAL_LABELS)
+    n = 2000
+    sig = np.zeros((n, len(labels)))
+    tau = np.arange(n) * 1e-3
+    tau[1200:] = np.arange(n - 1200) * 1e-3              # the re-arm: tau restarts
+    sig[:, labels.index('t')] = tau
+    e_q = np.full(n, 0.005)
+    e_q[300:310] = e_q[1000:1050] = e_q[1200:1220] = 0.02
+    sig[:, labels.index('e_q')] = e_q
+    spec = {'q': (0.1, 0.01, 4.0), 'theta_k': (0.1, 0.01, 4.0)}
+    out = within_spec(sig, labels, 1e-3, spec)
+    assert out['output_excursions'] == 2
+    assert out['longest_output_excursion_s'] == pytest.approx(0.050)
+    assert out['outputs_outside_spec_s'] == pytest.approx(0.070)
+    assert out['outputs_within_spec_fraction'] == pytest.approx(1 - 70 / n)

@@ -305,7 +305,10 @@ def _realtime_line(r):
             f"{d.get('p50', float('nan')):.0f}/{d.get('p99', float('nan')):.0f}/"
             f"{d.get('max', float('nan')):.0f} us, violations/min "
             f"{r.get('violations_per_minute', float('nan')):.0f}, first violation "
-            f"{'none' if first is None else f'{first:.3f} s'}, reference loop CPU "
+            f"{'none' if first is None else f'{first:.3f} s'}, outputs within spec "
+            f"{100 * r.get('outputs_within_spec_fraction', float('nan')):.3f} % "
+            f"({r.get('output_excursions', 0)} excursions, longest "
+            f"{r.get('longest_output_excursion_s', float('nan')):.3f} s), reference loop CPU "
             f"{r['ppc'].get('reference_loop_cpu_max_us')} us{_probe_part(r)}")
 
 

@@ -327,7 +327,8 @@ def run(seconds, layout='two-process', ppc_params=None, rate_hz=1000.0,
     t0_s = float(diag.get('t0_s', 'nan'))
     answer = (answer_delays(signals, labels, timing, t0_s, dt)
               if len(signals) and len(timing) and np.isfinite(t0_s) else None)
-    res.update(summary(signals, labels, timing, t0_s, dt, answer))
+    res.update(summary(signals, labels, timing, t0_s, dt, answer,
+                       spec=output_spec_of(ppc_params)))
     if probe is not None:
         res.update(beside_probe(res, probe.summary()) if probe_error is None else
                    {'host_probe': {'error': probe_error}})
@@ -346,10 +347,45 @@ def run(seconds, layout='two-process', ppc_params=None, rate_hz=1000.0,
     return res
 
 
-def summary(signals, labels, timing, t0_s, dt_s, answer=None):
+def output_spec_of(ppc_params):
+    """{output loop: (rho_0, rho_inf [rad], l [1/s])} of a controller params file: the
+    specified output funnels (eq 2 from the first activation) a run is judged against."""
+    from vsj_ppc_ros.law import PPCParams
+
+    loops = PPCParams.from_yaml(ppc_params).loops
+    return {k: (float(loops[k].rho_0), float(loops[k].rho_inf), float(loops[k].l))
+            for k in contract.PPC_OUTPUT_LOOPS}
+
+
+def within_spec(signals, labels, dt_s, spec):
+    """How the output errors of a run's controller steps kept to the specified funnels
+    `spec` (`output_spec_of`), on the time since the first activation (`run_time`: through
+    re-arms, the 0 V periods between them not counted): the share of steps with every
+    |e_i| <= rho_i(t), and the excursions (runs of steps outside): count, longest and total
+    [s] (steps x dt_s). The errors are the controller's (measured outputs)."""
+    from vsj_studies.delay_study import run_time
+
+    if not len(signals):
+        return {}
+    t, _ = run_time(signals[:, labels.index('t')])
+    inside = np.ones(len(t), dtype=bool)
+    for loop, (rho_0, rho_inf, lam) in spec.items():
+        rho = (rho_0 - rho_inf) * np.exp(-lam * t) + rho_inf
+        inside &= np.abs(signals[:, labels.index(f'e_{loop}')]) <= rho
+    edges = np.diff(np.concatenate(([0], (~inside).astype(int), [0])))
+    lengths = np.flatnonzero(edges == -1) - np.flatnonzero(edges == 1)
+    return {'outputs_within_spec_fraction': float(inside.mean()),
+            'output_excursions': int(len(lengths)),
+            'longest_output_excursion_s': float(lengths.max() * dt_s) if len(lengths) else 0.0,
+            'outputs_outside_spec_s': float(lengths.sum() * dt_s)}
+
+
+def summary(signals, labels, timing, t0_s, dt_s, answer=None, spec=None):
     """Item-6 figures of one run from its arrays; answer: `answer_delays`' result if already
-    computed (else computed here)."""
+    computed (else computed here); spec: the output funnels to judge it by (`within_spec`)."""
     out = {'steps': int(len(signals))}
+    if spec is not None:
+        out.update(within_spec(signals, labels, dt_s, spec))
     if len(timing):
         d = timing[:, 1]
         lat = timing[:, 2]
