@@ -81,7 +81,11 @@ vsj_ppc:
       kappa: 5.217417237231288
       widen_margin: 0.1
     funnel_init: neutral
-    on_violation: continue
+    # A broken inner loop is re-armed keeping the output funnels that hold (docs/ppc.md,
+    # Runtime violations): real time on a host that stalls recovers instead of losing
+    # the joint for good (docs/performance.md "Recovering in real time"). A study's hold share
+    # counts runs without any violation: the same with continue.
+    on_violation: recover
     voltage_limit: 24.0
     violation_margin: 0.001
     velocity_filter: none
