@@ -70,8 +70,8 @@ def _same_verdict(a, b, i, tau_tol):
 
 def verdict(res, i):
     """(held, first loop, first violation [s], stopped) of run i; the first violation is
-    the time of the first step whose violations_total leaves 0 when traced (after a re-arm
-    the recorded first_violation taus restart from 0), else the run's first tau."""
+    the time of the first step whose violations_total leaves 0 when traced, else the run's
+    first recorded violation time (both since the run's start)."""
     loop, tau = res.first(i)
     total = res.trace.get('violations_total') if res.trace else None
     if total is not None and loop is not None:

@@ -586,7 +586,7 @@ def run_runs(opt, fopt, stamps, x0s, lps, mvs, lims, kis, ilims, plants, refs, t
                 for j in range(6):
                     if viol[j]:
                         if math.isnan(first[j]):
-                            first[j] = tau
+                            first[j] = t           # the run's time (a re-arm restarts tau)
                         if early and stop_mask[j]:
                             stop = True
             if use_ratio_stop and (abs(qq[0, 2]) > stop_ratio or abs(qq[4, 2]) > stop_ratio):

@@ -394,7 +394,7 @@ def run_lanes(opt, fopt, stamps, x0s, lps, mvs, lims, kis, ilims, plants, refs, 
                 for j in range(6):
                     if V[j, b] > 0.0:
                         if math.isnan(first[j, b]):
-                            first[j, b] = tau[b]
+                            first[j, b] = T[b]     # the run's time (a re-arm restarts tau)
                         if early and stop_mask[j]:
                             stop = True
             if use_ratio_stop and (abs(Q[0, 2, b]) > stop_ratio

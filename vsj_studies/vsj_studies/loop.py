@@ -349,7 +349,8 @@ class BatchLoop:
                 if hit.any():
                     pos = self.act[hit]
                     fresh = np.isnan(self.out['first'][j, pos])
-                    self.out['first'][j, pos[fresh]] = snap.t[hit][fresh]
+                    # The run's time of the step (not tau: a re-arm restarts tau).
+                    self.out['first'][j, pos[fresh]] = model.step_stamp_s(k, spec.rate_hz)
                     if j in self.stop_loops:
                         newly = hit if newly is None else (newly | hit)
         bound = spec.stop_output_ratio
