@@ -88,24 +88,3 @@ def test_within_spec_counts_steps_and_excursions_through_a_re_arm():
     assert out['longest_output_excursion_s'] == pytest.approx(0.050)
     assert out['outputs_outside_spec_s'] == pytest.approx(0.070)
     assert out['outputs_within_spec_fraction'] == pytest.approx(1 - 70 / n)
-
-
-def test_answer_delays_follow_the_law_re_arms_and_stop_at_a_gap():
-    """Ten steps at 1 kHz; the law re-arms at step 5 (its row carries the violation, tau
-    restarts), a supervisor re-arm after 0 V periods restarts tau at step 8 without one.
-    Each step's command arrives 0.3 ms after the sampling instant of the state after it
-    (arrival stamp = t0 + (k + 1) dt, delay 0.3 ms after it): 1.3 ms after its own."""
-    from vsj_bringup.rt_run import answer_delays
-    from vsj_msgs_py.contract import PPC_SIGNAL_LABELS
-
-    labels = list(PPC_SIGNAL_LABELS)
-    dt, t0 = 1e-3, 100.0
-    sig = np.zeros((10, len(labels)))
-    sig[:, labels.index('t')] = [0, 1, 2, 3, 4, 0, 1, 2, 0, 1] * np.array(dt)
-    sig[5, labels.index('violated_v_theta')] = 1.0
-    sig[:, labels.index('u_m')] = np.arange(10) + 0.5         # distinct voltages per step
-    sig[:, labels.index('u_k')] = -np.arange(10) - 0.25
-    timing = np.array([[t0 + (k + 1) * dt, 3e-4, 0.0, k + 0.5, -k - 0.25] for k in range(10)])
-    k, delay = answer_delays(sig, labels, timing, t0, dt)
-    assert k.tolist() == list(range(8))                       # through 5, not past 8
-    np.testing.assert_allclose(delay, 1.3e-3, rtol=0, atol=1e-12)

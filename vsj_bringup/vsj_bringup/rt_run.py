@@ -170,8 +170,7 @@ def answer_delays(signals, labels, timing, t0_s, dt_s, lookahead=50):
     """Per controller step, the delay [s] after its state's sampling instant with which its
     command reached the simulator (inf: not found).
 
-    signals: (S, L) rows of /vsj/ppc/signals in order (t = tau since activation or re-arm,
-    u_m, u_k, the violated flags);
+    signals: (S, L) rows of /vsj/ppc/signals in order (t = tau since activation, u_m, u_k);
     timing: (C, 5) rows of /vsj/sim/command_timing in arrival order; t0_s: the activation
     stamp [s]. Both streams are in the controller's order (one publisher each, reliable), so
     they are matched in order: step i takes the next timing row, within `lookahead` rows,
@@ -179,24 +178,15 @@ def answer_delays(signals, labels, timing, t0_s, dt_s, lookahead=50):
     commands without a step, such as 0 V ones, are skipped). The step's stamp is
     t0 + tau, the arrival stamp + delay of the timing row.
 
-    Returns (k step index since activation, delay [s]), one per step counted.
+    Returns (k (S,) step index since activation, delay (S,) [s]).
     """
-    from vsj_studies.delay_study import run_time
-
     i_t, i_m, i_k = (labels.index(x) for x in ('t', 'u_m', 'u_k'))
-    # tau restarts at a re-arm. The law's own re-arm (on_violation rearm / recover) happens
-    # at a step, the row of that step carrying the violation, so the run goes on one period
-    # later (`run_time`); a re-arm after 0 V periods (stale or discontinuous states: a row
-    # at tau = 0 without a violation) leaves a gap of unknown length: counted up to there.
-    viol = signals[:, [labels.index(f'violated_{lp}') for lp in contract.PPC_LOOPS]].any(
-        axis=1) if len(signals) else np.zeros(0, dtype=bool)
-    resets = np.flatnonzero(np.diff(signals[:, i_t]) <= 0) + 1
-    gaps = resets[~viol[resets]]
-    if len(gaps):
-        signals = signals[:gaps[0]]
-    k = (np.round(run_time(signals[:, i_t])[0] / dt_s).astype(np.int64) if len(signals)
-         else np.zeros(0, dtype=np.int64))
+    k = np.round(signals[:, i_t] / dt_s).astype(np.int64)
     delay = np.full(len(signals), np.inf)
+    # Only up to the first re-arm (tau restarts there): t0_s is the first activation's.
+    resets = np.flatnonzero(np.diff(signals[:, i_t]) <= 0)
+    if len(resets):
+        signals, k, delay = signals[:resets[0] + 1], k[:resets[0] + 1], delay[:resets[0] + 1]
     # On the step grid (stamps are ~1e9 s: as floats they resolve only 0.2 us): the arrival
     # is k_latest dt + its delay after state k_latest, the step's sample k dt.
     um, uk = timing[:, 3], timing[:, 4]
