@@ -18,8 +18,7 @@ from collections import Counter
 import numpy as np
 
 from vsj_ppc_ros.law import PPCParams
-from vsj_ppc_ros.profiles import smoothstep5
-from vsj_ppc_ros.reference import Trajectory, blend_duration
+from vsj_ppc_ros.reference import Blended, Trajectory, blend_duration
 from vsj_studies import batch
 from vsj_studies.montecarlo import noise_vector
 from vsj_studies.scenarios import TrajectoryReference
@@ -29,12 +28,16 @@ DT = 0.01               # [s] spacing of the reference points
 
 
 def entry_reference(q0, rate, duration):
-    """The reference from q0 into POSE at `rate` [rad/s] (0: a step), and its blend time [s]."""
+    """The reference from q0 into POSE at `rate` [rad/s] (0: a step), and its blend time
+    [s]: the controller's own `Blended` of the setpoint POSE, sampled every DT."""
     t = np.arange(0.0, duration + DT / 2, DT)
-    offset = q0 - POSE[0]
-    blend = blend_duration((offset, 0.0), (rate, rate)) if rate > 0 else 0.0
-    w = 1.0 - smoothstep5(t / blend) if blend > 0 else np.zeros_like(t)
-    pos = np.column_stack((POSE[0] + offset * w, np.full_like(t, POSE[1])))
+    setpoint = Trajectory(0.0, [0.0], [POSE])
+    if rate <= 0:
+        return TrajectoryReference(setpoint), 0.0
+    offset = (q0 - POSE[0], 0.0)
+    blend = blend_duration(offset, (rate, rate))
+    entry = Blended(setpoint, 0.0, offset, blend)
+    pos = np.array([entry.sample(float(ti)) for ti in t])
     return TrajectoryReference(Trajectory(0.0, t, pos)), blend
 
 

@@ -20,11 +20,11 @@ import numpy as np
 
 from vsj_msgs_py.spec import load_params_file
 from vsj_ppc_ros.envelope import Envelope
+from vsj_ppc_ros.equations import performance
 from vsj_ppc_ros.law import PPCParams
 from vsj_studies import batch
-from vsj_studies.envelope_mc import corner_fields, shipped_delay_model
-from vsj_studies.plants import perturbed_plants
-from vsj_studies.random_refs import VERIFICATION_SEED, random_references
+from vsj_studies.envelope_mc import corner_fields, draws, shipped_delay_model
+from vsj_studies.random_refs import VERIFICATION_SEED
 
 RATE = 1000.0       # [Hz]
 DURATION = 10.0     # [s]
@@ -33,7 +33,7 @@ DURATION = 10.0     # [s]
 def spec_funnel(ppc, loop, t):
     """rho(t) of eq (2) with the configured constants of an output loop [rad]."""
     lp = ppc.loops[loop]
-    return (lp.rho_0 - lp.rho_inf) * np.exp(-lp.l * t) + lp.rho_inf
+    return performance(t, lp.rho_0, lp.rho_inf, lp.l)
 
 
 def measure(ppc, plant, reference, x0, n, fields):
@@ -64,12 +64,10 @@ def main(args=None):
     fields, _ = corner_fields('model', 'enc14', a.runs, VERIFICATION_SEED, 2.5e-3, model,
                               1e-6, 14)
     envelope = Envelope.from_params(load_params_file(a.config, 'vsj_ppc'))
-    refs = random_references(a.runs, VERIFICATION_SEED, envelope, DURATION)
-    plants, _ = perturbed_plants(a.runs, 0.2, VERIFICATION_SEED)
+    refs, plants, x0 = draws(a.runs, VERIFICATION_SEED, envelope, 0.2, DURATION)
     conditions = (('paper reference, nominal plant', batch.model.TABLE_I,
                    batch.References.paper(), None),
-                  ('envelope references, +-20 % plants', plants, refs,
-                   refs.initial_states(plants)))
+                  ('envelope references, +-20 % plants', plants, refs, x0))
     print(f'# {a.config}: recorded delays x 14-bit encoders, {a.runs} runs per row, 1 kHz, '
           f'+-24 V, {DURATION:g} s, no early stop')
     print(f'{"condition":36s} {"on_violation":12s} {"held":>6s} {"output broken":>13s} '

@@ -363,6 +363,7 @@ def within_spec(signals, labels, dt_s, spec):
     re-arms, the 0 V periods between them not counted): the share of steps with every
     |e_i| <= rho_i(t), and the excursions (runs of steps outside): count, longest and total
     [s] (steps x dt_s). The errors are the controller's (measured outputs)."""
+    from vsj_ppc_ros.equations import performance
     from vsj_studies.delay_study import run_time
 
     if not len(signals):
@@ -370,8 +371,8 @@ def within_spec(signals, labels, dt_s, spec):
     t, _ = run_time(signals[:, labels.index('t')])
     inside = np.ones(len(t), dtype=bool)
     for loop, (rho_0, rho_inf, lam) in spec.items():
-        rho = (rho_0 - rho_inf) * np.exp(-lam * t) + rho_inf
-        inside &= np.abs(signals[:, labels.index(f'e_{loop}')]) <= rho
+        inside &= (np.abs(signals[:, labels.index(f'e_{loop}')])
+                   <= performance(t, rho_0, rho_inf, lam))
     edges = np.diff(np.concatenate(([0], (~inside).astype(int), [0])))
     lengths = np.flatnonzero(edges == -1) - np.flatnonzero(edges == 1)
     return {'outputs_within_spec_fraction': float(inside.mean()),

@@ -268,9 +268,7 @@ class PPC:
         tau = np.broadcast_to(np.maximum(t - np.asarray(self.t0, dtype=float), 0.0),
                               (self.n,))
         keep = {}
-        for k, name in enumerate(LOOPS):
-            if name not in OUTPUT_LOOPS:
-                continue
+        for k in (LOOPS.index(name) for name in OUTPUT_LOOPS):
             c = [np.broadcast_to(np.asarray(v, dtype=float), (self.n,)) for v in
                  self._consts[k]]
             c[0] = c[0] * np.exp(-c[2] * tau)          # rho - rho_inf at t

@@ -124,8 +124,9 @@ NODE_SPECS = STIFFNESS_MAP_SPECS + (
     ParamSpec('reference_blend_margin', WIDEN_MARGIN, 'a new reference is taken at once only '
               'if it keeps each output error within |e/rho| < 1 - margin of its band, '
               'otherwise it is blended in', lo=0.0, hi=1.0, lo_open=True, hi_open=True),
-    ParamSpec('activation_entry', 'off', 'blend: an activation (or re-arm) whose output '
-              'errors would be outside reference_blend_margin of the configured output '
+    ParamSpec('activation_entry', 'off', 'blend: an activation (or the re-arm after a stale '
+              'or discontinuous state) whose output errors would be outside '
+              'reference_blend_margin of the configured output '
               'funnels enters the reference by a C2 blend from the measured outputs at most '
               'reference_blend_rate fast; off: the funnels start at the errors as they are',
               choices=ACTIVATION_ENTRIES),

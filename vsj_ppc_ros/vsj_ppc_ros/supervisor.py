@@ -152,16 +152,22 @@ class Supervisor:
             outside = self.ctl.outputs_outside(self.x, trajectory.sample(self.t), blend_margin)
             if outside:
                 self.stats['references_blended'] += 1
-                was, now = old.sample(self.t), trajectory.sample(self.t)
-                offset = (was[0] - now[0], was[1] - now[1])
-                duration = blend_duration(offset, blend_rate)
-                trajectory = Blended(trajectory, self.t, offset, duration)
+                trajectory, duration = self._blend_from(old.sample(self.t), trajectory,
+                                                        blend_rate)
                 note = ('; switching at once would leave the funnel ('
                         + ', '.join(f'{loop}: e/rho would be {r:.3g}' for loop, r in outside)
                         + f'): blending from the current desired value over {duration:.3f} s')
         self.set_reference(trajectory)
         self.stats['references'] += 1
         return old, trajectory, note
+
+    def _blend_from(self, start, trajectory, rate):
+        """`trajectory` entered from the outputs `start` (q, theta_k) [rad] at the latest
+        state's time by a `Blended` at most `rate` (2,) [rad/s] fast: (it, its duration [s])."""
+        now = trajectory.sample(self.t)
+        offset = (float(start[0]) - float(now[0]), float(start[1]) - float(now[1]))
+        duration = blend_duration(offset, rate)
+        return Blended(trajectory, self.t, offset, duration), duration
 
     def _anchor(self, trajectory, stamp_ns=0):
         """Set trajectory.start_s on the controller's axis: `stamp_ns` if given; start on
@@ -196,6 +202,7 @@ class Supervisor:
         self.ever_active = True
         self.rearm_pending = False
         self.stats['activations'] += 1
+        self.stats['activation_entries'] += bool(entry)
         return (True, f'activated ({reason}) at t0 = {self.stamp_of(self.t) * 1e-9:.4f} s '
                 f'(stamp){entry}; {report}', report)
 
@@ -216,11 +223,8 @@ class Supervisor:
                   for k, (loop, i_x) in enumerate((('q', 0), ('theta_k', 4)))]
         if all(abs(ratio) < 1.0 - margin for _, ratio in ratios):
             return trajectory, ''
-        offset = (float(self.x[0]) - float(r[0]), float(self.x[4]) - float(r[1]))
-        duration = blend_duration(offset, rate)
-        self.stats['activation_entries'] += 1
-        return (Blended(trajectory, self.t, offset, duration),
-                '; entering the reference from the measured outputs ('
+        blended, duration = self._blend_from((self.x[0], self.x[4]), trajectory, rate)
+        return (blended, '; entering the reference from the measured outputs ('
                 + ', '.join(f'{loop}: e/rho_0 would be {ratio:.3g}' for loop, ratio in ratios)
                 + f') by a blend over {duration:.3f} s')
 

@@ -108,11 +108,8 @@ def run(ppc, n, seed=VERIFICATION_SEED, envelope=None, spread=0.2, delay_max_s=2
         voltage_limit=VOLTAGE_LIMIT, workers=1, corners=CORNERS, refs=None, progress=False):
     """The joint Monte Carlo (module docstring). Returns {corner: (BatchResult, run ids,
     constant delays or None)}; refs: EnvelopeReferences to use instead of drawing them."""
-    env = Envelope() if envelope is None else envelope
     model = shipped_delay_model() if model is None else model
-    refs = random_references(n, seed, env, duration) if refs is None else refs
-    plants, _ = perturbed_plants(n, spread, seed)
-    x0 = refs.initial_states(plants)        # each joint at rest on its own plant
+    refs, plants, x0 = draws(n, seed, envelope, spread, duration, refs)
     out = {}
     for c, (delay, sensing) in enumerate(CORNERS):
         if (delay, sensing) not in corners:
@@ -129,6 +126,16 @@ def run(ppc, n, seed=VERIFICATION_SEED, envelope=None, spread=0.2, delay_max_s=2
                              **fields)
         out[(delay, sensing)] = (res, ids, const)
     return out
+
+
+def draws(n, seed=VERIFICATION_SEED, envelope=None, spread=0.2, duration=10.0, refs=None):
+    """The joint Monte Carlo's n references (member i of `random_references` over
+    `envelope`, default Envelope(); or `refs`), plants (+-spread, `perturbed_plants` of seed)
+    and x(0) (each joint at rest on its own plant at its reference's start)."""
+    env = Envelope() if envelope is None else envelope
+    refs = random_references(n, seed, env, duration) if refs is None else refs
+    plants, _ = perturbed_plants(n, spread, seed)
+    return refs, plants, refs.initial_states(plants)
 
 
 def paper_check(ppc, runs=25, seed=VERIFICATION_SEED, delay_max_s=2.5e-3, model=None,

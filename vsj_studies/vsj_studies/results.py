@@ -14,8 +14,8 @@ class BatchResult:
     """Per-run results of `simulate` (arrays over the N runs; loops in PPC_LOOPS order).
 
     violations[loop]: steps with e/rho outside the band (1) (up to the stop); first_violation
-    [loop]: time of the first since the run's start [s] (through re-arms; nan: none); max_ratio[loop]: max |e/rho| (unclamped);
-    max_abs_e_after (N, 2): max |e_q|, |e_theta_k| [rad] for t >= t_converged (nan when the
+    [loop]: time of the first since the run's start [s] (through re-arms; nan: none);
+    max_ratio[loop]: max |e/rho| (unclamped); max_abs_e_after (N, 2): max |e_q|, |e_theta_k| [rad] for t >= t_converged (nan when the
     run stopped before); max_abs_u_demand (N, 2): max |unsaturated law output| [V]; _after:
     for t >= t_voltage; max_abs_u / max_abs_u_after: applied (saturated) voltages; stopped_at:
     time of an early stop [s] (nan: ran to the end); diverged: the plant state became
