@@ -188,3 +188,16 @@ def test_entry_blend_leaves_a_near_reference_alone_and_off_by_default():
     sup = make()                                       # entry_blend None (activation_entry off)
     sup.on_state(T0, X_FALLEN, T0)
     assert sup.stats['activation_entries'] == 0 and sup.report.loops['q'].widened
+
+
+def test_first_activation_stamp_is_kept_through_re_arms():
+    """first_t0_ns: the stamp of the first activation (the origin of a start-on-receipt
+    reference); the re-arm after a stale state moves the law's t0, not it."""
+    sup = make(timeout=0.1)
+    sup.on_state(T0, X_IN, T0)
+    assert sup.first_t0_ns == T0 == sup.t0_stamp_ns
+    sup.on_state(T0 + MS, X_IN, T0 + MS + 150 * MS)                   # stale: 0 V, re-arm
+    sup.on_state(T0 + 200 * MS, X_IN, T0 + 200 * MS)                  # a jump: 0 V again
+    sup.on_state(T0 + 201 * MS, X_IN, T0 + 201 * MS)                  # fresh: re-armed here
+    assert sup.stats['activations'] == 2 and sup.t0_stamp_ns == T0 + 201 * MS
+    assert sup.first_t0_ns == T0

@@ -142,17 +142,19 @@ def _ppc_diag(diag_msgs):
 
 
 def _first_t0(diag_msgs):
-    """The first t0_s the controller's diagnostics report (its text; None: none yet): the
-    first activation's (re-arms move it)."""
-    for m in diag_msgs:
-        v = _ppc_diag([m]).get('t0_s')
+    """The stamp [s] of the controller's first activation (its diagnostics' first_t0_ns;
+    None: not reported yet): the origin of the run's steps and of its start-on-receipt
+    reference (a re-arm moves the law's t0_s, not this)."""
+    for m in reversed(diag_msgs):
+        v = _ppc_diag([m]).get('first_t0_ns')
         if v not in (None, 'None'):
-            return v
+            return int(v) * 1e-9
     return None
 
 
 def _activation_t0(col):
-    """The t0_s the controller's diagnostics report so far (None: none yet)."""
+    """The first activation's stamp [s] the controller's diagnostics report so far (None:
+    none yet)."""
     from diagnostic_msgs.msg import DiagnosticArray
 
     return _first_t0(_decode(list(col.raw['diag']), DiagnosticArray))
@@ -274,7 +276,8 @@ def run(seconds, layout='two-process', ppc_params=None, rate_hz=1000.0,
             probe.begin()
         if long_reference_at is not None:
             time.sleep(max(0.0, long_reference_at - (time.monotonic() - t_act)))
-            t0_text = _ppc_diag(_decode(col.raw['diag'][-3:], DiagnosticArray)).get('t0_ns')
+            t0_text = _ppc_diag(_decode(col.raw['diag'][-3:], DiagnosticArray)).get(
+                'first_t0_ns')
             t0_ns = int(t0_text) if t0_text not in (None, 'None') else 0
             tau = time.monotonic() - t_act
             msg = _reference_msg(tau, seconds + settle_s + 5.0, stamp_ns=t0_ns,

@@ -450,6 +450,7 @@ class VsjPpcNode(ManagedNode):
         t0_ns = sup.t0_stamp_ns
         values = {'active': sup.active, 'ever_active': sup.ever_active,
                   't0_s': None if t0_ns is None else t0_ns * 1e-9, 't0_ns': t0_ns,
+                  'first_t0_ns': sup.first_t0_ns,
                   'funnel_init': self._params['funnel_init'],
                   'on_violation': self._params['on_violation'],
                   'violations_total': total,

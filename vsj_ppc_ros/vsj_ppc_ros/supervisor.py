@@ -76,6 +76,8 @@ class Supervisor:
         self.epoch_ns = None           # origin of that axis [ns]
         self.answered = False          # a command went out for the latest state
         self.ever_active = False
+        self.first_t0_ns = None        # stamp [ns] of the first activation: the time origin of
+        #                                a start-on-receipt reference (re-arms move the law's t0)
         self.activation_failed = None  # message of the last refused activation
         self.rearm_pending = False
         self._pending_ctl = None       # law with changed parameters, for the next activation
@@ -203,6 +205,8 @@ class Supervisor:
         self.rearm_pending = False
         self.stats['activations'] += 1
         self.stats['activation_entries'] += bool(entry)
+        if self.first_t0_ns is None:
+            self.first_t0_ns = self.stamp_of(self.t)
         return (True, f'activated ({reason}) at t0 = {self.stamp_of(self.t) * 1e-9:.4f} s '
                 f'(stamp){entry}; {report}', report)
 
