@@ -775,3 +775,37 @@ def test_integral_extension_vectorized_equals_scalar_with_per_system_gains():
 def test_integral_extension_parameters_are_validated(name, value):
     with pytest.raises(ValueError, match=rf'{name} = .* allowed'):
         PPCParams.paper(**{name: value})
+
+
+def test_after_skipped_periods_the_law_acts_on_the_elapsed_time():
+    """A host stall: states at 1 kHz, then none for 10 ms. The next update uses the
+    elapsed time everywhere the law has time in it: the funnels are rho(t - t0) of eq (2),
+    the low-pass weighs the new velocity by 1 - exp(-2 pi f_c h) with h = 10 ms, and the
+    integral adds k_I s_vq h -- not one period's worth of any of them."""
+    f_c, k_i, h = 20.0, 7.0, 10e-3                  # [Hz], [1/s], [s]
+    ppc = PPCParams.paper(velocity_filter='lowpass', velocity_filter_hz=f_c,
+                          theta_r_integral=k_i)
+    ctl, paper = PPC(ppc), PPC(PPCParams.paper())
+    for c in (ctl, paper):
+        c.activate(X_IN, R_IN, 0.0)
+    paper.update(X_IN, R_IN, 0.0)
+    rho_t0 = {loop: getattr(paper.snapshot, f'rho_{loop}') for loop in PPC_LOOPS}
+    x = list(X_IN)
+    ctl.update(x, R_IN, 1e-3)
+    v_before, theta_i_before = X_IN[3], ctl.theta_i
+    x[3] = 0.6                                       # the motor velocity moved in the stall
+    t = 1e-3 + h
+    ctl.update(x, R_IN, t)
+    # eq (2) at the elapsed time, from each loop's rho(t0): that of the paper law activated
+    # on the same state (theta_i(t0) = 0 and the filter's first sample change nothing at t0)
+    for loop in PPC_LOOPS:
+        lp = ppc.loops[loop]
+        expected = (rho_t0[loop] - lp.rho_inf) * math.exp(-lp.l * t) + lp.rho_inf
+        assert getattr(ctl.snapshot, f'rho_{loop}') == pytest.approx(expected, rel=1e-12)
+    alpha = 1.0 - math.exp(-2.0 * math.pi * f_c * h)
+    v_seen = v_before + alpha * (0.6 - v_before)
+    assert ctl.snapshot.e_v_theta == pytest.approx(v_seen - ctl.snapshot.v_theta, rel=1e-12)
+    assert alpha > 0.7 > 1.0 - math.exp(-2.0 * math.pi * f_c * 1e-3)   # not one period's
+    paper.update(x[:3] + [v_seen] + x[4:], R_IN, t)
+    s_vq = sig(paper, 'theta_r')                     # the paper law's theta_r is s_vq
+    assert ctl.theta_i == pytest.approx(theta_i_before + k_i * s_vq * h, rel=1e-12, abs=1e-15)
