@@ -22,7 +22,6 @@ rho(t) for the whole run (and, for D > 0, among the runs that did so without a s
 share without any violation, and the worst |e_q| / rho_q over the runs after 1 s.
 """
 import argparse
-import dataclasses
 
 import numpy as np
 
