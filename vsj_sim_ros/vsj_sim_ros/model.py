@@ -228,20 +228,24 @@ def _torques(q, theta, theta_k, p, ops):
     return tau_E, tau_R
 
 
-def _accelerations(q, dq, th, dth, tk, dtk, tau_m, tau_k, tau_ext, p, ops):
-    """(q'', theta'', theta_k'') [rad/s^2] from eqs (6)-(8)."""
+def _accelerations(q, dq, th, dth, tk, dtk, tau_m, tau_k, tau_ext, p, ops, link=None):
+    """(q'', theta'', theta_k'') [rad/s^2] from eqs (6)-(8); `link` replaces eq (6)."""
     tau_E, tau_R = _torques(q, th, tk, p, ops)
-    ddq = (tau_E + tau_ext - p.C * dq - p.g_l * ops.sin(q)) / p.M       # eq (6)
+    if link is None:
+        ddq = (tau_E + tau_ext - p.C * dq - p.g_l * ops.sin(q)) / p.M   # eq (6)
+    else:
+        ddq = link(q, dq, tau_E, tau_ext)
     ddth = (tau_m - p.B_theta * dth - tau_E) / p.J_theta                # eq (7)
     ddtk = (tau_k - p.B_k * dtk - tau_R) / p.J_k                        # eq (8)
     return ddq, ddth, ddtk
 
 
-def _rk4_substeps(q, dq, th, dth, tk, dtk, tau_m, tau_k, tau_ext, h, substeps, p, ops):
+def _rk4_substeps(q, dq, th, dth, tk, dtk, tau_m, tau_k, tau_ext, h, substeps, p, ops,
+                  link=None):
     """Classic RK4 with step h, `substeps` times, inputs held (zero-order hold)."""
     h2 = 0.5 * h
     h6 = h / 6.0
-    args = (tau_m, tau_k, tau_ext, p, ops)
+    args = (tau_m, tau_k, tau_ext, p, ops, link)
     for _ in range(substeps):
         a1q, a1t, a1k = _accelerations(q, dq, th, dth, tk, dtk, *args)
         q2, dq2 = q + h2 * dq, dq + h2 * a1q
@@ -277,11 +281,16 @@ def saturate(u, limit):
     return np.clip(u, -lim, lim)
 
 
-def dynamics(t, x, u, params=TABLE_I, tau_ext=0.0):
+def dynamics(t, x, u, params=TABLE_I, tau_ext=0.0, link=None):
     """dx/dt = f(t, x, u, params) of eqs (6)-(10); x (..., 6) [rad, rad/s], u (..., 2) [V].
 
     Pure physics: the input is used as given (no saturation); theta_k is clamped into the
     hard-stop range only inside the torque expressions (identity inside the range).
+
+    `link`, if given, replaces eq (6): q'' = link(q, dq, tau_E, tau_ext) [rad/s^2], called
+    with the components of all joints at once (x (..., N, 6) gives them the shape (..., N)),
+    so that joints whose links are coupled (vsj_sim_ros.arm) keep eqs (7)-(10) of this
+    module, each with its own parameters (fields of shape (N,)).
     """
     x = np.asarray(x, dtype=float)
     u = np.asarray(u, dtype=float)
@@ -289,16 +298,17 @@ def dynamics(t, x, u, params=TABLE_I, tau_ext=0.0):
     tau_m = params.k_theta * u[..., 0]
     tau_k = params.k_k * u[..., 1]
     ddq, ddth, ddtk = _accelerations(q, dq, th, dth, tk, dtk, tau_m, tau_k, tau_ext, params,
-                                     _ArrayOps)
+                                     _ArrayOps, link)
     return np.stack(np.broadcast_arrays(dq, ddq, dth, ddth, dtk, ddtk), axis=-1)
 
 
-def rk4_step(x, u, dt, params=TABLE_I, substeps=1, tau_ext=0.0):
+def rk4_step(x, u, dt, params=TABLE_I, substeps=1, tau_ext=0.0, link=None):
     """One sample period dt [s]: saturate u, hold it (ZOH), RK4 with `substeps` substeps.
 
     x (6,) or (N, 6), u (2,) or (N, 2); returns the new state with the shape of x
     (broadcast against u and the parameters). Raises NonFiniteStateError if the result is
-    not finite and ValueError for a non-finite input.
+    not finite and ValueError for a non-finite input. `link` replaces eq (6) as in
+    `dynamics` (the hard stop and the saturation stay per joint).
     """
     x = np.asarray(x, dtype=float)
     u = np.asarray(u, dtype=float)
@@ -311,7 +321,7 @@ def rk4_step(x, u, dt, params=TABLE_I, substeps=1, tau_ext=0.0):
     with np.errstate(over='ignore', invalid='ignore'):    # a blow-up raises below instead
         comps = _rk4_substeps(*(x[..., i] for i in range(STATE_DIM)),
                               params.k_theta * u_m, params.k_k * u_k, tau_ext,
-                              dt / substeps, int(substeps), params, _ArrayOps)
+                              dt / substeps, int(substeps), params, _ArrayOps, link)
     out = np.stack(np.broadcast_arrays(*comps), axis=-1)
     if not np.all(np.isfinite(out)):
         bad = np.argwhere(~np.all(np.isfinite(out.reshape(-1, STATE_DIM)), axis=-1)).ravel()
