@@ -271,14 +271,14 @@ def _main(a, args):
     for (d, s), (res, _, _) in results.items():
         sm = summarize(res)
         report['corners'][f'{d}/{s}'] = sm
-        _row(f'{d}/{s}', sm)
+        _row(corner_label(d, s, a.encoder_bits), sm)
     total = merged_summary(results)
     report['all'] = total
     _row('all', total)
     paper = paper_check(ppc, a.paper_runs, a.seed, **common) if a.paper_runs else {}
     report['paper'] = {f'{d}/{s}': summarize(r) for (d, s), r in paper.items()}
-    for name, sm in report['paper'].items():
-        _row(f'paper {name}', sm)
+    for (d, s), sm in zip(paper, report['paper'].values()):
+        _row(f'paper {corner_label(d, s, a.encoder_bits)}', sm)
     ok = total['fraction_held'] >= 0.95 and all(
         sm['fraction_held'] == 1.0 for sm in report['paper'].values())
     print(f'# joint Monte Carlo {"meets" if ok else "misses"} >= 95 % held and 100 % of the '
@@ -292,6 +292,12 @@ def _main(a, args):
                           command_line('vsj-envelope-mc', args))
         print_written([fig], [data])
     return 0 if ok else 1
+
+
+def corner_label(delay, sensing, encoder_bits):
+    """A corner as printed: the encoder sensing named by its resolution (the report's keys
+    keep the corner names of CORNERS)."""
+    return f'{delay}/{f"enc{encoder_bits}" if sensing == "enc14" else sensing}'
 
 
 def _row(name, sm):
