@@ -1,7 +1,7 @@
-# Two-joint arm of CompAct-VSA joints in the vertical plane (issue 24): the links of
+# Two-joint arm of CompAct-VSA joints in the vertical plane: the links of
 # vsj_sim_ros/arm.py (ArmParams.from_yaml reads this file). Each joint's motor and stiffness
-# motor are Table I's (config/compact_vsa.yaml); the simulator node's two-joint mode that
-# will read this file is not implemented yet.
+# motor are Table I's (plant.*'s motor fields, config/compact_vsa.yaml).
+# Usage: vsj-sim --ros-args --params-file config/arm_2dof.yaml [-p mode:=lockstep]
 vsj_sim:
   ros__parameters:
     joints: 2

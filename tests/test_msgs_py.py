@@ -11,7 +11,7 @@ from std_msgs.msg import Float64MultiArray
 from vsj_msgs_py import bag, contract, qos
 from vsj_msgs_py.views import (MessageError, VoltageCommand, VsjState, command_from_msg,
                                command_msg, joint_state_msg, joint_state_to_arrays,
-                               signals_from_msg, signals_msg)
+                               signals_from_msg, signals_msg, voltages_msg)
 
 X = (1.0, 0.1, 1.03, -0.2, 2.2, 0.3)
 EFF = (4.2, 1.5, -0.3)
@@ -70,6 +70,31 @@ def test_voltage_command_round_trip_and_refusals():
         with pytest.raises(MessageError) as info:
             command_from_msg(Float64MultiArray(data=data))
         assert info.value.reason == reason
+
+
+def test_n_joint_state_and_command_round_trip_and_refusals():
+    x2 = X + tuple(v + 10.0 for v in X)
+    eff2 = EFF + tuple(e + 10.0 for e in EFF)
+    msg = joint_state_msg(x2, eff2, 5)
+    assert list(msg.name) == list(contract.joint_names(2))
+    assert joint_state_to_arrays(msg, 2) == (x2, eff2)
+    # Any order, matched by name; a one-joint reader does not find its unsuffixed joints.
+    order = [4, 0, 5, 1, 3, 2]
+    other = JointState(name=[msg.name[i] for i in order],
+                       position=[msg.position[i] for i in order],
+                       velocity=[msg.velocity[i] for i in order])
+    assert joint_state_to_arrays(other, 2)[0] == x2
+    with pytest.raises(MessageError) as info:
+        joint_state_to_arrays(msg)
+    assert info.value.reason == 'missing_joint'
+    u = (1.0, -2.0, 3.0, -4.0)
+    assert command_from_msg(voltages_msg(u), 2) == u
+    for data, reason, text in (([1.0, 2.0], 'wrong_length',
+                                'expected [u_m_1, u_k_1, u_m_2, u_k_2], got 2 values'),
+                               ([1.0, 2.0, math.inf, 0.0], 'non_finite', 'inf')):
+        with pytest.raises(MessageError) as info:
+            command_from_msg(Float64MultiArray(data=data), 2)
+        assert info.value.reason == reason and text in str(info.value)
 
 
 def test_signals_carry_their_labels():

@@ -1,52 +1,19 @@
 """In-process tests of the `vsj-sim` node: wire format, lockstep, watchdog, rejection, params."""
 import math
-import os
-import subprocess
-import sys
 
 import numpy as np
 import pytest
-from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64, Float64MultiArray
+from std_msgs.msg import Float64
 
-from rosutil import ros_executor, spin_future, spin_until
-from vsj_msgs_py import contract, qos
+from rosutil import SimListener as Listener
+from rosutil import drive_simulator_process, ros_executor, spin_future, spin_until
 from vsj_msgs_py.views import stamp_ns
 from vsj_sim_ros import model
 from vsj_sim_ros.driver import LockstepDriver
 from vsj_sim_ros.sim_node import VsjSimNode
 
 X0 = model.PAPER_INITIAL_STATE
-
-
-class Listener(Node):
-    """Collects states, stiffness, clock and diagnostics; publishes raw commands."""
-
-    def __init__(self, context):
-        super().__init__('test_listener', context=context)
-        self.states, self.stiffness, self.clock, self.diag = [], [], [], []
-        self.create_subscription(JointState, contract.TOPIC_JOINT_STATES, self.states.append,
-                                 qos.STATE_QOS)
-        self.create_subscription(Float64, contract.TOPIC_STIFFNESS, self.stiffness.append,
-                                 qos.STIFFNESS_QOS)
-        self.create_subscription(Clock, contract.TOPIC_CLOCK, self.clock.append, 10)
-        self.create_subscription(DiagnosticArray, contract.TOPIC_DIAGNOSTICS, self.diag.append,
-                                 10)
-        self.cmd_pub = self.create_publisher(Float64MultiArray, contract.TOPIC_VOLTAGE_COMMAND,
-                                             qos.COMMAND_QOS)
-        self.dist_pub = self.create_publisher(Float64, contract.TOPIC_DISTURBANCE,
-                                              qos.DISTURBANCE_QOS)
-
-    def send(self, data):
-        self.cmd_pub.publish(Float64MultiArray(data=[float(v) for v in data]))
-
-    def last_diag_values(self):
-        status = self.diag[-1].status[0]
-        return {kv.key: kv.value for kv in status.values}, status
 
 
 def make_sim(context, **params):
@@ -248,20 +215,9 @@ def test_hard_stop_is_reported_and_theta_k_stays_below_delta_over_n():
 
 def test_separate_process_simulator_is_driven_step_by_step(tmp_path):
     """`vsj-sim --ros-args -p mode:=lockstep` in its own process, driven from this one."""
-    exe = os.path.join(os.path.dirname(sys.executable), 'vsj-sim')
-    proc = subprocess.Popen([exe, '--ros-args', '-p', 'mode:=lockstep', '-p',
-                             'rate_hz:=1000'], stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
-    try:
-        with ros_executor() as (executor, context):
-            driver = LockstepDriver(300, policy_sine, context=context)
-            executor.add_node(driver)
-            assert spin_future(executor, driver.done, 30.0), 'separate simulator not driven'
-        np.testing.assert_array_equal(driver.x, offline(300, 1000.0, policy_sine))
-    finally:
-        proc.terminate()
-        out, _ = proc.communicate(timeout=10)
-    assert proc.returncode in (0, -15), out
+    x, out = drive_simulator_process(['-p', 'mode:=lockstep', '-p', 'rate_hz:=1000'], 300,
+                                     policy_sine)
+    np.testing.assert_array_equal(x, offline(300, 1000.0, policy_sine))
     assert 'mode=lockstep' in out
 
 

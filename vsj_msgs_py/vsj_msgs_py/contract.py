@@ -47,6 +47,67 @@ STATE_LABELS = ('q', 'dq', 'theta', 'dtheta', 'theta_k', 'dtheta_k')
 STATE_DIM = 6
 
 COMMAND_DIM = 2               # voltage command data = [u_m, u_k] [V]
+COMMAND_LABELS = ('u_m', 'u_k')
+
+# --- N joints (the arm; docs/contract.md, "N joints") ---------------------------------------
+# One joint (n = 1) is the contract above, names unchanged. For n >= 2 joint i = 1..n carries
+# the suffix `_i` on every per-joint name; arrays are the one-joint layouts concatenated,
+# joint 1 first: state (x_1, ..., x_n) with x_i = (q, dq, theta, dtheta, theta_k, dtheta_k),
+# command [u_m_1, u_k_1, ..., u_m_n, u_k_n], JointState joints (link, motor, stiffness motor)
+# per joint. Stiffness and disturbance torque travel on one topic per joint.
+PER_JOINT_TOPICS = (TOPIC_STIFFNESS, TOPIC_DISTURBANCE)
+
+
+def joint_suffix(i, n):
+    """The suffix of joint i (1..n) of n joints: '' for n = 1, else '_i'."""
+    if not 1 <= i <= n:
+        raise ValueError(f'joint {i} of {n}: joints are numbered 1..{n}')
+    return '' if n == 1 else f'_{i}'
+
+
+def _per_joint(labels, n):
+    return tuple(label + joint_suffix(i, n) for i in range(1, n + 1) for label in labels)
+
+
+def joint_names(n=1):
+    """Names on /vsj/joint_states for n joints, in wire order (JOINT_NAMES for n = 1;
+    vsj_link_1, vsj_motor_1, vsj_stiffness_motor_1, vsj_link_2, ... otherwise)."""
+    return _per_joint(JOINT_NAMES, n)
+
+
+def reference_joint_names(n=1):
+    """Joints a reference for n joints may name, per joint the link [rad], the stiffness
+    motor [rad] and the virtual stiffness joint [Nm/rad] (vsj_link_i, vsj_stiffness_motor_i,
+    vsj_stiffness_i; the unsuffixed names for n = 1)."""
+    return _per_joint((JOINT_LINK, JOINT_STIFFNESS_MOTOR, JOINT_STIFFNESS), n)
+
+
+def state_labels(n=1):
+    """Labels of the 6n state entries (STATE_LABELS for n = 1; q_1, dq_1, ... otherwise)."""
+    return _per_joint(STATE_LABELS, n)
+
+
+def command_labels(n=1):
+    """Labels of the 2n command entries (u_m, u_k for n = 1; u_m_1, u_k_1, ... otherwise)."""
+    return _per_joint(COMMAND_LABELS, n)
+
+
+def state_dim(n=1):
+    """Length of the state of n joints (6n)."""
+    return STATE_DIM * n
+
+
+def command_dim(n=1):
+    """Length of the voltage command of n joints (2n)."""
+    return COMMAND_DIM * n
+
+
+def joint_topic(topic, i, n=1):
+    """The topic of joint i (1..n) for a per-joint topic (PER_JOINT_TOPICS): the topic itself
+    for n = 1, else topic + '_i' (/vsj/stiffness_2)."""
+    if topic not in PER_JOINT_TOPICS:
+        raise ValueError(f'{topic} is not a per-joint topic ({", ".join(PER_JOINT_TOPICS)})')
+    return topic + joint_suffix(i, n)
 
 # --- actuator limits (the simulator saturates/stops at them, the controller respects them) --
 VOLTAGE_LIMIT = 24.0          # [V] motor supply of the CompAct-VSA: |u_m|, |u_k| saturate here

@@ -29,9 +29,13 @@ class ManagedNode(LifecycleNode):
         """`param_specs` (optional): the node's ParamSpecs, declared as `self._params`, with
         `cross_check(values) -> str | None` for constraints between them; an accepted
         runtime change calls `self._on_params_changed(changed)`. `self._throttle` then
-        limits the node's per-step warnings (`WARN_PERIOD_S`)."""
+        limits the node's per-step warnings (`WARN_PERIOD_S`). `param_specs` may also be a
+        callable `param_specs(node) -> list`, called once the node exists, for a set that
+        depends on a start-up value (vsj_msgs_py.params.start_value)."""
         super().__init__(node_name, **kwargs)
         self.managed_active = False
+        if callable(param_specs):
+            param_specs = param_specs(self)
         if param_specs is not None:
             self._throttle = Throttle(WARN_PERIOD_S)
             self._params = ParamSet(self, param_specs, cross_check, self._on_params_changed)

@@ -14,7 +14,7 @@ from rclpy.parameter import Parameter
 
 from vsj_msgs_py.spec import ParamSpec, load_params_file
 
-__all__ = ['ParamSet', 'ParamSpec', 'descriptor', 'load_params_file']
+__all__ = ['ParamSet', 'ParamSpec', 'descriptor', 'load_params_file', 'start_value']
 
 
 def descriptor(spec):
@@ -90,6 +90,16 @@ class ParamSet:
         self.values.update(changed)
         if changed and self._on_change:
             self._on_change(changed)
+
+
+def start_value(node, name, default):
+    """The start-up value of parameter `name` before it is declared: its override (from
+    `parameter_overrides`, `-p` or a params file), else `default`. Not validated: for a
+    structural parameter that decides which others exist (the simulator's `joints`), which
+    ParamSet then declares and validates like every other."""
+    overrides = getattr(node, '_parameter_overrides', None)
+    param = overrides.get(name) if isinstance(overrides, dict) else None
+    return default if param is None else param.value
 
 
 def _plain(value):

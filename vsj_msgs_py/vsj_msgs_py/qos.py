@@ -13,7 +13,8 @@ Clock: RELIABLE depth 1 (compatible with rclpy's best-effort /clock subscription
 Command timing: as the signals (one message per command, for recorders).
 
 `TOPIC_QOS` maps each contract topic to its profile; `contract_publisher` and
-`contract_subscription` create a node's endpoints on a contract topic with it.
+`contract_subscription` create a node's endpoints on a contract topic with it (a per-joint
+topic of N joints, /vsj/stiffness_i, with the profile of its one-joint topic).
 """
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -50,12 +51,18 @@ TOPIC_QOS = {
 }
 
 
-def contract_publisher(node, msg_type, topic):
-    """node.create_publisher(msg_type, topic) with the topic's profile (TOPIC_QOS)."""
-    return node.create_publisher(msg_type, topic, TOPIC_QOS[topic])
+def _name(topic, joint):
+    return topic if joint is None else contract.joint_topic(topic, *joint)
 
 
-def contract_subscription(node, msg_type, topic, callback, **kwargs):
+def contract_publisher(node, msg_type, topic, joint=None):
+    """node.create_publisher(msg_type, topic) with the topic's profile (TOPIC_QOS); `joint`
+    = (i, n): the per-joint topic of joint i of n joints (contract.joint_topic) instead."""
+    return node.create_publisher(msg_type, _name(topic, joint), TOPIC_QOS[topic])
+
+
+def contract_subscription(node, msg_type, topic, callback, joint=None, **kwargs):
     """node.create_subscription(msg_type, topic, callback) with the topic's profile
-    (TOPIC_QOS); `kwargs` are passed on (e.g. raw=True)."""
-    return node.create_subscription(msg_type, topic, callback, TOPIC_QOS[topic], **kwargs)
+    (TOPIC_QOS); `joint` as for `contract_publisher`; `kwargs` are passed on (e.g. raw=True)."""
+    return node.create_subscription(msg_type, _name(topic, joint), callback, TOPIC_QOS[topic],
+                                    **kwargs)

@@ -16,9 +16,18 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from vsj_msgs_py import contract
-from vsj_msgs_py.contract import COMMAND_DIM, JOINT_NAMES, PPC_SIGNAL_LABELS
+from vsj_msgs_py.contract import (COMMAND_DIM, JOINT_NAMES, PPC_SIGNAL_LABELS, command_labels,
+                                  joint_names)
 
 _JOINT_NAMES_LIST = list(JOINT_NAMES)
+_WIRE_NAMES = {1: _JOINT_NAMES_LIST}    # n -> the simulator's layout of n joints
+
+
+def _wire_names(n):
+    names = _WIRE_NAMES.get(n)
+    if names is None:
+        names = _WIRE_NAMES[n] = list(joint_names(n))
+    return names
 
 
 class MessageError(ValueError):
@@ -70,8 +79,9 @@ def stamp_ns(msg):
     return stamp_to_ns(msg.header.stamp)
 
 
-def joint_state_to_arrays(msg):
-    """JointState -> (x (6-tuple), effort (3-tuple)); joints matched by name, any order.
+def joint_state_to_arrays(msg, n=1):
+    """JointState -> (x (6n-tuple), effort (3n-tuple)) of n joints (contract.joint_names(n));
+    joints matched by name, any order.
 
     Raises MessageError: 'missing_joint' (a contract joint absent, or a duplicate name),
     'length_mismatch' (position/velocity shorter than name), 'non_finite' (NaN/inf in a
@@ -79,43 +89,53 @@ def joint_state_to_arrays(msg):
     """
     names = msg.name
     pos, vel, eff = msg.position, msg.velocity, msg.effort
-    n = len(names)
-    if len(pos) != n or len(vel) != n:
+    count = len(names)
+    if len(pos) != count or len(vel) != count:
         raise MessageError('length_mismatch',
-                           f'{n} names but {len(pos)} positions and {len(vel)} velocities')
-    if names == _JOINT_NAMES_LIST:         # fast path: the simulator's own layout
-        idx = (0, 1, 2)
+                           f'{count} names but {len(pos)} positions and {len(vel)} velocities')
+    wanted = _wire_names(n)
+    if names == wanted:                    # fast path: the simulator's own layout
+        idx = range(len(wanted))
     else:
         try:
-            idx = tuple(names.index(j) for j in JOINT_NAMES)
+            idx = tuple(names.index(j) for j in wanted)
         except ValueError:
             raise MessageError('missing_joint',
-                               f'expected joints {list(JOINT_NAMES)}, got {list(names)}') from None
-        if len(set(names)) != n:
+                               f'expected joints {wanted}, got {list(names)}') from None
+        if len(set(names)) != count:
             raise MessageError('missing_joint', f'duplicate joint names in {list(names)}')
-    x = (pos[idx[0]], vel[idx[0]], pos[idx[1]], vel[idx[1]], pos[idx[2]], vel[idx[2]])
+    if n == 1:                             # (the controller's path: no generator)
+        x = (pos[idx[0]], vel[idx[0]], pos[idx[1]], vel[idx[1]], pos[idx[2]], vel[idx[2]])
+    else:
+        x = tuple(v for j in idx for v in (pos[j], vel[j]))
     for value in x:
         if not math.isfinite(value):
             raise MessageError('non_finite', f'non-finite position/velocity in {x}')
-    if len(eff) == n:
-        effort = (eff[idx[0]], eff[idx[1]], eff[idx[2]])
+    if len(eff) == count:
+        effort = tuple(eff[j] for j in idx)
     else:
-        effort = (math.nan, math.nan, math.nan)
+        effort = (math.nan,) * len(wanted)
     return x, effort
 
 
 def joint_state_msg(x, effort, stamp_ns_, msg=None):
-    """State (6) and effort (3) -> JointState with the contract's names and order.
+    """State (6n) and effort (3n) of n joints -> JointState with the contract's names
+    (contract.joint_names(n)) and order.
 
     Pass a preallocated `msg` to fill it in place (no allocation of a new message).
     """
     if msg is None:
         msg = JointState()
-        msg.name = list(JOINT_NAMES)
+        msg.name = list(joint_names(len(effort) // len(JOINT_NAMES)))
     ns_to_stamp(stamp_ns_, msg.header.stamp)
-    msg.position = [float(x[0]), float(x[2]), float(x[4])]
-    msg.velocity = [float(x[1]), float(x[3]), float(x[5])]
-    msg.effort = [float(effort[0]), float(effort[1]), float(effort[2])]
+    if len(effort) == 3:
+        msg.position = [float(x[0]), float(x[2]), float(x[4])]
+        msg.velocity = [float(x[1]), float(x[3]), float(x[5])]
+        msg.effort = [float(effort[0]), float(effort[1]), float(effort[2])]
+    else:
+        msg.position = [float(v) for v in x[0::2]]
+        msg.velocity = [float(v) for v in x[1::2]]
+        msg.effort = [float(v) for v in effort]
     return msg
 
 
@@ -135,21 +155,30 @@ class VoltageCommand:
         return command_msg(self.u_m, self.u_k, msg)
 
 
-def command_from_msg(msg):
-    """Float64MultiArray -> (u_m, u_k) [V]. MessageError 'wrong_length' / 'non_finite'."""
+def command_from_msg(msg, n=1):
+    """Float64MultiArray -> (u_m, u_k) [V], or the 2n voltages (u_m_1, u_k_1, ...) of n
+    joints. MessageError 'wrong_length' / 'non_finite'."""
     data = msg.data
-    if len(data) != COMMAND_DIM:
-        raise MessageError('wrong_length', f'expected [u_m, u_k], got {len(data)} values')
-    u_m, u_k = data[0], data[1]
-    if not (math.isfinite(u_m) and math.isfinite(u_k)):
-        raise MessageError('non_finite', f'non-finite voltage command [{u_m}, {u_k}]')
-    return u_m, u_k
+    if len(data) != COMMAND_DIM * n:
+        raise MessageError('wrong_length', f'expected [{", ".join(command_labels(n))}], got '
+                           f'{len(data)} values')
+    u = tuple(data)
+    for value in u:
+        if not math.isfinite(value):
+            raise MessageError('non_finite', f'non-finite voltage command {list(u)}')
+    return u
 
 
 def command_msg(u_m, u_k, msg=None):
     """(u_m, u_k) [V] -> Float64MultiArray (filled in place when `msg` is given)."""
+    return voltages_msg((u_m, u_k), msg)
+
+
+def voltages_msg(u, msg=None):
+    """The voltages of n joints (u_m_1, u_k_1, ...) [V] -> Float64MultiArray (in place when
+    `msg` is given)."""
     msg = Float64MultiArray() if msg is None else msg
-    msg.data = [float(u_m), float(u_k)]
+    msg.data = [float(v) for v in u]
     return msg
 
 
@@ -180,8 +209,7 @@ def signals_from_msg(msg):
 
 
 # --- /vsj/reference (trajectory_msgs/JointTrajectory) -----------------------------------------
-REFERENCE_JOINTS = (contract.JOINT_LINK, contract.JOINT_STIFFNESS_MOTOR,
-                    contract.JOINT_STIFFNESS)
+REFERENCE_JOINTS = contract.reference_joint_names(1)
 
 
 def duration_to_s(d):

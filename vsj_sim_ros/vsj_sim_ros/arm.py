@@ -39,6 +39,9 @@ from vsj_sim_ros import model
 from vsj_sim_ros.model import PARAM_SPECS, TABLE_I, VSAParams, check_param_range
 
 MAX_JOINTS = 2
+# The fields of a joint's model.VSAParams that an arm of N >= 2 joints does not use: eq (6)'s
+# link (its links are the arm's `links.*` and `gravity`).
+VSA_LINK_FIELDS = ('M', 'm', 'l_c', 'C', 'g')
 
 # Per-link parameters (one value per link) of the simulator node's `links.*`, and the arm's
 # scalars. Each entry: node parameter name -> (ArmParams field, default, unit, description,
@@ -453,8 +456,12 @@ def arm_gravity_equilibrium(q, theta_k, params=ARM_DEFAULT):
     return _flat(xj), _flat(uj)
 
 
-def check_arm_initial_state(x0, params=ARM_DEFAULT):
-    """Raise ValueError unless x0 has 6N values and every theta_k,i(0) is within its stops."""
+def check_arm_initial_state(x0, params=ARM_DEFAULT, prefix=None):
+    """Raise ValueError unless x0 has 6N values and every theta_k,i(0) is within its stops.
+
+    The message names joint i's stops `motors[i-1].theta_k_min` etc., or `prefix` +
+    `theta_k_min` when a prefix is given (the simulator node's `plant.`).
+    """
     x = np.asarray(x0, dtype=float)
     if x.shape != (STATE_DIM * params.n_joints,):
         raise ValueError(f'parameter initial_state = {list(x0)!r} refused: '
@@ -463,7 +470,7 @@ def check_arm_initial_state(x0, params=ARM_DEFAULT):
     for i, motor in enumerate(params.motors):
         try:
             model.check_initial_state(x[STATE_DIM * i:STATE_DIM * (i + 1)].tolist(), motor,
-                                      prefix=f'motors[{i}].')
+                                      prefix=f'motors[{i}].' if prefix is None else prefix)
         except ValueError as exc:
             raise ValueError(f'joint {i + 1}: {exc}') from None
 

@@ -1,7 +1,8 @@
 """`vsj-sim-drive`: drive a lockstep simulator step by step from its own node (or process).
 
 For every distinct state stamp on /vsj/joint_states it records the state and answers with one
-voltage command from `policy(t, x) -> (u_m, u_k)` (constant by default), until `steps`
+voltage command from `policy(t, x) -> (u_m, u_k)` (constant by default; for a simulator of
+N joints, `joints=N`: x the 6N state, the policy's 2N voltages), until `steps`
 commands have been sent and the resulting state has arrived. Repeated stamps (the
 simulator's republish while waiting) are ignored, as the lockstep protocol requires.
 
@@ -24,30 +25,35 @@ from std_msgs.msg import Float64MultiArray
 
 from vsj_msgs_py import contract, qos
 from vsj_msgs_py.env import use_localhost_discovery
-from vsj_msgs_py.views import MessageError, command_msg, joint_state_to_arrays, stamp_ns
+from vsj_msgs_py.views import MessageError, joint_state_to_arrays, stamp_ns, voltages_msg
 
 
-def constant_policy(u_m=0.0, u_k=0.0):
-    """A policy that always answers (u_m, u_k) [V]."""
+def constant_policy(u_m=0.0, u_k=0.0, *more):
+    """A policy that always answers (u_m, u_k) [V] (or the 2N voltages u_m_1, u_k_1, u_m_2,
+    ... of N joints)."""
+    u = (u_m, u_k) + more
+
     def policy(t, x):
-        return u_m, u_k
+        return u
     return policy
 
 
 class LockstepDriver(Node):
     """Answers each new state with one command; `done` completes after `steps` steps.
 
-    Records `t` (steps+1,) [s] (state stamps), `x` (steps+1, 6) and `u` (steps, 2) [V].
-    `wall_first_s` / `wall_last_s`: wall time of the first and the last state received.
+    Records `t` (steps+1,) [s] (state stamps), `x` (steps+1, 6N) and `u` (steps, 2N) [V]
+    for a simulator of N = `joints` joints. `wall_first_s` / `wall_last_s`: wall time of the
+    first and the last state received.
     """
 
-    def __init__(self, steps, policy=None, node_name='vsj_sim_driver', **kwargs):
+    def __init__(self, steps, policy=None, node_name='vsj_sim_driver', joints=1, **kwargs):
         super().__init__(node_name, **kwargs)
         self.steps = int(steps)
-        self.policy = policy or constant_policy()
+        self.joints = int(joints)
+        self.policy = policy or constant_policy(*(0.0,) * contract.command_dim(joints))
         self.t = np.zeros(self.steps + 1)
-        self.x = np.zeros((self.steps + 1, contract.STATE_DIM))
-        self.u = np.zeros((self.steps, contract.COMMAND_DIM))
+        self.x = np.zeros((self.steps + 1, contract.state_dim(joints)))
+        self.u = np.zeros((self.steps, contract.command_dim(joints)))
         self.received = 0
         self.ignored_repeats = 0
         self.done = Future()
@@ -67,7 +73,7 @@ class LockstepDriver(Node):
         if self.done.done():
             return
         try:
-            x, _ = joint_state_to_arrays(msg)
+            x, _ = joint_state_to_arrays(msg, self.joints)
         except MessageError as exc:
             self.get_logger().warning(f'ignored malformed state: {exc}')
             return
@@ -83,9 +89,9 @@ class LockstepDriver(Node):
             self.wall_last_s = now
             self.done.set_result(True)
             return
-        u_m, u_k = self.policy(self.t[k], x)
-        self.u[k] = (u_m, u_k)
-        self._pub.publish(command_msg(u_m, u_k, self._cmd))
+        u = self.policy(self.t[k], x)
+        self.u[k] = u
+        self._pub.publish(voltages_msg(u, self._cmd))
 
     def steps_per_second(self):
         """Lockstep throughput over the run (first state to last state) [steps/s]."""

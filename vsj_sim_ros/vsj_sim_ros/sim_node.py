@@ -24,7 +24,15 @@ Subscribed: /vsj/voltage_command ([u_m, u_k] V), /vsj/disturbance_torque (link t
 held until changed). Services: ~/reset (std_srvs/Trigger) back to `initial_state`, step 0.
 /diagnostics at 1/diagnostics_period Hz: mode, step, sim time, commands (accepted, rejected
 by reason), watchdog, hard-stop contacts, errors.
+
+`joints` (read-only, default 1): with 2 the plant is the two-joint arm (vsj_sim_ros.arm:
+`links.*`, `gravity`, `payload_mass`; each joint's motors are plant.*'s motor fields), and
+the wire carries per joint what it carries for one (contract.joint_names etc.): 3N joints,
+2N voltages, one stiffness and one disturbance topic per joint (/vsj/stiffness_i). The
+command stream is one for all joints, and so are the watchdog, hold_until_command and the
+lifecycle's brake. joints = 1 is the one-joint node unchanged (parameters, wire, numbers).
 """
+import functools
 import json
 import math
 import sys
@@ -41,13 +49,14 @@ from std_srvs.srv import Trigger
 from vsj_msgs_py import contract, qos
 from vsj_msgs_py.env import spin_node
 from vsj_msgs_py.managed import ManagedNode
-from vsj_msgs_py.params import ParamSpec
+from vsj_msgs_py.params import ParamSpec, start_value
 from vsj_msgs_py.spec import AUTOSTART_SPEC
 from vsj_msgs_py.views import (MessageError, command_from_msg, diagnostic_array,
                                joint_state_msg, ns_to_stamp)
-from vsj_sim_ros import model
+from vsj_sim_ros import arm, model
 from vsj_sim_ros.sensors import VELOCITY_SOURCES, SensorModel
-from vsj_sim_ros.timing import COMMAND_TIMINGS, ArrivalDelays, LoopTiming, PeriodIntegrator
+from vsj_sim_ros.timing import (COMMAND_TIMINGS, ArrivalDelays, LoopTiming, PeriodIntegrator,
+                                plant_step, saturated)
 
 
 def _model_spec(name, prefix=''):
@@ -57,65 +66,123 @@ def _model_spec(name, prefix=''):
                      lo_open=not lo_incl)
 
 
-def _plant_specs():
-    # voltage_limit is a top-level parameter of the contract, the others are `plant.*`.
-    return [_model_spec(name, 'plant.') for name in model.PARAM_SPECS
-            if name != 'voltage_limit']
+def _plant_specs(joints=1):
+    # voltage_limit is a top-level parameter of the contract, the others are `plant.*`; an
+    # arm's joints take the motors' fields only (its links are `links.*` and `gravity`).
+    skip = ('voltage_limit',) + (() if joints == 1 else arm.VSA_LINK_FIELDS)
+    return [_model_spec(name, 'plant.') for name in model.PARAM_SPECS if name not in skip]
 
 
-SIM_PARAM_SPECS = [
-    ParamSpec('mode', 'realtime', 'realtime: wall-clock timer; lockstep: one step per command',
-              choices=('realtime', 'lockstep'), read_only=True),
-    ParamSpec('rate_hz', 1000.0, 'simulation / control rate', 'Hz', lo=0.0, hi=100000.0,
-              lo_open=True, read_only=True),
-    ParamSpec('substeps', 1, 'RK4 substeps per period', lo=1, hi=1000),
-    _model_spec('voltage_limit'),
-    ParamSpec('command_timing', 'arrival', 'realtime: a command acts from its arrival (as '
-              'on hardware), from the next period, or over the whole period it arrived in',
-              choices=COMMAND_TIMINGS, read_only=True),
-    ParamSpec('publish_command_timing', True, 'realtime: publish [stamp of the latest state '
-              's, arrival delay s, latency after its publication s, u_m V, u_k V] per command '
-              'on /vsj/sim/command_timing', read_only=True),
-    ParamSpec('command_timeout', 0.05, 'realtime watchdog: 0 V after this long without a '
-              'valid command', 's', lo=0.0, hi=10.0, lo_open=True),
-    ParamSpec('initial_state', list(model.PAPER_INITIAL_STATE),
-              'x(0) = q, dq, theta, dtheta, theta_k, dtheta_k (used at start and on ~/reset)',
-              'rad, rad/s', length=contract.STATE_DIM),
-    ParamSpec('sensor_noise_std', [0.0] * contract.STATE_DIM, 'std of Gaussian noise added '
-              'to the published state (q, dq, theta, dtheta, theta_k, dtheta_k)', 'rad, rad/s',
-              lo=0.0, length=contract.STATE_DIM),
-    ParamSpec('noise_seed', 0, 'seed of the sensor noise generator', lo=0, hi=2**31 - 1,
-              read_only=True),
-    ParamSpec('encoder_resolution', [0.0, 0.0, 0.0], 'encoder resolution of q, theta, '
-              'theta_k (published positions quantized to it; 0 = continuous), e.g. '
-              '2 pi / 2^14 = 3.835e-4 for 14 bits', 'rad', lo=0.0, length=3, read_only=True),
-    ParamSpec('velocity_source', 'model', "published velocities: the model's (plus their "
-              'noise), or the backward difference of the published positions over the '
-              'period, as a driver computes it', choices=VELOCITY_SOURCES, read_only=True),
-    ParamSpec('hold_until_command', False, 'realtime: hold the joint at initial_state (as '
-              'a brake would) until the first valid command, then integrate; stamps advance '
-              'meanwhile. Lockstep always waits for the first command'),
-    AUTOSTART_SPEC,
-    ParamSpec('republish_period', 0.5, 'lockstep: republish the waiting state this often',
-              's', lo=0.01, hi=10.0),
-    ParamSpec('diagnostics_period', 0.5, 'period of /diagnostics', 's', lo=0.1, hi=1.0),
-    ParamSpec('timing_log', '', 'realtime: write loop timing statistics (JSON) to this path '
-              'when the node is destroyed; empty = off', read_only=True),
-] + _plant_specs()
+def _arm_specs(joints):
+    """`links.*` (one value per link), `gravity` and `payload_mass` of vsj_sim_ros.arm."""
+    specs = []
+    for key, (_, default, unit, desc, lo, lo_incl) in {**arm.LINK_SPECS,
+                                                        **arm.ARM_SCALAR_SPECS}.items():
+        per_link = key in arm.LINK_SPECS
+        specs.append(ParamSpec(key, [float(v) for v in default] if per_link else float(default),
+                               desc + (', one value per link' if per_link else ''), unit,
+                               lo=lo, lo_open=not lo_incl, length=joints if per_link else None))
+    return specs
 
 
-def _params_from_values(values):
-    """VSAParams from the node's parameter values (not validated)."""
+JOINTS_SPEC = ParamSpec('joints', 1, 'number of joints: 1 = one CompAct-VSA joint (plant.*), '
+                        '2 = the two-joint arm (links.*, gravity, payload_mass; each joint '
+                        "with plant.*'s motors)", lo=1, hi=arm.MAX_JOINTS, read_only=True)
+_INITIAL_STATES = {1: model.PAPER_INITIAL_STATE, 2: arm.ARM_INITIAL_STATE}
+
+
+def sim_param_specs(joints=1):
+    """The node's parameters for `joints` joints (1..arm.MAX_JOINTS).
+
+    1: the one-joint set (and `joints`). N >= 2: initial_state, sensor_noise_std (6N) and
+    encoder_resolution (3N) per joint, joint 1 first; plant.* without eq (6)'s link fields
+    (arm.VSA_LINK_FIELDS); and the arm's links.*, gravity, payload_mass.
+    """
+    n = joints
+    per_joint = '' if n == 1 else ', per joint'
+    voltages = ', '.join(f'{label} V' for label in contract.command_labels(n))
+    return [
+        JOINTS_SPEC,
+        ParamSpec('mode', 'realtime', 'realtime: wall-clock timer; lockstep: one step per '
+                  'command', choices=('realtime', 'lockstep'), read_only=True),
+        ParamSpec('rate_hz', 1000.0, 'simulation / control rate', 'Hz', lo=0.0, hi=100000.0,
+                  lo_open=True, read_only=True),
+        ParamSpec('substeps', 1, 'RK4 substeps per period', lo=1, hi=1000),
+        _model_spec('voltage_limit'),
+        ParamSpec('command_timing', 'arrival', 'realtime: a command acts from its arrival (as '
+                  'on hardware), from the next period, or over the whole period it arrived in',
+                  choices=COMMAND_TIMINGS, read_only=True),
+        ParamSpec('publish_command_timing', True, 'realtime: publish [stamp of the latest '
+                  f'state s, arrival delay s, latency after its publication s, {voltages}] '
+                  'per command on /vsj/sim/command_timing', read_only=True),
+        ParamSpec('command_timeout', 0.05, 'realtime watchdog: 0 V after this long without a '
+                  'valid command', 's', lo=0.0, hi=10.0, lo_open=True),
+        ParamSpec('initial_state', list(_INITIAL_STATES[n]),
+                  f'x(0) = q, dq, theta, dtheta, theta_k, dtheta_k{per_joint} (used at start '
+                  'and on ~/reset)', 'rad, rad/s', length=contract.state_dim(n)),
+        ParamSpec('sensor_noise_std', [0.0] * contract.state_dim(n), 'std of Gaussian noise '
+                  'added to the published state (q, dq, theta, dtheta, theta_k, '
+                  f'dtheta_k{per_joint})', 'rad, rad/s', lo=0.0,
+                  length=contract.state_dim(n)),
+        ParamSpec('noise_seed', 0, 'seed of the sensor noise generator', lo=0, hi=2**31 - 1,
+                  read_only=True),
+        ParamSpec('encoder_resolution', [0.0] * (3 * n), 'encoder resolution of q, theta, '
+                  f'theta_k{per_joint} (published positions quantized to it; 0 = continuous), '
+                  'e.g. 2 pi / 2^14 = 3.835e-4 for 14 bits', 'rad', lo=0.0, length=3 * n,
+                  read_only=True),
+        ParamSpec('velocity_source', 'model', "published velocities: the model's (plus their "
+                  'noise), or the backward difference of the published positions over the '
+                  'period, as a driver computes it', choices=VELOCITY_SOURCES, read_only=True),
+        ParamSpec('hold_until_command', False, 'realtime: hold the joint at initial_state (as '
+                  'a brake would) until the first valid command, then integrate; stamps '
+                  'advance meanwhile. Lockstep always waits for the first command'),
+        AUTOSTART_SPEC,
+        ParamSpec('republish_period', 0.5, 'lockstep: republish the waiting state this often',
+                  's', lo=0.01, hi=10.0),
+        ParamSpec('diagnostics_period', 0.5, 'period of /diagnostics', 's', lo=0.1, hi=1.0),
+        ParamSpec('timing_log', '', 'realtime: write loop timing statistics (JSON) to this '
+                  'path when the node is destroyed; empty = off', read_only=True),
+    ] + _plant_specs(n) + ([] if n == 1 else _arm_specs(n))
+
+
+SIM_PARAM_SPECS = sim_param_specs(1)
+
+
+def _node_param_specs(node):
+    """The specs for the `joints` the node starts with. A value that is not a valid `joints`
+    gets the one-joint set, whose `joints` (declared first) refuses it with its message."""
+    joints = start_value(node, 'joints', 1)
+    valid = (isinstance(joints, int) and not isinstance(joints, bool)
+             and JOINTS_SPEC.check(joints) is None)
+    return sim_param_specs(joints if valid else 1)
+
+
+def _motor_from_values(values):
+    """The joint's VSAParams from voltage_limit and plant.* (not validated); for an arm each
+    joint's, whose undeclared link fields keep Table I's values, unused."""
     plant = {name: values[f'plant.{name}'] for name in model.PARAM_SPECS
-             if name != 'voltage_limit'}
+             if f'plant.{name}' in values}
     return model.VSAParams(voltage_limit=values['voltage_limit'], **plant)
 
 
+def _params_from_values(values, motor=None):
+    """The plant: VSAParams for one joint, arm.ArmParams (validated) for joints >= 2."""
+    motor = _motor_from_values(values) if motor is None else motor
+    if values['joints'] == 1:
+        return motor
+    return arm.ArmParams.from_mapping(values, motors=(motor,) * values['joints'])
+
+
 def _cross_check(values):
-    """Constraints between parameters: eq (12) limits and an initial state inside them."""
+    """Constraints between parameters: eq (12) limits, the arm's links (lc <= l, ...) and an
+    initial state inside the hard stops."""
     try:
-        params = _params_from_values(values).validate(prefix='plant.')
-        model.check_initial_state(values['initial_state'], params, prefix='plant.')
+        plant = _params_from_values(values, _motor_from_values(values).validate(
+            prefix='plant.'))
+        if values['joints'] == 1:
+            model.check_initial_state(values['initial_state'], plant, prefix='plant.')
+        else:
+            arm.check_arm_initial_state(values['initial_state'], plant, prefix='plant.')
     except ValueError as exc:
         return str(exc)
     return None
@@ -133,14 +200,15 @@ class VsjSimNode(ManagedNode):
     """
 
     def __init__(self, node_name='vsj_sim', **kwargs):
-        super().__init__(node_name, param_specs=SIM_PARAM_SPECS, cross_check=_cross_check,
+        super().__init__(node_name, param_specs=_node_param_specs, cross_check=_cross_check,
                          **kwargs)
-        self._plant = _params_from_values(self._params.values)
+        n = self._n = self._params['joints']
+        self._set_plant()
         self._lockstep = self._params['mode'] == 'lockstep'
         self._rate_hz = self._params['rate_hz']
         self._dt = 1.0 / self._rate_hz                              # [s]
-        self._sensor = SensorModel(self._params['encoder_resolution'],
-                                   self._params['sensor_noise_std'],
+        self._sensor = SensorModel(self._rows(self._params['encoder_resolution']),
+                                   self._rows(self._params['sensor_noise_std']),
                                    self._params['velocity_source'], self._dt,
                                    np.random.default_rng(self._params['noise_seed']))
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -153,30 +221,38 @@ class VsjSimNode(ManagedNode):
         self._steady_origin_ns = time.monotonic_ns()   # realtime: wall time of step 0
         # Realtime catch-up: at most this many steps per tick (0.1 s of simulated time).
         self._max_catchup = max(1, int(self._rate_hz * 0.1))
-        self._u_applied = (0.0, 0.0)        # saturated voltage applied over the last step [V]
-        self._tau_ext = 0.0                 # external link torque [Nm]
+        self._u_applied = (0.0,) * contract.command_dim(n)   # saturated, over the last step [V]
+        self._tau_links = (0.0,) * n        # external torque on each link [Nm]
+        self._tau_ext = 0.0 if n == 1 else self._tau_links   # as the plant step takes it
         self._last_cmd_ns = None            # steady time of the latest valid command
         self._watchdog_tripped = False
         self._halted_reason = None          # set when integration failed (non-finite)
         self._last_pub_ns = 0
         self._timing = LoopTiming() if self._params['timing_log'] else None
         self._dt_ns = round(1e9 / self._rate_hz)
-        self._periods = PeriodIntegrator(self._params['command_timing'], self._dt_ns)
+        self._periods = PeriodIntegrator(self._params['command_timing'], self._dt_ns,
+                                         contract.command_dim(n))
         self._delays = ArrivalDelays()
         self._timing_msg = Float64MultiArray()
         self._stats = {'commands_accepted': 0, 'watchdog_trips': 0, 'hard_stop_steps': 0,
                        'republished': 0, 'disturbances_rejected': 0, 'caught_up_steps': 0,
                        'commands_while_inactive': 0}
+        # Per joint (N >= 2): hard-stop steps of each joint; `hard_stop_steps` counts the
+        # steps with any joint on a stop.
+        self._stop_keys = tuple(f'hard_stop_steps{contract.joint_suffix(i, n)}'
+                                for i in range(1, n + 1))
+        self._stats.update({key: 0 for key in self._stop_keys})
         self._rejected = {}                 # reason -> count
 
         # Preallocated messages (filled in place every step).
         self._js_msg = JointState()
-        self._js_msg.name = list(contract.JOINT_NAMES)
-        self._stiff_msg = Float64()
+        self._js_msg.name = list(contract.joint_names(n))
+        self._stiff_msgs = [Float64() for _ in range(n)]
         self._clock_msg = ClockMsg()
 
         self._pub_state = qos.contract_publisher(self, JointState, contract.TOPIC_JOINT_STATES)
-        self._pub_stiffness = qos.contract_publisher(self, Float64, contract.TOPIC_STIFFNESS)
+        self._pub_stiffness = [qos.contract_publisher(self, Float64, contract.TOPIC_STIFFNESS,
+                                                      joint=(i, n)) for i in range(1, n + 1)]
         self._pub_diag = qos.contract_publisher(self, DiagnosticArray, contract.TOPIC_DIAGNOSTICS)
         self._pub_clock = (qos.contract_publisher(self, ClockMsg, contract.TOPIC_CLOCK)
                            if self._lockstep else None)
@@ -185,7 +261,10 @@ class VsjSimNode(ManagedNode):
             if not self._lockstep and self._params['publish_command_timing'] else None)
         qos.contract_subscription(self, Float64MultiArray, contract.TOPIC_VOLTAGE_COMMAND,
                                   self._on_command)
-        qos.contract_subscription(self, Float64, contract.TOPIC_DISTURBANCE, self._on_disturbance)
+        for i in range(1, n + 1):
+            qos.contract_subscription(self, Float64, contract.TOPIC_DISTURBANCE,
+                                      functools.partial(self._on_disturbance, joint=i),
+                                      joint=(i, n))
         self.create_service(Trigger, '~/reset', self._on_reset)
         self._diag_timer = self.create_timer(self._params['diagnostics_period'],
                                              self._publish_diagnostics, clock=self._steady)
@@ -196,16 +275,18 @@ class VsjSimNode(ManagedNode):
         else:
             self._step_timer = self.create_timer(self._dt, self._on_tick, clock=self._steady)
         self._publish_state()
+        joints = '' if n == 1 else f'joints={n} '
         self.get_logger().info(
-            f'CompAct-VSA simulator: mode={self._params["mode"]} rate={self._rate_hz:g} Hz '
-            f'substeps={self._params["substeps"]} voltage_limit={self._plant.voltage_limit:g} V'
-            f' x0={list(self._x)}')
+            f'CompAct-VSA simulator: {joints}mode={self._params["mode"]} rate={self._rate_hz:g} '
+            f'Hz substeps={self._params["substeps"]} voltage_limit='
+            f'{self._params["voltage_limit"]:g} V x0={list(self._x)}')
         self.autostart(self._params['autostart'])
 
     # --- properties for tests and tools -------------------------------------------------
     @property
     def state(self):
-        """True (noise-free) state tuple (q, dq, theta, dtheta, theta_k, dtheta_k)."""
+        """True (noise-free) state tuple (q, dq, theta, dtheta, theta_k, dtheta_k), per joint
+        for N joints (6N)."""
         return self._x
 
     @property
@@ -217,10 +298,20 @@ class VsjSimNode(ManagedNode):
         return dict(self._stats, rejected=dict(self._rejected))
 
     # --- parameters ------------------------------------------------------------------
-    def _on_params_changed(self, changed):
+    def _set_plant(self):
         self._plant = _params_from_values(self._params.values)
+        self._motors = (self._plant,) if self._n == 1 else self._plant.motors
+
+    def _rows(self, values):
+        """A per-joint parameter or state as the sensor model takes it: as given for one
+        joint, (N, -1) rows for N."""
+        return values if self._n == 1 else np.reshape(values, (self._n, -1))
+
+    def _on_params_changed(self, changed):
+        self._set_plant()
         if 'sensor_noise_std' in changed:
-            self._sensor = SensorModel(self._sensor.resolution, changed['sensor_noise_std'],
+            self._sensor = SensorModel(self._sensor.resolution,
+                                       self._rows(changed['sensor_noise_std']),
                                        self._sensor.velocity_source, self._dt,
                                        self._sensor.rng)
         if 'diagnostics_period' in changed:
@@ -234,7 +325,7 @@ class VsjSimNode(ManagedNode):
 
     def _on_command(self, msg):
         try:
-            u = command_from_msg(msg)
+            u = command_from_msg(msg, self._n)
         except MessageError as exc:
             self._reject(exc.reason, exc.detail)
             return
@@ -262,16 +353,22 @@ class VsjSimNode(ManagedNode):
         if self._pub_timing is not None:
             stamp_ns = self._t_origin_ns + model.step_stamp_ns(self._k, self._rate_hz)
             self._timing_msg.data = [stamp_ns * 1e-9, delay_s,
-                                     (now - self._last_pub_ns) * 1e-9, u[0], u[1]]
+                                     (now - self._last_pub_ns) * 1e-9, *u]
             self._pub_timing.publish(self._timing_msg)
 
-    def _on_disturbance(self, msg):
+    def _on_disturbance(self, msg, joint=1):
         if not math.isfinite(msg.data):
             self._stats['disturbances_rejected'] += 1
             if self._throttle('disturbance_rejected'):
                 self.get_logger().warning(f'rejected non-finite disturbance torque {msg.data}')
             return
-        self._tau_ext = msg.data
+        if self._n == 1:
+            self._tau_ext = msg.data
+            self._tau_links = (msg.data,)
+        else:
+            tau = list(self._tau_links)
+            tau[joint - 1] = msg.data
+            self._tau_ext = self._tau_links = tuple(tau)
 
     def _on_reset(self, request, response):
         self._x = tuple(float(v) for v in self._params['initial_state'])
@@ -280,7 +377,7 @@ class VsjSimNode(ManagedNode):
         self._k = 0
         self._t_origin_ns = 0 if self._lockstep else self.get_clock().now().nanoseconds
         self._steady_origin_ns = time.monotonic_ns()
-        self._u_applied = (0.0, 0.0)
+        self._u_applied = (0.0,) * contract.command_dim(self._n)
         self._periods.reset()
         self._halted_reason = None
         self._publish_state()
@@ -350,15 +447,18 @@ class VsjSimNode(ManagedNode):
                 x, self._u_applied = self._periods.period(self._x, start_ns, self._plant,
                                                           substeps, self._tau_ext, zero)
             else:
-                x = model.rk4_step_scalar(self._x, u[0], u[1], self._dt, self._plant,
-                                          substeps, self._tau_ext)
-                lim = self._plant.voltage_limit
-                self._u_applied = (min(max(u[0], -lim), lim), min(max(u[1], -lim), lim))
+                x = plant_step(self._x, u, self._dt, self._plant, substeps, self._tau_ext)
+                self._u_applied = saturated(u, self._plant)
         except model.NonFiniteStateError as exc:
             self._halted_reason = f'{exc} at step {self._k}; call ~/reset'
             self.get_logger().error(f'simulation halted: {self._halted_reason}')
             return
-        if x[4] <= self._plant.theta_k_min or x[4] >= self._plant.theta_k_max:
+        stopped = False
+        for i, p in enumerate(self._motors):
+            if x[6 * i + 4] <= p.theta_k_min or x[6 * i + 4] >= p.theta_k_max:
+                self._stats[self._stop_keys[i]] += 1
+                stopped = True
+        if stopped and self._n > 1:
             self._stats['hard_stop_steps'] += 1
         self._x = x
         self._y = self._measure()
@@ -377,24 +477,28 @@ class VsjSimNode(ManagedNode):
         """The driver's measurement of the current state (sensor model; once per step)."""
         if self._sensor.ideal:
             return self._x
-        return tuple(self._sensor.measure(self._x).tolist())
+        return tuple(self._sensor.measure(self._rows(self._x)).ravel().tolist())
 
     def _publish_state(self):
         x = self._y
+        u = self._u_applied
         stamp_ns = self._t_origin_ns + model.step_stamp_ns(self._k, self._rate_hz)
-        p = self._plant
-        tau_E = model.elastic_torque_scalar(x[0], x[2], x[4], p)
-        effort = (tau_E, p.k_theta * self._u_applied[0], p.k_k * self._u_applied[1])
+        effort = []
+        for i, p in enumerate(self._motors):     # per joint: tau_E, tau_m, tau_k [Nm]
+            q, theta, theta_k = x[6 * i], x[6 * i + 2], x[6 * i + 4]
+            effort += (model.elastic_torque_scalar(q, theta, theta_k, p),
+                       p.k_theta * u[2 * i], p.k_k * u[2 * i + 1])
+            self._stiff_msgs[i].data = contract.stiffness(
+                min(max(theta_k, p.theta_k_min), p.theta_k_max), p.K_E, p.Delta, p.n)
         joint_state_msg(x, effort, stamp_ns, self._js_msg)
-        self._stiff_msg.data = contract.stiffness(min(max(x[4], p.theta_k_min), p.theta_k_max),
-                                                  p.K_E, p.Delta, p.n)
         # The state first: it is what the controller waits for (in lockstep the only message
         # on the critical path); /clock and the stiffness go out while it computes.
         self._pub_state.publish(self._js_msg)
         if self._pub_clock is not None:
             ns_to_stamp(stamp_ns, self._clock_msg.clock)
             self._pub_clock.publish(self._clock_msg)
-        self._pub_stiffness.publish(self._stiff_msg)
+        for pub, msg in zip(self._pub_stiffness, self._stiff_msgs):
+            pub.publish(msg)
         self._last_pub_ns = time.monotonic_ns()
         if self._timing is not None:
             self._timing.published()
@@ -420,11 +524,17 @@ class VsjSimNode(ManagedNode):
         else:
             level, text = DiagnosticStatus.OK, 'running'
         sim_time = self._k / self._rate_hz
+        n = self._n
         values = {'mode': self._params['mode'], 'step': self._k, 'sim_time_s': sim_time,
-                  'rate_hz': self._rate_hz, 'u_m_applied_V': self._u_applied[0],
-                  'u_k_applied_V': self._u_applied[1], 'disturbance_torque_Nm': self._tau_ext,
-                  'watchdog_tripped': self._watchdog_tripped,
-                  'commands_rejected': sum(self._rejected.values())}
+                  'rate_hz': self._rate_hz}
+        if n > 1:
+            values['joints'] = n
+        values.update({f'{label}_applied_V': u for label, u in zip(contract.command_labels(n),
+                                                                   self._u_applied)})
+        values.update({f'disturbance_torque{contract.joint_suffix(i + 1, n)}_Nm': tau
+                       for i, tau in enumerate(self._tau_links)})
+        values.update({'watchdog_tripped': self._watchdog_tripped,
+                       'commands_rejected': sum(self._rejected.values())})
         if not self._lockstep:
             values['command_timing'] = self._params['command_timing']
             values.update({f'arrival_delay_{k}': v for k, v in ArrivalDelays.stats(

@@ -14,42 +14,67 @@ a later window. Three semantics, one parameter:
                period, from s_k (the command is treated as if it had been there at the
                sample: exact only for a controller with zero latency).
 
-`PeriodIntegrator` does this for one joint on plain numbers (ns on the step grid: period k
-starts at k dt), so that it is tested with made-up times; the node feeds it each command's
-arrival as k dt + its delay after the sampling instant of state k, the latest published.
-`ArrivalDelays` and `LoopTiming` are the statistics of /diagnostics and `timing_log`.
+`PeriodIntegrator` does this for one joint or an arm of N (`plant_step`) on plain numbers
+(ns on the step grid: period k starts at k dt), so that it is tested with made-up times; the
+node feeds it each command's arrival as k dt + its delay after the sampling instant of
+state k, the latest published. `ArrivalDelays` and `LoopTiming` are the statistics of
+/diagnostics and `timing_log`.
 """
 import time
 from collections import deque
 
 import numpy as np
 
-from vsj_sim_ros import model
+from vsj_sim_ros import arm, model
 
 COMMAND_TIMINGS = ('arrival', 'next_period', 'retroactive')
 
 
-class PeriodIntegrator:
-    """Integrates real-time periods of one joint under a `command_timing` semantics.
+def plant_step(x, u, h, plant, substeps=1, tau_ext=0.0):
+    """h [s] of the simulator's plant with the voltages u held; returns a tuple of floats.
 
-    mode: one of COMMAND_TIMINGS; dt_ns: the period [ns]. `command(arrival_ns, u)` queues a
-    valid command; `period(x, s_ns, plant, substeps, tau_ext, zero)` integrates the period
-    [s_ns, s_ns + dt) and returns (x_next, u_applied), u_applied the voltage in force at its
-    end (saturated). zero=True (watchdog tripped) applies 0 V over the whole period and keeps
-    the commands for later periods.
+    One joint (plant a model.VSAParams): x 6 floats, u = (u_m, u_k), `model.rk4_step_scalar`.
+    An arm (plant an arm.ArmParams): x 6N floats, u 2N, tau_ext float or N,
+    `arm.arm_rk4_step`. Raises as those do.
+    """
+    if isinstance(plant, arm.ArmParams):
+        return tuple(arm.arm_rk4_step(x, u, h, plant, substeps, tau_ext).tolist())
+    return model.rk4_step_scalar(x, u[0], u[1], h, plant, substeps, tau_ext)
+
+
+def saturated(u, plant):
+    """The voltages u (2 for one joint, 2N for an arm) as applied: each clipped to its
+    motor's +-voltage_limit [V], a tuple of floats."""
+    if isinstance(plant, arm.ArmParams):
+        limits = (m.voltage_limit for m in plant.motors for _ in range(2))
+        return tuple(min(max(v, -lim), lim) for v, lim in zip(u, limits))
+    lim = plant.voltage_limit
+    return (min(max(u[0], -lim), lim), min(max(u[1], -lim), lim))
+
+
+class PeriodIntegrator:
+    """Integrates real-time periods of one joint (or an arm) under a `command_timing` semantics.
+
+    mode: one of COMMAND_TIMINGS; dt_ns: the period [ns]; command_dim: voltages per command
+    (2, or 2N for an arm). `command(arrival_ns, u)` queues a valid command;
+    `period(x, s_ns, plant, substeps, tau_ext, zero)` integrates the period [s_ns, s_ns + dt)
+    of `plant` (`plant_step`) and returns (x_next, u_applied), u_applied the voltage in force
+    at its end (saturated). zero=True (watchdog tripped) applies 0 V over the whole period and
+    keeps the commands for later periods.
     """
 
-    def __init__(self, mode, dt_ns):
+    def __init__(self, mode, dt_ns, command_dim=2):
         if mode not in COMMAND_TIMINGS:
             raise ValueError(f'command_timing = {mode!r}: one of {" | ".join(COMMAND_TIMINGS)}')
         self.mode = mode
         self.dt_ns = int(dt_ns)
-        self.held = (0.0, 0.0)        # voltage in force at the start of the next period [V]
-        self.latest = (0.0, 0.0)      # the latest command received [V]
+        self._zero = (0.0,) * command_dim
+        self.held = self._zero        # voltage in force at the start of the next period [V]
+        self.latest = self._zero      # the latest command received [V]
         self._queue = deque()         # (arrival_ns, u) not yet applied
 
     def reset(self):
-        self.held = self.latest = (0.0, 0.0)
+        self.held = self.latest = self._zero
         self._queue.clear()
 
     def command(self, arrival_ns, u):
@@ -65,30 +90,29 @@ class PeriodIntegrator:
 
     def period(self, x, s_ns, plant, substeps=1, tau_ext=0.0, zero=False):
         dt = self.dt_ns * 1e-9
+
+        def step(x, u, h):
+            return plant_step(x, u, h, plant, substeps, tau_ext)
+
         if zero:
-            return (model.rk4_step_scalar(x, 0.0, 0.0, dt, plant, substeps, tau_ext),
-                    (0.0, 0.0))
+            return step(x, self._zero, dt), self._zero
         if self.mode == 'retroactive':
             self._queue.clear()
             self.held = self.latest
             u = self.latest
-            x = model.rk4_step_scalar(x, u[0], u[1], dt, plant, substeps, tau_ext)
+            x = step(x, u, dt)
         elif self.mode == 'next_period':
             u = self.held
-            x = model.rk4_step_scalar(x, u[0], u[1], dt, plant, substeps, tau_ext)
+            x = step(x, u, dt)
             due = self._due(s_ns + self.dt_ns)
             if due:
                 self.held = due[-1][1]
         else:                                     # arrival
-            def step(x, u, h):
-                return model.rk4_step_scalar(x, u[0], u[1], h, plant, substeps, tau_ext)
-
             arrivals = [(min(max((arrival_ns - s_ns) * 1e-9, 0.0), dt), u_new, True)
                         for arrival_ns, u_new in self._due(s_ns + self.dt_ns)]   # [s] into it
             x, u = model.integrate_arrivals_scalar(x, self.held, arrivals, dt, step)
             self.held = u
-        lim = plant.voltage_limit
-        return x, (min(max(u[0], -lim), lim), min(max(u[1], -lim), lim))
+        return x, saturated(u, plant)
 
 
 class ArrivalDelays:
