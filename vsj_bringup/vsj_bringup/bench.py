@@ -309,7 +309,12 @@ def _realtime_line(r):
             f"{100 * r.get('outputs_within_spec_fraction', float('nan')):.3f} % "
             f"({r.get('output_excursions', 0)} excursions, longest "
             f"{r.get('longest_output_excursion_s', float('nan')):.3f} s), reference loop CPU "
-            f"{r['ppc'].get('reference_loop_cpu_max_us')} us{_probe_part(r)}")
+            f"max {_us(r['ppc'].get('reference_loop_cpu_max_us'))}{_probe_part(r)}")
+
+
+def _us(value):
+    """A duration [us] as printed: '131 us', or 'n/a' when the node did not report it."""
+    return 'n/a' if value is None else f'{value:.0f} us'
 
 
 def _probe_part(r):
