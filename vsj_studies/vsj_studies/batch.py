@@ -25,6 +25,10 @@ processes (joblib, loky backend). Every run draws its sensor noise and late comm
 its own random streams (`streams`), so the results of a run are the same bits for any
 number of workers and any split, and a shard's draws cost what its own runs need.
 
+A batch of B two-joint arms: plant an arm.ArmParams (per-arm values floats or (B,)); the
+law and the per-run records work on its 2 B joint rows, row 2 b + j joint j + 1 of arm b
+(docs/studies.md "The arm in the batch"; `_arm_inputs`).
+
 This module is also the batch API in one namespace: besides `simulate`, the names the
 studies use are imported here from the modules that own them.
 """
@@ -40,16 +44,19 @@ from joblib import Parallel, delayed
 
 from vsj_ppc_ros.law import PPCParams
 from vsj_sim_ros import model
+from vsj_sim_ros.arm import ARM_INITIAL_STATE, ArmParams
 from vsj_sim_ros.model import PAPER_INITIAL_STATE
 from vsj_studies import controllers
-from vsj_studies.controllers import stack_ppc, subset_ppc, tile_ppc, with_voltage_limit
+from vsj_studies.controllers import (arm_ppc, stack_ppc, subset_ppc, tile_ppc,
+                                     with_voltage_limit)
 from vsj_studies.loop import BatchLoop, signal_getter
-from vsj_studies.plants import (broadcast_plant, feasible_theta_k_range, perturbed_plants,
-                                subset_plant)
+from vsj_studies.plants import (broadcast_plant, feasible_theta_k_range, joints_of,
+                                perturbed_plants, subset_plant)
 from vsj_studies.report import json_safe, machine_info
 from vsj_studies.results import BatchResult, merge
-from vsj_studies.scenarios import (References, TrajectoryReference, as_callable_reference,
-                                   cross, initial_states, is_paper_member, reference_family,
+from vsj_studies.scenarios import (PAPER_ARM_REFERENCE, ArmReference, References,
+                                   TrajectoryReference, as_callable_reference, cross,
+                                   initial_states, is_paper_member, reference_family,
                                    scenario_states, subset_reference)
 from vsj_studies.spec import BatchSpec, LateCommands
 
@@ -58,7 +65,8 @@ __all__ = ['simulate', 'using_engine', 'ENGINES', 'KernelFallbackWarning', 'Batc
            'is_paper_member', 'cross', 'perturbed_plants', 'subset_plant', 'broadcast_plant',
            'feasible_theta_k_range', 'subset_ppc', 'stack_ppc', 'tile_ppc',
            'with_voltage_limit', 'json_safe', 'machine_info', 'model',
-           'PAPER_INITIAL_STATE']
+           'PAPER_INITIAL_STATE', 'ArmParams', 'ArmReference', 'PAPER_ARM_REFERENCE',
+           'ARM_INITIAL_STATE', 'arm_ppc']
 
 
 def simulate(ppc=None, plant=model.TABLE_I, reference=None, spec=None, *, workers=1,
@@ -69,9 +77,17 @@ def simulate(ppc=None, plant=model.TABLE_I, reference=None, spec=None, *, worker
     Parameters
     ----------
     ppc : PPCParams, optional
-        The law's parameters, fields float or (N,); default the paper's.
-    plant : VSAParams
-        Plant parameters, fields float or (N,).
+        The law's parameters, fields float or (N,); default the paper's. For B arms: fields
+        float or (2 B,) in joint-row order (`controllers.arm_ppc` builds them per joint).
+    plant : VSAParams or ArmParams
+        Plant parameters, fields float or (N,). An arm.ArmParams of two joints: N = B arms
+        (per-arm values float or (B,)), simulated as 2 B joint rows (row 2 b + j joint j + 1
+        of arm b; every array of the result, trace_runs and the envelopes are over these
+        rows, `BatchResult.arm_summary` per arm); reference 'paper' / None is then
+        `scenarios.PAPER_ARM_REFERENCE`, else an `ArmReference` or a callable of (2 B,)
+        arrays in row order; x0 (12,) or (B, 12) (the spec's default:
+        arm.ARM_INITIAL_STATE); noise_std (6,) or (2 B, 6); command_delay per arm; spec.n
+        the number of arms. The numpy engine only (engine 'kernel' warns and runs it).
     reference : 'paper', None, References, Trajectory or callable
         'paper' / None: profiles.paper_reference; a References family; a
         vsj_ppc_ros.reference.Trajectory (every run follows it from its start at t = 0:
@@ -111,18 +127,22 @@ def simulate(ppc=None, plant=model.TABLE_I, reference=None, spec=None, *, worker
         spec = replace(spec, **fields)
     ppc = PPCParams.paper() if ppc is None else ppc
     ppc, plant = with_voltage_limit(ppc, plant, spec.voltage_limit)
-    reference = as_callable_reference(reference)
     for name in spec.envelope + spec.trace:
         signal_getter(name)                     # unknown names fail here, not in a worker
     noisy = spec.noise_std is not None and np.any(spec.noise_std)
-    sizes = ([np.size(v) for v in controllers.values(ppc)]
-             + [np.size(getattr(plant, f)) for f in model.PARAM_SPECS]
-             + [np.shape(np.atleast_2d(spec.x0))[0], getattr(reference, 'n', 1)]
-             + ([np.atleast_2d(spec.noise_std).shape[0]] if noisy else []))
-    n = max(sizes) if spec.n is None else int(spec.n)
-    x0 = np.broadcast_to(np.asarray(spec.x0, dtype=float), (n, 6))
+    joints = joints_of(plant)                   # rows per system: 1, or an arm's 2
+    if isinstance(plant, ArmParams):
+        n, x0, reference = _arm_inputs(ppc, plant, reference, spec, noisy)
+    else:
+        reference = as_callable_reference(reference)
+        sizes = ([np.size(v) for v in controllers.values(ppc)]
+                 + [np.size(getattr(plant, f)) for f in model.PARAM_SPECS]
+                 + [np.shape(np.atleast_2d(spec.x0))[0], getattr(reference, 'n', 1)]
+                 + ([np.atleast_2d(spec.noise_std).shape[0]] if noisy else []))
+        n = max(sizes) if spec.n is None else int(spec.n)
+        x0 = np.broadcast_to(np.asarray(spec.x0, dtype=float), (n, 6))
     noise = np.broadcast_to(np.asarray(spec.noise_std, dtype=float), (n, 6)) if noisy else None
-    engine = _engine(engine, ppc)
+    engine = _engine(engine, ppc, plant)
     t_wall = time.perf_counter()
     if backend is None:
         backend, scheduler = _WHERE.get()
@@ -131,10 +151,12 @@ def simulate(ppc=None, plant=model.TABLE_I, reference=None, spec=None, *, worker
     client, own = _dask_client(scheduler) if backend == 'dask' else (None, False)
     if client is not None and shards is None:
         shards = 2 * max(1, len(client.scheduler_info().get('workers', {})))
-    count = max(1, min(int(shards or workers), n))
-    if count > 1 and subset_reference(reference, [0]) is None:
+    # Shards of whole systems (an arm's rows stay together).
+    count = max(1, min(int(shards or workers), n // joints))
+    if count > 1 and subset_reference(reference, list(range(joints))) is None:
         count = 1                               # a callable of (N,) arrays cannot be split
-    parts = np.array_split(np.arange(n), count)
+    rows = np.arange(n).reshape(-1, joints)
+    parts = [rows[ids].reshape(-1) for ids in np.array_split(np.arange(n // joints), count)]
     jobs = [delayed(_run_shard)(spec, *_inputs(ids, n, ppc, plant, reference, x0, noise),
                                 ids, progress and i == 0, desc, engine)
             for i, ids in enumerate(parts)]
@@ -180,12 +202,16 @@ def using_engine(engine):
         _ENGINE.reset(token)
 
 
-def _engine(engine, ppc=None):
+def _engine(engine, ppc=None, plant=None):
     """The engine a simulate runs on: as asked, the enclosing `using_engine`, or numpy
-    (loudly) when the kernel cannot run here or these parameters."""
+    (loudly) when the kernel cannot run here, these parameters or this plant (an arm)."""
     engine = _ENGINE.get() if engine is None else engine
     if engine not in ENGINES:
         raise ValueError(f'engine {engine!r}: one of {", ".join(ENGINES)}')
+    if engine == 'kernel' and plant is not None and joints_of(plant) > 1:
+        warnings.warn('engine kernel: the compiled engine has no arm (ArmParams); running the '
+                      'numpy engine instead', KernelFallbackWarning, stacklevel=3)
+        return 'numpy'
     if engine == 'kernel':
         from vsj_studies import kernel
         reason = kernel.available() or (kernel.unsupported(ppc) if ppc is not None else '')
@@ -220,6 +246,44 @@ def _dask_client(scheduler):
     if scheduler:
         return Client(scheduler), True
     return default_client(), False
+
+
+def _arm_inputs(ppc, plant, reference, spec, noisy):
+    """(joint rows 2 B, x0 (2 B, 6), reference) of a batch of B arms (ArmParams plant).
+
+    B: the largest among the ppc fields (float or (2 B,)), the plant's per-arm values, x0
+    ((12,) or (B, 12)), an ArmReference's arms, a callable's (2 B,) values, noise_std rows
+    ((6,) or (2 B, 6)); spec.n if given.
+    """
+    k = plant.n_joints
+    if k != 2:
+        raise ValueError(f'a batch of arms needs an ArmParams of 2 joints, not {k} (for one '
+                         'joint simulate its model.VSAParams, ArmParams.single)')
+    if isinstance(reference, References) or not (reference is None or callable(reference)
+                                                 or reference == 'paper'):
+        raise ValueError(f'reference {reference!r} for the arm: None / paper (the default '
+                         'arm reference), an ArmReference, or a callable of (2 B,) arrays')
+    reference = PAPER_ARM_REFERENCE if reference in (None, 'paper') else reference
+    x0 = np.asarray(ARM_INITIAL_STATE if spec.x0 is PAPER_INITIAL_STATE else spec.x0,
+                    dtype=float)
+    if x0.shape[-1:] != (6 * k,) or x0.ndim > 2:
+        raise ValueError(f'x0 of shape {x0.shape} for the arm: ({6 * k},) or (B, {6 * k})')
+    noise_rows = np.atleast_2d(spec.noise_std).shape if noisy else (k, 6)
+    if noise_rows[1] != 6:
+        raise ValueError(f'noise_std of shape {np.shape(spec.noise_std)} for the arm: 6 stds '
+                         'per joint row, (6,) or (2 B, 6)')
+    if isinstance(reference, ArmReference):
+        ref_arms = 1 if reference.common else reference.arms
+    else:
+        ref_arms = max(1, np.size(reference(0.0)[0]) // k)
+    per_link = [v for f in ('m', 'l', 'lc', 'I', 'C') for v in getattr(plant, f)]
+    sizes = ([max(1, np.size(v) // k) for v in controllers.values(ppc)]
+             + [np.size(v) for v in per_link + [plant.gravity, plant.payload_mass]]
+             + [np.atleast_2d(x0).shape[0], ref_arms, max(1, noise_rows[0] // k)])
+    arms = max(sizes) if spec.n is None else int(spec.n)
+    if isinstance(reference, ArmReference):
+        reference = reference.for_arms(arms)
+    return k * arms, np.broadcast_to(x0, (arms, 6 * k)).reshape(k * arms, 6), reference
 
 
 def _inputs(ids, n, ppc, plant, reference, x0, noise):

@@ -14,7 +14,10 @@ is the lockstep protocol of docs/contract.md, as the simulator and controller no
 
 One joint (`PPC(params)`): the scalar paths of the law and of the model (floats; x a
 6-sequence). N joints (`PPC(params, n=N)` or vectorized=True): the vectorized paths, x
-(N, 6), the reference (q_d, theta_k_d) as floats or (N,) arrays. `command` and `advance`
+(N, 6), the reference (q_d, theta_k_d) as floats or (N,) arrays. Arms (plant an
+arm.ArmParams, the vectorized paths only): the rows of x are joints, row N b + j joint j + 1
+of arm b; each joint's law sees its own row, and the plant steps the rows of each arm
+together (`plants.plant_step`, arm.arm_rk4_step). `command` and `advance`
 are the two halves of `step`, for loops that measure with noise, apply a late command or
 hold a command over several periods.
 """
@@ -22,6 +25,7 @@ import numpy as np
 
 from vsj_ppc_ros.profiles import paper_reference
 from vsj_sim_ros import model
+from vsj_studies.plants import joints_of, plant_step
 
 
 class ClosedLoop:
@@ -35,8 +39,9 @@ class ClosedLoop:
         t [s] -> (q_d, theta_k_d) [rad], floats or (N,) arrays.
     rate_hz : float
         Sample and control rate [Hz].
-    plant : VSAParams
-        Plant parameters, fields floats or (N,).
+    plant : VSAParams or ArmParams
+        Plant parameters, fields floats or (N,); an ArmParams of B arms (values floats or
+        (B,)) for N = 2 B joint rows (with a vectorized law).
     substeps : int
         RK4 substeps per sample period.
 
@@ -110,12 +115,15 @@ class ClosedLoop:
             When the state leaves the finite numbers.
         """
         if u_before is not None and periods:
+            if joints_of(self.plant) > 1:
+                raise ValueError('ClosedLoop.advance(u_before=...) is not supported for the '
+                                 'arm (ArmParams): use BatchSpec.command_delay')
             step = model.period_step if self.law.vectorized else model.period_step_scalar
             x = step(x, u_before, u, arrival, self.dt, self.plant, self.substeps)
             periods -= 1
         if self.law.vectorized:
             for _ in range(periods):
-                x = model.rk4_step(x, u, self.dt, self.plant, self.substeps)
+                x = plant_step(x, u, self.dt, self.plant, self.substeps)
             return x
         u_m, u_k = float(u[0]), float(u[1])
         for _ in range(periods):

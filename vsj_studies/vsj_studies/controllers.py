@@ -8,6 +8,7 @@ import dataclasses
 import numpy as np
 
 from vsj_ppc_ros.law import LOOP_FIELDS
+from vsj_studies.plants import row_voltage_limit, with_supply
 from vsj_studies.runs import per_run, take
 
 
@@ -60,14 +61,34 @@ def stack_ppc(params_list):
         f: stack(lambda p, f=f: getattr(p, f)) for f in policy_fields(first)})
 
 
+def arm_ppc(joint_params, arms=1):
+    """One PPCParams for the joint rows of `arms` arms from each joint's PPCParams.
+
+    joint_params: N PPCParams, joint 1 first. Row N b + j of the result is joint j + 1 of arm
+    b (the rows of `batch.simulate` with an arm.ArmParams plant): a number that differs
+    between the joints becomes an (N arms,) array in that order, one shared stays a float
+    (`stack_ppc`). The string policies (funnel_init, on_violation, velocity_filter, ...)
+    are the one law's: ValueError if the joints' differ.
+    """
+    joint_params = list(joint_params)
+    first = joint_params[0]
+    for f in dataclasses.fields(first):
+        mine = getattr(first, f.name)
+        if isinstance(mine, str) and any(getattr(p, f.name) != mine for p in joint_params):
+            raise ValueError(f'arm_ppc: {f.name} differs between the joints '
+                             f'({[getattr(p, f.name) for p in joint_params]}); the policies '
+                             'are one per batch')
+    return stack_ppc(joint_params * int(arms))
+
+
 def with_voltage_limit(ppc, plant, voltage_limit):
     """Both the law's saturation and the plant's supply at voltage_limit [V] (None: as is)."""
     if voltage_limit is None:
         return ppc, plant
     return (dataclasses.replace(ppc, voltage_limit=voltage_limit),
-            plant.replace(voltage_limit=voltage_limit))
+            with_supply(plant, voltage_limit))
 
 
 def applied_limit(ppc, plant, n):
     """(n, 1) voltage that reaches the motors [V]: the lower of the law's and the plant's."""
-    return np.minimum(per_run(ppc.voltage_limit, n), per_run(plant.voltage_limit, n))[:, None]
+    return np.minimum(per_run(ppc.voltage_limit, n), row_voltage_limit(plant, n))[:, None]

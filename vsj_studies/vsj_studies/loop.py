@@ -10,6 +10,12 @@ them exactly (they never violated, so they were never latched or re-armed) when 
 no state beyond its activation (no velocity filter, no integral extension; otherwise the
 batch does not compact).
 
+A batch of arms (plant an arm.ArmParams) is a batch of joint rows (row N b + j is joint
+j + 1 of arm b), each a row of the law and of every per-run record, the rows of an arm
+stepped together by the plant (`plants.plant_step`). An arm stops as a whole: when one of
+its rows stops (a violation, the output bound, divergence), all its rows stop at that step,
+so compaction keeps whole arms (it stays on). Its command delays are per arm (`delay_line`).
+
 A stopped run counts nothing after its stop (no maxima, first violations, envelope or trace
 values), so the results do not depend on when compaction happens, nor on which other runs
 share the shard.
@@ -27,7 +33,7 @@ from vsj_studies import streams
 from vsj_studies.closed_loop import ClosedLoop
 from vsj_studies.controllers import applied_limit, subset_ppc
 from vsj_studies.delays import DelayLine, DelayModel, constant_delays
-from vsj_studies.plants import subset_plant
+from vsj_studies.plants import joints_of, plant_step, subset_plant
 from vsj_studies.report import progress_bar
 from vsj_studies.results import BatchResult
 from vsj_studies.scenarios import subset_reference
@@ -61,25 +67,42 @@ def signal_getter(name):
 
 
 def _step_isolating(X, U, dt, plant, substeps):
-    """rk4_step row by row after a non-finite result: (new X with bad rows frozen, bad)."""
+    """The plant step system by system (row by row; an arm's rows together) after a
+    non-finite result: (new X with bad rows frozen, bad)."""
     out = X.copy()
     bad = np.zeros(len(X), dtype=bool)
-    for i in range(len(X)):
+    k = joints_of(plant)
+    for i in range(0, len(X), k):
+        rows = slice(i, i + k)
         try:
-            out[i] = model.rk4_step(X[i:i + 1], U[i:i + 1], dt, subset_plant(plant, [i]),
-                                    substeps)[0]
+            out[rows] = plant_step(X[rows], U[rows], dt, subset_plant(plant, range(i, i + k)),
+                                   substeps)
         except model.NonFiniteStateError:
-            bad[i] = True
+            bad[rows] = True
     return out, bad
 
 
-def delay_line(spec, runs):
+def whole_systems(mask, joints):
+    """mask (rows) widened to every row of each arm with a row set (joints > 1; as is for 1)."""
+    if joints == 1:
+        return mask
+    return np.repeat(mask.reshape(-1, joints).any(axis=1), joints)
+
+
+def delay_line(spec, runs, joints=1):
     """The DelayLine of the runs `runs` (indices in the batch) of a batch with spec's
-    command_delay (None: every command acts from its sample)."""
+    command_delay (None: every command acts from its sample).
+
+    joints > 1 (the rows of arms, `runs` whole arms): the delays are per arm, both joints'
+    commands arrive together (an arm's step integrates its joints over the same pieces of
+    the period): command_delay a float, (B,), (B, steps) or a DelayModel drawn on arm b's
+    stream, each arm's sequence on all its rows."""
     delay = spec.command_delay
     if delay is None:
         return None
     steps = spec.steps
+    rows = len(runs)
+    runs = np.asarray(runs)[::joints] // joints      # the systems (arms), as is for joints 1
     m = len(runs)
     if isinstance(delay, DelayModel):
         if abs(delay.rate_hz - spec.rate_hz) > 1e-9 * delay.rate_hz:
@@ -98,7 +121,9 @@ def delay_line(spec, runs):
         d = constant_delays(np.full(m, float(d)) if d.ndim == 0 else d[runs], m, steps)
     if np.any(d < 0.0) or np.any(np.isnan(d)):
         raise ValueError('command_delay: delays must be >= 0 s (inf: lost)')
-    return DelayLine(d, 1.0 / spec.rate_hz, np.zeros((m, 2)), spec.hold_until_command)
+    if joints > 1:
+        d = np.repeat(d, joints, axis=0)
+    return DelayLine(d, 1.0 / spec.rate_hz, np.zeros((rows, 2)), spec.hold_until_command)
 
 
 def empty_results(m):
@@ -132,7 +157,8 @@ def batch_result(spec, ppc, plant, runs, out, noisy, env, trace, trace_pos):
         envelope_t=stamps if spec.envelope else None, envelope=env,
         trace_t=stamps[::spec.trace_every] if spec.trace else None,
         trace=trace if spec.trace else {},
-        trace_runs=np.asarray(runs)[trace_pos] if spec.trace else None)
+        trace_runs=np.asarray(runs)[trace_pos] if spec.trace else None,
+        joints=joints_of(plant))
 
 
 def trace_positions(spec, runs):
@@ -150,8 +176,9 @@ class BatchLoop:
     spec : BatchSpec
     ppc : PPCParams
         Of these runs, fields float or (m,).
-    plant : VSAParams
-        Of these runs, fields float or (m,).
+    plant : VSAParams or ArmParams
+        Of these runs, fields float or (m,); an ArmParams of m / N arms (the rows are its
+        joints, `runs` whole arms).
     reference : callable
         t -> (q_d, theta_k_d) [rad] of these runs, floats or (m,) arrays.
     x0 : (m, 6) array
@@ -167,6 +194,7 @@ class BatchLoop:
     def __init__(self, spec, ppc, plant, reference, x0, noise_std, runs, desc=None):
         self.spec, self.ppc, self.plant, self.reference = spec, ppc, plant, reference
         self.runs = np.asarray(runs, dtype=int)
+        self.joints = joints_of(plant)              # rows per system (N of an arm)
         self.desc = desc
         m = self.m = len(self.runs)
         self.steps = spec.steps
@@ -210,7 +238,7 @@ class BatchLoop:
                            (0.0, 0.0, 0.0) if res is None else res,
                            (0.0,) * 6 if noise_std is None else np.max(noise_std, axis=0),
                            spec.velocity_source, 1.0 / spec.rate_hz))
-        self.delay_line = delay_line(spec, self.runs)
+        self.delay_line = delay_line(spec, self.runs, self.joints)
         # Compaction re-activates the survivors, which reproduces them only while the law has
         # no state beyond its activation (a velocity filter has, and so has the integral
         # extension: theta_i and the time of its last update).
@@ -259,7 +287,7 @@ class BatchLoop:
             snap = loop.law.snapshot
             newly = self._observe(k, snap, X, loop.r)
             if newly is not None:
-                newly &= ~self.dead
+                newly = whole_systems(newly, self.joints) & ~self.dead
                 if newly.any():
                     rows = np.flatnonzero(newly)
                     self._freeze(loop, rows, k, X)
@@ -273,7 +301,7 @@ class BatchLoop:
                 else:
                     X = self.delay_line.period(
                         k, X, np.array(U, dtype=float),
-                        lambda x, u, h: model.rk4_step(x, u, h, loop.plant, spec.substeps))
+                        lambda x, u, h: plant_step(x, u, h, loop.plant, spec.substeps))
             except model.NonFiniteStateError:
                 X, bad = _step_isolating(X, U, loop.dt, loop.plant, spec.substeps)
                 rows = np.flatnonzero(bad & ~self.dead)

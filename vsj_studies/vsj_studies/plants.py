@@ -1,9 +1,16 @@
-"""Plants per run: VSAParams whose fields are floats or (N,) arrays, and perturbed sets."""
+"""Plants per run: VSAParams whose fields are floats or (N,) arrays, and perturbed sets.
+
+A batch of B arms (plant an arm.ArmParams of N = 2 joints, per-arm values floats or (B,)
+arrays) is a batch of N B joint rows, row N b + j joint j + 1 of arm b: `joints_of`,
+`plant_step` (the one place where the rows of an arm are coupled), `subset_plant` (whole
+arms), `with_supply` and `row_voltage_limit` take both kinds of plant.
+"""
 import math
 
 import numpy as np
 
-from vsj_sim_ros import model
+from vsj_msgs_py.contract import COMMAND_DIM, STATE_DIM
+from vsj_sim_ros import arm, model
 from vsj_studies.runs import per_run, take
 
 # The entries of Table I, in the order of the columns of `perturbed_plants` (C = 0 and g
@@ -12,9 +19,69 @@ TABLE_I_NAMES = ('M', 'J_theta', 'J_k', 'B_theta', 'B_k', 'm', 'l_c', 'K_E', 'K_
                  'n', 'k_theta', 'k_k')
 
 
+def joints_of(plant):
+    """Joint rows per system: 1 for a model.VSAParams, N for an arm.ArmParams of N joints."""
+    return plant.n_joints if isinstance(plant, arm.ArmParams) else 1
+
+
+def arms_of_rows(idx, joints):
+    """The arms (indices) whose joint rows are idx; ValueError unless idx is whole arms, each
+    as its rows N b, ..., N b + N - 1 in order."""
+    idx = np.asarray(idx, dtype=int).reshape(-1)
+    arms = idx[::joints] // joints
+    if not np.array_equal(idx, (arms[:, None] * joints + np.arange(joints)).reshape(-1)):
+        raise ValueError(f'joint rows {idx[:12].tolist()}: whole arms of {joints} rows needed '
+                         '(an arm cannot be split)')
+    return arms
+
+
 def subset_plant(plant, idx):
-    """VSAParams of the runs idx (array fields sliced, floats kept)."""
+    """The plant of the runs idx (array fields sliced, floats kept); for an ArmParams, idx
+    are joint rows of whole arms (`arms_of_rows`) and the arms' values are taken."""
+    if isinstance(plant, arm.ArmParams):
+        arms = arms_of_rows(idx, plant.n_joints)
+        return plant.replace(**{f: tuple(take(v, arms) for v in getattr(plant, f))
+                                for f in ('m', 'l', 'lc', 'I', 'C')},
+                             gravity=take(plant.gravity, arms),
+                             payload_mass=take(plant.payload_mass, arms))
     return model.VSAParams(**{f: take(getattr(plant, f), idx) for f in model.PARAM_SPECS})
+
+
+def plant_step(x, u, h, plant, substeps=1):
+    """h [s] of a batch's plants with u held: the new state of the rows x.
+
+    A model.VSAParams: `model.rk4_step(x, u, h, plant, substeps)`, x (N, 6), u (N, 2), h
+    float or (N,). An arm.ArmParams of N-joint arms: the rows are joints (row N b + j is
+    joint j + 1 of arm b): x (N B, 6) -> (B, 6N), u (N B, 2) -> (B, 2N),
+    `arm.arm_rk4_step`, and back; h float, or per row (equal on the rows of an arm).
+    Raises as those do (model.NonFiniteStateError).
+    """
+    if not isinstance(plant, arm.ArmParams):
+        return model.rk4_step(x, u, h, plant, substeps)
+    k = plant.n_joints
+    x = np.asarray(x, dtype=float)
+    h = h if np.ndim(h) == 0 else np.reshape(h, (-1, k))      # against (B, N) components
+    return arm.arm_rk4_step(x.reshape(-1, STATE_DIM * k), np.reshape(u, (-1, COMMAND_DIM * k)),
+                            h, plant, substeps).reshape(x.shape)
+
+
+def with_supply(plant, voltage_limit):
+    """The plant with its supply at voltage_limit [V]: every motor's of an ArmParams (a float
+    only: per-arm motor parameters are not supported)."""
+    if not isinstance(plant, arm.ArmParams):
+        return plant.replace(voltage_limit=voltage_limit)
+    if np.ndim(voltage_limit):
+        raise ValueError('voltage_limit per run is not supported for the arm (ArmParams): '
+                         'one float for every motor of every arm')
+    return plant.replace(motors=tuple(m.replace(voltage_limit=float(voltage_limit))
+                                      for m in plant.motors))
+
+
+def row_voltage_limit(plant, n):
+    """(n,) supply [V] of the n rows of a batch (an arm's: its motors', row by row)."""
+    if isinstance(plant, arm.ArmParams):
+        return np.tile([m.voltage_limit for m in plant.motors], n // plant.n_joints)
+    return per_run(plant.voltage_limit, n)
 
 
 def broadcast_plant(plant, n):

@@ -20,6 +20,10 @@ class BatchResult:
     for t >= t_voltage; max_abs_u / max_abs_u_after: applied (saturated) voltages; stopped_at:
     time of an early stop [s] (nan: ran to the end); diverged: the plant state became
     non-finite (frozen there).
+
+    A batch of arms (`joints` = N > 1): every array is over the N B joint rows (row N b + j
+    is joint j + 1 of arm b; the rows of an arm stop together); per arm: `arms`, `arm_ok`,
+    `arm_first`, `arm_summary`.
     """
 
     rate_hz: float
@@ -46,6 +50,7 @@ class BatchResult:
     trace_t: np.ndarray = None
     trace: dict = field(default_factory=dict)        # name -> (S, len(trace_runs))
     trace_runs: np.ndarray = None
+    joints: int = 1                  # joint rows per system (N of an arm; 1: one joint)
 
     @property
     def violations_total(self):
@@ -102,6 +107,38 @@ class BatchResult:
         }
 
 
+    @property
+    def arms(self):
+        """Systems of the batch: B arms of `joints` rows (n for one-joint runs)."""
+        return self.n // self.joints
+
+    @property
+    def arm_ok(self):
+        """(arms,) bool: every joint of the arm held (`ok`); `ok` for one-joint runs."""
+        return self.ok.reshape(-1, self.joints).all(axis=1)
+
+    def arm_first(self, b):
+        """(joint (1-based), loop, time [s]) of arm b's first violation over its joints (the
+        lower joint on a tie), or (None, None, nan)."""
+        best = (None, None, float('nan'))
+        for j in range(self.joints):
+            loop, t = self.first(self.joints * b + j)
+            if loop is not None and (best[0] is None or t < best[2]):
+                best = (j + 1, loop, t)
+        return best
+
+    def arm_summary(self, b=0):
+        """Arm b: held (every joint), first broken (joint, loop, time), stop, divergence and
+        each joint's `summary`."""
+        joint, loop, t = self.arm_first(b)
+        rows = range(self.joints * b, self.joints * (b + 1))
+        return {'held': bool(self.arm_ok[b]), 'first_broken_joint': joint,
+                'first_broken_loop': loop, 'first_broken_t_s': None if joint is None else t,
+                'stopped_at_s': _f(self.stopped_at[rows[0]]),
+                'diverged': bool(self.diverged[rows].any()),
+                'joints': [self.summary(i) for i in rows]}
+
+
 def _f(v):
     v = float(v)
     return None if math.isnan(v) else v
@@ -142,4 +179,4 @@ def merge(parts, order):
         x_final=cat(lambda p: p.x_final), max_true_ratio=cat(lambda p: p.max_true_ratio),
         t_converged=first.t_converged,
         t_voltage=first.t_voltage, envelope_t=first.envelope_t, envelope=env,
-        trace_t=first.trace_t, trace=trace, trace_runs=runs)
+        trace_t=first.trace_t, trace=trace, trace_runs=runs, joints=first.joints)

@@ -5,7 +5,8 @@ time t [s] gives (q_d, theta_k_d) [rad] for every run. `reference_family` is the
 for tuning and verification; `scenario_states` gives each member's x(0); `cross` pairs
 members with plants. `TrajectoryReference` is a trajectory as the controller follows it
 (vsj_ppc_ros.reference.Trajectory: a CSV file, a recorded message) as the reference of
-every run.
+every run. `ArmReference` is the reference of a batch of arms, one per joint
+(`PAPER_ARM_REFERENCE` the default).
 """
 from dataclasses import dataclass
 
@@ -16,8 +17,9 @@ from vsj_ppc_ros.profiles import (PAPER_Q_AMPLITUDE, PAPER_Q_OFFSET, PAPER_THETA
                                   smoothstep5)
 from vsj_ppc_ros.reference import Trajectory
 from vsj_sim_ros import model
+from vsj_sim_ros.arm import ARM_INITIAL_Q
 from vsj_sim_ros.model import PAPER_INITIAL_STATE
-from vsj_studies.plants import broadcast_plant, nominal, subset_plant
+from vsj_studies.plants import arms_of_rows, broadcast_plant, nominal, subset_plant
 from vsj_studies.runs import per_run, take
 
 _P0 = paper_steps(0.0)
@@ -300,6 +302,59 @@ class TrajectoryReference:
         n = max([np.size(getattr(plant, f)) for f in model.PARAM_SPECS])
         x, _ = model.gravity_equilibrium(np.full(n, q0), np.full(n, tk0), plant)
         return x
+
+
+class ArmReference:
+    """The reference of a batch of arms: one callable t -> (q_d, theta_k_d) [rad] per joint.
+
+    Each joint's callable returns floats (common to every arm) or (B,) arrays (one per arm,
+    e.g. a `References` family, which `subset` splits); the call returns (N B,) arrays in
+    joint-row order, row N b + j joint j + 1 of arm b (the rows of `batch.simulate` with an
+    arm.ArmParams plant). `arms` = B (default: the joints' own size; a reference common to
+    every arm is widened to a batch's B by `for_arms`, as `batch.simulate` does).
+    """
+
+    def __init__(self, joints, arms=None):
+        self.joints = tuple(joints)
+        own = max(np.size(v) for f in self.joints for v in f(0.0))
+        self.arms = own if arms is None else int(arms)
+        if own not in (1, self.arms):
+            raise ValueError(f'ArmReference: joint references of {own} arms for {self.arms}')
+        self.common = own == 1
+
+    @property
+    def n(self):
+        """Joint rows, N B."""
+        return len(self.joints) * self.arms
+
+    def __call__(self, t):
+        k = len(self.joints)
+        q, tk = np.empty(self.n), np.empty(self.n)
+        for j, f in enumerate(self.joints):
+            q[j::k], tk[j::k] = f(t)
+        return q, tk
+
+    def for_arms(self, arms):
+        """The same reference for a batch of `arms` arms (one common to every arm only)."""
+        return self if arms == self.arms else ArmReference(self.joints, arms)
+
+    def subset(self, idx):
+        """The reference of the joint rows idx (whole arms), None if a joint's cannot be split."""
+        arms = arms_of_rows(idx, len(self.joints))
+        joints = [f if self.common else subset_reference(f, arms) for f in self.joints]
+        return None if any(f is None for f in joints) else ArmReference(joints, len(arms))
+
+
+def paper_joint2_reference(t):
+    """Joint 2 of `PAPER_ARM_REFERENCE`: the paper's q_d - 0.5 rad (so q_d,2(0) = 0.5 rad, as
+    arm.ARM_INITIAL_STATE), the paper's theta_k_d [rad]."""
+    q_d, theta_k_d = paper_reference(t)
+    return q_d - (PAPER_Q_OFFSET - ARM_INITIAL_Q[1]), theta_k_d
+
+
+# The default reference of a batch of arms: joint 1 the paper's (profiles.paper_reference),
+# joint 2 `paper_joint2_reference`; both start at arm.ARM_INITIAL_STATE's q = (1.0, 0.5).
+PAPER_ARM_REFERENCE = ArmReference((paper_reference, paper_joint2_reference))
 
 
 def as_callable_reference(reference):
