@@ -313,8 +313,12 @@ def _realtime_line(r):
 
 
 def _us(value):
-    """A duration [us] as printed: '131 us', or 'n/a' when the node did not report it."""
-    return 'n/a' if value is None else f'{value:.0f} us'
+    """A duration [us] as printed: '131 us', or 'n/a' when the node did not report it (the
+    value may come as the text of a /diagnostics key)."""
+    try:
+        return f'{float(value):.0f} us'
+    except (TypeError, ValueError):
+        return 'n/a'
 
 
 def _probe_part(r):

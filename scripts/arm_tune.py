@@ -1,0 +1,133 @@
+"""Per-joint gains for the two-joint arm under decentralized PPC (issue 24): a differential
+evolution over both joints' loops at once, on the arm in the batch.
+
+    .venv/bin/python scripts/arm_tune.py [--start config/ppc_1khz_envelope.yaml]
+        [--out runs/arm_tune.yaml] [--popsize 32] [--maxiter 30] [--seed 1]
+        [--payloads 0,0.1,0.2] [--duration 10]
+
+Each joint's law is searched in `tune_space.Space` (the quantities and boxes of vsj-tune;
+the integral extension's k_I and the sensing policies of --start carried, not searched), both
+joints from --start's gains. A candidate is scored as vsj-tune scores one (`tune.run_scores`
+per joint row, the arm's the worse of its two joints, `tune.candidate_score` over the
+scenarios): the arm's default reference (`scenarios.PAPER_ARM_REFERENCE`) from rest at the
+gravity equilibrium of q = (1.0, 0.5) rad for each payload of --payloads [kg], the nominal
+links and motors, 1 kHz, +-24 V, exact sensing, early stop at the first violation, the numpy
+engine. Writes joint 1's gains to OUT with the suffix _joint1.yaml and joint 2's to
+_joint2.yaml (PPCParams.to_yaml), and prints the best score per generation; a score <= 1
+meets every funnel on every scenario with the margins of vsj-tune.
+"""
+import argparse
+import dataclasses
+import os
+
+import numpy as np
+from scipy.optimize import differential_evolution
+
+from vsj_ppc_ros.law import LOOP_FIELDS, PPCParams
+from vsj_sim_ros import arm
+from vsj_studies import batch
+from vsj_studies.controllers import policy_fields
+from vsj_studies.tune import candidate_score, run_scores
+from vsj_studies.tune_space import SENSING_POLICIES, Space
+
+RATE = 1000.0       # [Hz]
+VLIM = 24.0         # [V]
+
+
+def joint_rows(p1, p2, per_candidate):
+    """PPCParams of the joint rows of P candidates x `per_candidate` arms from each joint's
+    PPCParams with (P,) fields: arm b = c per_candidate + s, row 2 b + j (batch layout)."""
+    def rows(v1, v2):
+        v1, v2 = np.atleast_1d(np.asarray(v1, float)), np.atleast_1d(np.asarray(v2, float))
+        p = max(len(v1), len(v2))
+        v1, v2 = (np.repeat(np.broadcast_to(v, p), per_candidate) for v in (v1, v2))
+        out = np.column_stack((v1, v2)).ravel()
+        # one value for every row stays a float (settings the law takes for all at once)
+        return float(out[0]) if np.all(out == out[0]) else out
+    loops = {name: dataclasses.replace(lp, **{
+        f: rows(getattr(lp, f), getattr(p2.loops[name], f)) for f in LOOP_FIELDS})
+        for name, lp in p1.loops.items()}
+    return dataclasses.replace(p1, loops=loops, **{
+        f: rows(getattr(p1, f), getattr(p2, f)) for f in policy_fields(p1)})
+
+
+def scenarios(payloads, candidates):
+    """Plant, x(0) of `candidates` x len(payloads) arms (payload fastest)."""
+    pay = np.tile(np.asarray(payloads, float), candidates)
+    plant = arm.ArmParams(payload_mass=pay)
+    x0 = np.array([arm.arm_gravity_equilibrium(arm.ARM_INITIAL_Q, arm.ARM_INITIAL_THETA_K,
+                                               arm.ArmParams(payload_mass=float(p)))[0]
+                   for p in payloads])
+    return plant, np.tile(x0, (candidates, 1))
+
+
+def main(args=None):
+    ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    ap.add_argument('--start', default='config/ppc_1khz_envelope.yaml')
+    ap.add_argument('--out', default='runs/arm_tune.yaml')
+    ap.add_argument('--popsize', type=int, default=32)
+    ap.add_argument('--maxiter', type=int, default=30)
+    ap.add_argument('--seed', type=int, default=1)
+    ap.add_argument('--scale', type=float, default=0.3, help='initial box half-width x2')
+    ap.add_argument('--payloads', default='0,0.1,0.2', help='[kg], comma list')
+    ap.add_argument('--duration', type=float, default=10.0, help='[s]')
+    a = ap.parse_args(args)
+    start = dataclasses.replace(PPCParams.from_yaml(a.start), on_violation='continue')
+    policies = {k: getattr(start, k) for k in SENSING_POLICIES}
+    space = Space(base={k: [getattr(lp, f) for f in ('rho_0', 'rho_inf', 'l', 'M', 'a',
+                                                     'kappa')]
+                        for k, lp in start.loops.items()},
+                  rate_hz=RATE, policies=policies)
+    d = space.n
+    z_start = space.encode({k: [getattr(lp, f) for f in ('rho_0', 'rho_inf', 'l', 'M', 'a',
+                                                        'kappa')]
+                            for k, lp in start.loops.items()})
+    payloads = [float(v) for v in a.payloads.split(',')]
+    s = len(payloads)
+    best = {'f': np.inf, 'z': None}
+
+    def params(z):
+        return [dataclasses.replace(space.params(z[j * d:(j + 1) * d], VLIM),
+                                    on_violation='continue') for j in range(2)]
+
+    def objective(zs):
+        zs = np.atleast_2d(zs)
+        if zs.shape[0] != 2 * d:
+            zs = zs.T
+        p_count = zs.shape[1]
+        p1, p2 = params(zs)
+        plant, x0 = scenarios(payloads, p_count)
+        res = batch.simulate(joint_rows(p1, p2, s), plant, rate_hz=RATE,
+                             duration=a.duration, x0=x0, voltage_limit=VLIM, early_stop=True,
+                             n=p_count * s, engine='numpy')
+        sc = run_scores(res, a.duration).reshape(-1, 2).max(axis=1).reshape(p_count, s)
+        f = candidate_score(sc)
+        i = int(np.argmin(f))
+        if f[i] < best['f']:
+            best['f'], best['z'] = float(f[i]), zs[:, i].copy()
+        return f
+
+    def callback(intermediate_result):
+        print(f'generation best {best["f"]:.4f}', flush=True)
+
+    rng = np.random.default_rng(a.seed)
+    init = np.clip(np.concatenate([z_start, z_start])[None, :]
+                   + (rng.random((a.popsize, 2 * d)) - 0.5) * a.scale, 0.0, 1.0)
+    init[0] = np.concatenate([z_start, z_start])
+    print(f'start score {objective(init[:1].T)[0]:.4f}', flush=True)
+    differential_evolution(objective, [(0.0, 1.0)] * (2 * d), maxiter=a.maxiter, tol=0.0,
+                           atol=0.0, mutation=(0.5, 1.0), recombination=0.7, polish=False,
+                           updating='deferred', vectorized=True, rng=a.seed, init=init,
+                           callback=callback)
+    root = os.path.splitext(a.out)[0]
+    for j, p in enumerate(params(best['z'])):
+        p = dataclasses.replace(p, on_violation=PPCParams.from_yaml(a.start).on_violation)
+        path = f'{root}_joint{j + 1}.yaml'
+        p.to_yaml(path, header=f'joint {j + 1} of the arm: scripts/arm_tune.py, best score '
+                               f'{best["f"]:.4f}')
+        print(f'joint {j + 1}: {path}')
+    print(f'best score {best["f"]:.4f}')
+
+
+if __name__ == '__main__':
+    main()
