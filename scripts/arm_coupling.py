@@ -1,0 +1,107 @@
+"""Where the decentralized design stops holding the arm: the coupling study and the link
+Monte Carlo of issue 24 (docs/studies.md, "The arm: coupling and Monte Carlo").
+
+    .venv/bin/python scripts/arm_coupling.py --config J1.yaml --config2 J2.yaml
+        [--runs 200] [--seeds 4] [--noise 1e-9]
+
+Each joint's law the gains of its file (PPCParams params files), 1 kHz, +-24 V, 10 s, the
+arm's default reference (`scenarios.PAPER_ARM_REFERENCE`), every arm from rest at the
+gravity equilibrium of q = (1.0, 0.5) rad, theta_k = 2.15 rad of its own links (so the
+start is not what is varied), exact sensing with seeded noise (--noise [rad], 10x in rad/s,
+--seeds arms per cell), the numpy engine (the kernel does not run the arm). Printed:
+
+  * payload sweep: the share of arms held, and the joint and loop that broke first (the
+    earliest time), as the tip payload grows;
+  * link-2 inertia sweep: the same as I_2 (about its centre of mass) is scaled;
+  * the Monte Carlo: --runs arms, each link's m, l, lc, I drawn uniformly within +-20 %
+    (lc kept below l), payload U[0, 0.2] kg; the motors Table I's (the batch takes one
+    motor set per joint for every arm).
+"""
+import argparse
+from collections import Counter
+
+import numpy as np
+
+from vsj_ppc_ros.law import PPCParams
+from vsj_sim_ros import arm
+from vsj_studies import batch
+from vsj_studies.envelope_mc import wilson
+from vsj_studies.montecarlo import noise_vector
+
+RATE = 1000.0       # [Hz]
+VLIM = 24.0         # [V]
+DURATION = 10.0     # [s]
+PAYLOADS = (0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5)      # [kg]
+I2_SCALES = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0)
+SPREAD = 0.2
+PAYLOAD_MAX = 0.2    # [kg] of the Monte Carlo
+
+
+def equilibria(plants):
+    """(B, 12) rest states at the gravity equilibrium of each arm's own links."""
+    return np.array([arm.arm_gravity_equilibrium(arm.ARM_INITIAL_Q, arm.ARM_INITIAL_THETA_K,
+                                                 p)[0] for p in plants])
+
+
+def stacked(plants):
+    """One ArmParams with (B,) link fields from B ArmParams."""
+    fields = ('m', 'l', 'lc', 'I', 'C')
+    return arm.ArmParams(**{f: tuple(np.array([getattr(p, f)[j] for p in plants])
+                                     for j in range(2)) for f in fields},
+                         payload_mass=np.array([p.payload_mass for p in plants]))
+
+
+def run(joints, plants, noise, seed):
+    res = batch.simulate(batch.arm_ppc(joints, arms=len(plants)), stacked(plants),
+                         rate_hz=RATE, duration=DURATION, x0=equilibria(plants),
+                         voltage_limit=VLIM, early_stop=True, n=len(plants),
+                         noise_std=noise_vector(noise) if noise else None,
+                         noise_seed=seed, engine='numpy')
+    arms = [res.arm_summary(b) for b in range(res.arms)]
+    firsts = Counter((s['first_broken_joint'], s['first_broken_loop']) for s in arms
+                     if not s['held'])
+    times = [s['first_broken_t_s'] for s in arms if not s['held']]
+    return res.arm_ok, firsts, times
+
+
+def line(label, ok, firsts, times):
+    lo, hi = wilson(int(np.sum(ok)), len(ok))
+    first = '' if not firsts else (
+        f'; first broken {", ".join(f"joint {j} {l} x{c}" for (j, l), c in firsts.items())}'
+        f', earliest {min(times):.3f} s')
+    print(f'{label:28s} held {100 * np.mean(ok):5.1f} % ({100 * lo:.0f}-{100 * hi:.0f}){first}',
+          flush=True)
+
+
+def main(args=None):
+    ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    ap.add_argument('--config', required=True, help="joint 1's PPC params file")
+    ap.add_argument('--config2', required=True, help="joint 2's PPC params file")
+    ap.add_argument('--runs', type=int, default=200)
+    ap.add_argument('--seeds', type=int, default=4)
+    ap.add_argument('--noise', type=float, default=1e-9, help='[rad]')
+    a = ap.parse_args(args)
+    joints = [PPCParams.from_yaml(a.config), PPCParams.from_yaml(a.config2)]
+    base = arm.ARM_DEFAULT
+    print(f'# joints {a.config}, {a.config2}; {RATE:g} Hz, +-{VLIM:g} V, {DURATION:g} s, '
+          f'noise {a.noise:g} rad, {a.seeds} arms per sweep cell')
+    for p in PAYLOADS:
+        line(f'payload {p:g} kg', *run(joints, [base.replace(payload_mass=p)] * a.seeds,
+                                        a.noise, 1))
+    for s in I2_SCALES:
+        plant = base.replace(I=(base.I[0], base.I[1] * s))
+        line(f'I_2 x {s:g} ({base.I[1] * s:.4g} kg m^2)',
+             *run(joints, [plant] * a.seeds, a.noise, 2))
+    rng = np.random.default_rng(24)
+    plants = []
+    for _ in range(a.runs):
+        draw = {f: tuple(v * (1.0 + SPREAD * rng.uniform(-1.0, 1.0)) for v in getattr(base, f))
+                for f in ('m', 'l', 'I')}
+        draw['lc'] = tuple(min(v * (1.0 + SPREAD * rng.uniform(-1.0, 1.0)), 0.95 * l)
+                           for v, l in zip(base.lc, draw['l']))
+        plants.append(base.replace(payload_mass=rng.uniform(0.0, PAYLOAD_MAX), **draw))
+    line(f'Monte Carlo, {a.runs} arms', *run(joints, plants, a.noise, 3))
+
+
+if __name__ == '__main__':
+    main()
