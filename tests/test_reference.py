@@ -142,7 +142,8 @@ def test_reference_messages_for_each_profile_and_unit():
             build_message(bad)
 
 
-@pytest.mark.parametrize('profile', PROFILES)
+# The arm's profile is two joints' (tests/test_ppc_arm.py judges it with config/ppc_arm_2dof.yaml).
+@pytest.mark.parametrize('profile', [p for p in PROFILES if p != 'arm'])
 def test_every_profile_with_its_defaults_is_inside_the_default_envelope(profile, tmp_path):
     """What vsj-reference publishes with default parameters (the default profile is the
     paper's: 10 s every 1 ms; the file profile: the paper's reference written to a CSV) is

@@ -11,8 +11,17 @@ from vsj_ppc_ros import law, ppc_node, schema
 from vsj_ppc_ros.envelope import ENVELOPE_SPECS, Envelope
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-PPC_CONFIGS = sorted((ROOT / 'config').glob('ppc_*.yaml')) + sorted(
+ALL_PPC_CONFIGS = sorted((ROOT / 'config').glob('ppc_*.yaml')) + sorted(
     (ROOT / 'tests' / 'data').glob('ppc_*.yaml'))
+
+
+def _joints(path):
+    return load_params_file(path, 'vsj_ppc').get('joints', 1)
+
+
+# One-joint configs (PPCParams files); those of N >= 2 joints (joint_<i>.* per joint).
+PPC_CONFIGS = [p for p in ALL_PPC_CONFIGS if _joints(p) == 1]
+JOINTS_CONFIGS = [p for p in ALL_PPC_CONFIGS if _joints(p) > 1]
 
 
 def test_node_declares_exactly_the_schema():
@@ -49,6 +58,26 @@ def test_every_ppc_config_reads_writes_and_reads_back_identically(path, tmp_path
     assert out.read_text().startswith('# written by the test\nvsj_ppc:\n  ros__parameters:\n')
 
 
+@pytest.mark.parametrize('path', JOINTS_CONFIGS, ids=lambda p: p.name)
+def test_every_n_joint_config_reads_per_joint_writes_and_reads_back_identically(path, tmp_path):
+    values = load_params_file(path, 'vsj_ppc')
+    n = values['joints']
+    joints = law.PPCParams.joints_from_mapping(values, n)
+    assert len(joints) == n and n <= schema.MAX_JOINTS
+    names = {s.name for s in schema.ppc_specs(n)}
+    assert set(values) <= names and not set(values) & {s.name for s in schema.LOOP_SPECS}
+    flat = {}
+    for i, p in enumerate(joints, start=1):
+        flat.update({schema.joint_prefix(i, n) + k: v for k, v in p.to_flat_dict().items()
+                     if k not in schema.SPECS or schema.SPECS[k] in schema.LOOP_SPECS})
+    flat.update({k: v for k, v in joints[0].to_flat_dict().items()
+                 if schema.SPECS[k] in schema.POLICY_SPECS})
+    out = tmp_path / 'ppc.yaml'
+    write_params_file(out, 'vsj_ppc', {**values, **flat}, 'written by the test')
+    assert law.PPCParams.joints_from_mapping(load_params_file(out, 'vsj_ppc'), n) == joints
+    assert load_params_file(out, 'vsj_ppc') == values
+
+
 @pytest.mark.parametrize('path', sorted((ROOT / 'config').glob('ppc_*.yaml')),
                          ids=lambda p: p.name)
 def test_every_shipped_ppc_config_states_its_reference_envelope(path):
@@ -60,8 +89,8 @@ def test_every_shipped_ppc_config_states_its_reference_envelope(path):
     for name in env:
         assert all(type(x) is float for x in (values[name] if isinstance(values[name], list)
                                               else [values[name]])), name
-    assert ppc_node._cross_check({**{s.name: s.default for s in schema.PPC_SPECS},
-                                  **values}) is None
+    specs = schema.ppc_specs(values.get('joints', 1))
+    assert ppc_node._cross_check({**{s.name: s.default for s in specs}, **values}) is None
     if path.name == 'ppc_1khz.yaml':      # the defaults are this config's envelope
         assert Envelope.from_params(values) == Envelope()
 

@@ -54,8 +54,9 @@ COMMAND_LABELS = ('u_m', 'u_k')
 # the suffix `_i` on every per-joint name; arrays are the one-joint layouts concatenated,
 # joint 1 first: state (x_1, ..., x_n) with x_i = (q, dq, theta, dtheta, theta_k, dtheta_k),
 # command [u_m_1, u_k_1, ..., u_m_n, u_k_n], JointState joints (link, motor, stiffness motor)
-# per joint. Stiffness and disturbance torque travel on one topic per joint.
-PER_JOINT_TOPICS = (TOPIC_STIFFNESS, TOPIC_DISTURBANCE)
+# per joint. Stiffness, disturbance torque and the controller's signals travel on one topic
+# per joint.
+PER_JOINT_TOPICS = (TOPIC_STIFFNESS, TOPIC_DISTURBANCE, TOPIC_PPC_SIGNALS)
 
 
 def joint_suffix(i, n):

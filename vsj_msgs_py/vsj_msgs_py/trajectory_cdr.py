@@ -161,7 +161,7 @@ def _points_one_by_one(r, n_points):
     return times, pos, vel
 
 
-def trajectory_arrays_from_cdr(buf):
+def trajectory_arrays_from_cdr(buf, joints=1):
     """Serialized JointTrajectory -> (stamp_ns, joint_names, times, positions, velocities).
 
     Parameters
@@ -169,6 +169,8 @@ def trajectory_arrays_from_cdr(buf):
     buf : bytes-like
         The message as a `raw=True` subscription delivers it (encapsulation header first;
         bytes after the message are ignored).
+    joints : int
+        The joints the reference is for (views.check_trajectory_arrays).
 
     Returns
     -------
@@ -193,10 +195,11 @@ def trajectory_arrays_from_cdr(buf):
     nsec = r.u32()
     r.string()                                          # header.frame_id
     names = [r.string() for _ in range(r.u32())]
-    check_trajectory_arrays(names, [0.0], np.zeros(0), None)       # joints first
+    check_trajectory_arrays(names, [0.0], np.zeros(0), None, joints)    # joints first
     n_points = r.u32()
     if n_points == 0:
-        check_trajectory_arrays(names, np.zeros(0), np.zeros((0, len(names))), None)
+        check_trajectory_arrays(names, np.zeros(0), np.zeros((0, len(names))), None,
+                                joints)
     # Read the first point's counts without moving the reader, then try the strided path.
     probe = _Reader(mv, order)
     probe.pos = r.pos
@@ -227,5 +230,5 @@ def trajectory_arrays_from_cdr(buf):
         positions = np.array(pos, dtype=float).reshape(n_points, n)
         with_vel = all(len(v) == n for v in vel)
         velocities = np.array(vel, dtype=float).reshape(n_points, n) if with_vel else None
-    check_trajectory_arrays(names, times, positions, velocities)
+    check_trajectory_arrays(names, times, positions, velocities, joints)
     return sec * 1_000_000_000 + nsec, names, times, positions, velocities

@@ -217,22 +217,28 @@ def duration_to_s(d):
     return d.sec + d.nanosec * 1e-9
 
 
-def check_trajectory_arrays(names, times, positions, velocities):
-    """The contract checks of a reference on its arrays (raises MessageError).
+def check_trajectory_arrays(names, times, positions, velocities, n=1):
+    """The contract checks of a reference for n joints on its arrays (raises MessageError).
 
     Joints among vsj_link, vsj_stiffness_motor [rad], vsj_stiffness [Nm/rad] (not both of the
-    last two), vsj_link and one stiffness joint present ('unknown_joint', 'missing_joint'), at
-    least one point ('empty'), finite values ('non_finite').
+    last two), vsj_link and one stiffness joint present ('unknown_joint', 'missing_joint'),
+    for n >= 2 per joint i with the suffix _i (contract.reference_joint_names(n)); at least
+    one point ('empty'), finite values ('non_finite').
     """
-    unknown = [n for n in names if n not in REFERENCE_JOINTS]
+    allowed = REFERENCE_JOINTS if n == 1 else contract.reference_joint_names(n)
+    unknown = [j for j in names if j not in allowed]
     if unknown or len(set(names)) != len(names):
-        raise MessageError('unknown_joint', f'joints {names}: allowed {list(REFERENCE_JOINTS)}'
+        raise MessageError('unknown_joint', f'joints {names}: allowed {list(allowed)}'
                            ' (each once)')
-    has_stiffness = [n for n in names if n != contract.JOINT_LINK]
-    if contract.JOINT_LINK not in names or len(has_stiffness) != 1:
-        raise MessageError('missing_joint', f'joints {names}: need {contract.JOINT_LINK} and '
-                           f'one of {contract.JOINT_STIFFNESS_MOTOR} (rad) or '
-                           f'{contract.JOINT_STIFFNESS} (Nm/rad)')
+    for i in range(1, n + 1):
+        sfx = contract.joint_suffix(i, n)
+        link = contract.JOINT_LINK + sfx
+        has_stiffness = [j for j in names if j in (contract.JOINT_STIFFNESS_MOTOR + sfx,
+                                                   contract.JOINT_STIFFNESS + sfx)]
+        if link not in names or len(has_stiffness) != 1:
+            raise MessageError('missing_joint', f'joints {names}: need {link} and '
+                               f'one of {contract.JOINT_STIFFNESS_MOTOR + sfx} (rad) or '
+                               f'{contract.JOINT_STIFFNESS + sfx} (Nm/rad)')
     if len(times) == 0:
         raise MessageError('empty', 'trajectory without points')
     if not (np.all(np.isfinite(positions)) and
@@ -240,8 +246,9 @@ def check_trajectory_arrays(names, times, positions, velocities):
         raise MessageError('non_finite', 'non-finite position or velocity in trajectory')
 
 
-def trajectory_from_msg(msg):
-    """JointTrajectory -> (stamp_ns, joint_names, times (K,), positions (K, J), velocities).
+def trajectory_from_msg(msg, joints=1):
+    """JointTrajectory -> (stamp_ns, joint_names, times (K,), positions (K, J), velocities),
+    a reference for `joints` joints.
 
     `velocities` is (K, J) when every point carries them, else None. Checks the contract
     (`check_trajectory_arrays`) and per-point lengths ('length_mismatch'). Time ordering is
@@ -249,7 +256,7 @@ def trajectory_from_msg(msg):
     same from the serialized bytes, without building message objects.
     """
     names = list(msg.joint_names)
-    check_trajectory_arrays(names, [0.0], np.zeros(0), None)       # joints first
+    check_trajectory_arrays(names, [0.0], np.zeros(0), None, joints)    # joints first
     points = msg.points
     n = len(names)
     times = np.empty(len(points))
@@ -264,23 +271,38 @@ def trajectory_from_msg(msg):
         positions[k] = p.positions
         if with_vel:
             velocities[k] = p.velocities
-    check_trajectory_arrays(names, times, positions, velocities)
+    check_trajectory_arrays(names, times, positions, velocities, joints)
     return stamp_ns(msg), names, times, positions, velocities
 
 
 def trajectory_msg(times, q_d, theta_k_d, dq_d=None, dtheta_k_d=None, stamp_ns_=0,
                    stiffness_joint=contract.JOINT_STIFFNESS_MOTOR):
-    """Arrays -> JointTrajectory on the contract joints (stamp 0: start on receipt)."""
+    """Arrays -> JointTrajectory on the contract joints (stamp 0: start on receipt).
+
+    q_d, theta_k_d (K,) for one joint; (K, n) for n >= 2 joints, on the joints vsj_link_i,
+    `stiffness_joint`_i per joint (contract.reference_joint_names(n)), joint 1 first.
+    """
     msg = JointTrajectory()
     ns_to_stamp(stamp_ns_, msg.header.stamp)
-    msg.joint_names = [contract.JOINT_LINK, stiffness_joint]
+    if np.ndim(q_d) == 2:
+        n = np.shape(q_d)[1]
+        msg.joint_names = [name + contract.joint_suffix(i, n) for i in range(1, n + 1)
+                           for name in (contract.JOINT_LINK, stiffness_joint)]
+
+        def row(a, b, k):
+            return [float(v) for pair in zip(a[k], b[k]) for v in pair]
+    else:
+        msg.joint_names = [contract.JOINT_LINK, stiffness_joint]
+
+        def row(a, b, k):
+            return [float(a[k]), float(b[k])]
     points = []
     for k, t in enumerate(np.asarray(times, dtype=float)):
         sec, nsec = divmod(int(round(t * 1e9)), 1_000_000_000)
-        p = JointTrajectoryPoint(positions=[float(q_d[k]), float(theta_k_d[k])],
+        p = JointTrajectoryPoint(positions=row(q_d, theta_k_d, k),
                                  time_from_start=Duration(sec=sec, nanosec=nsec))
         if dq_d is not None:
-            p.velocities = [float(dq_d[k]), float(dtheta_k_d[k])]
+            p.velocities = row(dq_d, dtheta_k_d, k)
         points.append(p)
     msg.points = points
     return msg

@@ -28,10 +28,22 @@ nothing here imports the plant).
   intake's thread, before the loop sees it. `reference_envelope_policy` refuse (default:
   rejected as `outside_envelope`, naming the bound, the value and the time), warn (taken,
   one warning, counted as `references_outside_envelope`) or off.
+* N joints (`joints`, read-only, default 1; docs/ppc.md "N joints"): with N >= 2 the node is
+  the decentralized controller of N joints, `law.PPC(params, n=N, vectorized=True)` with
+  joint i's gains `joint_<i>.<loop>.<field>` (the policies and the node's parameters
+  shared): the 3N joints of contract.joint_names(N) in, a reference over
+  contract.reference_joint_names(N) (each joint's theta_kd in rad or Nm/rad, each judged
+  against the one envelope and reference_theta_k_limits), 2N voltages out, the signals of
+  joint i on /vsj/ppc/signals_i (today's labels), one activation and supervision for all.
+  Refused for N >= 2: activation_entry blend (at configure), and a new reference while the
+  law runs (rejected as `switch_while_active`: the blend of a reference switch is one
+  joint's).
 """
 import math
 import sys
 import time
+
+import numpy as np
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.clock import Clock, ClockType
@@ -43,13 +55,15 @@ from trajectory_msgs.msg import JointTrajectory
 from vsj_msgs_py import contract, qos
 from vsj_msgs_py.env import spin_node
 from vsj_msgs_py.managed import ManagedNode
+from vsj_msgs_py.params import start_value
 from vsj_msgs_py.trajectory_cdr import trajectory_arrays_from_cdr
-from vsj_msgs_py.views import (MessageError, command_msg, diagnostic_array,
-                               joint_state_to_arrays, signals_msg, stamp_ns)
+from vsj_msgs_py.views import (MessageError, diagnostic_array, joint_state_to_arrays,
+                               signals_msg, stamp_ns, voltages_msg)
 from vsj_ppc_ros import law, schema
 from vsj_ppc_ros.envelope import PREFIX as ENV_PREFIX, Envelope
 from vsj_ppc_ros.intake import ReferenceIntake, bound_gil_wait
-from vsj_ppc_ros.reference import Trajectory, TrajectoryError, outputs_from_joints
+from vsj_ppc_ros.reference import (JointsTrajectory, Trajectory, TrajectoryError,
+                                   joint_outputs, outputs_from_joints)
 from vsj_ppc_ros.supervisor import (LAW, ON_CLOCK_WINDOW_S, ZERO, Supervisor,
                                     activation_notes)
 
@@ -59,8 +73,30 @@ PPC_PARAM_SPECS = schema.PPC_SPECS
 SYNC_PARSE_MAX_BYTES = 65536
 
 
+def _node_param_specs(node):
+    """The specs for the `joints` the node starts with (schema.ppc_specs). A value that is
+    not a valid `joints` gets the one-joint set, whose `joints` refuses it with its message."""
+    joints = start_value(node, 'joints', 1)
+    valid = (isinstance(joints, int) and not isinstance(joints, bool)
+             and schema.JOINTS_SPEC.check(joints) is None)
+    return schema.ppc_specs(joints if valid else 1)
+
+
 def _law_params(values):
-    return law.PPCParams.from_mapping({k: values[k] for k in schema.LAW_KEYS})
+    """The law's PPCParams: one joint's, or for N joints the per-joint values stacked
+    (PPCParams.stacked: (N,) fields where the joints differ)."""
+    n = values.get('joints', 1)
+    if n == 1:
+        return law.PPCParams.from_mapping({k: values[k] for k in schema.LAW_KEYS})
+    keys = [s.name for s in schema.loop_specs(n)] + [s.name for s in schema.POLICY_SPECS]
+    return law.PPCParams.stacked(law.PPCParams.joints_from_mapping(
+        {k: values[k] for k in keys}, n))
+
+
+def _make_law(values):
+    n = values.get('joints', 1)
+    params = _law_params(values)
+    return law.PPC(params) if n == 1 else law.PPC(params, n=n, vectorized=True)
 
 
 def _cross_check(values):
@@ -68,6 +104,10 @@ def _cross_check(values):
         _law_params(values)
     except ValueError as exc:
         return str(exc)
+    n = values.get('joints', 1)
+    if n > 1 and values['activation_entry'] != 'off':
+        return (f'parameter activation_entry = {values["activation_entry"]!r} refused with '
+                f'joints = {n}: the entry blend is one joint\'s; allowed off for joints >= 2')
     lo, hi = values['reference_theta_k_limits']
     delta, n = values['stiffness_map.Delta'], values['stiffness_map.n']
     bound = delta / n
@@ -99,9 +139,12 @@ class VsjPpcNode(ManagedNode):
     """PPC controller node (see the module docstring)."""
 
     def __init__(self, node_name='vsj_ppc', **kwargs):
-        super().__init__(node_name, param_specs=PPC_PARAM_SPECS, cross_check=_cross_check,
+        super().__init__(node_name, param_specs=_node_param_specs, cross_check=_cross_check,
                          **kwargs)
+        n = self._n = self._params['joints']
+        self._law_keys = frozenset(s.name for s in schema.loop_specs(n) + schema.POLICY_SPECS)
         self._sup = self._new_supervisor()
+        self._zero = (0.0,) * contract.command_dim(n)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._last_state_steady_ns = None
         self._violations_logged = 0
@@ -110,10 +153,13 @@ class VsjPpcNode(ManagedNode):
         self._rejected_refs = {}
 
         self._cmd_msg = Float64MultiArray()
-        self._sig_msg = signals_msg()
         self._pub_cmd = qos.contract_publisher(self, Float64MultiArray,
                                                contract.TOPIC_VOLTAGE_COMMAND)
-        self._pub_sig = qos.contract_publisher(self, Float64MultiArray, contract.TOPIC_PPC_SIGNALS)
+        # One signals message and topic per joint (/vsj/ppc/signals_i for N >= 2).
+        self._sig_msgs = [signals_msg() for _ in range(n)]
+        self._pub_sigs = [qos.contract_publisher(self, Float64MultiArray,
+                                                 contract.TOPIC_PPC_SIGNALS, joint=(i, n))
+                          for i in range(1, n + 1)]
         self._pub_diag = qos.contract_publisher(self, DiagnosticArray, contract.TOPIC_DIAGNOSTICS)
         qos.contract_subscription(self, JointState, contract.TOPIC_JOINT_STATES, self._on_state)
         self._stats_f = {'reference_loop_cpu_max_s': 0.0}
@@ -126,14 +172,14 @@ class VsjPpcNode(ManagedNode):
         self._diag_timer = self.create_timer(self._params['diagnostics_period'],
                                              self._publish_diagnostics, clock=self._steady)
         self.get_logger().info(
-            f'PPC controller ready: funnel_init={self._params["funnel_init"]} '
+            f'PPC controller ready: {"" if n == 1 else f"joints={n} "}funnel_init={self._params["funnel_init"]} '
             f'on_violation={self._params["on_violation"]} '
             f'voltage_limit={self._params["voltage_limit"]:g} V; waiting for state and '
             f'reference')
         self.autostart(self._params['autostart'])
 
     def _new_supervisor(self):
-        return Supervisor(law.PPC(_law_params(self._params.values)),
+        return Supervisor(_make_law(self._params.values),
                           self._params['state_timeout'], self._params['auto_activate'],
                           self._entry_blend())
 
@@ -160,12 +206,13 @@ class VsjPpcNode(ManagedNode):
                     reference_parse_max_s=self._intake.max_parse_s,
                     rejected_states=dict(self._rejected_states),
                     rejected_references=dict(self._rejected_refs),
-                    violations=dict(self._sup.violations))
+                    violations={k: v.tolist() if self._n > 1 else v
+                                for k, v in self._sup.violations.items()})
 
     # --- parameters -----------------------------------------------------------------------
     def _on_params_changed(self, changed):
-        if any(k in schema.LAW_KEYS for k in changed):
-            if self._sup.replace_law(law.PPC(_law_params(self._params.values))):
+        if any(k in self._law_keys for k in changed):
+            if self._sup.replace_law(_make_law(self._params.values)):
                 self.get_logger().info('PPC parameters changed: they take effect at the next '
                                        'activation (call ~/activate to re-arm now)')
         if 'state_timeout' in changed:
@@ -234,6 +281,16 @@ class VsjPpcNode(ManagedNode):
                 self.get_logger().warning(f'rejected reference ({reason}): {detail}')
             return
         stamp, new, outside = parsed
+        if self._n > 1 and self._sup.active:
+            # The blend that enters a new reference mid-run is one joint's (Supervisor).
+            self._rejected_refs['switch_while_active'] = \
+                self._rejected_refs.get('switch_while_active', 0) + 1
+            if self._throttle('reference_rejected'):
+                self._intake.defer(self._log_warning, f'rejected reference '
+                                   f'(switch_while_active): joints = {self._n}: a reference '
+                                   'is taken before activation only (deactivate, then send it)')
+            self._intake.defer(new.release)
+            return
         if outside is not None:             # reference_envelope_policy warn: taken, counted
             self._stats['references_outside_envelope'] += 1
             outside += ' (taken: reference_envelope_policy warn)'
@@ -266,20 +323,31 @@ class VsjPpcNode(ManagedNode):
         """Serialized JointTrajectory -> (stamp [ns], Trajectory with start NaN, text of its
         envelope violation under policy warn or None). Runs on the intake's worker thread
         while the law runs (reads parameters only)."""
-        stamp, names, times, pos, vel = trajectory_arrays_from_cdr(raw)
+        n = self._n
+        stamp, names, times, pos, vel = trajectory_arrays_from_cdr(raw, n)
         geometry = tuple(self._params[f'stiffness_map.{k}'] for k in ('K_E', 'Delta', 'n'))
-        pos2, vel2 = outputs_from_joints(names, pos, vel, geometry)
-        tk_d = pos2[:, 1]
+        if n == 1:
+            outputs = [outputs_from_joints(names, pos, vel, geometry)]
+        else:
+            outputs = joint_outputs(names, pos, vel, geometry, n)
         lo, hi = self._params['reference_theta_k_limits']
-        if tk_d.min() < lo or tk_d.max() > hi:
-            raise MessageError('out_of_range', f'theta_k_d spans [{tk_d.min():.4f}, '
-                               f'{tk_d.max():.4f}] rad; the actuator allows [{lo}, {hi}] rad '
-                               f'(stiffness {contract.stiffness(lo):.3g} .. '
-                               f'{contract.stiffness(hi):.4g} Nm/rad)')
-        traj = Trajectory(math.nan, times, pos2, vel2)
-        return stamp, traj, self._judge_envelope(traj)
+        for i, (pos2, _) in enumerate(outputs, start=1):
+            tk_d = pos2[:, 1]
+            if tk_d.min() < lo or tk_d.max() > hi:
+                who = '' if n == 1 else f'joint {i}: '
+                raise MessageError('out_of_range', f'{who}theta_k_d spans [{tk_d.min():.4f}, '
+                                   f'{tk_d.max():.4f}] rad; the actuator allows [{lo}, {hi}] '
+                                   f'rad (stiffness {contract.stiffness(lo):.3g} .. '
+                                   f'{contract.stiffness(hi):.4g} Nm/rad)')
+        trajs = [Trajectory(math.nan, times, pos2, vel2) for pos2, vel2 in outputs]
+        if n == 1:
+            return stamp, trajs[0], self._judge_envelope(trajs[0])
+        found = [self._judge_envelope(traj, f'joint {i}: ')
+                 for i, traj in enumerate(trajs, start=1)]
+        text = '; '.join(t for t in found if t is not None) or None
+        return stamp, JointsTrajectory(trajs), text
 
-    def _judge_envelope(self, traj):
+    def _judge_envelope(self, traj, who=''):
         """`traj` against the envelope of the current parameters, under
         `reference_envelope_policy`: None if inside (or off); raises MessageError
         ('outside_envelope', the first violation's line) under refuse; that line under warn."""
@@ -289,7 +357,7 @@ class VsjPpcNode(ManagedNode):
         found = Envelope.from_params(self._params.values).check_trajectory(traj)
         if not found:
             return None
-        text = found[0].text()
+        text = who + found[0].text()
         if len(found) > 1:
             text += '; also ' + ', '.join(ENV_PREFIX + v.bound for v in found[1:])
         if policy == 'refuse':
@@ -360,7 +428,9 @@ class VsjPpcNode(ManagedNode):
             self._take_references()
             return
         try:
-            x, _ = joint_state_to_arrays(msg)
+            x, _ = joint_state_to_arrays(msg, self._n)
+            if self._n > 1:
+                x = np.asarray(x).reshape(self._n, contract.STATE_DIM)
         except MessageError as exc:
             self._reject_state(exc.reason, exc.detail)
             return
@@ -377,11 +447,14 @@ class VsjPpcNode(ManagedNode):
         """Send what the supervisor decided, publish the signals, then log (after the
         command: in real time the plant waits for it)."""
         if step.action == LAW:
-            self._send(*step.u)
-            self._sig_msg.data = self._sup.signal_values()
-            self._pub_sig.publish(self._sig_msg)
+            self._send(step.u)
+            values = self._sup.signal_values()
+            for row, msg, pub in zip([values] if self._n == 1 else values, self._sig_msgs,
+                                     self._pub_sigs):
+                msg.data = row
+                pub.publish(msg)
         elif step.action == ZERO:
-            self._send(0.0, 0.0)
+            self._send(self._zero)
         for kind, text in step.notes:
             self._log_note(kind, text)
         if step.action != LAW:
@@ -392,7 +465,8 @@ class VsjPpcNode(ManagedNode):
         if total > self._violations_logged:
             self._violations_logged = total
             ev = self._sup.last_violation
-            detail = (f'loop {ev.loop} at tau = {ev.tau:.4f} s, e/rho = {ev.ratio:.4g}'
+            joint = '' if self._n == 1 or ev is None else f'joint {ev.system + 1} '
+            detail = (f'{joint}loop {ev.loop} at tau = {ev.tau:.4f} s, e/rho = {ev.ratio:.4g}'
                       if ev else '')
             if self._throttle('violation'):         # logged off the loop's thread
                 self._intake.defer(self._log_warning, f'funnel violation #{total}: '
@@ -422,8 +496,8 @@ class VsjPpcNode(ManagedNode):
     def _log_error(self, text):
         self.get_logger().error(text)
 
-    def _send(self, u_m, u_k):
-        self._pub_cmd.publish(command_msg(u_m, u_k, self._cmd_msg))
+    def _send(self, u):
+        self._pub_cmd.publish(voltages_msg(u, self._cmd_msg))
         self._stats['commands'] += 1
 
     # --- diagnostics ------------------------------------------------------------------------
@@ -458,10 +532,16 @@ class VsjPpcNode(ManagedNode):
                   'neutral': str(sup.report.neutral) if sup.report else '',
                   'have_reference': sup.trajectory is not None,
                   'have_state': sup.x is not None}
-        values.update({f'violations_{k}': v for k, v in sup.violations.items()})
+        values.update({f'violations_{k}': int(np.sum(v)) for k, v in sup.violations.items()})
+        if self._n > 1:                     # per joint and loop: violations_<loop>_<i>
+            values['joints'] = self._n
+            values.update({f'violations_{k}_{i + 1}': int(c) for k, v in sup.violations.items()
+                           for i, c in enumerate(v)})
         ev = sup.last_violation
         if ev is not None:
-            values['last_violation'] = f'{ev.loop} tau={ev.tau:.4f} s ratio={ev.ratio:.4g}'
+            joint = '' if self._n == 1 else f' joint {ev.system + 1}'
+            values['last_violation'] = (f'{ev.loop}{joint} tau={ev.tau:.4f} s '
+                                        f'ratio={ev.ratio:.4g}')
         values.update({k: v for k, v in stats.items() if isinstance(v, int)})
         values['reference_loop_cpu_max_us'] = stats['reference_loop_cpu_max_s'] * 1e6
         values['reference_parse_max_ms'] = stats['reference_parse_max_s'] * 1e3

@@ -2,6 +2,8 @@
 specs of vsj_ppc_ros.schema (their names, defaults, units and ranges), read from and written
 to ROS 2 params files as ROS reads them (vsj_msgs_py.spec).
 """
+import dataclasses
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -33,6 +35,20 @@ def _check(spec, value):
 _POLICIES = tuple(spec.name for spec in schema.POLICY_SPECS)
 _CHOICE_POLICIES = tuple(spec.name for spec in schema.POLICY_SPECS if spec.choices)
 _NUMERIC_POLICIES = tuple(spec.name for spec in schema.POLICY_SPECS if not spec.choices)
+
+
+_LOOP_KEY = re.compile(r'\b(' + '|'.join(LOOPS) + r')\.(' + '|'.join(LOOP_FIELDS) + r')\b')
+
+
+def _flat(mapping, prefix=''):
+    """A nested {'joint_1': {'q': {'rho_0': ...}}} mapping as {'joint_1.q.rho_0': ...}."""
+    out = {}
+    for key, value in mapping.items():
+        if isinstance(value, Mapping):
+            out.update(_flat(value, f'{prefix}{key}.'))
+        else:
+            out[f'{prefix}{key}'] = value
+    return out
 
 
 def _default(name):
@@ -181,4 +197,60 @@ class PPCParams:
             values[key] = value
         write_params_file(path, node_name, values, header)
 
+    @classmethod
+    def joints_from_mapping(cls, mapping, n, ignore=schema.NODE_KEYS):
+        """The PPCParams of each of n joints from the dict under `ros__parameters`: joint i's
+        loops from `joint_<i>.<loop>.<field>` (schema.loop_specs), the policies shared
+        (unprefixed); n = 1: [from_mapping(mapping)]. Refuses (ValueError naming the
+        parameter) an unprefixed loop key for n >= 2, a joint that is not 1..n, and every
+        refusal of from_mapping, with the joint's prefixed names."""
+        if n == 1:
+            return [cls.from_mapping(mapping, ignore=ignore)]
+        flat = _flat(mapping)
+        loop_keys = set(schema.LAW_KEYS) - set(_POLICIES)
+        prefixes = [schema.joint_prefix(i, n) for i in range(1, n + 1)]
+        shared = {}
+        for key, value in flat.items():
+            if key in loop_keys:
+                raise ValueError(f'parameter {key} refused with joints = {n}: the loop '
+                                 f'parameters are per joint ({prefixes[0]}{key} ... '
+                                 f'{prefixes[-1]}{key})')
+            if key.startswith('joint_'):
+                if not any(key.startswith(p) and key[len(p):] in loop_keys for p in prefixes):
+                    raise ValueError(f'unknown parameter {key!r} with joints = {n}: known '
+                                     f'joint_<i>.<loop>.<field> for i in 1..{n}')
+            else:
+                shared[key] = value
+        joints = []
+        for prefix in prefixes:
+            own = {k[len(prefix):]: v for k, v in flat.items() if k.startswith(prefix)}
+            try:
+                joints.append(cls.from_mapping({**shared, **own}, ignore=ignore))
+            except ValueError as exc:
+                raise ValueError(_LOOP_KEY.sub(prefix + r'\1.\2',
+                                               str(exc))) from None
+        return joints
 
+    @classmethod
+    def stacked(cls, params_list):
+        """One PPCParams for N systems (the law's `PPC(params, n=N, vectorized=True)`) from
+        N PPCParams, system i the i-th: a number that differs between them becomes an (N,)
+        array, one that is the same for all stays a float; the string policies must agree
+        (ValueError naming the policy)."""
+        params_list = list(params_list)
+        first = params_list[0]
+        for name in _CHOICE_POLICIES:
+            values = [getattr(p, name) for p in params_list]
+            if any(v != values[0] for v in values):
+                raise ValueError(f'parameter {name} differs between the systems ({values}): '
+                                 'the policies are one per controller')
+
+        def stack(get):
+            vals = [float(get(p)) for p in params_list]
+            return vals[0] if len(set(vals)) == 1 else np.array(vals)
+
+        loops = {name: LoopParams(**{f: stack(lambda p, name=name, f=f:
+                                              getattr(p.loops[name], f))
+                                     for f in LOOP_FIELDS}) for name in LOOPS}
+        return dataclasses.replace(first, loops=loops, **{
+            f: stack(lambda p, f=f: getattr(p, f)) for f in _NUMERIC_POLICIES})

@@ -61,6 +61,24 @@ def paper_reference(t):
     return _paper(t, np.sin, np.tanh)
 
 
+# --- the two-joint arm (issue 24; vsj_sim_ros.arm, config/arm_2dof.yaml) -----------------
+# Joint 2 follows the paper's q_d shifted down by this [rad], so that q_d,2(0) = 0.5 rad, the
+# arm's initial q_2 (arm.ARM_INITIAL_STATE); joint 1 follows the paper's reference.
+ARM_JOINT2_Q_SHIFT = 0.5        # [rad]
+
+
+def paper_joint2_reference(t):
+    """Joint 2 of the arm's reference: the paper's q_d - 0.5 rad (ARM_JOINT2_Q_SHIFT), the
+    paper's theta_kd [rad]; floats for a float t, arrays for an array t."""
+    q_d, theta_k_d = paper_reference(t)
+    return q_d - ARM_JOINT2_Q_SHIFT, theta_k_d
+
+
+# The arm's default reference, one profile t -> (q_d, theta_kd) per joint, joint 1 first
+# (vsj-reference -p profile:=arm; vsj_studies.scenarios.PAPER_ARM_REFERENCE).
+ARM_PROFILES = (paper_reference, paper_joint2_reference)
+
+
 # --- generic profiles (vectorized over t; used by vsj-reference and the studies) -----------
 def constant(t, value):
     """value for every t."""

@@ -389,3 +389,53 @@ def outputs_from_joints(names, positions, velocities=None, stiffness_map=None):
             dtk_d = contract.theta_k_rate_from_stiffness(sigma, dtk_d, *geometry)
     return (np.column_stack([q_d, tk_d]),
             None if vel is None else np.column_stack([dq_d, dtk_d]))
+
+
+def joint_outputs(names, positions, velocities=None, stiffness_map=None, n=1):
+    """`outputs_from_joints` per joint of an n-joint reference (contract.reference_joint_names
+    (n), as `views.check_trajectory_arrays(..., n)` admits them): [(positions (K, 2),
+    velocities (K, 2) or None)] of joint 1..n, each joint's stiffness in rad or Nm/rad."""
+    names = list(names)
+    pos = np.asarray(positions, dtype=float)
+    vel = None if velocities is None else np.asarray(velocities, dtype=float)
+    out = []
+    for i in range(1, n + 1):
+        sfx = contract.joint_suffix(i, n)
+        cols = [k for k, name in enumerate(names) if name.endswith(sfx)
+                and name[:len(name) - len(sfx)] in (contract.JOINT_LINK,
+                                                     contract.JOINT_STIFFNESS_MOTOR,
+                                                     contract.JOINT_STIFFNESS)]
+        own = [names[k][:len(names[k]) - len(sfx)] for k in cols]
+        out.append(outputs_from_joints(own, pos[:, cols],
+                                       None if vel is None else vel[:, cols], stiffness_map))
+    return out
+
+
+class JointsTrajectory:
+    """The references of N joints (one `Trajectory` each, on the same times), followed
+    together: `sample(t)` -> ((q_d, theta_kd) of joint 1, ..., of joint N) [rad], the law's
+    (N, 2) reference. `start_s` is every joint's."""
+
+    def __init__(self, joints):
+        self.joints = tuple(joints)
+        self.times = self.joints[0].times
+
+    @property
+    def start_s(self):
+        return self.joints[0].start_s
+
+    @start_s.setter
+    def start_s(self, value):
+        for traj in self.joints:
+            traj.start_s = float(value)
+
+    @property
+    def end_s(self):
+        return max(traj.end_s for traj in self.joints)
+
+    def release(self):
+        for traj in self.joints:
+            traj.release()
+
+    def sample(self, t_s):
+        return tuple(traj.sample(t_s) for traj in self.joints)

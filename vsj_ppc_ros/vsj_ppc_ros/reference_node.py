@@ -2,6 +2,9 @@
 
 Profiles (`profile`), each for both outputs with the parameters `q.*` and `theta_k.*`:
   paper     Section IV: q_d = 1 + 0.1745 sin t, theta_kd the seven smoothed steps (rad);
+  arm       the two-joint arm's reference (profiles.ARM_PROFILES; rad): joint 1 the paper's,
+            joint 2 the paper's q_d - 0.5 rad with its theta_kd, one JointTrajectory over
+            contract.reference_joint_names(2) (vsj_link_1, vsj_stiffness_motor_1, ...);
   constant  `offset`;
   sine      `offset + amplitude sin(2 pi frequency_hz t)`;
   step      `offset` -> `offset + amplitude` by a quintic smoothstep over
@@ -39,7 +42,8 @@ from vsj_ppc_ros import profiles
 from vsj_ppc_ros.reference import TrajectoryError, load_csv, sampled
 from vsj_ppc_ros.schema import STIFFNESS_MAP_SPECS
 
-PROFILES = ('paper', 'constant', 'sine', 'step', 'file')
+PROFILES = ('paper', 'arm', 'constant', 'sine', 'step', 'file')
+_FIXED = ('paper', 'arm')       # profiles in rad whatever `units` says
 
 
 def _output_specs(name, unit_doc, offset):
@@ -99,7 +103,7 @@ def check_limits(values, theta_k_channel):
     """Refuse a theta_k channel (rad or Nm/rad) outside what the hard stops allow."""
     geometry = tuple(values[f'stiffness_map.{k}'] for k in ('K_E', 'Delta', 'n'))
     lo, hi = values['theta_k_limits']
-    stiff = values['units'] == 'stiffness' and values['profile'] != 'paper'
+    stiff = values['units'] == 'stiffness' and values['profile'] not in _FIXED
     if stiff:
         lo_v, hi_v = (contract.stiffness(v, *geometry) for v in (lo, hi))
         unit = 'Nm/rad'
@@ -132,6 +136,16 @@ def file_trajectory(values):
 
 def build_message(values):
     """The JointTrajectory a parameter set describes (stamp 0: start on receipt)."""
+    if values['profile'] == 'arm':
+        trajs = [sampled(f, values['duration'], values['sample_dt'])
+                 for f in profiles.ARM_PROFILES]
+        for traj in trajs:
+            check_limits(values, traj.positions[:, 1])
+
+        def cols(kind, k):
+            return np.column_stack([getattr(traj, kind)[:, k] for traj in trajs])
+        return trajectory_msg(trajs[0].times, cols('positions', 0), cols('positions', 1),
+                              cols('velocities', 0), cols('velocities', 1))
     if values['profile'] == 'file':
         traj = file_trajectory(values)
     else:
@@ -140,7 +154,7 @@ def build_message(values):
         traj = sampled(fn, values['duration'], dt)
     check_limits(values, traj.positions[:, 1])
     joint = (contract.JOINT_STIFFNESS if values['units'] == 'stiffness'
-             and values['profile'] != 'paper' else contract.JOINT_STIFFNESS_MOTOR)
+             and values['profile'] not in _FIXED else contract.JOINT_STIFFNESS_MOTOR)
     return trajectory_msg(traj.times, traj.positions[:, 0], traj.positions[:, 1],
                           traj.velocities[:, 0], traj.velocities[:, 1], stiffness_joint=joint)
 

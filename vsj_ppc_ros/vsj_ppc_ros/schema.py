@@ -9,7 +9,14 @@ Per loop i of the cascade (PPC_LOOPS, Fig. 4) the fields `<loop>.<field>`:
 rho_0, rho_inf [unit of e_i], l [1/s] of the performance function (2); M [-] of (1);
 a [-] of the transformation (5); kappa [-] of (15)-(20); widen_margin [-] of activation
 (law module docstring). Defaults: Table II and the gains of Section IV.
+
+`joints` (read-only, default 1): with N >= 2 the node is the decentralized controller of N
+joints (docs/ppc.md "N joints"): the loop fields are declared per joint as
+`joint_<i>.<loop>.<field>` (`ppc_specs(n)`, generated from LOOP_SPECS), the policies and
+the node's parameters are shared, unprefixed.
 """
+import dataclasses
+
 from vsj_msgs_py.contract import (DELTA_DEFAULT, K_E_DEFAULT, N_DEFAULT, PPC_LOOPS,
                                   THETA_K_MAX, THETA_K_MIN, VOLTAGE_LIMIT, VOLTAGE_LIMIT_MAX)
 from vsj_msgs_py.spec import AUTOSTART_SPEC, ParamSpec
@@ -110,8 +117,13 @@ STIFFNESS_MAP_SPECS = (
     ParamSpec('stiffness_map.n', N_DEFAULT, 'n of eq (9) for references in Nm/rad', '-',
               lo=0.0, lo_open=True),
 )
+MAX_JOINTS = 2              # the arm of vsj_sim_ros.arm
+JOINTS_SPEC = ParamSpec('joints', 1, 'number of joints: 1 = one joint (<loop>.<field>), '
+                        'N >= 2 = decentralized PPC of N joints (joint_<i>.<loop>.<field> '
+                        'per joint, the policies shared)', lo=1, hi=MAX_JOINTS,
+                        read_only=True)
 # Parameters of the node only (the law never sees them).
-NODE_SPECS = STIFFNESS_MAP_SPECS + (
+NODE_SPECS = (JOINTS_SPEC,) + STIFFNESS_MAP_SPECS + (
     ParamSpec('state_timeout', 0.1, 'a state older than this gets 0 V', 's', lo=0.0,
               hi=10.0, lo_open=True),
     ParamSpec('auto_activate', True, 'activate when a state and a reference are present'),
@@ -140,3 +152,26 @@ SPECS = {spec.name: spec for spec in PPC_SPECS}
 LAW_KEYS = tuple(spec.name for spec in LOOP_SPECS + POLICY_SPECS)
 # Keys a `vsj_ppc` params file may hold that are not the law's (rclpy declares use_sim_time).
 NODE_KEYS = tuple(spec.name for spec in NODE_SPECS) + ('use_sim_time',)
+
+
+def joint_prefix(i, n):
+    """The prefix of joint i's loop parameters among n joints: '' for n = 1, else
+    'joint_<i>.'."""
+    if not 1 <= i <= n:
+        raise ValueError(f'joint {i} of {n}: joints are numbered 1..{n}')
+    return '' if n == 1 else f'joint_{i}.'
+
+
+def loop_specs(n=1):
+    """The loop parameters of n joints: LOOP_SPECS for n = 1, else each of them per joint as
+    `joint_<i>.<loop>.<field>` (same default, unit, range and description), joint 1 first."""
+    if n == 1:
+        return LOOP_SPECS
+    return tuple(dataclasses.replace(spec, name=joint_prefix(i, n) + spec.name)
+                 for i in range(1, n + 1) for spec in LOOP_SPECS)
+
+
+def ppc_specs(n=1):
+    """The node's parameters for n joints (PPC_SPECS for n = 1): `loop_specs(n)`, then the
+    shared policies and node parameters."""
+    return PPC_SPECS if n == 1 else loop_specs(n) + POLICY_SPECS + NODE_SPECS

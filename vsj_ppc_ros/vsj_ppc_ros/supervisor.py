@@ -23,6 +23,8 @@ Every decision comes with `notes`: (kind, text) pairs for the node to log (throt
 import math
 from typing import NamedTuple
 
+import numpy as np
+
 from vsj_ppc_ros.reference import Blended, blend_duration
 
 REPEAT, LAW, ZERO, SILENT = 'repeat', 'law', 'zero', 'silent'
@@ -33,7 +35,8 @@ JUMP_PERIODS = 10.0          # a forward gap must exceed this many state periods
 
 class Step(NamedTuple):
     """The answer to one state: action (LAW | ZERO | SILENT | REPEAT), the voltages
-    (u_m, u_k) [V] to send for LAW and ZERO, and notes [(kind, text)] to log."""
+    (u_m, u_k) [V] to send for LAW (2N of them, joint 1 first, for a law of N joints; ZERO
+    means 0 V on every motor), and notes [(kind, text)] to log."""
 
     action: str
     u: tuple = (0.0, 0.0)
@@ -105,7 +108,7 @@ class Supervisor:
 
     @property
     def total_violations(self):
-        return int(sum(self.ctl.violations.values()))
+        return int(sum(int(np.sum(v)) for v in self.ctl.violations.values()))
 
     @property
     def last_violation(self):
@@ -115,8 +118,9 @@ class Supervisor:
 
     @property
     def t0_stamp_ns(self):
-        """Stamp [ns] of the law's t0, or None before activation."""
-        return None if self.ctl.t0 is None else self.stamp_of(self.ctl.t0)
+        """Stamp [ns] of the law's t0 (N joints: the latest joint's, a re-arm may move one),
+        or None before activation."""
+        return None if self.ctl.t0 is None else self.stamp_of(float(np.max(self.ctl.t0)))
 
     def signal_values(self):
         """The law's signals of the last update (list of floats, contract order)."""
@@ -338,4 +342,7 @@ class Supervisor:
             return Step(ZERO, notes=tuple(notes))
         u = self.ctl.update(self.x, traj.sample(self.t), self.t)
         self.answered = True
-        return Step(LAW, (float(u[0]), float(u[1])), tuple(notes))
+        # N joints (a vectorized law): (N, 2) -> [u_m_1, u_k_1, ..., u_m_N, u_k_N].
+        u = tuple(u.reshape(-1).tolist()) if self.ctl.vectorized else (float(u[0]),
+                                                                         float(u[1]))
+        return Step(LAW, u, tuple(notes))

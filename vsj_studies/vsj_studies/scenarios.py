@@ -12,12 +12,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vsj_ppc_ros.profiles import (PAPER_Q_AMPLITUDE, PAPER_Q_OFFSET, PAPER_THETA_K_BASE,
-                                  PAPER_THETA_K_STEP, paper_reference, paper_steps,
+from vsj_ppc_ros.profiles import (PAPER_Q_AMPLITUDE, PAPER_Q_OFFSET,
+                                  PAPER_THETA_K_BASE, PAPER_THETA_K_STEP,
+                                  paper_joint2_reference, paper_reference, paper_steps,
                                   smoothstep5)
 from vsj_ppc_ros.reference import Trajectory
 from vsj_sim_ros import model
-from vsj_sim_ros.arm import ARM_INITIAL_Q
 from vsj_sim_ros.model import PAPER_INITIAL_STATE
 from vsj_studies.plants import arms_of_rows, broadcast_plant, nominal, subset_plant
 from vsj_studies.runs import per_run, take
@@ -345,15 +345,8 @@ class ArmReference:
         return None if any(f is None for f in joints) else ArmReference(joints, len(arms))
 
 
-def paper_joint2_reference(t):
-    """Joint 2 of `PAPER_ARM_REFERENCE`: the paper's q_d - 0.5 rad (so q_d,2(0) = 0.5 rad, as
-    arm.ARM_INITIAL_STATE), the paper's theta_k_d [rad]."""
-    q_d, theta_k_d = paper_reference(t)
-    return q_d - (PAPER_Q_OFFSET - ARM_INITIAL_Q[1]), theta_k_d
-
-
 # The default reference of a batch of arms: joint 1 the paper's (profiles.paper_reference),
-# joint 2 `paper_joint2_reference`; both start at arm.ARM_INITIAL_STATE's q = (1.0, 0.5).
+# joint 2 `paper_joint2_reference` (both of vsj_ppc_ros.profiles, ARM_PROFILES); both start at arm.ARM_INITIAL_STATE's q = (1.0, 0.5).
 PAPER_ARM_REFERENCE = ArmReference((paper_reference, paper_joint2_reference))
 
 
