@@ -7,7 +7,7 @@ import dataclasses
 
 import numpy as np
 
-from vsj_ppc_ros.law import LOOP_FIELDS
+from vsj_ppc_ros.law import LOOP_FIELDS, PPCParams
 from vsj_studies.plants import row_voltage_limit, with_supply
 from vsj_studies.runs import per_run, take
 
@@ -44,21 +44,10 @@ def tile_ppc(ppc, reps):
 
 
 def stack_ppc(params_list):
-    """One PPCParams for N runs from N PPCParams (the string policies of the first).
-
-    A number that differs between the runs becomes an (N,) array, one that is the same for
-    all stays a float (so a setting the law takes for all systems at once stays valid).
-    """
-    def stack(get):
-        vals = [float(get(p)) for p in params_list]
-        return vals[0] if len(set(vals)) == 1 else np.array(vals)
-
-    first = params_list[0]
-    loops = {name: dataclasses.replace(lp, **{
-        f: stack(lambda p, name=name, f=f: getattr(p.loops[name], f)) for f in LOOP_FIELDS})
-        for name, lp in first.loops.items()}
-    return dataclasses.replace(first, loops=loops, **{
-        f: stack(lambda p, f=f: getattr(p, f)) for f in policy_fields(first)})
+    """One PPCParams for N runs from N PPCParams: `PPCParams.stacked` (a number that differs
+    between the runs becomes an (N,) array, one that is the same for all stays a float; the
+    string policies must agree)."""
+    return PPCParams.stacked(params_list)
 
 
 def arm_ppc(joint_params, arms=1):
@@ -66,19 +55,11 @@ def arm_ppc(joint_params, arms=1):
 
     joint_params: N PPCParams, joint 1 first. Row N b + j of the result is joint j + 1 of arm
     b (the rows of `batch.simulate` with an arm.ArmParams plant): a number that differs
-    between the joints becomes an (N arms,) array in that order, one shared stays a float
-    (`stack_ppc`). The string policies (funnel_init, on_violation, velocity_filter, ...)
-    are the one law's: ValueError if the joints' differ.
+    between the joints becomes an (N arms,) array in that order, one shared stays a float.
+    The string policies (funnel_init, on_violation, velocity_filter, ...) are the one law's:
+    ValueError if the joints' differ.
     """
-    joint_params = list(joint_params)
-    first = joint_params[0]
-    for f in dataclasses.fields(first):
-        mine = getattr(first, f.name)
-        if isinstance(mine, str) and any(getattr(p, f.name) != mine for p in joint_params):
-            raise ValueError(f'arm_ppc: {f.name} differs between the joints '
-                             f'({[getattr(p, f.name) for p in joint_params]}); the policies '
-                             'are one per batch')
-    return stack_ppc(joint_params * int(arms))
+    return stack_ppc(list(joint_params) * int(arms))
 
 
 def with_voltage_limit(ppc, plant, voltage_limit):
