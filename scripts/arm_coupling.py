@@ -1,10 +1,10 @@
 """Where the decentralized design stops holding the arm: the coupling study and the link
 Monte Carlo of issue 24 (docs/studies.md, "The arm: coupling and Monte Carlo").
 
-    .venv/bin/python scripts/arm_coupling.py --config J1.yaml --config2 J2.yaml
+    .venv/bin/python scripts/arm_coupling.py [--config config/ppc_arm_2dof.yaml]
         [--runs 200] [--seeds 4] [--noise 1e-9]
 
-Each joint's law the gains of its file (PPCParams params files), 1 kHz, +-24 V, 10 s, the
+Each joint's law the gains of the arm config (`joint_<i>.*` of vsj-ppc with joints: 2), 1 kHz, +-24 V, 10 s, the
 arm's default reference (`scenarios.PAPER_ARM_REFERENCE`), every arm from rest at the
 gravity equilibrium of q = (1.0, 0.5) rad, theta_k = 2.15 rad of its own links (so the
 start is not what is varied), exact sensing with seeded noise (--noise [rad], 10x in rad/s,
@@ -22,6 +22,7 @@ from collections import Counter
 
 import numpy as np
 
+from vsj_msgs_py.spec import load_params_file
 from vsj_ppc_ros.law import PPCParams
 from vsj_sim_ros import arm
 from vsj_studies import batch
@@ -75,15 +76,15 @@ def line(label, ok, firsts, times):
 
 def main(args=None):
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    ap.add_argument('--config', required=True, help="joint 1's PPC params file")
-    ap.add_argument('--config2', required=True, help="joint 2's PPC params file")
+    ap.add_argument('--config', default='config/ppc_arm_2dof.yaml',
+                    help='vsj-ppc params file with joints: 2')
     ap.add_argument('--runs', type=int, default=200)
     ap.add_argument('--seeds', type=int, default=4)
     ap.add_argument('--noise', type=float, default=1e-9, help='[rad]')
     a = ap.parse_args(args)
-    joints = [PPCParams.from_yaml(a.config), PPCParams.from_yaml(a.config2)]
+    joints = PPCParams.joints_from_mapping(load_params_file(a.config, 'vsj_ppc'), 2)
     base = arm.ARM_DEFAULT
-    print(f'# joints {a.config}, {a.config2}; {RATE:g} Hz, +-{VLIM:g} V, {DURATION:g} s, '
+    print(f'# {a.config}; {RATE:g} Hz, +-{VLIM:g} V, {DURATION:g} s, '
           f'noise {a.noise:g} rad, {a.seeds} arms per sweep cell')
     for p in PAYLOADS:
         line(f'payload {p:g} kg', *run(joints, [base.replace(payload_mass=p)] * a.seeds,
