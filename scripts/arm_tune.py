@@ -12,17 +12,18 @@ per joint row, the arm's the worse of its two joints, `tune.candidate_score` ove
 scenarios): the arm's default reference (`scenarios.PAPER_ARM_REFERENCE`) from rest at the
 gravity equilibrium of q = (1.0, 0.5) rad for each payload of --payloads [kg], the nominal
 links and motors, 1 kHz, +-24 V, exact sensing, early stop at the first violation, the numpy
-engine. Writes joint 1's gains to OUT with the suffix _joint1.yaml and joint 2's to
-_joint2.yaml (PPCParams.to_yaml), and prints the best score per generation; a score <= 1
+engine. Writes OUT, a vsj-ppc params file with joints: 2 (joint_<i>.<loop>.<field>, the policies
+shared, docs/ppc.md "N joints"), and prints the best score per generation; a score <= 1
 meets every funnel on every scenario with the margins of vsj-tune.
 """
 import argparse
 import dataclasses
-import os
 
 import numpy as np
 from scipy.optimize import differential_evolution
 
+from vsj_msgs_py.spec import write_params_file
+from vsj_ppc_ros import schema
 from vsj_ppc_ros.law import LOOP_FIELDS, PPCParams
 from vsj_sim_ros import arm
 from vsj_studies import batch
@@ -119,13 +120,19 @@ def main(args=None):
                            atol=0.0, mutation=(0.5, 1.0), recombination=0.7, polish=False,
                            updating='deferred', vectorized=True, rng=a.seed, init=init,
                            callback=callback)
-    root = os.path.splitext(a.out)[0]
-    for j, p in enumerate(params(best['z'])):
-        p = dataclasses.replace(p, on_violation=PPCParams.from_yaml(a.start).on_violation)
-        path = f'{root}_joint{j + 1}.yaml'
-        p.to_yaml(path, header=f'joint {j + 1} of the arm: scripts/arm_tune.py, best score '
-                               f'{best["f"]:.4f}')
-        print(f'joint {j + 1}: {path}')
+    joints = [dataclasses.replace(p, on_violation=PPCParams.from_yaml(a.start).on_violation)
+              for p in params(best['z'])]
+    values = {'joints': 2}
+    for i, p in enumerate(joints, start=1):
+        flat = p.to_flat_dict()
+        values.update({f'{schema.joint_prefix(i, 2)}{k}': v for k, v in flat.items()
+                       if k.split('.')[0] in p.loops})
+    values.update({k: v for k, v in joints[0].to_flat_dict().items()
+                   if k.split('.')[0] not in joints[0].loops})
+    write_params_file(a.out, 'vsj_ppc', values,
+                      f'two-joint arm: scripts/arm_tune.py from {a.start}, best score '
+                      f'{best["f"]:.4f}')
+    print(f'written: {a.out}')
     print(f'best score {best["f"]:.4f}')
 
 
