@@ -298,7 +298,10 @@ def test_simulator_killed_lockstep_restart_stamp_back_zero_volts_then_rearm(tmp_
                                   120.0)
         procs[0].kill()
         procs[0].wait()
-        watcher.spin_until(lambda: False, 0.3)
+        # The old run's last states and commands still in flight reach this process after
+        # the kill (on a loaded host after any fixed wait): count only once they stopped.
+        assert watcher.spin_until_quiet(lambda: len(mon.states) + len(mon.commands), 0.3,
+                                        30.0), 'the old run never went quiet'
         n_states, n_cmd = len(mon.states), len(mon.commands)
         procs.append(_start(tmp_path, 'sim2', _sim_cmd('lockstep', rate, vlim)))
         assert watcher.spin_until(lambda: len(mon.states) > n_states + 10 and
