@@ -46,7 +46,7 @@ def loop_bag(tmp_path_factory):
     with closed_loop(sim={'rate_hz': 1000.0}, ppc={}, reference_duration=2.5) as loop:
         rec = loop.add_node(BagRecorder(out, context=loop.context))
         assert loop.spin_until(lambda: loop.sim._pub_state.get_subscription_count() == 3
-                               and loop.ppc._pub_sig.get_subscription_count() == 2, 10.0)
+                               and loop.ppc._pub_sigs[0].get_subscription_count() == 2, 10.0)
         wall = loop.run(seconds=2.2).wall_time_s
         loop.executor.remove_node(loop.ppc)        # lockstep halts: nothing new to record
         rec.drain(loop.executor)

@@ -48,7 +48,7 @@ def test_closed_loop_in_process_reads_back_with_anyreader(tmp_path):
         loop.executor.add_node(rec)
         # Every contract publisher has matched the recorder before the loop starts.
         assert loop.spin_until(lambda: loop.sim._pub_state.get_subscription_count() == 3
-                               and loop.ppc._pub_sig.get_subscription_count() == 2, 10.0)
+                               and loop.ppc._pub_sigs[0].get_subscription_count() == 2, 10.0)
         loop.run(seconds=0.5)
         loop.executor.remove_node(loop.ppc)        # lockstep halts: nothing new to record
         rec.drain(loop.executor)
