@@ -13,7 +13,7 @@ PKG_META := $(foreach p,$(PKGS),$(p)/setup.py $(p)/setup.cfg $(p)/package.xml)
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export PYTHONDONTWRITEBYTECODE := 1
 
-.PHONY: setup test test-portable soak demo demo-1khz bench clean
+.PHONY: setup test test-portable soak demo demo-1khz demo-arm bench clean
 
 setup: $(STAMP)
 
@@ -52,6 +52,11 @@ demo: setup
 # (config/ppc_1khz_exact.yaml).
 demo-1khz: setup
 	$(BIN)/vsj-demo --config config/scenario_1khz.yaml --rate 1000 --out runs/paper_1khz --overwrite
+
+# The two-joint arm (issue 24): vsj-sim config/arm_2dof.yaml + vsj-ppc config/ppc_arm_2dof.yaml
+# on the arm reference, lockstep, 1 kHz, 24 V, 10 s; metrics per joint, figures *_joint<i>.png.
+demo-arm: setup
+	$(BIN)/vsj-demo --config config/scenario_arm.yaml --out runs/arm --overwrite
 
 # Loop performance, then 3 ten-minute real-time runs of each layout (two processes, composed)
 # at 1 kHz with the delay-tolerant gains under SCHED_FIFO 50 (where allowed; the bench says

@@ -11,6 +11,10 @@ be drawn. The funnels of the figures take M of each loop from --ppc-params (the 
 params file; default Table II). The last lines name what was written (`data: ...`,
 `figures: ...`, on stderr).
 
+A bag of n > 1 joints (the arm, `joints: n`): the one-joint analysis of each joint, metrics.json
+with the contract keys over the joints and each joint's metrics under `joints`, figures and
+CSVs named *_joint<i>; --ppc-params then takes the arm's file (joint_<i>.* gains).
+
 `--paper-claims` (and `vsj-demo` on the paper's reference) also prints the run beside the
 claims of the paper's Section IV for Fig. 5-7: one column measured, one the paper's, one
 whether it holds.
@@ -36,19 +40,23 @@ import numpy as np
 
 from vsj_bringup.bag_arrays import AnalyzeError, activation_segments, load_bag, signal_columns
 from vsj_bringup.bag_figures import make_figures
-from vsj_bringup.bag_metrics import CONTRACT_KEYS, compute_metrics, format_table
+from vsj_bringup.bag_metrics import (CONTRACT_KEYS, combine_joints, compute_metrics,
+                                     format_joints_table, format_table)
 from vsj_bringup.claims import format_paper_claims, paper_claims
 from vsj_msgs_py import contract
+from vsj_msgs_py.params import load_params_file
 from vsj_ppc_ros.law import PPCParams
 from vsj_studies.report import add_progress_argument, print_written, progress_bar
 
 __all__ = ['AnalyzeError', 'CONTRACT_KEYS', 'activation_segments', 'analyze',
-           'compute_metrics', 'format_paper_claims', 'format_table', 'load_bag', 'main',
-           'make_figures', 'paper_claims', 'signal_columns', 'write_csv', 'written']
+           'compute_metrics', 'format_metrics', 'format_paper_claims', 'format_table',
+           'load_bag', 'main', 'make_figures', 'paper_claims', 'ppc_per_joint',
+           'signal_columns', 'write_csv', 'written']
 
 
-def write_csv(data, out_dir):
-    """states.csv, signals.csv, commands.csv (SI units, header row) into out_dir; paths."""
+def write_csv(data, out_dir, suffix=''):
+    """states.csv, signals.csv, commands.csv (SI units, header row) into out_dir; paths.
+    `suffix` is appended to each file stem (states_joint2.csv)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     order = np.argsort(data['state_t'], kind='stable')
@@ -68,7 +76,7 @@ def write_csv(data, out_dir):
     }
     paths = []
     for name, (header, values) in tables.items():
-        path = out_dir / name
+        path = out_dir / name.replace('.csv', f'{suffix}.csv')
         np.savetxt(path, values.reshape(-1, len(header)), delimiter=',', fmt='%.17g',
                    header=','.join(header), comments='')
         paths.append(str(path))
@@ -88,32 +96,44 @@ def analyze(bag_path, out_dir, csv=False, wall_time_s=None, ppc=None, progress=F
         Also write states.csv, signals.csv, commands.csv.
     wall_time_s : float, optional
         [s] wall time of the run, when measured outside the bag.
-    ppc : PPCParams, optional
-        The controller's parameters: M of each loop for the funnels (default Table II).
+    ppc : PPCParams or list of PPCParams, optional
+        The controller's parameters: M of each loop for the funnels (default Table II); for
+        a bag of n joints one per joint (`ppc_per_joint`), or one for all.
     progress : bool
         One progress line on stderr (reading, metrics, figures, CSV).
 
     Returns
     -------
     dict
-        The metrics (metrics.json); `figures` and `csv` are file names.
+        The metrics (metrics.json); `figures` and `csv` are file names. A bag of n > 1
+        joints (the arm): the one-joint analysis of each joint's arrays (`load_bag(bag,
+        joint=i)`), metrics combined by `combine_joints` (each joint's under `joints`),
+        figures and CSVs with `_joint<i>` in their names.
     """
     out_dir = Path(out_dir)
     bar = progress_bar(4 if csv else 3, 'analysis: reading the bag', 'part', progress)
     try:
-        data = load_bag(bag_path)
+        datas = [load_bag(bag_path)]
+        n = datas[0]['joints']
+        datas += [load_bag(bag_path, joint=i) for i in range(2, n + 1)]
+        ppcs = list(ppc) if isinstance(ppc, (list, tuple)) else [ppc] * n
+        if len(ppcs) != n:
+            raise AnalyzeError(f'{len(ppcs)} parameter sets for a bag of {n} joints')
+        suffixes = [''] if n == 1 else [f'_joint{i}' for i in range(1, n + 1)]
         bar.update(1)
         bar.set_description('analysis: metrics')
-        metrics = compute_metrics(data, wall_time_s)
+        per_joint = [compute_metrics(data, wall_time_s) for data in datas]
+        metrics = per_joint[0] if n == 1 else combine_joints(per_joint)
         out_dir.mkdir(parents=True, exist_ok=True)
         bar.update(1)
         bar.set_description('analysis: figures')
-        metrics['figures'] = [Path(p).name for p in make_figures(data, out_dir / 'figures',
-                                                                  ppc)]
+        metrics['figures'] = [Path(p).name for data, jp, sfx in zip(datas, ppcs, suffixes)
+                              for p in make_figures(data, out_dir / 'figures', jp, sfx)]
         bar.update(1)
         if csv:
             bar.set_description('analysis: CSV')
-            metrics['csv'] = [Path(p).name for p in write_csv(data, out_dir)]
+            metrics['csv'] = [Path(p).name for data, sfx in zip(datas, suffixes)
+                              for p in write_csv(data, out_dir, sfx)]
             bar.update(1)
     finally:
         bar.close()
@@ -121,6 +141,22 @@ def analyze(bag_path, out_dir, csv=False, wall_time_s=None, ppc=None, progress=F
         json.dump(metrics, fh, indent=2)
         fh.write('\n')
     return metrics
+
+
+def ppc_per_joint(path):
+    """The controller's parameters of a vsj_ppc params file: one PPCParams, or for a file
+    with `joints: n` (n > 1) the list of each joint's (PPCParams.joints_from_mapping)."""
+    values = load_params_file(path, 'vsj_ppc')
+    joints = PPCParams.joints_from_mapping(values, int(values.get('joints', 1)))
+    return joints[0] if len(joints) == 1 else joints
+
+
+def format_metrics(metrics):
+    """`format_table`, and for n joints `format_joints_table` after it."""
+    if 'joints' not in metrics:
+        return format_table(metrics)
+    return (format_table(metrics) + f'\n  per joint ({metrics["joint_count"]} joints):\n'
+            + format_joints_table(metrics))
 
 
 def written(metrics, out_dir):
@@ -148,14 +184,14 @@ def main(args=None):
                         '(default Table II)')
     add_progress_argument(parser)
     opts = parser.parse_args(args)
-    ppc = PPCParams.from_yaml(opts.ppc_params) if opts.ppc_params else None
+    ppc = ppc_per_joint(opts.ppc_params) if opts.ppc_params else None
     try:
         metrics = analyze(opts.bag, opts.out, csv=opts.csv, wall_time_s=opts.wall_time,
                           ppc=ppc, progress=opts.progress)
     except AnalyzeError as exc:
         print(f'vsj-analyze: {exc}', file=sys.stderr)
         return 2
-    print(format_table(metrics))
+    print(format_metrics(metrics))
     if opts.paper_claims:
         print(format_paper_claims(paper_claims(metrics)))
     for note in metrics['notes']:

@@ -5,7 +5,9 @@
 `ros2 bag record`, the nodes in one process or several) into numpy arrays, and matches each
 signals row to the state it answered. The signals are read by the labels they carry
 (`layout.dim[0].label`), so older or newer label sets work; a bag without signals
-(simulator only) gives empty signal arrays.
+(simulator only) gives empty signal arrays. A bag of n joints (the arm: /vsj/stiffness_i,
+/vsj/ppc/signals_i) is read one joint at a time (`load_bag(path, joint=i)`), each joint's
+arrays in the form of a one-joint bag's.
 
 Time bases: the signals' `t` is time since activation (the controller's clock); the states'
 `state_t` are the /vsj/joint_states header stamps (simulation time); the `*_recv` arrays are
@@ -25,8 +27,18 @@ from vsj_msgs_py import bag, contract
 from vsj_msgs_py.views import (MessageError, command_from_msg, joint_state_to_arrays,
                                signals_from_msg, stamp_ns)
 
-_TOPICS = (contract.TOPIC_JOINT_STATES, contract.TOPIC_STIFFNESS, contract.TOPIC_PPC_SIGNALS,
-           contract.TOPIC_VOLTAGE_COMMAND)
+
+
+def joint_count(topics):
+    """The number of joints n of a bag's topic names: the largest i with a per-joint topic
+    (contract.joint_topic: /vsj/stiffness_i, /vsj/ppc/signals_i) of joint i, 1 without any."""
+    n = 1
+    for topic in topics:
+        for base in contract.PER_JOINT_TOPICS:
+            tail = topic[len(base) + 1:] if topic.startswith(base + '_') else ''
+            if tail.isdigit() and int(tail) >= 1:
+                n = max(n, int(tail))
+    return n
 
 
 class AnalyzeError(RuntimeError):
@@ -42,9 +54,13 @@ def _receive_clock(path):
     return (info.get('custom_data') or {}).get('vsj_record.receive_clock', 'unknown')
 
 
-def load_bag(path):
+def load_bag(path, joint=1):
     """Read the contract topics of a bag (its directory, or its .mcap / .db3 file:
-    `vsj_msgs_py.bag.bag_directory`) into arrays.
+    `vsj_msgs_py.bag.bag_directory`) into arrays: those of joint `joint` (1..n) of a bag of
+    n joints (n: `joint_count` of its topics), each in the form of one joint's bag -- its
+    states from /vsj/joint_states (vsj_link_i, ...), its /vsj/stiffness_i and
+    /vsj/ppc/signals_i, its two voltages of /vsj/voltage_command -- so that the one-joint
+    metrics and figures apply to it unchanged.
 
     Returns a dict:
       state_t (K,) [s] distinct /vsj/joint_states header stamps (first receipt of each,
@@ -58,7 +74,7 @@ def load_bag(path):
         state each row answered (-1: not in the bag);
       command (C, 2) [V] (u_m, u_k), command_recv (C,) [s];
       receive_clock 'system' | 'ros' | 'unknown', topic_counts {topic: messages},
-      rejected {topic: malformed messages}, notes [str], path.
+      rejected {topic: malformed messages}, notes [str], path, joint, joints (n).
     """
     try:
         path = bag.bag_directory(path)
@@ -69,22 +85,32 @@ def load_bag(path):
     try:
         with AnyReader([path], default_typestore=bag.typestore()) as reader:
             counts = {c.topic: c.msgcount for c in reader.connections}
-            conns = [c for c in reader.connections if c.topic in _TOPICS
-                     and c.msgtype == contract.TOPIC_TYPES[c.topic]]
+            n = joint_count(counts)
+            if not 1 <= joint <= n:
+                raise AnalyzeError(f'joint {joint} of a bag of {n} joint(s): choose 1..{n}')
+            stiffness_topic = contract.joint_topic(contract.TOPIC_STIFFNESS, joint, n)
+            signals_topic = contract.joint_topic(contract.TOPIC_PPC_SIGNALS, joint, n)
+            topics = {contract.TOPIC_JOINT_STATES: contract.TOPIC_JOINT_STATES,
+                      stiffness_topic: contract.TOPIC_STIFFNESS,
+                      signals_topic: contract.TOPIC_PPC_SIGNALS,
+                      contract.TOPIC_VOLTAGE_COMMAND: contract.TOPIC_VOLTAGE_COMMAND}
+            xs, es, us = (slice(k * (joint - 1), k * joint) for k in (6, 3, 2))
+            conns = [c for c in reader.connections if c.topic in topics
+                     and c.msgtype == contract.TOPIC_TYPES[topics[c.topic]]]
             # messages(()) would mean every topic
             for conn, timestamp, raw in (reader.messages(conns) if conns else ()):
                 msg = reader.deserialize(raw, conn.msgtype)
                 recv = timestamp * 1e-9
                 try:
                     if conn.topic == contract.TOPIC_JOINT_STATES:
-                        x, effort = joint_state_to_arrays(msg)
-                        raw_states.append((stamp_ns(msg), recv, x, effort))
-                    elif conn.topic == contract.TOPIC_STIFFNESS:
+                        x, effort = joint_state_to_arrays(msg, n)
+                        raw_states.append((stamp_ns(msg), recv, x[xs], effort[es]))
+                    elif conn.topic == stiffness_topic:
                         stiff.append((recv, msg.data))
-                    elif conn.topic == contract.TOPIC_PPC_SIGNALS:
+                    elif conn.topic == signals_topic:
                         sig_rows.append((recv, signals_from_msg(msg)))
                     else:
-                        commands.append((recv, command_from_msg(msg)))
+                        commands.append((recv, command_from_msg(msg, n)[us]))
                 except MessageError:
                     rejected[conn.topic] = rejected.get(conn.topic, 0) + 1
     except AnalyzeError:
@@ -94,7 +120,7 @@ def load_bag(path):
     if rejected:
         notes.append(f'malformed messages skipped: {rejected}')
     data = {'path': str(path), 'receive_clock': _receive_clock(path), 'topic_counts': counts,
-            'rejected': rejected, 'notes': notes}
+            'rejected': rejected, 'notes': notes, 'joint': joint, 'joints': n}
     data.update(_states(raw_states, stiff, notes))
     data.update(_signals(sig_rows))
     data['command'] = np.array([c for _, c in commands], dtype=float).reshape(-1, 2)

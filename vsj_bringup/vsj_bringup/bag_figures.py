@@ -207,7 +207,7 @@ def build_figures(data, ppc=None):
     return figs
 
 
-def make_figures(data, out_dir, ppc=None):
+def make_figures(data, out_dir, ppc=None, suffix=''):
     """`build_figures` as PNG into out_dir (created); returns the paths in drawing order.
 
     Parameters
@@ -218,6 +218,9 @@ def make_figures(data, out_dir, ppc=None):
         Directory of the PNG files (FILE_STEM.png).
     ppc : PPCParams, optional
         M of each loop for the funnels (default Table II).
+    suffix : str
+        Appended to each file stem (FILE_STEM + suffix + '.png'; '_joint2' for one joint
+        of an arm).
 
     Returns
     -------
@@ -225,5 +228,5 @@ def make_figures(data, out_dir, ppc=None):
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    return [save_figure(fig, out_dir / f'{name}.png')
+    return [save_figure(fig, out_dir / f'{name}{suffix}.png')
             for name, fig in build_figures(data, ppc).items()]

@@ -175,3 +175,55 @@ def format_table(metrics):
                                              else str(value))
         lines.append(f'  {key:<{width}}  {text}')
     return '\n'.join(lines)
+
+
+# Of the contract keys, what the arm's value is over its joints (the rest: joint 1's, the
+# run's time base being one for all joints).
+_OVER_JOINTS = {'funnel_violations': sum, 'stiffness_min_nm_per_rad': min}
+_SHARED_KEYS = ('duration_s', 'control_rate_hz', 'steps', 'wall_time_s', 'real_time_factor')
+
+
+def combine_joints(per_joint):
+    """metrics.json of n joints from the `compute_metrics` of each: the keys of
+    docs/contract.md over the joints first (funnel_violations summed, the maxima the largest
+    of the joints, stiffness_min the smallest; the time base joint 1's), then `joints`: each
+    joint's metrics (`joint` 1..n, without `messages`), `messages` and the notes of all
+    (prefixed `joint i:`). A key null for some joint is null."""
+    m = {}
+    for key in CONTRACT_KEYS:
+        values = [jm.get(key) for jm in per_joint]
+        if key in _SHARED_KEYS:
+            m[key] = values[0]
+        elif any(v is None for v in values):
+            m[key] = None
+        else:
+            m[key] = _OVER_JOINTS.get(key, max)(values)
+    m['joint_count'] = len(per_joint)
+    m['joints'] = [{'joint': i, **{k: v for k, v in jm.items() if k != 'messages'}}
+                   for i, jm in enumerate(per_joint, 1)]
+    m['messages'] = per_joint[0].get('messages', {})
+    m['notes'] = [f'joint {i}: {note}' for i, jm in enumerate(per_joint, 1)
+                  for note in jm.get('notes', ())]
+    return m
+
+
+def format_joints_table(metrics):
+    """The per-joint metrics of `combine_joints` (funnels held, the worst |e/rho| of each
+    loop, the output errors and voltages) as an aligned text table, one column per joint."""
+    joints = metrics['joints']
+    rows = [('funnels held', ['yes' if jm.get('funnel_violations') == 0 else 'NO'
+                              for jm in joints]),
+            ('funnel_violations', [jm.get('funnel_violations') for jm in joints])]
+    rows += [(f'max_ratio_{loop}', [(jm.get('max_ratio_per_loop') or {}).get(loop)
+                                    for jm in joints]) for loop in contract.PPC_LOOPS]
+    rows += [(key, [jm.get(key) for jm in joints]) for key in CONTRACT_KEYS[6:]]
+    width = max(len(k) for k, _ in rows)
+
+    def text(value):
+        return 'null' if value is None else (f'{value:.6g}' if isinstance(value, float)
+                                             else str(value))
+    lines = [f'  {"":<{width}}  ' + '  '.join(f'{"joint " + str(jm["joint"]):>12}'
+                                               for jm in joints)]
+    lines += [f'  {key:<{width}}  ' + '  '.join(f'{text(v):>12}' for v in values)
+              for key, values in rows]
+    return '\n'.join(lines)

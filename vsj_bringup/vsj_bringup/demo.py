@@ -15,6 +15,9 @@ the analysis (`--no-progress` hides it); the last lines (stderr) name the bag an
 metrics.json (`data: ...`) and every figure (`figures: ...`; the figures of
 `vsj_bringup.bag_figures`, funnels with M from the scenario's ppc_params). An existing DIR/bag
 is refused unless --overwrite (then DIR/bag, DIR/metrics.json and DIR/figures are replaced).
+A scenario whose sim_params have `joints: N` (config/scenario_arm.yaml, the two-joint arm)
+records the per-joint topics of N joints and is analysed per joint (vsj_bringup.analyze:
+metrics.json with each joint's metrics under `joints`, figures *_joint<i>.png).
 """
 import argparse
 import json
@@ -25,11 +28,10 @@ import time
 
 import yaml
 
-from vsj_bringup.analyze import (analyze, format_paper_claims, format_table, paper_claims,
-                                 written)
+from vsj_bringup.analyze import (analyze, format_metrics, format_paper_claims, paper_claims,
+                                 ppc_per_joint, written)
 from vsj_msgs_py.env import EXECUTORS, make_executor, use_localhost_discovery
 from vsj_msgs_py.params import load_params_file
-from vsj_ppc_ros.law import PPCParams
 from vsj_studies.report import add_progress_argument, print_written, progress_bar
 
 
@@ -76,13 +78,14 @@ def run_scenario(sc, out_dir, realtime=False, executor_kind='events', progress=T
         sim_values['voltage_limit'] = ppc_values['voltage_limit'] = float(sc['voltage_limit'])
     ppc_values['use_sim_time'] = not realtime
     ref_values = {'duration': duration + 1.0, **(sc.get('reference') or {})}
+    joints = int(sim_values.get('joints', 1))
 
     context = rclpy.Context()
     rclpy.init(context=context)
     executor = make_executor(executor_kind, context)
     nodes = []
     try:
-        recorder = BagRecorder(os.path.join(out_dir, 'bag'), context=context,
+        recorder = BagRecorder(os.path.join(out_dir, 'bag'), context=context, joints=joints,
                                parameter_overrides=_overrides({'use_sim_time': not realtime}))
         nodes.append(recorder)
         sim = VsjSimNode(context=context, parameter_overrides=_overrides(sim_values))
@@ -117,7 +120,7 @@ def run_scenario(sc, out_dir, realtime=False, executor_kind='events', progress=T
             node.destroy_node()          # the recorder closes its bag here
         executor.shutdown()
         rclpy.try_shutdown(context=context)
-    ppc = PPCParams.from_yaml(sc['ppc_params']) if sc.get('ppc_params') else None
+    ppc = ppc_per_joint(sc['ppc_params']) if sc.get('ppc_params') else None
     return analyze(os.path.join(out_dir, 'bag'), out_dir, wall_time_s=wall, ppc=ppc,
                    progress=progress)
 
@@ -163,7 +166,7 @@ def main(args=None):
         with open(os.path.join(opts.out, 'metrics.json'), 'w', encoding='utf-8') as fh:
             json.dump(metrics, fh, indent=2)
             fh.write('\n')
-    print(format_table(metrics))
+    print(format_metrics(metrics))
     if sc['paper_claims']:
         print(f'vsj-demo: the run beside the paper (Section IV, Figs. 5-7; '
               f'{sc["rate_hz"]:g} Hz, supply {sc.get("voltage_limit", "from the parameter files")}'

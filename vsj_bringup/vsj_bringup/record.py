@@ -1,6 +1,7 @@
 """`vsj-record`: record the contract topics into a rosbag2 bag (MCAP or sqlite3) via rosbags.
 
-    vsj-record -o DIR [--storage mcap|sqlite3] [--topics T ...] [--flush-period S] [--ros-args ...]
+    vsj-record -o DIR [--storage mcap|sqlite3] [--topics T ...] [--joints N] [--flush-period S]
+               [--ros-args ...]
     vsj-record --recover DIR       # make a bag readable again after the recorder was SIGKILLed
 
 * Subscriptions take the serialized CDR bytes (`raw=True`): nothing is deserialized or
@@ -77,6 +78,19 @@ _WITH_INFO = inspect.Signature([inspect.Parameter(p, inspect.Parameter.POSITIONA
                                 for p in ('data', 'info')])
 
 
+def contract_topics(n=1):
+    """{topic: contract topic} of n joints: every contract topic, a per-joint one
+    (contract.PER_JOINT_TOPICS) as its n topics (contract.joint_topic: /vsj/stiffness_1 ...)
+    with the type and QoS of the contract topic it is one joint's of."""
+    out = {}
+    for topic in contract.TOPIC_TYPES:
+        if topic in contract.PER_JOINT_TOPICS:
+            out.update({contract.joint_topic(topic, i, n): topic for i in range(1, n + 1)})
+        else:
+            out[topic] = topic
+    return out
+
+
 class RecorderError(RuntimeError):
     """The bag cannot be written or recovered (message names the path)."""
 
@@ -132,7 +146,8 @@ class BagRecorder(Node):
     """Records topics into a new rosbag2 bag at `output` (see the module docstring).
 
     output: bag directory (must not exist); storage: 'mcap' | 'sqlite3'; topics: names to
-    record (default: every contract topic); flush_period_s: SIGKILL loss bound [s].
+    record (default: every contract topic of `joints` joints, `contract_topics`);
+    flush_period_s: SIGKILL loss bound [s].
     Node keyword arguments (context, parameter_overrides, ...) pass through, so the recorder
     runs in-process next to other nodes in one executor. Call `drain(executor)` and then
     `close()` (or `destroy_node()`) from the executor's thread when done; the flush timer
@@ -140,7 +155,7 @@ class BagRecorder(Node):
     """
 
     def __init__(self, output, storage='mcap', topics=None, flush_period_s=FLUSH_PERIOD_S,
-                 node_name='vsj_record', **node_kwargs):
+                 node_name='vsj_record', joints=1, **node_kwargs):
         writer = open_writer(output, storage)
         try:
             super().__init__(node_name, **node_kwargs)
@@ -155,10 +170,12 @@ class BagRecorder(Node):
         self._sim_time = self.get_parameter('use_sim_time').value
         writer.set_custom_data(CUSTOM_CLOCK_KEY, 'ros' if self._sim_time else 'system')
         self._pending = set()
-        for topic in (contract.TOPIC_TYPES if topics is None else topics):
-            if topic in contract.TOPIC_TYPES:
-                self._record(topic, contract.TOPIC_TYPES[topic],
-                             [rosbags_qos(qos.TOPIC_QOS[topic])], RECORD_QOS)
+        known = contract_topics(joints)
+        for topic in (known if topics is None else topics):
+            if topic in known:
+                base = known[topic]
+                self._record(topic, contract.TOPIC_TYPES[base],
+                             [rosbags_qos(qos.TOPIC_QOS[base])], RECORD_QOS)
             else:
                 self._pending.add(self.resolve_topic_name(topic))
         steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -406,6 +423,9 @@ def _parse(argv):
     parser.add_argument('--storage', choices=sorted(STORAGES), default='mcap')
     parser.add_argument('--topics', nargs='+', metavar='TOPIC',
                         help='topics to record (default: all contract topics)')
+    parser.add_argument('--joints', type=int, default=1, metavar='N',
+                        help='the contract topics of N joints (per-joint topics '
+                        '/vsj/stiffness_1 ...; default 1)')
     parser.add_argument('--flush-period', type=float, default=FLUSH_PERIOD_S, metavar='S',
                         help='hand data to the OS every S seconds: bounds the SIGKILL loss '
                         f'(default {FLUSH_PERIOD_S})')
@@ -440,7 +460,8 @@ def main(args=None):
     drained = 0
     executor = SingleThreadedExecutor()
     try:
-        node = BagRecorder(opts.output, opts.storage, opts.topics, opts.flush_period)
+        node = BagRecorder(opts.output, opts.storage, opts.topics, opts.flush_period,
+                           joints=opts.joints)
         executor.add_node(node)
         while not stop:
             executor.spin_once(timeout_sec=0.1)
