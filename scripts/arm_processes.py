@@ -5,7 +5,8 @@
 
 Starts `vsj-sim --ros-args --params-file config/arm_2dof.yaml -p mode:=lockstep`,
 `vsj-ppc --ros-args --params-file config/ppc_arm_2dof.yaml -p use_sim_time:=true` and
-`vsj-reference --ros-args -p profile:=arm` as separate processes (localhost discovery, its own
+`vsj-reference --ros-args -p profile:=arm` (started once this process hears the controller's
+signals, so that it sees every step) as separate processes (localhost discovery, its own
 ROS_DOMAIN_ID), listens to each joint's /vsj/ppc/signals_<i> from this process for
 --duration simulated seconds, and prints per joint the worst |e|/rho of every loop, the
 output errors against Table II's rho(t) (q, theta_k), the voltages and the violation count,
@@ -76,8 +77,11 @@ def main():
              f'{ROOT}/config/ppc_arm_2dof.yaml', '-p', 'use_sim_time:=true'],
             [f'{bindir}/vsj-reference', '--ros-args', '-p', 'profile:=arm', '-p',
              f'duration:={a.duration + 1}']]
+    # Simulator and controller first; the reference (which starts the loop: the controller
+    # activates on it) only once this monitor hears both signal topics, so that no step is
+    # missed.
     procs = [subprocess.Popen(c, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-             for c in cmds]
+             for c in cmds[:2]]
     rows = {i: [] for i in range(1, JOINTS + 1)}
     context = rclpy.Context()
     rclpy.init(context=context)
@@ -92,6 +96,13 @@ def main():
                 QoSProfile(depth=100000, reliability=ReliabilityPolicy.RELIABLE))
         ex = SingleThreadedExecutor(context=context)
         ex.add_node(node)
+        topics = [contract.joint_topic(contract.TOPIC_PPC_SIGNALS, i, JOINTS) for i in rows]
+        ready = time.monotonic() + 60.0
+        while (any(node.count_publishers(t) == 0 for t in topics)
+               and time.monotonic() < ready):
+            ex.spin_once(timeout_sec=0.1)
+        procs.append(subprocess.Popen(cmds[2], stdout=subprocess.DEVNULL,
+                                      stderr=subprocess.DEVNULL))
         deadline = time.monotonic() + 60 + 40 * a.duration * a.rate / 10000
 
         def done():
