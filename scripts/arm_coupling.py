@@ -2,7 +2,7 @@
 Monte Carlo of issue 24 (docs/studies.md, "The arm: coupling and Monte Carlo").
 
     .venv/bin/python scripts/arm_coupling.py [--config config/ppc_arm_2dof.yaml]
-        [--runs 200] [--seeds 4] [--noise 1e-9]
+        [--runs 200] [--seeds 4] [--noise 1e-9] [--motors | --no-motors]
 
 Each joint's law the gains of the arm config (`joint_<i>.*` of vsj-ppc with joints: 2), 1 kHz, +-24 V, 10 s, the
 arm's default reference (`scenarios.PAPER_ARM_REFERENCE`), every arm from rest at the
@@ -14,8 +14,11 @@ start is not what is varied), exact sensing with seeded noise (--noise [rad], 10
     earliest time), as the tip payload grows;
   * link-2 inertia sweep: the same as I_2 (about its centre of mass) is scaled;
   * the Monte Carlo: --runs arms, each link's m, l, lc, I drawn uniformly within +-20 %
-    (lc kept below l), payload U[0, 0.2] kg; the motors Table I's (the batch takes one
-    motor set per joint for every arm).
+    (lc kept below l), payload U[0, 0.2] kg; with --motors (the default) each arm's motors
+    too, per joint, by the one-joint Monte Carlo's draw (`plants.perturbed_plants`: every
+    Table I entry but Delta and n within +-20 %, the stops kept; one draw per joint per
+    arm, seeded apart from the links' so --no-motors gives the same links with Table I
+    motors).
 """
 import argparse
 from collections import Counter
@@ -28,6 +31,7 @@ from vsj_sim_ros import arm
 from vsj_studies import batch
 from vsj_studies.envelope_mc import wilson
 from vsj_studies.montecarlo import noise_vector
+from vsj_studies.plants import perturbed_plants
 
 RATE = 1000.0       # [Hz]
 VLIM = 24.0         # [V]
@@ -36,25 +40,25 @@ PAYLOADS = (0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5)      # [kg]
 I2_SCALES = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0)
 SPREAD = 0.2
 PAYLOAD_MAX = 0.2    # [kg] of the Monte Carlo
+MOTOR_SEEDS = (241, 242)     # perturbed_plants seeds of joint 1's and joint 2's motors
 
 
-def equilibria(plants):
-    """(B, 12) rest states at the gravity equilibrium of each arm's own links."""
-    return np.array([arm.arm_gravity_equilibrium(arm.ARM_INITIAL_Q, arm.ARM_INITIAL_THETA_K,
-                                                 p)[0] for p in plants])
-
-
-def stacked(plants):
-    """One ArmParams with (B,) link fields from B ArmParams."""
+def stacked(plants, motors=None):
+    """One ArmParams with (B,) link fields from B ArmParams; motors: per joint a VSAParams
+    of (B,) fields (None: Table I's)."""
     fields = ('m', 'l', 'lc', 'I', 'C')
     return arm.ArmParams(**{f: tuple(np.array([getattr(p, f)[j] for p in plants])
                                      for j in range(2)) for f in fields},
-                         payload_mass=np.array([p.payload_mass for p in plants]))
+                         payload_mass=np.array([p.payload_mass for p in plants]),
+                         motors=motors)
 
 
-def run(joints, plants, noise, seed):
-    res = batch.simulate(batch.arm_ppc(joints, arms=len(plants)), stacked(plants),
-                         rate_hz=RATE, duration=DURATION, x0=equilibria(plants),
+def run(joints, plants, noise, seed, motors=None):
+    """Every arm from rest at the gravity equilibrium of its own links and motors."""
+    plant = stacked(plants, motors)
+    x0 = arm.arm_gravity_equilibrium(arm.ARM_INITIAL_Q, arm.ARM_INITIAL_THETA_K, plant)[0]
+    res = batch.simulate(batch.arm_ppc(joints, arms=len(plants)), plant,
+                         rate_hz=RATE, duration=DURATION, x0=x0,
                          voltage_limit=VLIM, early_stop=True, n=len(plants),
                          noise_std=noise_vector(noise) if noise else None,
                          noise_seed=seed, engine='numpy')
@@ -81,6 +85,8 @@ def main(args=None):
     ap.add_argument('--runs', type=int, default=200)
     ap.add_argument('--seeds', type=int, default=4)
     ap.add_argument('--noise', type=float, default=1e-9, help='[rad]')
+    ap.add_argument('--motors', action=argparse.BooleanOptionalAction, default=True,
+                    help="Monte Carlo: draw each arm's motors too (--no-motors: links only)")
     a = ap.parse_args(args)
     joints = PPCParams.joints_from_mapping(load_params_file(a.config, 'vsj_ppc'), 2)
     base = arm.ARM_DEFAULT
@@ -101,7 +107,10 @@ def main(args=None):
         draw['lc'] = tuple(min(v * (1.0 + SPREAD * rng.uniform(-1.0, 1.0)), 0.95 * l)
                            for v, l in zip(base.lc, draw['l']))
         plants.append(base.replace(payload_mass=rng.uniform(0.0, PAYLOAD_MAX), **draw))
-    line(f'Monte Carlo, {a.runs} arms', *run(joints, plants, a.noise, 3))
+    motors = (tuple(perturbed_plants(a.runs, SPREAD, seed)[0] for seed in MOTOR_SEEDS)
+              if a.motors else None)
+    line(f'Monte Carlo, {a.runs} arms' + (', motors' if a.motors else ''),
+         *run(joints, plants, a.noise, 3, motors))
 
 
 if __name__ == '__main__':

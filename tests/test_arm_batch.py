@@ -133,11 +133,9 @@ def test_a_batch_of_arms_equals_each_arm_alone():
     np.testing.assert_array_equal(split.trace['u_m'], res.trace['u_m'])
 
 
-def test_early_stop_stops_the_whole_arm_and_compaction_keeps_whole_arms(monkeypatch):
-    # ppc_1khz_robust (no filter, no integral: the batch compacts) breaks every arm early:
-    # arm 1 (payload 0.5) at joint 1 first, arm 0 (payload 0) at joint 2's q funnel last.
-    ppc = config('ppc_1khz_robust.yaml')
-    payloads = np.array([0.0, 0.5, 2.0])
+def early_stop_each_arm_alone(monkeypatch, ppc, plant, alone, spec):
+    """The batch of plant's arms with early stop: compaction drops whole arms only, and each
+    arm b equals the batch of alone(b) (its ArmParams) bit for bit. Returns the result."""
     compactions = []
     original = BatchLoop._compact
 
@@ -146,18 +144,27 @@ def test_early_stop_stops_the_whole_arm_and_compaction_keeps_whole_arms(monkeypa
         return original(self, loop, X)
 
     monkeypatch.setattr(BatchLoop, '_compact', counting)
-    spec = dict(rate_hz=RATE, duration=0.2, early_stop=True)
-    res = batch.simulate(ppc, ArmParams(payload_mass=payloads), **spec)
+    res = batch.simulate(ppc, plant, early_stop=True, **spec)
     assert compactions and all(c % 2 == 0 for c in compactions)
-    for b in range(3):
+    for b in range(res.arms):
         rows = [2 * b, 2 * b + 1]
-        assert not np.isnan(res.stopped_at[rows[0]])
-        assert res.stopped_at[rows[0]] == res.stopped_at[rows[1]]
-        one = batch.simulate(ppc, ArmParams(payload_mass=float(payloads[b])), **spec)
+        np.testing.assert_array_equal(res.stopped_at[rows[0]], res.stopped_at[rows[1]])
+        one = batch.simulate(ppc, alone(b), early_stop=True, **spec)
         np.testing.assert_array_equal(res.stopped_at[rows], one.stopped_at)
         np.testing.assert_array_equal(res.x_final[rows], one.x_final)
         for loop in one.max_ratio:
             np.testing.assert_array_equal(res.max_ratio[loop][rows], one.max_ratio[loop])
+    return res
+
+
+def test_early_stop_stops_the_whole_arm_and_compaction_keeps_whole_arms(monkeypatch):
+    # ppc_1khz_robust (no filter, no integral: the batch compacts) breaks every arm early:
+    # arm 1 (payload 0.5) at joint 1 first, arm 0 (payload 0) at joint 2's q funnel last.
+    payloads = np.array([0.0, 0.5, 2.0])
+    res = early_stop_each_arm_alone(
+        monkeypatch, config('ppc_1khz_robust.yaml'), ArmParams(payload_mass=payloads),
+        lambda b: ArmParams(payload_mass=float(payloads[b])), dict(rate_hz=RATE, duration=0.2))
+    assert not np.any(np.isnan(res.stopped_at))
     summary = res.arm_summary(0)
     assert not summary['held'] and not res.arm_ok.any()
     assert (summary['first_broken_joint'], summary['first_broken_loop']) == (2, 'q')
@@ -238,9 +245,9 @@ def test_arm_reference_rows_and_subsets():
 
 
 def test_unsupported_inputs_are_refused_by_name():
-    with pytest.raises(ValueError, match='voltage_limit per run'):
+    with pytest.raises(ValueError, match='one per joint row'):
         batch.simulate(ENVELOPE, ArmParams(), duration=0.01,
-                       voltage_limit=np.array([24.0, 12.0]))
+                       voltage_limit=np.array([24.0, 12.0, 6.0]))
     with pytest.raises(ValueError, match='x0 of shape'):
         batch.simulate(ENVELOPE, ArmParams(), duration=0.01, x0=model.PAPER_INITIAL_STATE[:5])
     with pytest.raises(ValueError, match='reference'):

@@ -17,7 +17,8 @@ about link i's centre of mass, l_ci [m] from joint i to it, C = diag(C_1, C_2) [
 
 State of N joints: x = (x_1, ..., x_N), x_i = (q_i, q_i', theta_i, theta_i', theta_k,i,
 theta_k,i') [rad, rad/s], 6N numbers; input u = (u_m1, u_k1, ..., u_mN, u_kN) [V], 2N.
-x of shape (6N,) or (B, 6N) for B arms at once, u (2N,) or (B, 2N).
+x of shape (6N,) or (B, 6N) for B arms at once, u (2N,) or (B, 2N); each arm may have its
+own links and motors (ArmParams fields (B,), one value per arm).
 
 The joints' eqs (7)-(10), the hard stop, the voltage saturation and the RK4 integrator are
 those of `vsj_sim_ros.model` (its `rk4_step` and `dynamics` with the links' accelerations
@@ -88,15 +89,17 @@ class ArmParams:
         + p l_N^2. With p = 0 the link is unchanged bit for bit.
     motors : tuple of N model.VSAParams, optional
         Joint i's motor, stiffness motor, stiffness geometry, supply and hard stops
-        (Table I each by default; float fields). Their link fields (M, m, l_c, C, g and g_l)
-        are NOT used: the links are the arm's.
+        (Table I each by default). A field is a float, or an array (B,) for B arms
+        simulated together (one value per arm). Their link fields (M, m, l_c, C, g and
+        g_l) are NOT used: the links are the arm's.
 
     Attributes
     ----------
     Derived on construction:
     m_eff, lc_eff, I_eff : tuples, the links with the payload folded in (primed above).
     joint_params : model.VSAParams whose fields are (N,) arrays, one entry per joint: the
-        motors as `model.rk4_step` takes them (used for N = 2).
+        motors as `model.rk4_step` takes them (used for N = 2); (B, N) arrays, arm b's
+        joints in row b, as soon as one motor field is per arm (B,).
     single : model.VSAParams of the one-joint model equal to an arm of N = 1 (the motor's
         fields, M = I_1' + m_1' l_c1'**2, m = m_1', l_c = l_c1', C = C_1, g = gravity).
     inertia_1, inertia_2, coupling, gravity_1, gravity_2 : the constants of M(q) and g(q)
@@ -141,8 +144,7 @@ class ArmParams:
         put('m_eff', tuple(m))
         put('lc_eff', tuple(lc))
         put('I_eff', tuple(inertia))
-        put('joint_params', VSAParams(**{name: np.array([getattr(j, name) for j in motors])
-                                         for name in PARAM_SPECS}))
+        put('joint_params', _joint_params(motors))
         put('single', motors[0].replace(M=inertia[0] + m[0] * lc[0] ** 2, m=m[0],
                                         l_c=lc[0], C=self.C[0], g=self.gravity)
             if n_links == 1 else None)
@@ -201,10 +203,15 @@ class ArmParams:
             if not isinstance(motor, VSAParams):
                 raise ValueError(f'motors[{i}] = {motor!r} refused: a model.VSAParams needed')
             for name in PARAM_SPECS:
-                if np.ndim(getattr(motor, name)) != 0:
-                    raise ValueError(f'parameter motors[{i}].{name} refused: a float needed '
-                                     '(per-arm motor parameters are not supported)')
+                if np.ndim(getattr(motor, name)) > 1:
+                    raise ValueError(f'parameter motors[{i}].{name} refused: a float or one '
+                                     'value per arm (B,) needed')
             motor.validate(prefix=f'motors[{i}].')
+        arms = {np.size(getattr(motor, name)) for motor in self.motors for name in PARAM_SPECS
+                if np.ndim(getattr(motor, name))}
+        if len(arms) > 1:
+            raise ValueError(f'motors: per-arm fields of {sorted(arms)} values refused: one '
+                             'value per arm, the same B arms for every field')
 
     @property
     def n_joints(self):
@@ -239,6 +246,17 @@ class ArmParams:
     def from_yaml(cls, path, node_name='vsj_sim', motors=None):
         """ArmParams from a ROS 2 params file (vsj_msgs_py.spec.load_params_file)."""
         return cls.from_mapping(load_params_file(path, node_name), motors)
+
+
+def _joint_params(motors):
+    """The joints' VSAParams as one, fields (N,) (all floats) or (B, N) (some per arm)."""
+    fields = {name: [getattr(j, name) for j in motors] for name in PARAM_SPECS}
+    if all(np.ndim(v) == 0 for values in fields.values() for v in values):
+        return VSAParams(**{name: np.array(values) for name, values in fields.items()})
+    arms = max(np.size(v) for values in fields.values() for v in values)
+    return VSAParams(**{name: np.stack([np.broadcast_to(np.asarray(v, dtype=float), (arms,))
+                                        for v in values], axis=-1)
+                        for name, values in fields.items()})
 
 
 ARM_DEFAULT = ArmParams()
@@ -436,18 +454,22 @@ def arm_gravity_equilibrium(q, theta_k, params=ARM_DEFAULT):
     At rest the links need tau_E = g(q), so theta_i = q_i + g_i(q) / sigma_i(theta_k,i)
     (eq 9); (7) and (8) give the holding voltages u_m,i = tau_E,i / k_theta,i and
     u_k,i = tau_R,i / k_k,i. theta_k is a float or one per joint (..., N), inside the hard
-    stops. Returns (x_eq (..., 6N), u_eq (..., 2N)); N = 1 is `model.gravity_equilibrium`.
+    stops. Returns (x_eq (..., 6N), u_eq (..., 2N)), one row per arm for B arms (per-arm
+    links or motors); N = 1 is `model.gravity_equilibrium`.
     """
     q = np.asarray(q, dtype=float)
     if params.n_joints == 1:
         x_eq, u_eq = model.gravity_equilibrium(q[..., 0], theta_k, params.single)
         return x_eq, u_eq
     jp = params.joint_params
+    tau_E = arm_gravity_torque(q, params)
+    # q (N,) against B arms ((B,) links or (B, N) motors): one row per arm
+    q = np.broadcast_to(q, np.broadcast_shapes(q.shape, tau_E.shape, np.shape(jp.K_E)))
+    tau_E = np.broadcast_to(tau_E, q.shape)
     theta_k = np.broadcast_to(np.asarray(theta_k, dtype=float), q.shape)
     if np.any(theta_k < jp.theta_k_min) or np.any(theta_k > jp.theta_k_max):
         raise ValueError(f'theta_k = {theta_k!r} rad is outside the hard stops '
                          f'[{jp.theta_k_min}, {jp.theta_k_max}] rad')
-    tau_E = arm_gravity_torque(q, params)
     theta = q + tau_E / stiffness(theta_k, jp.K_E, jp.Delta, jp.n)
     zeros = np.zeros_like(q)
     xj = np.stack([q, zeros, theta, zeros, theta_k, zeros], axis=-1)

@@ -25,8 +25,9 @@ processes (joblib, loky backend). Every run draws its sensor noise and late comm
 its own random streams (`streams`), so the results of a run are the same bits for any
 number of workers and any split, and a shard's draws cost what its own runs need.
 
-A batch of B two-joint arms: plant an arm.ArmParams (per-arm values floats or (B,)); the
-law and the per-run records work on its 2 B joint rows, row 2 b + j joint j + 1 of arm b
+A batch of B two-joint arms: plant an arm.ArmParams (per-arm values, links' and motors',
+floats or (B,)); the law and the per-run records work on its 2 B joint rows, row 2 b + j
+joint j + 1 of arm b
 (docs/studies.md "The arm in the batch"; `_arm_inputs`).
 
 This module is also the batch API in one namespace: besides `simulate`, the names the
@@ -81,9 +82,9 @@ def simulate(ppc=None, plant=model.TABLE_I, reference=None, spec=None, *, worker
         float or (2 B,) in joint-row order (`controllers.arm_ppc` builds them per joint).
     plant : VSAParams or ArmParams
         Plant parameters, fields float or (N,). An arm.ArmParams of two joints: N = B arms
-        (per-arm values float or (B,)), simulated as 2 B joint rows (row 2 b + j joint j + 1
-        of arm b; every array of the result, trace_runs and the envelopes are over these
-        rows, `BatchResult.arm_summary` per arm); reference 'paper' / None is then
+        (per-arm values, links' and motors', float or (B,)), simulated as 2 B joint rows
+        (row 2 b + j joint j + 1 of arm b; every array of the result, trace_runs and the
+        envelopes are over these rows, `BatchResult.arm_summary` per arm); reference 'paper' / None is then
         `scenarios.PAPER_ARM_REFERENCE`, else an `ArmReference` or a callable of (2 B,)
         arrays in row order; x0 (12,) or (B, 12) (the spec's default:
         arm.ARM_INITIAL_STATE); noise_std (6,) or (2 B, 6); command_delay per arm; spec.n
@@ -279,6 +280,7 @@ def _arm_inputs(ppc, plant, reference, spec, noisy):
     per_link = [v for f in ('m', 'l', 'lc', 'I', 'C') for v in getattr(plant, f)]
     sizes = ([max(1, np.size(v) // k) for v in controllers.values(ppc)]
              + [np.size(v) for v in per_link + [plant.gravity, plant.payload_mass]]
+             + [np.size(getattr(m, f)) for m in plant.motors for f in model.PARAM_SPECS]
              + [np.atleast_2d(x0).shape[0], ref_arms, max(1, noise_rows[0] // k)])
     arms = max(sizes) if spec.n is None else int(spec.n)
     if isinstance(reference, ArmReference):

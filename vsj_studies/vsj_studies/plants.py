@@ -1,9 +1,10 @@
 """Plants per run: VSAParams whose fields are floats or (N,) arrays, and perturbed sets.
 
 A batch of B arms (plant an arm.ArmParams of N = 2 joints, per-arm values floats or (B,)
-arrays) is a batch of N B joint rows, row N b + j joint j + 1 of arm b: `joints_of`,
-`plant_step` (the one place where the rows of an arm are coupled), `subset_plant` (whole
-arms), `with_supply` and `row_voltage_limit` take both kinds of plant.
+arrays, the links' and each joint's motor fields alike) is a batch of N B joint rows, row
+N b + j joint j + 1 of arm b: `joints_of`, `plant_step` (the one place where the rows of an
+arm are coupled), `subset_plant` (whole arms), `with_supply` and `row_voltage_limit` take
+both kinds of plant.
 """
 import math
 
@@ -43,8 +44,17 @@ def subset_plant(plant, idx):
         return plant.replace(**{f: tuple(take(v, arms) for v in getattr(plant, f))
                                 for f in ('m', 'l', 'lc', 'I', 'C')},
                              gravity=take(plant.gravity, arms),
-                             payload_mass=take(plant.payload_mass, arms))
-    return model.VSAParams(**{f: take(getattr(plant, f), idx) for f in model.PARAM_SPECS})
+                             payload_mass=take(plant.payload_mass, arms),
+                             motors=tuple(_subset_params(m, arms) for m in plant.motors))
+    return _subset_params(plant, idx)
+
+
+def _subset_params(params, idx):
+    """A model.VSAParams of the runs idx: array fields indexed, floats kept (the same
+    object when every field is a float)."""
+    if all(np.ndim(getattr(params, f)) == 0 for f in model.PARAM_SPECS):
+        return params
+    return model.VSAParams(**{f: take(getattr(params, f), idx) for f in model.PARAM_SPECS})
 
 
 def plant_step(x, u, h, plant, substeps=1):
@@ -66,21 +76,27 @@ def plant_step(x, u, h, plant, substeps=1):
 
 
 def with_supply(plant, voltage_limit):
-    """The plant with its supply at voltage_limit [V]: every motor's of an ArmParams (a float
-    only: per-arm motor parameters are not supported)."""
+    """The plant with its supply at voltage_limit [V]: every motor's of an ArmParams (a float,
+    or one per joint row (N B,): row N b + j is joint j + 1 of arm b)."""
     if not isinstance(plant, arm.ArmParams):
         return plant.replace(voltage_limit=voltage_limit)
-    if np.ndim(voltage_limit):
-        raise ValueError('voltage_limit per run is not supported for the arm (ArmParams): '
-                         'one float for every motor of every arm')
-    return plant.replace(motors=tuple(m.replace(voltage_limit=float(voltage_limit))
-                                      for m in plant.motors))
+    k = plant.n_joints
+    if np.ndim(voltage_limit) == 0:
+        per_joint = [float(voltage_limit)] * k
+    elif np.size(voltage_limit) % k:
+        raise ValueError(f'voltage_limit of {np.size(voltage_limit)} values for the arm '
+                         f'(ArmParams): a float, or one per joint row ({k} per arm)')
+    else:
+        per_joint = list(np.reshape(np.asarray(voltage_limit, dtype=float), (-1, k)).T)
+    return plant.replace(motors=tuple(m.replace(voltage_limit=v)
+                                      for m, v in zip(plant.motors, per_joint)))
 
 
 def row_voltage_limit(plant, n):
     """(n,) supply [V] of the n rows of a batch (an arm's: its motors', row by row)."""
     if isinstance(plant, arm.ArmParams):
-        return np.tile([m.voltage_limit for m in plant.motors], n // plant.n_joints)
+        k = plant.n_joints
+        return np.broadcast_to(plant.joint_params.voltage_limit, (n // k, k)).reshape(-1)
     return per_run(plant.voltage_limit, n)
 
 
