@@ -26,6 +26,7 @@ from vsj_bringup.harness import paper_trajectory_msg
 from vsj_bringup.procs import bin_path, stop
 from vsj_msgs_py import contract
 from vsj_msgs_py.env import close_executor, make_executor
+from vsj_ppc_ros.reference_node import PROFILES
 from vsj_sim_ros.model import PAPER_INITIAL_STATE
 
 RT_RATE, RT_VLIM, RT_PPC, RT_TUNED = realtime_config()
@@ -411,7 +412,7 @@ START_CASES = [
     ('vsj-sim', SIM_FILE, 'vsj_sim', 'sensor_noise_std', [-1.0, 0.0, 0.0, 0.0, 0.0, 0.0],
      'allowed 6 values'),
     ('vsj-reference', None, 'vsj_reference', 'profile', 'zigzag',
-     'one of paper | constant | sine | step'),
+     'one of ' + ' | '.join(PROFILES)),
     ('vsj-reference', None, 'vsj_reference', 'theta_k_limits', [0.3, 2.6], '(0, 2.5) rad'),
     ('vsj-reference', None, 'vsj_reference', 'theta_k.offset', 2.6,
      'the actuator allows [0.3, 2.4] rad'),
