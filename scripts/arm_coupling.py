@@ -53,15 +53,16 @@ def stacked(plants, motors=None):
                          motors=motors)
 
 
-def run(joints, plants, noise, seed, motors=None):
-    """Every arm from rest at the gravity equilibrium of its own links and motors."""
+def run(joints, plants, noise, seed, motors=None, rate=RATE, **fields):
+    """Every arm from rest at the gravity equilibrium of its own links and motors; fields:
+    further BatchSpec fields (command_delay, encoder_resolution, ...)."""
     plant = stacked(plants, motors)
     x0 = arm.arm_gravity_equilibrium(arm.ARM_INITIAL_Q, arm.ARM_INITIAL_THETA_K, plant)[0]
     res = batch.simulate(batch.arm_ppc(joints, arms=len(plants)), plant,
-                         rate_hz=RATE, duration=DURATION, x0=x0,
+                         rate_hz=rate, duration=DURATION, x0=x0,
                          voltage_limit=VLIM, early_stop=True, n=len(plants),
                          noise_std=noise_vector(noise) if noise else None,
-                         noise_seed=seed, engine='numpy')
+                         noise_seed=seed, engine='numpy', **fields)
     arms = [res.arm_summary(b) for b in range(res.arms)]
     firsts = Counter((s['first_broken_joint'], s['first_broken_loop']) for s in arms
                      if not s['held'])

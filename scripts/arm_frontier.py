@@ -19,31 +19,16 @@ import numpy as np
 from vsj_msgs_py.spec import load_params_file
 from vsj_ppc_ros.law import PPCParams
 from vsj_sim_ros import arm
-from vsj_studies import batch
-from vsj_studies.montecarlo import noise_vector
 
-from arm_coupling import equilibria, line, stacked
+from arm_coupling import DURATION, VLIM, line, run
 
-VLIM = 24.0         # [V]
-DURATION = 10.0     # [s]
 RATES = (500.0, 2000.0)                       # [Hz]
 DELAYS_MS = (0.5, 1.0, 1.5, 2.0, 2.5)         # [ms]
 NOISES = (1e-7, 1e-6, 1e-5, 1e-4)             # [rad]
 
 
 def cell(joints, plants, rate=1000.0, noise=1e-9, **fields):
-    res = batch.simulate(batch.arm_ppc(joints, arms=len(plants)), stacked(plants),
-                         rate_hz=rate, duration=DURATION, x0=equilibria(plants),
-                         voltage_limit=VLIM, early_stop=True, n=len(plants),
-                         noise_std=noise_vector(noise), noise_seed=5, engine='numpy',
-                         **fields)
-    arms = [res.arm_summary(b) for b in range(res.arms)]
-    firsts = {}
-    for s in arms:
-        if not s['held']:
-            key = (s['first_broken_joint'], s['first_broken_loop'])
-            firsts[key] = firsts.get(key, 0) + 1
-    return res.arm_ok, firsts, [s['first_broken_t_s'] for s in arms if not s['held']]
+    return run(joints, plants, noise, 5, rate=rate, **fields)
 
 
 def main(args=None):

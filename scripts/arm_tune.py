@@ -7,7 +7,9 @@ evolution over both joints' loops at once, on the arm in the batch.
 
 Each joint's law is searched in `tune_space.Space` (the quantities and boxes of vsj-tune;
 the integral extension's k_I and the sensing policies of --start carried, not searched), both
-joints from --start's gains. A candidate is scored as vsj-tune scores one (`tune.run_scores`
+joints from --start's gains (a one-joint params file, or an arm config with joints: 2 and
+joint_<i>.*). --delays-ms runs every payload under each constant command delay, and
+--encoder-bits b once more with b-bit encoders and differenced velocities. A candidate is scored as vsj-tune scores one (`tune.run_scores`
 per joint row, the arm's the worse of its two joints, `tune.candidate_score` over the
 scenarios): the arm's default reference (`scenarios.PAPER_ARM_REFERENCE`) from rest at the
 gravity equilibrium of q = (1.0, 0.5) rad for each payload of --payloads [kg], the nominal
@@ -22,7 +24,7 @@ import dataclasses
 import numpy as np
 from scipy.optimize import differential_evolution
 
-from vsj_msgs_py.spec import write_params_file
+from vsj_msgs_py.spec import load_params_file, write_params_file
 from vsj_ppc_ros import schema
 from vsj_ppc_ros.law import LOOP_FIELDS, PPCParams
 from vsj_sim_ros import arm
@@ -72,17 +74,25 @@ def main(args=None):
     ap.add_argument('--scale', type=float, default=0.3, help='initial box half-width x2')
     ap.add_argument('--payloads', default='0,0.1,0.2', help='[kg], comma list')
     ap.add_argument('--duration', type=float, default=10.0, help='[s]')
+    ap.add_argument('--delays-ms', default='0',
+                    help='constant command delays [ms], comma list: every payload is run '
+                         'with each')
+    ap.add_argument('--encoder-bits', type=int, default=0,
+                    help='also run every payload with b-bit encoders and differenced '
+                         'velocities, no delay (0: not)')
     a = ap.parse_args(args)
-    start = dataclasses.replace(PPCParams.from_yaml(a.start), on_violation='continue')
+    mapping = load_params_file(a.start, 'vsj_ppc')
+    starts = PPCParams.joints_from_mapping(mapping, int(mapping.get('joints', 1)))
+    starts = [dataclasses.replace(p, on_violation='continue') for p in starts * 2][:2]
+    start = starts[0]
     policies = {k: getattr(start, k) for k in SENSING_POLICIES}
-    space = Space(base={k: [getattr(lp, f) for f in ('rho_0', 'rho_inf', 'l', 'M', 'a',
-                                                     'kappa')]
-                        for k, lp in start.loops.items()},
+    gains = ('rho_0', 'rho_inf', 'l', 'M', 'a', 'kappa')
+    space = Space(base={k: [getattr(lp, f) for f in gains] for k, lp in start.loops.items()},
                   rate_hz=RATE, policies=policies)
     d = space.n
-    z_start = space.encode({k: [getattr(lp, f) for f in ('rho_0', 'rho_inf', 'l', 'M', 'a',
-                                                        'kappa')]
-                            for k, lp in start.loops.items()})
+    z_start = np.concatenate([space.encode({k: [getattr(lp, f) for f in gains]
+                                            for k, lp in p.loops.items()}) for p in starts])
+    delays = [float(v) * 1e-3 for v in a.delays_ms.split(',')]
     payloads = [float(v) for v in a.payloads.split(',')]
     s = len(payloads)
     best = {'f': np.inf, 'z': None}
@@ -97,12 +107,20 @@ def main(args=None):
             zs = zs.T
         p_count = zs.shape[1]
         p1, p2 = params(zs)
-        plant, x0 = scenarios(payloads, p_count)
-        res = batch.simulate(joint_rows(p1, p2, s), plant, rate_hz=RATE,
-                             duration=a.duration, x0=x0, voltage_limit=VLIM, early_stop=True,
-                             n=p_count * s, engine='numpy')
-        sc = run_scores(res, a.duration).reshape(-1, 2).max(axis=1).reshape(p_count, s)
-        f = candidate_score(sc)
+        conditions = [dict(command_delay=np.tile(np.repeat(delays, s), p_count))]
+        if a.encoder_bits:
+            conditions.append(dict(encoder_resolution=[2 * np.pi / 2 ** a.encoder_bits] * 3,
+                                   velocity_source='difference'))
+        scores = []
+        for c in conditions:
+            m = s * len(delays) if 'command_delay' in c else s
+            plant, x0 = scenarios(payloads * (m // s), p_count)
+            res = batch.simulate(joint_rows(p1, p2, m), plant, rate_hz=RATE,
+                                 duration=a.duration, x0=x0, voltage_limit=VLIM,
+                                 early_stop=True, n=p_count * m, engine='numpy', **c)
+            scores.append(run_scores(res, a.duration).reshape(-1, 2).max(axis=1)
+                          .reshape(p_count, m))
+        f = candidate_score(np.concatenate(scores, axis=1))
         i = int(np.argmin(f))
         if f[i] < best['f']:
             best['f'], best['z'] = float(f[i]), zs[:, i].copy()
@@ -112,15 +130,15 @@ def main(args=None):
         print(f'generation best {best["f"]:.4f}', flush=True)
 
     rng = np.random.default_rng(a.seed)
-    init = np.clip(np.concatenate([z_start, z_start])[None, :]
-                   + (rng.random((a.popsize, 2 * d)) - 0.5) * a.scale, 0.0, 1.0)
-    init[0] = np.concatenate([z_start, z_start])
+    init = np.clip(z_start[None, :] + (rng.random((a.popsize, 2 * d)) - 0.5) * a.scale,
+                   0.0, 1.0)
+    init[0] = z_start
     print(f'start score {objective(init[:1].T)[0]:.4f}', flush=True)
     differential_evolution(objective, [(0.0, 1.0)] * (2 * d), maxiter=a.maxiter, tol=0.0,
                            atol=0.0, mutation=(0.5, 1.0), recombination=0.7, polish=False,
                            updating='deferred', vectorized=True, rng=a.seed, init=init,
                            callback=callback)
-    joints = [dataclasses.replace(p, on_violation=PPCParams.from_yaml(a.start).on_violation)
+    joints = [dataclasses.replace(p, on_violation=mapping.get('on_violation', 'continue'))
               for p in params(best['z'])]
     values = {'joints': 2}
     for i, p in enumerate(joints, start=1):
