@@ -401,9 +401,15 @@ def test_bag_recorded_while_the_nodes_ran_as_separate_processes(tmp_path):
             # before the controller has discovered this publisher.
             next_send = [0.0]
 
+            # The loop starts with the reference: only once the recorder is in the graph on
+            # the loop's topics too (a loaded host discovers it late: it missed 0.23 s).
+            watched = (contract.TOPIC_PPC_SIGNALS, contract.TOPIC_JOINT_STATES,
+                       contract.TOPIC_VOLTAGE_COMMAND)
+
             def running():
                 if not last_t and time.monotonic() >= next_send[0]:
-                    if pub.get_subscription_count() >= 2:         # controller + recorder
+                    if (pub.get_subscription_count() >= 2         # controller + recorder
+                            and all(node.count_subscribers(t) >= 2 for t in watched)):
                         pub.publish(reference)
                         next_send[0] = time.monotonic() + 1.0
                 return bool(last_t) and last_t[-1] >= 1.0
