@@ -26,10 +26,10 @@ from scipy.optimize import differential_evolution
 
 from vsj_msgs_py.spec import load_params_file, write_params_file
 from vsj_ppc_ros import schema
-from vsj_ppc_ros.law import LOOP_FIELDS, PPCParams
+from vsj_ppc_ros.law import PPCParams
 from vsj_sim_ros import arm
 from vsj_studies import batch
-from vsj_studies.controllers import policy_fields
+from vsj_studies.controllers import stack_ppc, subset_ppc, values
 from vsj_studies.tune import candidate_score, run_scores
 from vsj_studies.tune_space import SENSING_POLICIES, Space
 
@@ -40,28 +40,16 @@ VLIM = 24.0         # [V]
 def joint_rows(p1, p2, per_candidate):
     """PPCParams of the joint rows of P candidates x `per_candidate` arms from each joint's
     PPCParams with (P,) fields: arm b = c per_candidate + s, row 2 b + j (batch layout)."""
-    def rows(v1, v2):
-        v1, v2 = np.atleast_1d(np.asarray(v1, float)), np.atleast_1d(np.asarray(v2, float))
-        p = max(len(v1), len(v2))
-        v1, v2 = (np.repeat(np.broadcast_to(v, p), per_candidate) for v in (v1, v2))
-        out = np.column_stack((v1, v2)).ravel()
-        # one value for every row stays a float (settings the law takes for all at once)
-        return float(out[0]) if np.all(out == out[0]) else out
-    loops = {name: dataclasses.replace(lp, **{
-        f: rows(getattr(lp, f), getattr(p2.loops[name], f)) for f in LOOP_FIELDS})
-        for name, lp in p1.loops.items()}
-    return dataclasses.replace(p1, loops=loops, **{
-        f: rows(getattr(p1, f), getattr(p2, f)) for f in policy_fields(p1)})
+    count = max(np.size(v) for p in (p1, p2) for v in values(p))
+    return stack_ppc([subset_ppc(p, c) for c in range(count) for _ in range(per_candidate)
+                      for p in (p1, p2)])
 
 
 def scenarios(payloads, candidates):
     """Plant, x(0) of `candidates` x len(payloads) arms (payload fastest)."""
-    pay = np.tile(np.asarray(payloads, float), candidates)
-    plant = arm.ArmParams(payload_mass=pay)
-    x0 = np.array([arm.arm_gravity_equilibrium(arm.ARM_INITIAL_Q, arm.ARM_INITIAL_THETA_K,
-                                               arm.ArmParams(payload_mass=float(p)))[0]
-                   for p in payloads])
-    return plant, np.tile(x0, (candidates, 1))
+    plant = arm.ArmParams(payload_mass=np.tile(np.asarray(payloads, float), candidates))
+    x0 = arm.arm_gravity_equilibrium(arm.ARM_INITIAL_Q, arm.ARM_INITIAL_THETA_K, plant)[0]
+    return plant, x0
 
 
 def main(args=None):

@@ -33,7 +33,7 @@ from vsj_studies import streams
 from vsj_studies.closed_loop import ClosedLoop
 from vsj_studies.controllers import applied_limit, subset_ppc
 from vsj_studies.delays import DelayLine, DelayModel, constant_delays
-from vsj_studies.plants import joints_of, plant_step, subset_plant
+from vsj_studies.plants import arms_of_rows, joints_of, plant_step, subset_plant
 from vsj_studies.report import progress_bar
 from vsj_studies.results import BatchResult
 from vsj_studies.scenarios import subset_reference
@@ -102,7 +102,7 @@ def delay_line(spec, runs, joints=1):
         return None
     steps = spec.steps
     rows = len(runs)
-    runs = np.asarray(runs)[::joints] // joints      # the systems (arms), as is for joints 1
+    runs = arms_of_rows(runs, joints)                # the systems (arms), as is for joints 1
     m = len(runs)
     if isinstance(delay, DelayModel):
         if abs(delay.rate_hz - spec.rate_hz) > 1e-9 * delay.rate_hz:
