@@ -1,7 +1,7 @@
 """`vsj-live`: the loop's topics served to Foxglove over its WebSocket protocol.
 
     vsj-live [--host 127.0.0.1] [--port 8765] [--max-rate 100] [--reference-points 2000]
-             [--ros-args ...]
+             [--joints 1] [--link-lengths 0.4,0.3] [--ros-args ...]
 
 A ROS node that subscribes to the contract topics and forwards them through a
 foxglove-sdk WebSocket server (subprotocol `foxglove.sdk.v1`). Open Foxglove, connect to
@@ -24,6 +24,32 @@ finite number or null (JSON has no NaN); times are simulation time [s] as on the
 | `/vsj/live/scene` | `foxglove.SceneUpdate` (protobuf) | /vsj/joint_states | the three bodies (hub and arm), in `world`, posed by theta, q, theta_k |
 | `/vsj/live/status` | `vsj.LiveStatus` | the node, 1 Hz | messages forwarded, skipped by the rate limit, and rejected (malformed) per channel |
 
+N joints (`--joints N`, N >= 2, the arm of `vsj-sim -p joints:=N`; docs/contract.md "N
+joints"): the topics of joint i carry the suffix `_i`, and so do its channels and fields.
+Per-joint values are flat fields with the suffix (`q_1`, `q_2`: one plot path each, as the
+one-joint `q`), and per-joint topics one channel each with the one-joint schema. `--joints
+1` (the default) is the table above unchanged.
+
+| channel | schema | from | fields |
+|---|---|---|---|
+| `/vsj/joint_states` | `vsj.ArmJointState` | /vsj/joint_states (3N names `vsj_link_i`, `vsj_motor_i`, `vsj_stiffness_motor_i`) | `header.stamp`, `t` [s], `name`, `position`, `velocity`, `effort` (3N, contract order), and per joint `q_i`, `dq_i`, `theta_i`, `dtheta_i`, `theta_k_i`, `dtheta_k_i` [rad, rad/s], `tau_E_i`, `tau_m_i`, `tau_k_i` [Nm] |
+| `/vsj/stiffness_i` | `vsj.Stiffness` | /vsj/stiffness_i | `data` = sigma_i [Nm/rad] |
+| `/vsj/voltage_command` | `vsj.ArmVoltageCommand` | /vsj/voltage_command | `data` = [u_m_1, u_k_1, u_m_2, ...] (2N), `u_m_i`, `u_k_i` [V] |
+| `/vsj/reference` | `vsj.JointTrajectory` | /vsj/reference | as for one joint, `positions` keyed by the joint names (`vsj_link_i`, ...) |
+| `/vsj/reference/desired_i` | `vsj.DesiredValues` | /vsj/ppc/signals_i | joint i's `t`, `q_d`, `theta_k_d` [rad], `stiffness_d` [Nm/rad] |
+| `/vsj/ppc/signals_named_i` | `vsj.PpcSignals` | /vsj/ppc/signals_i | joint i's signals by label (the one-joint labels), `minus_rho_<loop>` |
+| `/vsj/live/tf` | `foxglove.FrameTransforms` (protobuf) | /vsj/joint_states | chained: `world` -> `vsj_link_1` (turned by q_1) -> `vsj_link_2` (at link 1's tip, turned by q_2) -> ... -> `vsj_tip`; joint i's `vsj_motor_i`, `vsj_stiffness_motor_i` under joint i's parent (`world`, `vsj_link_{i-1}`), at joint i, turned by theta_i, theta_k,i |
+| `/vsj/live/scene` | `foxglove.SceneUpdate` (protobuf) | /vsj/joint_states | the arm in `world`: per joint link i (a bar of `--link-lengths` l_i [m]) from joint i, and the motor and stiffness-motor hubs at joint i, as in the one-joint scene |
+| `/vsj/live/status` | `vsj.LiveStatus` | the node, 1 Hz | as for one joint (rejections keyed by the per-joint topic) |
+
+The arm's scene is in the x-z plane, z up: q_1 from the downward vertical, q_i relative to
+link i - 1 (vsj_sim_ros.arm), every bar hanging along -z at angle 0 and turned about +y
+(viewed from +y a positive angle turns counter-clockwise); joint i's motor arms turn by
+theta_i, theta_k,i relative to link i - 1, so the motor arm lies along link i when
+theta_i = q_i. `--link-lengths` defaults to the simulator's `links.l` for N = 2
+(vsj_sim_ros.arm, config/arm_2dof.yaml: 0.4,0.3 m) and is required for N >= 3.
+`config/foxglove_layout_arm.json` is the Foxglove layout of the two-joint arm.
+
 Load on the loop: every subscription is best-effort, keep-last depth 1 (compatible with
 the reliable publishers of the contract; a best-effort reader never makes a publisher wait)
 except `/vsj/reference`, which keeps its reliable profile (rare messages). A callback first
@@ -33,15 +59,19 @@ checks that a Foxglove client subscribes to the channel and that the channel's r
 node a callback and a time comparison per message. The log time of the Foxglove
 messages is the wall-clock time at forwarding (what Foxglove plots live data against).
 
-Bad input never stops the node: a malformed message (wrong lengths, missing joint, no
-labels, non-finite state) is counted by reason, reported on `/vsj/live/status` and as a
-throttled warning, and skipped.
+Bad input never stops the node: a malformed message (wrong lengths, missing joint, e.g. a
+one-joint state for `--joints 2`, no labels, non-finite state) is counted by reason,
+reported on `/vsj/live/status` and as a throttled warning, and skipped. Bad options
+(`--joints` < 1, `--link-lengths` not N positive numbers) are refused at start with exit
+code 2 and a message naming the option, its value and the allowed range.
 
-The conversions (`joint_state_fields`, `signals_fields`, `scene_fields`, ...) are pure
+The conversions (`joint_state_fields`, `signals_fields`, `scene_fields`,
+`arm_scene_fields`, `arm_frame_transforms_fields`, ...) are pure
 functions of the message fields (plain numbers and sequences) and need neither ROS nor
 foxglove-sdk; foxglove-sdk (an optional dependency) is imported when the node is built.
 """
 import math
+import numbers
 import sys
 import time
 from collections import Counter
@@ -57,25 +87,32 @@ from vsj_msgs_py import contract, qos
 from vsj_msgs_py.env import node_arguments, spin_nodes
 from vsj_msgs_py.throttle import Throttle
 from vsj_bringup.live_fields import (
-    ARM_LENGTH_M, ARM_WIDTH_M, BODIES, CHANNELS, CH_DESIRED, CH_JOINT_STATES, CH_REFERENCE,
-    CH_SCENE, CH_SIGNALS, CH_STATUS, CH_STIFFNESS, CH_TF, CH_VOLTAGE_COMMAND, ConversionError,
-    DEFAULT_HOST, DEFAULT_MAX_RATE_HZ, DEFAULT_PORT, DEFAULT_REFERENCE_POINTS, EFFORT_FIELDS,
-    HUB_DIAMETER_M, HUB_LENGTH_M, SCHEMAS, STATE_FIELDS, STATUS_PERIOD_S, SUBPROTOCOL,
-    WARN_PERIOD_S, WORLD_FRAME, command_fields, desired_fields, finite_or_none,
-    frame_transforms_fields, joint_state_fields, quaternion_about_y, scene_fields,
-    signal_field_names, signals_fields, split_labels, stamp_fields, stiffness_fields,
-    thin_indices, trajectory_fields)
+    ARM_LENGTH_M, ARM_LINK_LENGTHS_M, ARM_TIP_FRAME, ARM_WIDTH_M, BODIES, CHANNELS,
+    CH_DESIRED, CH_JOINT_STATES, CH_REFERENCE, CH_SCENE, CH_SIGNALS, CH_STATUS, CH_STIFFNESS,
+    CH_TF, CH_VOLTAGE_COMMAND, ConversionError, DEFAULT_HOST, DEFAULT_MAX_RATE_HZ,
+    DEFAULT_PORT, DEFAULT_REFERENCE_POINTS, EFFORT_FIELDS, HUB_DIAMETER_M, HUB_LENGTH_M,
+    JOINT_CHANNELS, SCHEMAS, STATE_FIELDS, STATUS_PERIOD_S, SUBPROTOCOL, WARN_PERIOD_S,
+    WORLD_FRAME, arm_frame_transforms_fields, arm_joint_positions, arm_link_angles,
+    arm_scene_fields, channel_names, command_fields, default_link_lengths, desired_fields,
+    effort_field_names, finite_or_none, frame_transforms_fields, joint_channel,
+    joint_state_fields, quaternion_about_y, scene_fields, schemas, signal_field_names,
+    signals_fields, split_labels, stamp_fields, stiffness_fields, thin_indices,
+    trajectory_fields)
 
 __all__ = [
-    'ARM_LENGTH_M', 'ARM_WIDTH_M', 'BODIES', 'CHANNELS', 'CH_DESIRED', 'CH_JOINT_STATES',
-    'CH_REFERENCE', 'CH_SCENE', 'CH_SIGNALS', 'CH_STATUS', 'CH_STIFFNESS', 'CH_TF',
-    'CH_VOLTAGE_COMMAND', 'ConversionError', 'DEFAULT_HOST', 'DEFAULT_MAX_RATE_HZ',
-    'DEFAULT_PORT', 'DEFAULT_REFERENCE_POINTS', 'EFFORT_FIELDS', 'HUB_DIAMETER_M',
-    'HUB_LENGTH_M', 'SCHEMAS', 'STATE_FIELDS', 'STATUS_PERIOD_S', 'SUBPROTOCOL',
-    'WARN_PERIOD_S', 'WORLD_FRAME', 'command_fields', 'desired_fields', 'finite_or_none',
-    'frame_transforms_fields', 'joint_state_fields', 'quaternion_about_y', 'scene_fields',
+    'ARM_LENGTH_M', 'ARM_LINK_LENGTHS_M', 'ARM_TIP_FRAME', 'ARM_WIDTH_M', 'BODIES', 'CHANNELS',
+    'CH_DESIRED', 'CH_JOINT_STATES', 'CH_REFERENCE', 'CH_SCENE', 'CH_SIGNALS', 'CH_STATUS',
+    'CH_STIFFNESS', 'CH_TF', 'CH_VOLTAGE_COMMAND', 'ConversionError', 'DEFAULT_HOST',
+    'DEFAULT_MAX_RATE_HZ', 'DEFAULT_PORT', 'DEFAULT_REFERENCE_POINTS', 'EFFORT_FIELDS',
+    'HUB_DIAMETER_M', 'HUB_LENGTH_M', 'JOINT_CHANNELS', 'SCHEMAS', 'STATE_FIELDS',
+    'STATUS_PERIOD_S', 'SUBPROTOCOL', 'WARN_PERIOD_S', 'WORLD_FRAME',
+    'arm_frame_transforms_fields', 'arm_joint_positions', 'arm_link_angles',
+    'arm_scene_fields', 'channel_names', 'command_fields', 'default_link_lengths',
+    'desired_fields', 'effort_field_names', 'finite_or_none', 'frame_transforms_fields',
+    'joint_channel', 'joint_state_fields', 'quaternion_about_y', 'scene_fields', 'schemas',
     'signal_field_names', 'signals_fields', 'split_labels', 'stamp_fields', 'stiffness_fields',
-    'thin_indices', 'trajectory_fields', 'LiveNode', 'RateLimiter', 'main']
+    'thin_indices', 'trajectory_fields', 'LiveNode', 'RateLimiter', 'check_options',
+    'parse_link_lengths', 'main']
 
 
 # --- foxglove message objects from the dicts above -------------------------------------------
@@ -162,8 +199,41 @@ class RateLimiter:
         return True
 
 
-def check_options(host, port, max_rate_hz, reference_points):
-    """Validate the live view's options; raises ValueError naming the bad one."""
+def parse_link_lengths(text):
+    """`--link-lengths` '0.4,0.3' -> (0.4, 0.3) [m]; None stays None (the default).
+
+    Raises
+    ------
+    ValueError
+        Naming the option and the value, when an entry is not a number.
+    """
+    if text is None:
+        return None
+    try:
+        return tuple(float(v) for v in str(text).split(','))
+    except ValueError:
+        raise ValueError(f'--link-lengths {text!r}: comma-separated lengths [m], e.g. '
+                         f'{",".join(f"{v:g}" for v in ARM_LINK_LENGTHS_M)}') from None
+
+
+def check_options(host, port, max_rate_hz, reference_points, joints=1, link_lengths=None):
+    """Validate the live view's options; raises ValueError naming the bad one.
+
+    Parameters
+    ----------
+    host, port, max_rate_hz, reference_points
+        As LiveNode's.
+    joints : int
+        >= 1.
+    link_lengths : sequence of float or None
+        For joints >= 2: one length > 0 [m] per joint, or None for the default
+        (`default_link_lengths`; none for joints >= 3). Not used for one joint (refused).
+
+    Returns
+    -------
+    tuple of float or None
+        The scene's link lengths [m] (None for one joint).
+    """
     if not isinstance(host, str) or not host:
         raise ValueError(f'--host {host!r}: a host name or address is required')
     if not 0 <= int(port) <= 65535:
@@ -172,6 +242,28 @@ def check_options(host, port, max_rate_hz, reference_points):
         raise ValueError(f'--max-rate {max_rate_hz}: must be > 0 Hz (inf = no limit)')
     if int(reference_points) < 2:
         raise ValueError(f'--reference-points {reference_points}: at least 2')
+    if isinstance(joints, bool) or not isinstance(joints, numbers.Integral) or joints < 1:
+        raise ValueError(f'--joints {joints!r}: an integer >= 1 (1 = one joint, 2 = the arm)')
+    if joints == 1:
+        if link_lengths is not None:
+            raise ValueError(f'--link-lengths {_fmt_lengths(link_lengths)}: for --joints >= 2 '
+                             f'only (one joint draws no links)')
+        return None
+    if link_lengths is None:
+        link_lengths = default_link_lengths(joints)
+        if link_lengths is None:
+            raise ValueError(f'--link-lengths: required for --joints {joints} ({joints} '
+                             f'lengths > 0 [m], comma-separated)')
+    lengths = tuple(link_lengths)
+    if len(lengths) != joints or not all(isinstance(v, numbers.Real) and math.isfinite(v)
+                                         and v > 0.0 for v in lengths):
+        raise ValueError(f'--link-lengths {_fmt_lengths(lengths)}: {joints} lengths > 0 [m] '
+                         f'(finite, one per joint) for --joints {joints}')
+    return tuple(float(v) for v in lengths)
+
+
+def _fmt_lengths(lengths):
+    return ','.join(f'{v:g}' if isinstance(v, numbers.Real) else repr(v) for v in lengths)
 
 
 def import_foxglove():
@@ -217,6 +309,12 @@ class LiveNode(Node):
         Messages per second forwarded at most, per channel [Hz].
     reference_points : int
         Trajectory points forwarded at most per /vsj/reference message.
+    joints : int
+        Joints N of the loop (1: the one-joint contract; >= 2: the arm's names and per-joint
+        topics, see the module docstring).
+    link_lengths : sequence of float, optional
+        For joints >= 2: the scene's link lengths [m], one per joint (default
+        `default_link_lengths(joints)`, the simulator's for the two-joint arm).
     node_name : str
     **kwargs
         Passed to rclpy's Node (context, cli_args, parameter_overrides, ...).
@@ -231,14 +329,16 @@ class LiveNode(Node):
 
     def __init__(self, *, host=DEFAULT_HOST, port=DEFAULT_PORT,
                  max_rate_hz=DEFAULT_MAX_RATE_HZ, reference_points=DEFAULT_REFERENCE_POINTS,
-                 node_name='vsj_live', **kwargs):
-        check_options(host, port, max_rate_hz, reference_points)
+                 joints=1, link_lengths=None, node_name='vsj_live', **kwargs):
+        self.link_lengths = check_options(host, port, max_rate_hz, reference_points, joints,
+                                          link_lengths)
         fox, fx_channels, self._fx_messages = import_foxglove()
+        self.joints = int(joints)
         self.max_rate_hz = float(max_rate_hz)
         self.reference_points = int(reference_points)
         self.fx_context = fox.Context()
         self.channels = {name: fox.Channel(name, schema=schema, context=self.fx_context)
-                         for name, schema in SCHEMAS.items()}
+                         for name, schema in schemas(joints).items()}
         self.channels[CH_TF] = fx_channels.FrameTransformsChannel(CH_TF,
                                                                   context=self.fx_context)
         self.channels[CH_SCENE] = fx_channels.SceneUpdateChannel(CH_SCENE,
@@ -255,33 +355,40 @@ class LiveNode(Node):
             raise
         self.host = host
         self.port = self.server.port
-        self._limits = {name: RateLimiter(self.max_rate_hz) for name in CHANNELS}
+        self._limits = {name: RateLimiter(self.max_rate_hz) for name in channel_names(joints)}
         self.forwarded = Counter()
         self.rate_limited = Counter()
         self.rejected = Counter()           # 'topic:reason' -> count
         self._warn = Throttle(WARN_PERIOD_S)
         # raw=True: the serialized bytes; a message is deserialized only when it is forwarded.
-        # The state and the signals feed several channels, the other topics one each.
-        for msg_type, topic, callback, profile in (
-                (JointState, contract.TOPIC_JOINT_STATES, self._on_state,
-                 _live_qos(qos.STATE_QOS)),
-                (Float64MultiArray, contract.TOPIC_PPC_SIGNALS, self._on_signals,
-                 _live_qos(qos.SIGNALS_QOS))):
-            self.create_subscription(msg_type, topic, callback, profile, raw=True)
-        for msg_type, topic, channel, to_fields, profile in (
-                (Float64, contract.TOPIC_STIFFNESS, CH_STIFFNESS,
-                 lambda msg: stiffness_fields(msg.data), _live_qos(qos.STIFFNESS_QOS)),
+        # The state and the signals feed several channels, the other topics one each. For
+        # N >= 2 joints the per-joint topics (suffix _i) feed per-joint channels.
+        n = self.joints
+        self.create_subscription(JointState, contract.TOPIC_JOINT_STATES, self._on_state,
+                                 _live_qos(qos.STATE_QOS), raw=True)
+        for i in range(1, n + 1):
+            self.create_subscription(
+                Float64MultiArray, contract.joint_topic(contract.TOPIC_PPC_SIGNALS, i, n),
+                self._signals_callback(i), _live_qos(qos.SIGNALS_QOS), raw=True)
+        one_channel = [(Float64, contract.joint_topic(contract.TOPIC_STIFFNESS, i, n),
+                        joint_channel(CH_STIFFNESS, i, n),
+                        lambda msg: stiffness_fields(msg.data), _live_qos(qos.STIFFNESS_QOS))
+                       for i in range(1, n + 1)]
+        one_channel += [
                 (Float64MultiArray, contract.TOPIC_VOLTAGE_COMMAND, CH_VOLTAGE_COMMAND,
-                 lambda msg: command_fields(msg.data), _live_qos(qos.COMMAND_QOS)),
+                 lambda msg: command_fields(msg.data, n), _live_qos(qos.COMMAND_QOS)),
                 (JointTrajectory, contract.TOPIC_REFERENCE, CH_REFERENCE,
-                 self._reference_fields, qos.REFERENCE_QOS)):
+                 self._reference_fields, qos.REFERENCE_QOS)]
+        for msg_type, topic, channel, to_fields, profile in one_channel:
             self.create_subscription(
                 msg_type, topic, self._one_channel(channel, msg_type, topic, to_fields),
                 profile, raw=True)
         self.create_timer(STATUS_PERIOD_S, self._publish_status)
         self.get_logger().info(
             f'Foxglove WebSocket server on ws://{host}:{self.port} (subprotocol '
-            f'{SUBPROTOCOL}); at most {self.max_rate_hz:g} msg/s per channel')
+            f'{SUBPROTOCOL}); at most {self.max_rate_hz:g} msg/s per channel' + (
+                '' if n == 1 else f'; {n} joints, link lengths '
+                f'{", ".join(f"{v:g}" for v in self.link_lengths)} m'))
 
     # -- helpers ---------------------------------------------------------------------------
     def _due(self, name, now_ns):
@@ -332,10 +439,12 @@ class LiveNode(Node):
         if not want:
             return
 
+        n = self.joints
+
         def to_fields(msg):
             stamp = msg.header.stamp
             return joint_state_fields(stamp.sec * 1_000_000_000 + stamp.nanosec, msg.name,
-                                      msg.position, msg.velocity, msg.effort)
+                                      msg.position, msg.velocity, msg.effort, n)
 
         fields = self._fields(raw, JointState, contract.TOPIC_JOINT_STATES, to_fields)
         if fields is None:
@@ -343,13 +452,23 @@ class LiveNode(Node):
         if CH_JOINT_STATES in want:
             self._log(CH_JOINT_STATES, fields)
         wall_ns = time.time_ns()
-        angles = (fields['q'], fields['theta'], fields['theta_k'])
-        if CH_TF in want:
-            self._log(CH_TF, frame_transforms_message(
-                frame_transforms_fields(*angles, wall_ns), self._fx_messages))
-        if CH_SCENE in want:
-            self._log(CH_SCENE, scene_update_message(scene_fields(*angles, wall_ns),
-                                                     self._fx_messages))
+        if n == 1:
+            angles = (fields['q'], fields['theta'], fields['theta_k'])
+            tf = scene = None
+            if CH_TF in want:
+                tf = frame_transforms_fields(*angles, wall_ns)
+            if CH_SCENE in want:
+                scene = scene_fields(*angles, wall_ns)
+        else:
+            # position = per joint (q_i, theta_i, theta_k,i), contract order.
+            pos = fields['position']
+            angles = (pos[0::3], pos[1::3], pos[2::3], self.link_lengths)
+            tf = arm_frame_transforms_fields(*angles, wall_ns) if CH_TF in want else None
+            scene = arm_scene_fields(*angles, wall_ns) if CH_SCENE in want else None
+        if tf is not None:
+            self._log(CH_TF, frame_transforms_message(tf, self._fx_messages))
+        if scene is not None:
+            self._log(CH_SCENE, scene_update_message(scene, self._fx_messages))
 
     def _one_channel(self, channel, msg_type, topic, to_fields):
         """The callback of a topic forwarded on one channel: to_fields(message) when due."""
@@ -361,22 +480,30 @@ class LiveNode(Node):
                 self._log(channel, fields)
         return callback
 
-    def _on_signals(self, raw):
-        now = time.monotonic_ns()
-        want = [name for name in (CH_SIGNALS, CH_DESIRED) if self._due(name, now)]
-        if not want:
-            return
-        fields = self._fields(raw, Float64MultiArray, contract.TOPIC_PPC_SIGNALS,
-                              lambda msg: signals_fields(
-                                  msg.layout.dim[0].label if msg.layout.dim else '', msg.data))
-        if fields is None:
-            return
-        if CH_SIGNALS in want:
-            self._log(CH_SIGNALS, fields)
-        if CH_DESIRED in want:
-            desired = desired_fields(fields)
-            if desired is not None:
-                self._log(CH_DESIRED, desired)
+    def _signals_callback(self, i):
+        """The callback of joint i's /vsj/ppc/signals(_i): its signals and desired channels."""
+        n = self.joints
+        topic = contract.joint_topic(contract.TOPIC_PPC_SIGNALS, i, n)
+        ch_signals, ch_desired = joint_channel(CH_SIGNALS, i, n), joint_channel(CH_DESIRED, i, n)
+
+        def callback(raw):
+            now = time.monotonic_ns()
+            want = [name for name in (ch_signals, ch_desired) if self._due(name, now)]
+            if not want:
+                return
+            fields = self._fields(raw, Float64MultiArray, topic,
+                                  lambda msg: signals_fields(
+                                      msg.layout.dim[0].label if msg.layout.dim else '',
+                                      msg.data))
+            if fields is None:
+                return
+            if ch_signals in want:
+                self._log(ch_signals, fields)
+            if ch_desired in want:
+                desired = desired_fields(fields)
+                if desired is not None:
+                    self._log(ch_desired, desired)
+        return callback
 
     def _reference_fields(self, msg):
         stamp = msg.header.stamp
@@ -418,20 +545,30 @@ def _options(parser):
     parser.add_argument('--reference-points', type=int, default=DEFAULT_REFERENCE_POINTS,
                         metavar='N', help='trajectory points forwarded at most per reference '
                         f'message (default {DEFAULT_REFERENCE_POINTS})')
+    parser.add_argument('--joints', type=int, default=1, metavar='N',
+                        help='joints of the loop (default 1; 2 = the arm of vsj-sim -p '
+                        'joints:=2: per-joint names, topics and fields, the arm in 3D)')
+    parser.add_argument('--link-lengths', default=None, metavar='L1,L2',
+                        help='link lengths of the arm\'s scene [m], one per joint (default '
+                        f'{",".join(f"{v:g}" for v in ARM_LINK_LENGTHS_M)} for --joints 2, '
+                        'the simulator\'s links.l)')
 
 
 def main(args=None):
     """Console script `vsj-live`; returns the exit code (2: bad option or no foxglove-sdk)."""
     opts, argv = node_arguments('vsj-live', args, _options)
     try:
-        check_options(opts.host, opts.port, opts.max_rate, opts.reference_points)
+        link_lengths = parse_link_lengths(opts.link_lengths)
+        check_options(opts.host, opts.port, opts.max_rate, opts.reference_points, opts.joints,
+                      link_lengths)
         import_foxglove()
     except (ValueError, ImportError) as exc:
         print(f'vsj-live: {exc}', file=sys.stderr)
         return 2
     return spin_nodes([lambda: LiveNode(host=opts.host, port=opts.port,
                                         max_rate_hz=opts.max_rate,
-                                        reference_points=opts.reference_points)],
+                                        reference_points=opts.reference_points,
+                                        joints=opts.joints, link_lengths=link_lengths)],
                       prog='vsj-live', options=(opts, argv))
 
 

@@ -1,11 +1,14 @@
 """What `vsj-live` sends to Foxglove, without ROS and without foxglove-sdk: channel names,
 pure conversions of message fields to JSON-ready dicts, the JSON schemas, the scene of the
-joint. The node and the server are `vsj_bringup.live` (its docstring has the channel table).
+joint, and for N >= 2 joints (the arm) the same per joint and the arm's scene. The node and
+the server are `vsj_bringup.live` (its docstring has the channel tables).
 """
 import functools
+import itertools
 import math
 
 from vsj_msgs_py import contract
+from vsj_sim_ros.arm import LINK_SPECS
 
 
 # --- Foxglove channel names --------------------------------------------------------------------
@@ -44,6 +47,60 @@ HUB_LENGTH_M = 0.05                 # hub cylinder length along the axis (y) [m]
 # Named fields of /vsj/joint_states in contract order (state x, then effort).
 STATE_FIELDS = contract.STATE_LABELS                 # q, dq, theta, dtheta, theta_k, dtheta_k
 EFFORT_FIELDS = ('tau_E', 'tau_m', 'tau_k')          # [Nm]
+
+# --- N >= 2 joints (the arm) ---------------------------------------------------------------
+# Channels with one instance per joint: the channel name + '_i' (contract.joint_suffix), as the
+# ROS topics they come from (/vsj/stiffness_i, /vsj/ppc/signals_i).
+JOINT_CHANNELS = (CH_STIFFNESS, CH_DESIRED, CH_SIGNALS)
+# Link lengths of the arm's scene by default [m]: the simulator's `links.l` default
+# (vsj_sim_ros.arm, config/arm_2dof.yaml), for the two-joint arm.
+ARM_LINK_LENGTHS_M = tuple(float(v) for v in LINK_SPECS['links.l'][1])
+ARM_TIP_FRAME = 'vsj_tip'           # frame at the tip of the last link (the arm's scene)
+
+
+def _check_joints(n):
+    if isinstance(n, bool) or int(n) != n or n < 1:
+        raise ValueError(f'joints {n!r}: an integer >= 1')
+    return int(n)
+
+
+def joint_channel(channel, i, n=1):
+    """The Foxglove channel of joint i (1..n) for a per-joint channel (JOINT_CHANNELS): the
+    channel itself for n = 1, else channel + '_i' ('/vsj/ppc/signals_named_2').
+
+    Raises
+    ------
+    ValueError
+        `channel` is not per joint, or i is not in 1..n.
+    """
+    if channel not in JOINT_CHANNELS:
+        raise ValueError(f'{channel} is not a per-joint channel ({", ".join(JOINT_CHANNELS)})')
+    return channel + contract.joint_suffix(i, n)
+
+
+def channel_names(n=1):
+    """Every channel the live view serves for n joints (CHANNELS for n = 1), per-joint
+    channels joint 1 first."""
+    n = _check_joints(n)
+
+    def per_joint(channel):
+        return tuple(joint_channel(channel, i, n) for i in range(1, n + 1))
+    return (CH_JOINT_STATES, *per_joint(CH_STIFFNESS), CH_VOLTAGE_COMMAND, CH_REFERENCE,
+            *per_joint(CH_DESIRED), *per_joint(CH_SIGNALS), CH_TF, CH_SCENE, CH_STATUS)
+
+
+def effort_field_names(n=1):
+    """Effort fields of /vsj/joint_states for n joints [Nm] (EFFORT_FIELDS for n = 1; tau_E_1,
+    tau_m_1, tau_k_1, tau_E_2, ... otherwise)."""
+    n = _check_joints(n)
+    return tuple(f + contract.joint_suffix(i, n) for i in range(1, n + 1)
+                 for f in EFFORT_FIELDS)
+
+
+def default_link_lengths(n):
+    """The scene's link lengths for n joints when none are given [m]: ARM_LINK_LENGTHS_M for
+    the two-joint arm, None otherwise (n = 1 draws no links; n >= 3 has no default)."""
+    return ARM_LINK_LENGTHS_M if n == len(ARM_LINK_LENGTHS_M) else None
 
 
 class ConversionError(ValueError):
@@ -109,7 +166,7 @@ def _finite_floats(values, reason, what):
     return out
 
 
-def joint_state_fields(stamp_ns, names, position, velocity, effort=()):
+def joint_state_fields(stamp_ns, names, position, velocity, effort=(), n=1):
     """Fields of a sensor_msgs/JointState on /vsj/joint_states -> the live view's dict.
 
     Parameters
@@ -117,47 +174,54 @@ def joint_state_fields(stamp_ns, names, position, velocity, effort=()):
     stamp_ns : int
         header.stamp [ns] (simulation time).
     names : sequence of str
-        Joint names; the contract joints are matched by name, in any order.
+        Joint names; the contract joints of n joints (`contract.joint_names(n)`) are matched
+        by name, in any order; other names are ignored.
     position, velocity : sequence of float
         [rad], [rad/s], one per name.
     effort : sequence of float, optional
         [Nm], one per name or empty; missing or non-finite efforts become None.
+    n : int, optional
+        Joints (1: the one-joint contract; >= 2: the names carry the suffix `_i`).
 
     Returns
     -------
     dict
-        `header`, `t` [s], `name`, `position`, `velocity`, `effort` in contract order, and
-        `q`, `dq`, `theta`, `dtheta`, `theta_k`, `dtheta_k`, `tau_E`, `tau_m`, `tau_k`.
+        `header`, `t` [s], `name`, `position`, `velocity`, `effort` in contract order (3n
+        entries), and by name `q`, `dq`, `theta`, `dtheta`, `theta_k`, `dtheta_k` [rad,
+        rad/s], `tau_E`, `tau_m`, `tau_k` [Nm]; for n >= 2 these per joint, `q_1`, `dq_1`,
+        ..., `tau_k_1`, `q_2`, ... (`contract.state_labels(n)`, `effort_field_names(n)`).
 
     Raises
     ------
     ConversionError
-        'length_mismatch', 'missing_joint' (absent or duplicate contract joint),
-        'non_finite' (a position or velocity of a contract joint).
+        'length_mismatch', 'missing_joint' (absent or duplicate contract joint, e.g. a
+        one-joint state for n = 2), 'non_finite' (a position or velocity of a contract joint).
     """
+    expected = contract.joint_names(_check_joints(n))
     names = list(names)
-    n = len(names)
-    if len(position) != n or len(velocity) != n:
-        raise ConversionError('length_mismatch', f'{n} names, {len(position)} positions, '
+    k = len(names)
+    if len(position) != k or len(velocity) != k:
+        raise ConversionError('length_mismatch', f'{k} names, {len(position)} positions, '
                               f'{len(velocity)} velocities')
-    if len(set(names)) != n:
+    if len(set(names)) != k:
         raise ConversionError('missing_joint', f'duplicate joint names in {names}')
     try:
-        idx = [names.index(j) for j in contract.JOINT_NAMES]
+        idx = [names.index(j) for j in expected]
     except ValueError:
-        raise ConversionError('missing_joint', f'expected joints {list(contract.JOINT_NAMES)}, '
+        raise ConversionError('missing_joint', f'expected joints {list(expected)}, '
                               f'got {names}') from None
     pos = _finite_floats([position[i] for i in idx], 'non_finite', 'position')
     vel = _finite_floats([velocity[i] for i in idx], 'non_finite', 'velocity')
-    eff = ([finite_or_none(effort[i]) for i in idx] if len(effort) == n
-           else [None, None, None])
+    eff = ([finite_or_none(effort[i]) for i in idx] if len(effort) == k
+           else [None] * len(expected))
     fields = {'header': {'stamp': stamp_fields(stamp_ns), 'frame_id': ''},
               't': int(stamp_ns) * 1e-9,
-              'name': list(contract.JOINT_NAMES), 'position': pos, 'velocity': vel,
+              'name': list(expected), 'position': pos, 'velocity': vel,
               'effort': eff}
-    x = (pos[0], vel[0], pos[1], vel[1], pos[2], vel[2])
-    fields.update(zip(STATE_FIELDS, x))
-    fields.update(zip(EFFORT_FIELDS, eff))
+    # Per joint (q, theta, theta_k) positions and velocities -> (q, dq, theta, ...) of x.
+    x = [v for pair in zip(pos, vel) for v in pair]
+    fields.update(zip(contract.state_labels(n), x))
+    fields.update(zip(effort_field_names(n), eff))
     return fields
 
 
@@ -177,23 +241,36 @@ def stiffness_fields(data):
     return {'data': _finite_floats([data], 'non_finite', 'stiffness')[0]}
 
 
-def command_fields(data):
+def command_fields(data, n=1):
     """Float64MultiArray data on /vsj/voltage_command -> {'data', 'u_m', 'u_k'} [V].
 
     Parameters
     ----------
     data : sequence of float
-        [u_m, u_k] [V].
+        [u_m, u_k] [V]; for n >= 2 joints [u_m_1, u_k_1, u_m_2, u_k_2, ...] (2n values).
+    n : int, optional
+        Joints.
+
+    Returns
+    -------
+    dict
+        `data` and by name `u_m`, `u_k` [V]; for n >= 2 `u_m_1`, `u_k_1`, `u_m_2`, ...
+        (`contract.command_labels(n)`).
 
     Raises
     ------
     ConversionError
-        'wrong_length' (not [u_m, u_k]), 'non_finite'.
+        'wrong_length' (not [u_m, u_k], or not 2n values), 'non_finite'.
     """
-    if len(data) != contract.COMMAND_DIM:
-        raise ConversionError('wrong_length', f'expected [u_m, u_k], got {len(data)} values')
-    u_m, u_k = _finite_floats(data, 'non_finite', 'voltage')
-    return {'data': [u_m, u_k], 'u_m': u_m, 'u_k': u_k}
+    labels = contract.command_labels(_check_joints(n))
+    if len(data) != len(labels):
+        expected = ('[u_m, u_k]' if n == 1 else
+                    f'{len(labels)} values [{", ".join(labels[:2])}, ...]')
+        raise ConversionError('wrong_length', f'expected {expected}, got {len(data)} values')
+    u = _finite_floats(data, 'non_finite', 'voltage')
+    fields = {'data': u}
+    fields.update(zip(labels, u))
+    return fields
 
 
 @functools.lru_cache(maxsize=8)
@@ -429,6 +506,162 @@ def scene_fields(q, theta, theta_k, stamp_ns):
     return {'entities': entities}
 
 
+# --- the arm (N >= 2 joints) in the 3D scene ----------------------------------------------------
+def _check_arm(q, others, link_lengths):
+    n = len(q)
+    if n < 1 or any(len(v) != n for v in others) or len(link_lengths) != n:
+        raise ValueError(f'{n} link angles, {[len(v) for v in others]} motor angles and '
+                         f'{len(link_lengths)} link lengths: one each per joint')
+
+
+def _down(angle):
+    """Unit vector of a body at `angle` [rad] about y that hangs along -z at angle 0 (the
+    rotation about y takes -z to (-sin, 0, -cos))."""
+    return (-math.sin(angle), 0.0, -math.cos(angle))
+
+
+def arm_link_angles(q):
+    """Absolute angles of the links from the downward vertical [rad]: q_1, q_1 + q_2, ...
+
+    Parameters
+    ----------
+    q : sequence of float
+        Link angles [rad]: q_1 from the downward vertical, q_i relative to link i - 1.
+    """
+    return list(itertools.accumulate(float(v) for v in q))
+
+
+def arm_joint_positions(q, link_lengths):
+    """Positions in `world` [m] of joint 1 (the origin), joint 2, ..., joint N, and the tip of
+    link N: the arm in the x-z plane, z up, hanging along -z at q = 0, each link turned
+    about +y by its absolute angle (a positive angle swings the arm towards -x).
+
+    Parameters
+    ----------
+    q : sequence of float
+        Link angles [rad], q_1 from the downward vertical, q_i relative to link i - 1.
+    link_lengths : sequence of float
+        l_i [m], joint i to joint i + 1 (to the tip for the last link).
+
+    Returns
+    -------
+    list of (x, y, z)
+        N + 1 points [m]; joint i + 1 = joint i + l_i (-sin a_i, 0, -cos a_i), a_i the
+        absolute angle of link i (`arm_link_angles`).
+    """
+    if len(q) != len(link_lengths):
+        raise ValueError(f'{len(q)} link angles, {len(link_lengths)} link lengths')
+    points = [(0.0, 0.0, 0.0)]
+    for angle, length in zip(arm_link_angles(q), link_lengths):
+        x, y, z = points[-1]
+        dx, _, dz = _down(angle)
+        points.append((x + float(length) * dx, y, z + float(length) * dz))
+    return points
+
+
+def arm_frame_transforms_fields(q, theta, theta_k, link_lengths, stamp_ns):
+    """The arm's frames as a foxglove.FrameTransforms-shaped dict, chained link to link.
+
+    `world` -> `vsj_link_1` (at the origin, turned by q_1 about y) -> `vsj_link_2` (at link
+    1's tip, (0, 0, -l_1) in `vsj_link_1`, turned by q_2) -> ... -> `vsj_tip` (link N's tip,
+    (0, 0, -l_N) in `vsj_link_N`, not turned). Joint i's motor frames `vsj_motor_i` and
+    `vsj_stiffness_motor_i` have joint i's parent (`world`, or `vsj_link_{i-1}`), sit at
+    joint i offset along y as in the one-joint scene (BODIES), turned by theta_i and
+    theta_k,i relative to that parent. In every link frame the link lies along -z.
+
+    Parameters
+    ----------
+    q, theta, theta_k : sequence of float
+        Per joint: link angle (q_1 from the downward vertical, q_i relative to link i - 1),
+        motor angle and stiffness-motor angle [rad].
+    link_lengths : sequence of float
+        l_i [m], one per joint.
+    stamp_ns : int
+        Timestamp of the transforms [ns].
+
+    Returns
+    -------
+    dict
+        {'transforms': [{timestamp, parent_frame_id, child_frame_id, translation,
+        rotation}]}: per joint its motor, link and stiffness-motor frames, then `vsj_tip`.
+    """
+    _check_arm(q, (theta, theta_k), link_lengths)
+    n = len(q)
+    stamp = stamp_fields(stamp_ns)
+    angles = {'q': q, 'theta': theta, 'theta_k': theta_k}
+    transforms = []
+    for i in range(1, n + 1):
+        parent = WORLD_FRAME if i == 1 else contract.JOINT_LINK + contract.joint_suffix(i - 1, n)
+        z = 0.0 if i == 1 else -float(link_lengths[i - 2])
+        for frame, key, offset, _ in BODIES:
+            transforms.append({
+                'timestamp': stamp, 'parent_frame_id': parent,
+                'child_frame_id': frame + contract.joint_suffix(i, n),
+                'translation': _vec(0.0, 0.0 if key == 'q' else offset, z),
+                'rotation': quaternion_about_y(float(angles[key][i - 1]))})
+    transforms.append({
+        'timestamp': stamp, 'parent_frame_id': contract.JOINT_LINK + contract.joint_suffix(n, n),
+        'child_frame_id': ARM_TIP_FRAME, 'translation': _vec(0.0, 0.0, -float(link_lengths[-1])),
+        'rotation': quaternion_about_y(0.0)})
+    return {'transforms': transforms}
+
+
+def arm_scene_fields(q, theta, theta_k, link_lengths, stamp_ns):
+    """The arm as a foxglove.SceneUpdate-shaped dict, poses in `world` (no transforms needed).
+
+    Per joint i three bodies as in the one-joint scene (`scene_fields`): at joint i (the
+    base, or link i - 1's tip, `arm_joint_positions`) the link's hub with link i (a bar
+    l_i long to the next joint), and offset along y (BODIES) the motor's and the stiffness
+    motor's hubs, each with an arm ARM_LENGTH_M long. Every bar hangs along -z at angle 0
+    and turns about y: link i by its absolute angle a_i = q_1 + ... + q_i, joint i's motor
+    arms by a_{i-1} + theta_i and a_{i-1} + theta_k,i (a_0 = 0), so a motor arm is parallel
+    to its link when theta_i = q_i. The arguments are those of `arm_frame_transforms_fields`.
+
+    Returns
+    -------
+    dict
+        {'entities': [{timestamp, frame_id, id, lifetime, frame_locked, cubes, cylinders,
+        texts}]}: per joint the entities `vsj_motor_i`, `vsj_link_i`, `vsj_stiffness_motor_i`
+        (one cube, one hub cylinder, one label `q_i = ... rad` each).
+    """
+    _check_arm(q, (theta, theta_k), link_lengths)
+    n = len(q)
+    stamp = stamp_fields(stamp_ns)
+    points = arm_joint_positions(q, link_lengths)
+    absolute = [0.0] + arm_link_angles(q)            # a_0 = 0, a_1, ..., a_N
+    angles = {'q': q, 'theta': theta, 'theta_k': theta_k}
+    hub_rot = {'x': math.sqrt(0.5), 'y': 0.0, 'z': 0.0, 'w': math.sqrt(0.5)}
+    entities = []
+    for i in range(1, n + 1):
+        suffix = contract.joint_suffix(i, n)
+        jx, jy, jz = points[i - 1]
+        for frame, key, offset, (r, g, b, a) in BODIES:
+            own = float(angles[key][i - 1])
+            if key == 'q':
+                angle, length, y = absolute[i], float(link_lengths[i - 1]), jy
+            else:
+                angle, length, y = absolute[i - 1] + own, ARM_LENGTH_M, jy + offset
+            dx, _, dz = _down(angle)
+            centre = _vec(jx + 0.5 * length * dx, y, jz + 0.5 * length * dz)
+            color = {'r': r, 'g': g, 'b': b, 'a': a}
+            entities.append({
+                'timestamp': stamp, 'frame_id': WORLD_FRAME, 'id': frame + suffix,
+                'lifetime': {'sec': 0, 'nsec': 0}, 'frame_locked': False,
+                # The bar lies along z in its own frame, turned by its angle about y.
+                'cubes': [{'pose': {'position': centre, 'orientation': quaternion_about_y(angle)},
+                           'size': _vec(ARM_WIDTH_M, ARM_WIDTH_M, length), 'color': color}],
+                'cylinders': [{'pose': {'position': _vec(jx, y, jz), 'orientation': hub_rot},
+                               'size': _vec(HUB_DIAMETER_M, HUB_DIAMETER_M, HUB_LENGTH_M),
+                               'bottom_scale': 1.0, 'top_scale': 1.0, 'color': color}],
+                'texts': [{'pose': {'position': _vec(jx, y, jz + 0.08),
+                                    'orientation': quaternion_about_y(0.0)},
+                           'billboard': True, 'font_size': 14.0, 'scale_invariant': True,
+                           'color': {'r': 1.0, 'g': 1.0, 'b': 1.0, 'a': 1.0},
+                           'text': f'{key}{suffix} = {own:+.3f} rad'}],
+            })
+    return {'entities': entities}
+
+
 # --- JSON schemas of the JSON channels -----------------------------------------------------------
 _NUM = {'type': 'number'}
 _NUM_OR_NULL = {'type': ['number', 'null']}
@@ -491,3 +724,30 @@ SCHEMAS = {
         'rate_limited': {'type': 'object', 'additionalProperties': {'type': 'integer'}},
         'rejected': {'type': 'object', 'additionalProperties': {'type': 'integer'}}}),
 }
+
+
+def schemas(n=1):
+    """JSON schemas of the JSON channels for n joints, keyed by channel (SCHEMAS for n = 1).
+
+    For n >= 2: `/vsj/joint_states` is `vsj.ArmJointState` (the arrays of 3n entries and the
+    per-joint fields of `joint_state_fields`), `/vsj/voltage_command` `vsj.ArmVoltageCommand`
+    (`data`, `u_m_1`, `u_k_1`, ...); the per-joint channels (`joint_channel`) have the
+    one-joint schemas; reference and status are the one-joint ones.
+    """
+    n = _check_joints(n)
+    if n == 1:
+        return SCHEMAS
+    out = {CH_JOINT_STATES: _schema('vsj.ArmJointState', {
+        'header': _HEADER, 't': _NUM, 'name': _array({'type': 'string'}),
+        'position': _array(_NUM), 'velocity': _array(_NUM), 'effort': _array(_NUM_OR_NULL),
+        **{f: _NUM for f in contract.state_labels(n)},
+        **{f: _NUM_OR_NULL for f in effort_field_names(n)}})}
+    out.update({joint_channel(CH_STIFFNESS, i, n): SCHEMAS[CH_STIFFNESS]
+                for i in range(1, n + 1)})
+    out[CH_VOLTAGE_COMMAND] = _schema('vsj.ArmVoltageCommand', {
+        'data': _array(_NUM), **{f: _NUM for f in contract.command_labels(n)}})
+    out[CH_REFERENCE] = SCHEMAS[CH_REFERENCE]
+    for channel in (CH_DESIRED, CH_SIGNALS):
+        out.update({joint_channel(channel, i, n): SCHEMAS[channel] for i in range(1, n + 1)})
+    out[CH_STATUS] = SCHEMAS[CH_STATUS]
+    return out

@@ -12,6 +12,19 @@ params file (`vsj_ppc: ros__parameters:`). References, recording and analysis co
 other processes over the same topics as with two processes. `--rt-priority`, `--mlockall`
 and `--cpus` apply SCHED_FIFO, locked memory and CPU affinity where the process is allowed
 to, and say so when it is not.
+
+The two-joint arm (docs/contract.md "N joints"): the simulator's params file sets
+`joints: 2`, the controller's too, and the arm reference comes from `vsj-reference -p
+profile:=arm` (or any node publishing it):
+
+    vsj-loop --ppc-params config/ppc_arm_2dof.yaml \
+        --ros-args --params-file config/arm_2dof.yaml -p joints:=2 -p mode:=lockstep
+
+The values of `--ppc-params` reach the controller as the file types them (an integer stays
+an integer, so `joints` is the controller's integer parameter; an integer literal given for
+a double parameter is taken as a double by the node, as with `vsj-ppc --params-file`).
+tests/test_live_arm.py runs this command in lockstep on the arm reference: both joints'
+signals, no funnel violated.
 """
 import sys
 
@@ -39,8 +52,9 @@ def main(args=None):
         except (OSError, ValueError) as exc:
             print(f'vsj-loop: --ppc-params {opts.ppc_params}: {exc}', file=sys.stderr)
             return 2
-        overrides = [Parameter(k, value=float(v) if isinstance(v, int) and not
-                               isinstance(v, bool) else v) for k, v in values.items()]
+        # As written: the node types each value by its declaration (an integer literal for a
+        # double is coerced there; `joints` stays an integer).
+        overrides = [Parameter(k, value=v) for k, v in values.items()]
     return spin_nodes([VsjSimNode, lambda: VsjPpcNode(parameter_overrides=overrides)],
                       prog='vsj-loop', options=(opts, argv))
 
