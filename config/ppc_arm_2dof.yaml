@@ -68,6 +68,13 @@ vsj_ppc:
         a: 1.9199896611752687
         kappa: 8.690915624831035
         widen_margin: 0.1
+      reference_envelope:
+        q_range: [0.3, 1.5]
+        dq_max: 0.5
+        ddq_max: 1.5
+        theta_k_range: [2.1, 2.3]
+        dtheta_k_max: 0.8
+        ddtheta_k_max: 6.0
     joint_2:
       q:
         rho_0: 0.1
@@ -117,6 +124,13 @@ vsj_ppc:
         a: 1.7250984887547411
         kappa: 14.09496009935178
         widen_margin: 0.1
+      reference_envelope:
+        q_range: [0.3, 1.5]
+        dq_max: 0.5
+        ddq_max: 1.5
+        theta_k_range: [2.1, 2.3]
+        dtheta_k_max: 0.8
+        ddtheta_k_max: 6.0
     funnel_init: neutral
     funnel_init_outputs: configured
     on_violation: recover
@@ -128,10 +142,3 @@ vsj_ppc:
     theta_r_integral_limit: 3.0
     theta_r_integral_init: bumpless
     state_timeout: 0.1
-    reference_envelope:
-      q_range: [0.3, 1.5]
-      dq_max: 0.5
-      ddq_max: 1.5
-      theta_k_range: [2.1, 2.3]
-      dtheta_k_max: 0.8
-      ddtheta_k_max: 6.0

@@ -53,6 +53,21 @@ def stacked(plants, motors=None):
                          motors=motors)
 
 
+def draw_arms(runs, motors=True, base=arm.ARM_DEFAULT):
+    """The Monte Carlo's arms (module docstring): a list of `runs` ArmParams (links and
+    payload drawn) and, with `motors`, per joint a VSAParams of (runs,) fields (else None)."""
+    rng = np.random.default_rng(24)
+    plants = []
+    for _ in range(runs):
+        draw = {f: tuple(v * (1.0 + SPREAD * rng.uniform(-1.0, 1.0)) for v in getattr(base, f))
+                for f in ('m', 'l', 'I')}
+        draw['lc'] = tuple(min(v * (1.0 + SPREAD * rng.uniform(-1.0, 1.0)), 0.95 * l)
+                           for v, l in zip(base.lc, draw['l']))
+        plants.append(base.replace(payload_mass=rng.uniform(0.0, PAYLOAD_MAX), **draw))
+    return plants, (tuple(perturbed_plants(runs, SPREAD, seed)[0] for seed in MOTOR_SEEDS)
+                    if motors else None)
+
+
 def run(joints, plants, noise, seed, motors=None, rate=RATE, **fields):
     """Every arm from rest at the gravity equilibrium of its own links and motors; fields:
     further BatchSpec fields (command_delay, encoder_resolution, ...)."""
@@ -100,16 +115,7 @@ def main(args=None):
         plant = base.replace(I=(base.I[0], base.I[1] * s))
         line(f'I_2 x {s:g} ({base.I[1] * s:.4g} kg m^2)',
              *run(joints, [plant] * a.seeds, a.noise, 2))
-    rng = np.random.default_rng(24)
-    plants = []
-    for _ in range(a.runs):
-        draw = {f: tuple(v * (1.0 + SPREAD * rng.uniform(-1.0, 1.0)) for v in getattr(base, f))
-                for f in ('m', 'l', 'I')}
-        draw['lc'] = tuple(min(v * (1.0 + SPREAD * rng.uniform(-1.0, 1.0)), 0.95 * l)
-                           for v, l in zip(base.lc, draw['l']))
-        plants.append(base.replace(payload_mass=rng.uniform(0.0, PAYLOAD_MAX), **draw))
-    motors = (tuple(perturbed_plants(a.runs, SPREAD, seed)[0] for seed in MOTOR_SEEDS)
-              if a.motors else None)
+    plants, motors = draw_arms(a.runs, a.motors)
     line(f'Monte Carlo, {a.runs} arms' + (', motors' if a.motors else ''),
          *run(joints, plants, a.noise, 3, motors))
 

@@ -499,3 +499,59 @@ def test_runtime_set_parameters_over_the_service_refused_and_the_running_nodes_k
         assert all(p.poll() is None for p in procs)                # both still running
     finally:
         stop(procs)
+
+
+# --- 4. start from anywhere, in real time ---------------------------------------------------------
+ENVELOPE_SET = f'{CONFIG}/ppc_1khz_envelope.yaml'     # activation_entry: blend, recover
+
+
+def _within_spec_after_entry(rows):
+    """Output errors of the rows against the file's specified output funnels (rt_run)."""
+    from vsj_bringup.rt_run import output_spec_of, within_spec
+    return within_spec(rows, list(contract.PPC_SIGNAL_LABELS), 1.0 / RT_RATE,
+                       output_spec_of(ENVELOPE_SET))
+
+
+def test_realtime_fallen_joint_is_activated_from_where_it_is_bounded_and_finite(
+        tmp_path, watcher):
+    """Real time 1 kHz, 24 V, the simulator without hold (0 V until a first command): the
+    link falls for 2 s (and swings), the stiffness motor goes to its stop, then vsj-ppc
+    starts with the envelope set. It activates on the fallen joint from where it is: one
+    activation entry, both output errors 0 at activation, q_d(0) the q of a state it
+    received; every voltage finite and within the limit, every signal finite. The output
+    funnels are NOT held from there (a known gap, docs/performance.md "Starting a fallen
+    joint"): with theta_k on its stop the spring is nearly slack (sigma(0.3 rad) ~ 0.08
+    Nm/rad) and the link swings at ~1 rad/s, which no law can keep within rho_q(0) = 0.1 rad
+    until the stiffness is raised; the share within spec is printed."""
+    mon = watcher.monitor
+    procs = [_start(tmp_path, 'sim', _sim_cmd('realtime', RT_RATE, RT_VLIM))]
+    try:
+        assert watcher.spin_until(lambda: len(mon.states) >= 50, 60.0), 'no simulator'
+        t_first = mon.states[0][0]
+        assert watcher.spin_until(lambda: mon.states[-1][0] - t_first >= 2.0, 30.0)
+        q_fallen = mon.states[-1][1][0]
+        procs.append(_start(tmp_path, 'ppc', _ppc_cmd(ENVELOPE_SET, RT_VLIM, False)))
+        assert watcher.spin_until(lambda: len(mon.signals) >= 3 * RT_RATE, 90.0), \
+            'controller did not run'
+        entries = lambda: int(mon.diag_of('PPC').get('activation_entries', 0))  # noqa: E731
+        assert watcher.spin_until(lambda: entries() >= 1, 5.0)
+        rows = mon.signal_array()
+        states_q = [s[1][0] for s in mon.states]
+        u = np.array([c[1:] for c in mon.commands])
+    finally:
+        stop(procs)
+    assert q_fallen < 1.0 - 0.3, q_fallen                       # it did fall: 3 rho_q(0) off
+    first = rows[0]
+    assert first[IDX['t']] == 0.0
+    assert first[IDX['e_q']] == pytest.approx(0.0, abs=1e-9)
+    assert first[IDX['e_theta_k']] == pytest.approx(0.0, abs=1e-9)
+    # From where it was (still swinging): q_d(0) is the q of a state the simulator sent.
+    assert min(abs(q - first[IDX['q_d']]) for q in states_q) < 1e-12
+    assert abs(first[IDX['q_d']] - 1.0) > 0.3
+    assert first[IDX['theta_k_d']] < 2.1 - 0.5                  # from the stiffness motor's stop
+    assert np.all(np.isfinite(rows))
+    assert np.all(np.isfinite(u)) and np.max(np.abs(u)) <= RT_VLIM
+    spec = _within_spec_after_entry(rows)
+    print(f'fallen start (real time): q {q_fallen:.3f} rad after 2 s, entries {entries()}, '
+          f'within spec {100 * spec["outputs_within_spec_fraction"]:.2f} %, excursions '
+          f'{spec["output_excursions"]}, violations {rows[-1, IDX["violations_total"]]:.0f}')

@@ -7,7 +7,6 @@ the arm's Foxglove layout; then, in-process, a LiveNode with `joints=2` beside a
 vsj-sim, read by a Foxglove WebSocket client (the scene and the transforms decoded from
 their protobuf bytes); and `vsj-loop` with the arm's configs in lockstep as a process.
 """
-import importlib
 import json
 import math
 import struct
@@ -26,7 +25,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from rosutil import ros_executor, spin_until
-from test_live import FoxgloveClient
+from test_live import FoxgloveClient, needs_foxglove
 from vsj_bringup import live
 from vsj_bringup.harness import ReferencePublisher
 from vsj_bringup.procs import stop
@@ -46,14 +45,6 @@ NAMES = ['vsj_link_1', 'vsj_motor_1', 'vsj_stiffness_motor_1',
 L1, L2 = 0.4, 0.3                    # [m] config/arm_2dof.yaml
 S3 = math.sqrt(3.0)
 
-try:
-    importlib.import_module('foxglove')
-    FOXGLOVE_ERROR = None
-except ImportError as exc:          # optional dependency
-    FOXGLOVE_ERROR = str(exc)
-needs_foxglove = pytest.mark.skipif(
-    FOXGLOVE_ERROR is not None,
-    reason=f'foxglove-sdk cannot be imported ({FOXGLOVE_ERROR}); pip install foxglove-sdk')
 
 
 def _json_ok(d):

@@ -12,6 +12,7 @@ import pytest
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
@@ -20,8 +21,9 @@ from vsj_bringup.harness import ReferencePublisher
 from vsj_msgs_py import contract, qos
 from vsj_msgs_py.env import close_executor, make_executor
 from vsj_msgs_py.spec import load_params_file
-from vsj_msgs_py.views import (command_from_msg, joint_state_msg, joint_state_to_arrays,
-                               signals_from_msg, stamp_ns, trajectory_msg)
+from vsj_msgs_py.views import (MessageError, command_from_msg, joint_state_msg,
+                               joint_state_to_arrays, signals_from_msg, stamp_ns,
+                               trajectory_msg)
 from vsj_ppc_ros import law, reference_node, schema
 from vsj_ppc_ros.equations import performance
 from vsj_ppc_ros.ppc_node import VsjPpcNode
@@ -76,6 +78,7 @@ class ArmRecorder(Node):
 
 
 def test_one_joint_parameter_set_is_todays_plus_joints():
+    from vsj_ppc_ros.envelope import BOUNDS
     with ros_executor() as (executor, context):
         one = VsjPpcNode(context=context)
         two = VsjPpcNode('vsj_ppc_2', context=context,
@@ -89,11 +92,13 @@ def test_one_joint_parameter_set_is_todays_plus_joints():
         d = one.describe_parameter('joints')
         assert d.read_only and (d.integer_range[0].from_value, d.integer_range[0].to_value) \
             == (1, 2)
-        # Two joints: joint_<i>.<loop>.<field> from the one schema, the loop names not declared.
+        # Two joints: joint_<i>.<loop>.<field> and joint_<i>.reference_envelope.<bound> from
+        # the one schema, the one-joint names not declared.
         loops = {s.name for s in schema.LOOP_SPECS}
-        per_joint = {f'joint_{i}.{name}' for i in (1, 2) for name in loops}
-        assert _declared(two) == (today - loops) | per_joint | {'joints'}
-        for name in loops:
+        bounds = {f'reference_envelope.{b}' for b in BOUNDS}
+        per_joint = {f'joint_{i}.{name}' for i in (1, 2) for name in loops | bounds}
+        assert _declared(two) == (today - loops - bounds) | per_joint | {'joints'}
+        for name in sorted(loops | bounds):
             d1, d2 = one.describe_parameter(name), two.describe_parameter(f'joint_2.{name}')
             assert (d2.description, d2.floating_point_range, d2.additional_constraints) == \
                 (d1.description, d1.floating_point_range, d1.additional_constraints), name
@@ -264,6 +269,32 @@ def test_the_arm_profile_is_inside_the_arm_configs_envelope_per_joint():
     from vsj_ppc_ros.envelope import Envelope
     from vsj_ppc_ros.reference import Trajectory, joint_outputs
     _, names, times, pos, vel = trajectory_from_msg(arm_reference_msg(), N)
-    env = Envelope.from_params(load_params_file(PPC_YAML, 'vsj_ppc'))
-    for p2, v2 in joint_outputs(names, pos, vel, n=N):
+    values = load_params_file(PPC_YAML, 'vsj_ppc')
+    for i, (p2, v2) in enumerate(joint_outputs(names, pos, vel, n=N), start=1):
+        env = Envelope.from_params(values, f'joint_{i}.')
         assert env.check_trajectory(Trajectory(0.0, times, p2, v2)) == []
+
+
+def test_each_joint_is_judged_against_its_own_envelope():
+    """joint_<i>.reference_envelope.*: a reference whose joint 2 stays in q_d in [0.5, 0.7]
+    rad is taken with joint 2's q_range [0.3, 1.5], and refused, naming joint 2 and its
+    own bound, once joint 2's q_range is [0.6, 1.5] (joint 1's, [0.3, 1.5], unchanged);
+    the refusal of a bound given for the wrong joint's name is the parameter's."""
+    msg = trajectory_msg([0.0, 1.0], [[1.0, 0.5], [1.1, 0.7]], [[2.15, 2.15], [2.15, 2.15]])
+    with ros_executor() as (executor, context):
+        values = load_params_file(PPC_YAML, 'vsj_ppc')
+        ppc = VsjPpcNode(context=context, parameter_overrides=_overrides(values))
+        executor.add_node(ppc)
+        stamp, _, found = ppc._parse_reference(serialize_message(msg))
+        assert found is None
+        assert ppc.set_parameters([Parameter('joint_2.reference_envelope.q_range',
+                                             value=[0.6, 1.5])])[0].successful
+        with pytest.raises(MessageError) as err:
+            ppc._parse_reference(serialize_message(msg))
+        assert err.value.reason == 'outside_envelope'
+        assert err.value.detail.startswith('joint 2: reference outside the envelope: q_d = 0.5 '
+                                           'rad at t = 0.0000 s outside '
+                                           'joint_2.reference_envelope.q_range = [0.6, 1.5]'), \
+            err.value.detail
+        bad = ppc.set_parameters([Parameter('joint_1.reference_envelope.dq_max', value=-1.0)])
+        assert not bad[0].successful and 'joint_1.reference_envelope.dq_max' in bad[0].reason

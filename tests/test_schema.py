@@ -81,11 +81,15 @@ def test_every_n_joint_config_reads_per_joint_writes_and_reads_back_identically(
 @pytest.mark.parametrize('path', sorted((ROOT / 'config').glob('ppc_*.yaml')),
                          ids=lambda p: p.name)
 def test_every_shipped_ppc_config_states_its_reference_envelope(path):
-    """Every bound under `reference_envelope:`, as floats (ROS double, double array); the
-    node's schema holds them and its cross-check accepts the whole file."""
+    """Every bound under `reference_envelope:` (each joint's, `joint_<i>.reference_envelope:`,
+    for joints >= 2), as floats (ROS double, double array); the node's schema holds them and
+    its cross-check accepts the whole file."""
     values = load_params_file(path, 'vsj_ppc')
-    env = Envelope().params()
-    assert set(env) <= set(values) and set(env) <= set(schema.NODE_KEYS)
+    n = values.get('joints', 1)
+    env = {k: v for i in range(1, n + 1) for k, v in
+           Envelope().params(schema.joint_prefix(i, n)).items()}
+    declared = {s.name for s in schema.ppc_specs(n)}
+    assert set(env) <= set(values) and set(env) <= declared
     for name in env:
         assert all(type(x) is float for x in (values[name] if isinstance(values[name], list)
                                               else [values[name]])), name

@@ -420,7 +420,8 @@ def main(args=None):
     parser.add_argument('--rt-priority', type=int, default=0,
                         help='real-time part: SCHED_FIFO priority of simulator and controller')
     parser.add_argument('--layouts', default='two-process,composed',
-                        help='real-time layouts, comma list of two-process, composed')
+                        help='real-time layouts, comma list of two-process, composed, '
+                             'composed-topics')
     parser.add_argument('--runs', type=int, default=1, help='real-time runs per layout')
     parser.add_argument('--realtime-only', action='store_true',
                         help='only the real-time part')

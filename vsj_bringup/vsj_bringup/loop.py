@@ -13,6 +13,15 @@ other processes over the same topics as with two processes. `--rt-priority`, `--
 and `--cpus` apply SCHED_FIFO, locked memory and CPU affinity where the process is allowed
 to, and say so when it is not.
 
+In real time the two nodes hand state and command to each other by a call
+(`--handover direct`, the default; `connect`), as a ros2_control hardware loop calls its
+controllers: the command is computed and applied within the simulator's tick, with no
+executor wake-up or middleware between them. The state and the command are still
+published on their topics for recorders, observers and `vsj-bench`; commands published by
+other nodes are not applied (the simulator's command subscription is dropped), nor does the
+controller see states of another simulator. `--handover topics` keeps the topics between
+them (two subscriptions, as with two processes). Lockstep always uses the topics.
+
 The two-joint arm (docs/contract.md "N joints"): the simulator's params file sets
 `joints: 2`, the controller's too, and the arm reference comes from `vsj-reference -p
 profile:=arm` (or any node publishing it):
@@ -32,9 +41,24 @@ from vsj_msgs_py.env import node_arguments, spin_nodes
 from vsj_msgs_py.spec import load_params_file
 
 
+HANDOVERS = ('direct', 'topics')
+
+
 def _options(parser):
     parser.add_argument('--ppc-params', default=None, metavar='FILE',
                         help='params file of the controller (vsj_ppc: ros__parameters:)')
+    parser.add_argument('--handover', choices=HANDOVERS, default='direct',
+                        help='real time: state and command handed between the nodes by a '
+                             'call (direct, default) or over their topics')
+
+
+def connect(sim, ppc):
+    """The in-process hand-over: each state the simulator publishes goes to the controller
+    by a call, and its command back the same way, within the simulator's tick
+    (VsjSimNode.connect_controller, VsjPpcNode.connect_simulator). Both messages are still
+    published for recorders and observers."""
+    take_state = ppc.connect_simulator(lambda msg: take_command(msg))
+    take_command = sim.connect_controller(take_state)
 
 
 def main(args=None):
@@ -55,8 +79,20 @@ def main(args=None):
         # As written: the node types each value by its declaration (an integer literal for a
         # double is coerced there; `joints` stays an integer).
         overrides = [Parameter(k, value=v) for k, v in values.items()]
-    return spin_nodes([VsjSimNode, lambda: VsjPpcNode(parameter_overrides=overrides)],
-                      prog='vsj-loop', options=(opts, argv))
+    built = []
+
+    def sim_node():
+        built.append(VsjSimNode())
+        return built[0]
+
+    def ppc_node():
+        ppc = VsjPpcNode(parameter_overrides=overrides)
+        if opts.handover == 'direct' and not built[0].lockstep:
+            connect(built[0], ppc)
+            ppc.get_logger().info('in-process hand-over with the simulator (--handover direct)')
+        return ppc
+
+    return spin_nodes([sim_node, ppc_node], prog='vsj-loop', options=(opts, argv))
 
 
 if __name__ == '__main__':

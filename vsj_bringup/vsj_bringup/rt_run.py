@@ -3,8 +3,10 @@
     from vsj_bringup import rt_run
     res = rt_run.run(60.0, layout='two-process', ppc_params='config/ppc_1khz.yaml')
 
-Layouts: `two-process` (vsj-sim and vsj-ppc, each its own process) and `composed`
-(vsj-loop: both nodes in one process on one executor). The simulator runs at `rate_hz` in
+Layouts: `two-process` (vsj-sim and vsj-ppc, each its own process), `composed`
+(vsj-loop: both nodes in one process on one executor, state and command handed over by a
+call) and `composed-topics` (vsj-loop --handover topics: the same process, state and command
+over their topics). The simulator runs at `rate_hz` in
 real time with `hold_until_command` and the chosen `command_timing`; the paper reference
 is published from this process (sampled every 10 ms, long enough for the run). With
 `long_reference_at`, the same reference is published again at that time as a 10 s stretch
@@ -46,7 +48,7 @@ from vsj_bringup.host_probe import HostProbe, late_figures, ratio
 from vsj_bringup.procs import bin_path, stop
 from vsj_msgs_py import contract
 
-LAYOUTS = ('two-process', 'composed')
+LAYOUTS = ('two-process', 'composed', 'composed-topics')
 CONFIG_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(
     os.path.abspath(__file__)))), 'config')
 REFERENCE_DT = 0.01          # [s] spacing of the run's reference points
@@ -65,9 +67,10 @@ def _commands(layout, ppc_params, rate_hz, command_timing, log, executor, rt_pri
         return [[bin_path('vsj-sim'), '--executor', executor, *rt, '--ros-args', *sim_args],
                 [bin_path('vsj-ppc'), '--executor', executor, *rt, '--ros-args',
                  '--params-file', ppc_params]]
-    if layout == 'composed':
+    if layout in ('composed', 'composed-topics'):
+        handover = 'direct' if layout == 'composed' else 'topics'
         return [[bin_path('vsj-loop'), '--executor', executor, *rt, '--ppc-params', ppc_params,
-                 '--ros-args', *sim_args]]
+                 '--handover', handover, '--ros-args', *sim_args]]
     raise ValueError(f'layout {layout!r}: one of {LAYOUTS}')
 
 

@@ -1,7 +1,8 @@
 """The reference envelope: the class of references a gain set is for. ROS-free, model-free.
 
 A config states the references it was verified for as bounds on the desired outputs and
-their first two derivatives (`ENVELOPE_SPECS`, parameters `reference_envelope.*`):
+their first two derivatives (`ENVELOPE_SPECS`, parameters `reference_envelope.*`; with N
+joints each joint's own, `joint_<i>.reference_envelope.*`, the policy shared):
 
     q_d       in q_range              [rad]      |dq_d/dt|       <= dq_max        [rad/s]
     |d2q_d/dt2| <= ddq_max             [rad/s^2]
@@ -56,11 +57,12 @@ def _spec(name):
                      lo=0.0, lo_open=True)
 
 
-ENVELOPE_SPECS = tuple(_spec(name) for name in BOUNDS) + (
-    ParamSpec('reference_envelope_policy', 'refuse', 'a reference outside the envelope: '
-              'refuse it (one line naming the bound, the value and the time), take it with '
-              'a warning, or do not check', choices=ENVELOPE_POLICIES),
-)
+BOUND_SPECS = tuple(_spec(name) for name in BOUNDS)
+POLICY_SPEC = ParamSpec('reference_envelope_policy', 'refuse', 'a reference outside the '
+                        'envelope: refuse it (one line naming the bound, the value and the '
+                        'time), take it with a warning, or do not check',
+                        choices=ENVELOPE_POLICIES)
+ENVELOPE_SPECS = BOUND_SPECS + (POLICY_SPEC,)
 
 
 @dataclass(frozen=True)
@@ -115,13 +117,15 @@ class Envelope:
                                  'min < max')
 
     @classmethod
-    def from_params(cls, values):
-        """From {name: value} with the `reference_envelope.*` names (missing: default)."""
-        return cls(**{n: values.get(PREFIX + n, getattr(cls, n)) for n in BOUNDS})
+    def from_params(cls, values, joint=''):
+        """From {name: value} with the `reference_envelope.*` names (missing: default);
+        `joint`: the prefix of one joint's envelope among N (`joint_<i>.`, schema.joint_prefix)."""
+        return cls(**{n: values.get(joint + PREFIX + n, getattr(cls, n)) for n in BOUNDS})
 
-    def params(self):
-        """{`reference_envelope.<bound>`: value} (lists for the ranges), for a params file."""
-        return {PREFIX + n: (list(v) if isinstance(v, tuple) else v)
+    def params(self, joint=''):
+        """{`reference_envelope.<bound>`: value} (lists for the ranges), for a params file;
+        `joint` as for from_params."""
+        return {joint + PREFIX + n: (list(v) if isinstance(v, tuple) else v)
                 for n, v in ((n, getattr(self, n)) for n in BOUNDS)}
 
     def scaled(self, **factors):

@@ -33,7 +33,7 @@ nothing here imports the plant).
   joint i's gains `joint_<i>.<loop>.<field>` (the policies and the node's parameters
   shared): the 3N joints of contract.joint_names(N) in, a reference over
   contract.reference_joint_names(N) (each joint's theta_kd in rad or Nm/rad, each judged
-  against the one envelope and reference_theta_k_limits), 2N voltages out, the signals of
+  against its own envelope `joint_<i>.reference_envelope.*` and reference_theta_k_limits), 2N voltages out, the signals of
   joint i on /vsj/ppc/signals_i (today's labels), one activation and supervision for all.
   Refused for N >= 2: activation_entry blend (at configure), and a new reference while the
   law runs (rejected as `switch_while_active`: the blend of a reference switch is one
@@ -115,23 +115,26 @@ def _cross_check(values):
         return (f'parameter reference_theta_k_limits = {[lo, hi]!r} refused: need 0 < min < '
                 f'max < stiffness_map.Delta/stiffness_map.n = {delta!r}/{n!r} = {bound:.6g} '
                 f'rad (eq 12)')
-    try:
-        env = Envelope.from_params(values)
-    except ValueError as exc:
-        return str(exc)
-    tk_lo, tk_hi = env.theta_k_range
-    if not lo <= tk_lo < tk_hi <= hi:
-        return (f'parameters {ENV_PREFIX}theta_k_range = {list(env.theta_k_range)!r}, '
-                f'reference_theta_k_limits = {[lo, hi]!r} refused: allowed '
-                f'{ENV_PREFIX}theta_k_range within reference_theta_k_limits [rad]')
-    rate = values['reference_blend_rate']
-    # A blend enters a reference at most this fast: within the envelope's rates.
-    for k, (output, bound) in enumerate((('q', 'dq_max'), ('theta_k', 'dtheta_k_max'))):
-        limit = getattr(env, bound)
-        if rate[k] > limit:
-            return (f'parameters reference_blend_rate = {list(rate)!r}, {ENV_PREFIX}{bound} = '
-                    f'{limit!r} refused: allowed reference_blend_rate of {output} in (0, '
-                    f'{ENV_PREFIX}{bound}] = (0, {limit:g}] rad/s')
+    joints = values.get('joints', 1)
+    for i in range(1, joints + 1):
+        who = schema.joint_prefix(i, joints) + ENV_PREFIX
+        try:
+            env = Envelope.from_params(values, schema.joint_prefix(i, joints))
+        except ValueError as exc:
+            return str(exc).replace(f'parameter {ENV_PREFIX}', f'parameter {who}')
+        tk_lo, tk_hi = env.theta_k_range
+        if not lo <= tk_lo < tk_hi <= hi:
+            return (f'parameters {who}theta_k_range = {list(env.theta_k_range)!r}, '
+                    f'reference_theta_k_limits = {[lo, hi]!r} refused: allowed '
+                    f'{who}theta_k_range within reference_theta_k_limits [rad]')
+        rate = values['reference_blend_rate']
+        # A blend enters a reference at most this fast: within the envelope's rates.
+        for k, (output, bound) in enumerate((('q', 'dq_max'), ('theta_k', 'dtheta_k_max'))):
+            limit = getattr(env, bound)
+            if rate[k] > limit:
+                return (f'parameters reference_blend_rate = {list(rate)!r}, {who}{bound} = '
+                        f'{limit!r} refused: allowed reference_blend_rate of {output} in (0, '
+                        f'{who}{bound}] = (0, {limit:g}] rad/s')
     return None
 
 
@@ -161,7 +164,9 @@ class VsjPpcNode(ManagedNode):
                                                  contract.TOPIC_PPC_SIGNALS, joint=(i, n))
                           for i in range(1, n + 1)]
         self._pub_diag = qos.contract_publisher(self, DiagnosticArray, contract.TOPIC_DIAGNOSTICS)
-        qos.contract_subscription(self, JointState, contract.TOPIC_JOINT_STATES, self._on_state)
+        self._state_sub = qos.contract_subscription(self, JointState,
+                                                    contract.TOPIC_JOINT_STATES, self._on_state)
+        self._command_sink = None           # in-process simulator (connect_simulator)
         self._stats_f = {'reference_loop_cpu_max_s': 0.0}
         self._intake = ReferenceIntake(self._parse_reference, name=f'{node_name}_reference')
         bound_gil_wait()          # the worker yields the GIL to the loop within 0.2 ms
@@ -342,24 +347,25 @@ class VsjPpcNode(ManagedNode):
         trajs = [Trajectory(math.nan, times, pos2, vel2) for pos2, vel2 in outputs]
         if n == 1:
             return stamp, trajs[0], self._judge_envelope(trajs[0])
-        found = [self._judge_envelope(traj, f'joint {i}: ')
+        found = [self._judge_envelope(traj, f'joint {i}: ', schema.joint_prefix(i, n))
                  for i, traj in enumerate(trajs, start=1)]
         text = '; '.join(t for t in found if t is not None) or None
         return stamp, JointsTrajectory(trajs), text
 
-    def _judge_envelope(self, traj, who=''):
-        """`traj` against the envelope of the current parameters, under
-        `reference_envelope_policy`: None if inside (or off); raises MessageError
-        ('outside_envelope', the first violation's line) under refuse; that line under warn."""
+    def _judge_envelope(self, traj, who='', joint=''):
+        """`traj` against the envelope of the current parameters (`joint`: the prefix of
+        the joint's own, N >= 2), under `reference_envelope_policy`: None if inside (or
+        off); raises MessageError ('outside_envelope', the first violation's line) under
+        refuse; that line under warn."""
         policy = self._params['reference_envelope_policy']
         if policy == 'off':
             return None
-        found = Envelope.from_params(self._params.values).check_trajectory(traj)
+        found = Envelope.from_params(self._params.values, joint).check_trajectory(traj)
         if not found:
             return None
-        text = who + found[0].text()
+        text = who + found[0].text().replace(ENV_PREFIX, joint + ENV_PREFIX)
         if len(found) > 1:
-            text += '; also ' + ', '.join(ENV_PREFIX + v.bound for v in found[1:])
+            text += '; also ' + ', '.join(joint + ENV_PREFIX + v.bound for v in found[1:])
         if policy == 'refuse':
             raise MessageError('outside_envelope', text)
         return text
@@ -497,8 +503,27 @@ class VsjPpcNode(ManagedNode):
         self.get_logger().error(text)
 
     def _send(self, u):
-        self._pub_cmd.publish(voltages_msg(u, self._cmd_msg))
+        msg = voltages_msg(u, self._cmd_msg)
+        if self._command_sink is not None:  # the plant first: it waits for the command
+            self._command_sink(msg)
+        self._pub_cmd.publish(msg)
         self._stats['commands'] += 1
+
+    # --- in-process hand-over (vsj-loop) --------------------------------------------------
+    def connect_simulator(self, take_command):
+        """Take states from a simulator in this process instead of /vsj/joint_states.
+
+        Returns the callable the simulator hands each state message to (`take_state`);
+        every command also goes to `take_command(msg)` before it is published, so the
+        command reaches the plant in the same callback as the state it answers. The
+        subscription to /vsj/joint_states is dropped: states from other publishers are
+        not seen. The command is still published for recorders and observers.
+        """
+        if self._state_sub is not None:
+            self.destroy_subscription(self._state_sub)
+            self._state_sub = None
+        self._command_sink = take_command
+        return self._on_state
 
     # --- diagnostics ------------------------------------------------------------------------
     def _publish_diagnostics(self):

@@ -216,9 +216,12 @@ class PPCParams:
                                  f'parameters are per joint ({prefixes[0]}{key} ... '
                                  f'{prefixes[-1]}{key})')
             if key.startswith('joint_'):
-                if not any(key.startswith(p) and key[len(p):] in loop_keys for p in prefixes):
+                # a joint's loops, or a joint's own node parameter (its envelope) to skip
+                if not any(key.startswith(p) and (key[len(p):] in loop_keys or
+                                                  key[len(p):] in ignore) for p in prefixes):
                     raise ValueError(f'unknown parameter {key!r} with joints = {n}: known '
-                                     f'joint_<i>.<loop>.<field> for i in 1..{n}')
+                                     f'joint_<i>.<loop>.<field> and '
+                                     f'joint_<i>.reference_envelope.<bound> for i in 1..{n}')
             else:
                 shared[key] = value
         joints = []

@@ -20,7 +20,7 @@ import dataclasses
 from vsj_msgs_py.contract import (DELTA_DEFAULT, K_E_DEFAULT, N_DEFAULT, PPC_LOOPS,
                                   THETA_K_MAX, THETA_K_MIN, VOLTAGE_LIMIT, VOLTAGE_LIMIT_MAX)
 from vsj_msgs_py.spec import AUTOSTART_SPEC, ParamSpec
-from vsj_ppc_ros.envelope import ENVELOPE_SPECS
+from vsj_ppc_ros.envelope import BOUND_SPECS as ENVELOPE_BOUND_SPECS, ENVELOPE_SPECS
 from vsj_ppc_ros.filters import VELOCITY_FILTERS
 
 LOOP_FIELDS = ('rho_0', 'rho_inf', 'l', 'M', 'a', 'kappa', 'widen_margin')
@@ -171,7 +171,19 @@ def loop_specs(n=1):
                  for i in range(1, n + 1) for spec in LOOP_SPECS)
 
 
+def envelope_specs(n=1):
+    """The envelope's bounds of n joints: `reference_envelope.<bound>` for n = 1, else per
+    joint `joint_<i>.reference_envelope.<bound>` (same default, unit and range)."""
+    if n == 1:
+        return ENVELOPE_BOUND_SPECS
+    return tuple(dataclasses.replace(spec, name=joint_prefix(i, n) + spec.name)
+                 for i in range(1, n + 1) for spec in ENVELOPE_BOUND_SPECS)
+
+
 def ppc_specs(n=1):
     """The node's parameters for n joints (PPC_SPECS for n = 1): `loop_specs(n)`, then the
-    shared policies and node parameters."""
-    return PPC_SPECS if n == 1 else loop_specs(n) + POLICY_SPECS + NODE_SPECS
+    shared policies and node parameters, each joint's envelope (`envelope_specs(n)`)."""
+    if n == 1:
+        return PPC_SPECS
+    shared = tuple(s for s in NODE_SPECS if s not in ENVELOPE_BOUND_SPECS)
+    return loop_specs(n) + POLICY_SPECS + shared + envelope_specs(n)

@@ -259,8 +259,10 @@ class VsjSimNode(ManagedNode):
         self._pub_timing = (
             qos.contract_publisher(self, Float64MultiArray, contract.TOPIC_COMMAND_TIMING)
             if not self._lockstep and self._params['publish_command_timing'] else None)
-        qos.contract_subscription(self, Float64MultiArray, contract.TOPIC_VOLTAGE_COMMAND,
-                                  self._on_command)
+        self._cmd_sub = qos.contract_subscription(self, Float64MultiArray,
+                                                  contract.TOPIC_VOLTAGE_COMMAND,
+                                                  self._on_command)
+        self._state_sink = None             # in-process controller (connect_controller)
         for i in range(1, n + 1):
             qos.contract_subscription(self, Float64, contract.TOPIC_DISTURBANCE,
                                       functools.partial(self._on_disturbance, joint=i),
@@ -288,6 +290,11 @@ class VsjSimNode(ManagedNode):
         """True (noise-free) state tuple (q, dq, theta, dtheta, theta_k, dtheta_k), per joint
         for N joints (6N)."""
         return self._x
+
+    @property
+    def lockstep(self):
+        """True in lockstep mode, False in real time."""
+        return self._lockstep
 
     @property
     def step_index(self):
@@ -385,6 +392,27 @@ class VsjSimNode(ManagedNode):
         response.message = f'reset to initial_state {list(self._x)} at step 0'
         self.get_logger().info(response.message)
         return response
+
+    # --- in-process hand-over (vsj-loop) ------------------------------------------------
+    def connect_controller(self, take_state):
+        """Hand each published state to `take_state(msg)` of a controller in this process,
+        right after it is published, and take commands only from that controller.
+
+        Real time only (in lockstep the answer would step the plant inside its own step).
+        Returns the callable the controller hands each command message to; it is the
+        subscription's own handler, so a command is validated, counted and timed (arrival
+        on the step grid, watchdog) exactly as one from /vsj/voltage_command. The
+        subscription to /vsj/voltage_command is dropped: commands from other publishers
+        are not applied.
+        """
+        if self._lockstep:
+            raise ValueError('connect_controller: the in-process hand-over needs mode '
+                             'realtime (lockstep steps on each command)')
+        if self._cmd_sub is not None:
+            self.destroy_subscription(self._cmd_sub)
+            self._cmd_sub = None
+        self._state_sink = take_state
+        return self._on_command
 
     # --- lifecycle (vsj_msgs_py.managed): inactive holds the joint, cleanup resets it ------
     def on_managed_cleanup(self):
@@ -494,12 +522,19 @@ class VsjSimNode(ManagedNode):
         # The state first: it is what the controller waits for (in lockstep the only message
         # on the critical path); /clock and the stiffness go out while it computes.
         self._pub_state.publish(self._js_msg)
+        self._last_pub_ns = time.monotonic_ns()
+        if self._state_sink is not None:    # the controller in this process answers now
+            try:
+                self._state_sink(self._js_msg)
+            except Exception as exc:        # noqa: BLE001 - a controller's bug stops no step
+                self._stats['state_sink_errors'] = self._stats.get('state_sink_errors', 0) + 1
+                if self._throttle('state_sink'):
+                    self.get_logger().error(f'in-process controller failed on a state: {exc!r}')
         if self._pub_clock is not None:
             ns_to_stamp(stamp_ns, self._clock_msg.clock)
             self._pub_clock.publish(self._clock_msg)
         for pub, msg in zip(self._pub_stiffness, self._stiff_msgs):
             pub.publish(msg)
-        self._last_pub_ns = time.monotonic_ns()
         if self._timing is not None:
             self._timing.published()
 
