@@ -15,8 +15,9 @@ links and motors at its references' first points. 1 kHz, +-24 V, 10 s, exact sen
 seeded noise (--noise [rad], 10x in rad/s; --seeds noise streams, the same arms), the numpy
 engine. Printed per noise seed: the share of arms that held all eight funnels (95 % Wilson
 interval), the joint and loop that broke first; then the same arms on the default arm
-reference from the default pose, the control of what the references add. --start paper puts
-every reference's first point at the generator's paper pose (1.0, 2.15) rad.
+reference from the default pose, the control of what the references add. The generator's
+"paper pose" of joint j is joint j's pose of the arm reference, (1.0, 2.15) and (0.5, 2.15)
+rad (arm.ARM_INITIAL_Q); --start paper puts every reference's first point there.
 """
 import argparse
 import sys
@@ -95,8 +96,11 @@ def main(args=None):
             q_range=tuple(float(v) for v in rng.split(',')))
     plants, motors = draw_arms(a.runs, motors=True)
     every = stacked(plants, motors)
+    # Each joint's "paper pose" of the generator is its own pose of the arm reference.
     refs = [random_references(a.runs, seed=VERIFICATION_SEED + j, envelope=envs[j],
-                              duration=DURATION, start_mode=a.start) for j in range(2)]
+                              duration=DURATION, start_mode=a.start,
+                              paper_start=(arm.ARM_INITIAL_Q[j], arm.ARM_INITIAL_THETA_K))
+            for j in range(2)]
     print(f'# {a.config}; {a.runs} arms, {RATE:g} Hz, +-{VLIM:g} V, {DURATION:g} s, noise '
           f'{a.noise:g} rad; q_d ranges {envs[0].q_range} / {envs[1].q_range} rad; starts '
           f'{a.start}')

@@ -172,3 +172,16 @@ def test_the_envelope_set_holds_the_envelope_far_better_than_the_real_time_set()
         shares[name] = em.merged_summary(out)['fraction_held']
     assert shares['ppc_1khz_envelope'] >= 0.6, shares
     assert shares['ppc_1khz'] <= 0.25, shares
+
+
+def test_paper_start_is_the_pose_given_and_must_lie_inside_the_ranges():
+    """paper_start moves the 'paper pose' (the arm's joint 2 starts at 0.5 rad); a pose on or
+    outside a range is refused naming it (a member there could not move into the range)."""
+    env = Envelope().scaled(q_range=(0.2, 1.0))
+    r = random_references(8, seed=TRAINING_SEED, envelope=env, start_mode='paper',
+                          paper_start=(0.5, 2.15))
+    assert np.all(r.start == (0.5, 2.15))
+    q = np.array([r(t)[0] for t in np.linspace(0.0, 10.0, 501)])      # (501, 8)
+    assert q.min() >= 0.2 - 1e-9 and q.max() <= 1.0 + 1e-9
+    with pytest.raises(ValueError, match=r'paper_start q = 1.0 rad is not inside'):
+        random_references(2, envelope=env)

@@ -219,14 +219,21 @@ def _channel(rng, shape, fade_mode):
 
 
 def random_references(n, seed=VERIFICATION_SEED, envelope=None, duration=10.0,
-                      start_mode='mixed', fade_mode='mixed'):
+                      start_mode='mixed', fade_mode='mixed', paper_start=PAPER_START):
     """n members over `envelope` (default Envelope()), seeded (module docstring).
 
-    start_mode: 'mixed' (the module docstring's) or 'paper' (every member at PAPER_START);
+    start_mode: 'mixed' (the module docstring's) or 'paper' (every member at `paper_start`);
     fade_mode: 'mixed', 'always' (every channel fades its sinusoids in) or 'never'. The draws of
-    a member are the same whatever these say (only their use differs).
+    a member are the same whatever these say (only their use differs). paper_start: the
+    (q, theta_k) [rad] the module docstring's "paper's pose" stands for (default PAPER_START;
+    another joint's tuned pose, e.g. the arm's joint 2), strictly inside the envelope's ranges.
     """
     env = Envelope() if envelope is None else envelope
+    for value, (lo, hi), what in zip(paper_start, (env.q_range, env.theta_k_range),
+                                     ('q', 'theta_k')):
+        if not lo < value < hi:
+            raise ValueError(f'random_references: paper_start {what} = {value} rad is not '
+                             f'inside the envelope range ({lo}, {hi}) rad')
     n = int(n)
     shp = (n, 2)
     start = np.empty(shp)
@@ -249,7 +256,7 @@ def random_references(n, seed=VERIFICATION_SEED, envelope=None, duration=10.0,
             top = c == 0 and rng.random() < 0.25
             start[i, c] = rng.uniform(hi - 4 * margin if top else lo + margin, hi - margin)
         if at_paper or start_mode == 'paper':
-            start[i] = PAPER_START
+            start[i] = paper_start
         fill[i] = rng.uniform(0.9, 0.98) if rng.random() < 1.0 / 3.0 else rng.uniform(0.2, 0.9)
     refs = EnvelopeReferences(start, np.ones(shp), sa, sw, sp, fade, sh, st, sT, shape, fill,
                               int(seed), float(duration))
