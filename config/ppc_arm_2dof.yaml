@@ -10,10 +10,13 @@
 # for 10 s at 1 kHz, +-24 V, payload 0 ... 0.5 kg, on the arm reference from rest at
 # q = (1.0, 0.5) rad, theta_k = 2.15 rad; and in lockstep with vsj-sim
 # (tests/test_ppc_arm.py, the same trajectory as the batch).
-# Not verified beyond that reference: the envelope below is the arm reference's class with
-# q_range widened to 0.3 rad for joint 2 (q_d,2 = q_d,1 - 0.5 rad), the envelope shared by the
-# joints. activation_entry: off, the default (the entry blend is one joint's: refused for
-# joints >= 2).
+# Each joint's envelope (joint_<i>.reference_envelope.*): joint 1 q_d in [0.3, 1.5] rad,
+# joint 2 q_d in [0.3, 0.8] rad (around its pose of the arm reference, 0.5 rad), the other
+# bounds the target's. Over random references in them (scripts/arm_envelope_mc.py --runs 1000
+# --q-range 2:0.3,0.8; links and motors +-20 %, payload 0-0.2 kg, 1e-9 rad noise) 96.6 % of
+# the arms hold every funnel (docs/studies.md "Per-joint gains for the arm": with joint 2
+# over [0.3, 1.5] 94.0 %, joint 2's v_theta first). activation_entry: off, the default (the
+# entry blend is one joint's: refused for joints >= 2).
 # Usage: vsj-ppc --ros-args --params-file config/ppc_arm_2dof.yaml
 # Every number is a float so that ROS 2 types the parameters as double.
 vsj_ppc:
@@ -125,7 +128,7 @@ vsj_ppc:
         kappa: 14.09496009935178
         widen_margin: 0.1
       reference_envelope:
-        q_range: [0.3, 1.5]
+        q_range: [0.3, 0.8]
         dq_max: 0.5
         ddq_max: 1.5
         theta_k_range: [2.1, 2.3]

@@ -4,7 +4,7 @@ scripts/arm_coupling.py (docs/studies.md, "Per-joint gains for the arm").
 
     .venv/bin/python scripts/arm_envelope_mc.py [--config config/ppc_arm_2dof.yaml]
         [--runs 1000] [--noise 1e-9] [--seeds 2] [--chunk 250] [--start mixed|paper]
-        [--references envelope,default] [--q-range J:LO,HI ...]
+        [--references envelope,default] [--q-range J:LO,HI ...] [--rates J:F ...]
 
 Arm b: joint 1 follows member b of `random_references(runs, seed=VERIFICATION_SEED)` over
 joint 1's `joint_1.reference_envelope.*` of the config, joint 2 member b of the same
@@ -86,6 +86,8 @@ def main(args=None):
                          'reference)')
     ap.add_argument('--q-range', action='append', default=[], metavar='J:LO,HI',
                     help="replace joint J's reference_envelope.q_range [rad], e.g. 2:0.0,1.0")
+    ap.add_argument('--rates', action='append', default=[], metavar='J:F',
+                    help="scale joint J's four derivative bounds by F, e.g. 2:0.5")
     a = ap.parse_args(args)
     values = load_params_file(a.config, 'vsj_ppc')
     joints = PPCParams.joints_from_mapping(values, 2)
@@ -94,6 +96,10 @@ def main(args=None):
         j, rng = item.split(':')
         envs[int(j) - 1] = envs[int(j) - 1].scaled(
             q_range=tuple(float(v) for v in rng.split(',')))
+    for item in a.rates:
+        j, f = item.split(':')
+        envs[int(j) - 1] = envs[int(j) - 1].scaled(
+            **{b: float(f) for b in ('dq_max', 'ddq_max', 'dtheta_k_max', 'ddtheta_k_max')})
     plants, motors = draw_arms(a.runs, motors=True)
     every = stacked(plants, motors)
     # Each joint's "paper pose" of the generator is its own pose of the arm reference.
@@ -102,8 +108,8 @@ def main(args=None):
                               paper_start=(arm.ARM_INITIAL_Q[j], arm.ARM_INITIAL_THETA_K))
             for j in range(2)]
     print(f'# {a.config}; {a.runs} arms, {RATE:g} Hz, +-{VLIM:g} V, {DURATION:g} s, noise '
-          f'{a.noise:g} rad; q_d ranges {envs[0].q_range} / {envs[1].q_range} rad; starts '
-          f'{a.start}')
+          f'{a.noise:g} rad; q_d ranges {envs[0].q_range} / {envs[1].q_range} rad, |dq_d| '
+          f'{envs[0].dq_max:g} / {envs[1].dq_max:g} rad/s; starts {a.start}')
     kinds = [k.strip() for k in a.references.split(',')]
     for seed in range(a.seeds):
         for label, use_refs in (('envelope references', True), ('default arm reference', False)):
