@@ -68,21 +68,31 @@ def draw_arms(runs, motors=True, base=arm.ARM_DEFAULT):
                     if motors else None)
 
 
+def simulate_arms(joints, plant, arms, x0, noise, seed, reference=None, rate=RATE,
+                  **fields):
+    """`arms` arms of the stacked `plant` from x0 under the joints' gains, on `reference`
+    (default the arm reference), DURATION at `rate`, +-VLIM, stopped at the first violation;
+    fields: further BatchSpec fields (command_delay, encoder_resolution, ...). Returns
+    (held (arms,) bool, [(joint, loop, t [s]) of the first break of each broken arm])."""
+    res = batch.simulate(batch.arm_ppc(joints, arms=arms), plant, reference,
+                         rate_hz=rate, duration=DURATION, x0=x0,
+                         voltage_limit=VLIM, early_stop=True, n=arms,
+                         noise_std=noise_vector(noise) if noise else None,
+                         noise_seed=seed, engine='numpy', **fields)
+    summaries = [res.arm_summary(b) for b in range(res.arms)]
+    broken = [(s['first_broken_joint'], s['first_broken_loop'], s['first_broken_t_s'])
+              for s in summaries if not s['held']]
+    return np.asarray(res.arm_ok, dtype=bool), broken
+
+
 def run(joints, plants, noise, seed, motors=None, rate=RATE, **fields):
     """Every arm from rest at the gravity equilibrium of its own links and motors; fields:
     further BatchSpec fields (command_delay, encoder_resolution, ...)."""
     plant = stacked(plants, motors)
     x0 = arm.arm_gravity_equilibrium(arm.ARM_INITIAL_Q, arm.ARM_INITIAL_THETA_K, plant)[0]
-    res = batch.simulate(batch.arm_ppc(joints, arms=len(plants)), plant,
-                         rate_hz=rate, duration=DURATION, x0=x0,
-                         voltage_limit=VLIM, early_stop=True, n=len(plants),
-                         noise_std=noise_vector(noise) if noise else None,
-                         noise_seed=seed, engine='numpy', **fields)
-    arms = [res.arm_summary(b) for b in range(res.arms)]
-    firsts = Counter((s['first_broken_joint'], s['first_broken_loop']) for s in arms
-                     if not s['held'])
-    times = [s['first_broken_t_s'] for s in arms if not s['held']]
-    return res.arm_ok, firsts, times
+    held, broken = simulate_arms(joints, plant, len(plants), x0, noise, seed, rate=rate,
+                                 **fields)
+    return held, Counter((j, lp) for j, lp, _ in broken), [t for _, _, t in broken]
 
 
 def line(label, ok, firsts, times):

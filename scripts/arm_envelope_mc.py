@@ -27,40 +27,17 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from arm_coupling import draw_arms, stacked  # noqa: E402
+from arm_coupling import DURATION, RATE, VLIM, draw_arms, simulate_arms, stacked  # noqa: E402
 
 from vsj_msgs_py.spec import load_params_file  # noqa: E402
 from vsj_ppc_ros.envelope import Envelope  # noqa: E402
 from vsj_ppc_ros.law import PPCParams  # noqa: E402
 from vsj_ppc_ros.schema import joint_prefix  # noqa: E402
 from vsj_sim_ros import arm  # noqa: E402
-from vsj_studies import batch  # noqa: E402
 from vsj_studies.envelope_mc import wilson  # noqa: E402
-from vsj_studies.montecarlo import noise_vector  # noqa: E402
 from vsj_studies.plants import subset_plant  # noqa: E402
 from vsj_studies.random_refs import VERIFICATION_SEED, random_references  # noqa: E402
 from vsj_studies.scenarios import ArmReference  # noqa: E402
-
-RATE = 1000.0       # [Hz]
-VLIM = 24.0         # [V]
-DURATION = 10.0     # [s]
-
-
-def simulate(joints, plant, arms, reference, x0, noise, seed):
-    """One batch of `arms` arms; returns (held (B,), [(joint, loop, t) of each broken arm])."""
-    res = batch.simulate(batch.arm_ppc(joints, arms=arms), plant,
-                         reference, rate_hz=RATE, duration=DURATION, x0=x0,
-                         voltage_limit=VLIM, early_stop=True, n=arms,
-                         noise_std=noise_vector(noise) if noise else None,
-                         noise_seed=seed, engine='numpy')
-    broken = []
-    for b in range(res.arms):
-        s = res.arm_summary(b)
-        if not s['held']:
-            broken.append((s['first_broken_joint'], s['first_broken_loop'],
-                           s['first_broken_t_s']))
-    return np.asarray(res.arm_ok, dtype=bool), broken
-
 
 def report(label, held, broken):
     k, n = int(np.sum(held)), len(held)
@@ -129,7 +106,7 @@ def main(args=None):
                     q0 = np.broadcast_to(arm.ARM_INITIAL_Q, (len(idx), 2))
                     tk0 = arm.ARM_INITIAL_THETA_K
                 x0 = arm.arm_gravity_equilibrium(q0, tk0, plant)[0]
-                h, br = simulate(joints, plant, len(idx), reference, x0, a.noise, 100 + seed)
+                h, br = simulate_arms(joints, plant, len(idx), x0, a.noise, 100 + seed, reference)
                 held.append(h)
                 broken += br
             report(f'{label}, noise seed {seed}', np.concatenate(held), broken)

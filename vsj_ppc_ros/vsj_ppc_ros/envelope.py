@@ -76,14 +76,17 @@ class Violation:
     t: float
     unit: str
 
-    def text(self):
+    def text(self, joint=''):
+        """One line naming the bound, the value and the time; `joint`: the prefix of the
+        joint whose envelope it is among N (`joint_<i>.`), for the bound's parameter name."""
         what = {'q_range': 'q_d', 'theta_k_range': 'theta_kd', 'dq_max': '|dq_d/dt|',
                 'ddq_max': '|d2q_d/dt2|', 'dtheta_k_max': '|dtheta_kd/dt|',
                 'ddtheta_k_max': '|d2theta_kd/dt2|'}[self.bound]
         if isinstance(self.limit, (list, tuple)):
-            lim = f'outside {PREFIX}{self.bound} = [{self.limit[0]:g}, {self.limit[1]:g}]'
+            lim = (f'outside {joint}{PREFIX}{self.bound} = [{self.limit[0]:g}, '
+                   f'{self.limit[1]:g}]')
         else:
-            lim = f'> {PREFIX}{self.bound} = {self.limit:g}'
+            lim = f'> {joint}{PREFIX}{self.bound} = {self.limit:g}'
         return (f'reference outside the envelope: {what} = {self.value:.6g} {self.unit} at '
                 f't = {self.t:.4f} s {lim} {self.unit}')
 
@@ -119,8 +122,15 @@ class Envelope:
     @classmethod
     def from_params(cls, values, joint=''):
         """From {name: value} with the `reference_envelope.*` names (missing: default);
-        `joint`: the prefix of one joint's envelope among N (`joint_<i>.`, schema.joint_prefix)."""
-        return cls(**{n: values.get(joint + PREFIX + n, getattr(cls, n)) for n in BOUNDS})
+        `joint`: the prefix of one joint's envelope among N (`joint_<i>.`, schema.joint_prefix),
+        which a refusal's parameter name then carries."""
+        try:
+            return cls(**{n: values.get(joint + PREFIX + n, getattr(cls, n)) for n in BOUNDS})
+        except ValueError as exc:
+            if not joint:
+                raise
+            raise ValueError(str(exc).replace(f'parameter {PREFIX}',
+                                              f'parameter {joint}{PREFIX}')) from None
 
     def params(self, joint=''):
         """{`reference_envelope.<bound>`: value} (lists for the ranges), for a params file;

@@ -116,18 +116,19 @@ def _cross_check(values):
                 f'max < stiffness_map.Delta/stiffness_map.n = {delta!r}/{n!r} = {bound:.6g} '
                 f'rad (eq 12)')
     joints = values.get('joints', 1)
+    rate = values['reference_blend_rate']
     for i in range(1, joints + 1):
-        who = schema.joint_prefix(i, joints) + ENV_PREFIX
+        prefix = schema.joint_prefix(i, joints)
+        who = prefix + ENV_PREFIX
         try:
-            env = Envelope.from_params(values, schema.joint_prefix(i, joints))
+            env = Envelope.from_params(values, prefix)
         except ValueError as exc:
-            return str(exc).replace(f'parameter {ENV_PREFIX}', f'parameter {who}')
+            return str(exc)
         tk_lo, tk_hi = env.theta_k_range
         if not lo <= tk_lo < tk_hi <= hi:
             return (f'parameters {who}theta_k_range = {list(env.theta_k_range)!r}, '
                     f'reference_theta_k_limits = {[lo, hi]!r} refused: allowed '
                     f'{who}theta_k_range within reference_theta_k_limits [rad]')
-        rate = values['reference_blend_rate']
         # A blend enters a reference at most this fast: within the envelope's rates.
         for k, (output, bound) in enumerate((('q', 'dq_max'), ('theta_k', 'dtheta_k_max'))):
             limit = getattr(env, bound)
@@ -363,7 +364,7 @@ class VsjPpcNode(ManagedNode):
         found = Envelope.from_params(self._params.values, joint).check_trajectory(traj)
         if not found:
             return None
-        text = who + found[0].text().replace(ENV_PREFIX, joint + ENV_PREFIX)
+        text = who + found[0].text(joint)
         if len(found) > 1:
             text += '; also ' + ', '.join(joint + ENV_PREFIX + v.bound for v in found[1:])
         if policy == 'refuse':
