@@ -43,3 +43,26 @@ def test_my_reference_keeps_the_funnels(vsj_loop):
     # The recorded reference is the user's sine (cubic Hermite of the 10 ms samples).
     np.testing.assert_allclose(run.reference[:, 0], 1.0 + 0.05 * np.sin(2 * s['t']), atol=1e-7)
     assert run.x.shape == (5001, 6) and run.u.shape == (5000, 2)
+
+
+def test_a_domain_with_another_process_node_is_seen_busy_and_skipped():
+    """free_domain_id refuses a domain on which another participant has a node: the probe's
+    own Context sees this test's node (another participant) on the run's domain."""
+    import os
+
+    import rclpy
+
+    from vsj_msgs_py.env import free_domain_id, nodes_on_domain
+
+    domain = int(os.environ['ROS_DOMAIN_ID'])
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        node = rclpy.create_node('someone_elses_node', context=context)
+        found = nodes_on_domain(domain, 2.0)
+        assert ('/', 'someone_elses_node') in found
+        chosen, busy = free_domain_id(domain, domain, wait_s=2.0)   # the only candidate
+        assert chosen == domain and ('/', 'someone_elses_node') in busy[domain]
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)

@@ -2,7 +2,9 @@
 
 Loaded automatically once vsj_bringup is installed. It keeps discovery on loopback
 (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless set) and, unless ROS_DOMAIN_ID is set, puts
-the run on its own domain (1..100 by pid) so parallel runs do not see each other.
+the run on its own domain (1..100, drawn at random and probed for other processes' nodes:
+`vsj_msgs_py.env.free_domain_id`) so parallel runs, even in identical containers, do not see
+each other.
 
 Fixture `vsj_loop`: the `vsj_bringup.harness.closed_loop` context manager factory.
 
@@ -21,7 +23,9 @@ import pytest
 
 def pytest_configure(config):
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))
+    if 'ROS_DOMAIN_ID' not in os.environ:
+        from vsj_msgs_py.env import free_domain_id
+        os.environ['ROS_DOMAIN_ID'] = str(free_domain_id(1, 100)[0])
 
 
 @pytest.fixture

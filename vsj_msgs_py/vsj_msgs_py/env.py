@@ -19,6 +19,53 @@ def use_localhost_discovery():
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 
 
+def nodes_on_domain(domain_id, wait_s=1.0):
+    """Names of the nodes that other processes have on ROS domain `domain_id`, as a
+    participant of its own (a fresh rclpy Context on that domain, localhost discovery as the
+    environment says) sees them after `wait_s` [s]: [(namespace, name), ...], sorted."""
+    import time
+
+    import rclpy
+
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=int(domain_id))
+    me = f'vsj_domain_probe_{os.getpid()}'
+    try:
+        node = rclpy.create_node(me, context=context)
+        try:
+            deadline = time.monotonic() + wait_s
+            seen = set()
+            while time.monotonic() < deadline:   # the graph fills as discovery answers
+                seen |= {(ns, n) for n, ns in node.get_node_names_and_namespaces()
+                         if n != me}
+                time.sleep(0.05)
+            return sorted(seen)
+        finally:
+            node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
+def free_domain_id(lo, hi, wait_s=1.0, tries=8, rng=None):
+    """A ROS domain in lo..hi on which no other process has a node, chosen at random.
+
+    Random, not by pid: identical containers started together have identical pids, and two
+    test runs on one domain see each other's states and commands (on a shared host's
+    loopback). Each candidate is probed with `nodes_on_domain(wait_s)`; after `tries` busy
+    ones the last candidate is returned. Returns (domain_id, {busy domain: its nodes})."""
+    import random
+
+    rng = rng or random.SystemRandom()
+    busy = {}
+    candidates = rng.sample(range(lo, hi + 1), min(tries, hi - lo + 1))
+    for domain in candidates:
+        found = nodes_on_domain(domain, wait_s)
+        if not found:
+            return domain, busy
+        busy[domain] = found
+    return candidates[-1], busy
+
+
 def make_executor(kind='events', context=None):
     """rclpy.experimental.EventsExecutor ('events', C++ event queue: ~4x the lockstep
     throughput of the Python executor here) or rclpy's SingleThreadedExecutor ('single')."""
