@@ -98,7 +98,11 @@ vsj_ppc:
     # 0.2 rad/s fast: from rest at q0 = 0 ... 1.6 rad into (1, 2.15) rad every run held every
     # funnel at 0.2 and 0.3 rad/s, none at 0.5 (scripts/blend_entry.py, docs/studies.md
     # "Entering the reference from elsewhere"); mid-run reference switches blend as fast.
-    activation_entry: blend
+    # staged: a joint with theta_k outside reference_envelope.theta_k_range (fallen, the
+    # stiffness motor on its stop) first gets theta_k into it, link motor at 0 V, at most
+    # dtheta_k_max fast (4.34 s from the stop); 30 of 30 fallen starts then held every funnel
+    # (scripts/staged_entry.py, docs/performance.md "Starting a fallen joint").
+    activation_entry: staged
     reference_blend_rate: [0.2, 0.2]
     reference_envelope:
       q_range: [0.4, 1.5]

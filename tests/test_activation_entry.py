@@ -62,3 +62,51 @@ def test_a_joint_at_rest_far_from_the_reference_is_entered_by_a_blend(entry):
     q_d, theta_kd = paper_reference(late[:, IDX['t']])
     assert np.max(np.abs(late[:, IDX['q_d']] - q_d)) < 1e-6
     assert np.max(np.abs(late[:, IDX['theta_k_d']] - theta_kd)) < 1e-6
+
+
+def _fallen_state(seconds=2.0):
+    """The paper's x(0) after `seconds` at 0 V (lockstep 1 kHz on the simulator's model): the
+    link has fallen and swings, the reaction torque (eq 10) put theta_k on its lower stop."""
+    from vsj_sim_ros import model
+    x = model.PAPER_INITIAL_STATE
+    for _ in range(int(round(seconds * RATE))):
+        x = model.rk4_step_scalar(x, 0.0, 0.0, 1.0 / RATE)
+    return [float(v) for v in x]
+
+
+def test_a_fallen_joint_is_entered_stiffness_first_and_every_funnel_holds_from_activation():
+    """activation_entry staged, lockstep 1 kHz, the envelope set: activated on a fallen joint
+    (theta_k = 0.3 rad on its stop, outside the set's theta_k range [2.1, 2.3]), the stiffness
+    stage brings theta_k to theta_kd(0) = 2.15 rad with the link motor at exactly 0 V over
+    15/8 * 1.85 / 0.8 = 4.336 s (the envelope's dtheta_k_max = 0.8 rad/s; its ddtheta_k_max
+    = 6 rad/s^2 asks only sqrt(10/sqrt 3 * 1.85 / 6) = 1.33 s), publishing no law signals;
+    then the law is activated from the measured outputs with the entry blend, and no funnel
+    of it is violated for the next 10 s (the outputs' spec included)."""
+    x0 = _fallen_state()
+    assert x0[4] == pytest.approx(0.3, abs=1e-9) and x0[0] < 0.0     # on its stop, fallen
+    stage_s = 15 / 8 * (2.15 - 0.3) / 0.8
+    sim = {'mode': 'lockstep', 'rate_hz': RATE, 'voltage_limit': 24.0, 'initial_state': x0}
+    with loop(sim=sim, ppc=_params('staged'), reference_s=30.0) as lp:
+        lp.run_seconds(stage_s + 10.0)
+        rows = lp.monitor.signal_array()
+        stats = lp.ppc.stats
+        states = [(s[0], s[1]) for s in lp.monitor.states]
+        commands = np.array([c[1:] for c in lp.monitor.commands])
+    assert stats['entry_stages'] == 1 and stats['entry_stage_violations'] == 0
+    assert stats['activations'] == 1 and stats['activation_entries'] == 1
+    # The stage: one command per state until the first state at or after its end, the link
+    # motor at 0 V.
+    n_stage = int(np.argmax(commands[:, 0] != 0.0))
+    assert stage_s * RATE <= n_stage <= stage_s * RATE + 2, n_stage
+    assert np.all(commands[:n_stage, 0] == 0.0)
+    assert np.max(np.abs(commands)) <= 24.0
+    # The law's signals start after the stage, from the measured outputs.
+    assert len(rows) >= 10.0 * RATE - 2
+    first = rows[0]
+    assert first[IDX['t']] == 0.0
+    assert first[IDX['e_q']] == pytest.approx(0.0, abs=1e-12)
+    stamps = np.array([s[0] for s in states])
+    x_then = states[int(np.argmin(np.abs(stamps - (stamps[0] + n_stage / RATE))))][1]
+    assert 2.1 <= x_then[4] <= 2.3, x_then                   # inside the set's range
+    assert rows[-1, IDX['violations_total']] == 0, 'a funnel was violated'
+    assert all(abs(r) < 1.0 for r in max_abs_ratio(rows).values())

@@ -502,7 +502,7 @@ def test_runtime_set_parameters_over_the_service_refused_and_the_running_nodes_k
 
 
 # --- 4. start from anywhere, in real time ---------------------------------------------------------
-ENVELOPE_SET = f'{CONFIG}/ppc_1khz_envelope.yaml'     # activation_entry: blend, recover
+ENVELOPE_SET = f'{CONFIG}/ppc_1khz_envelope.yaml'     # activation_entry: staged, recover
 
 
 def _within_spec_after_entry(rows):
@@ -512,46 +512,49 @@ def _within_spec_after_entry(rows):
                        output_spec_of(ENVELOPE_SET))
 
 
-def test_realtime_fallen_joint_is_activated_from_where_it_is_bounded_and_finite(
-        tmp_path, watcher):
+def test_realtime_fallen_joint_is_entered_stiffness_first_then_held(tmp_path, watcher):
     """Real time 1 kHz, 24 V, the simulator without hold (0 V until a first command): the
-    link falls for 2 s (and swings), the stiffness motor goes to its stop, then vsj-ppc
-    starts with the envelope set. It activates on the fallen joint from where it is: one
-    activation entry, both output errors 0 at activation, q_d(0) the q of a state it
-    received; every voltage finite and within the limit, every signal finite. The output
-    funnels are NOT held from there (a known gap, docs/performance.md "Starting a fallen
-    joint"): with theta_k on its stop the spring is nearly slack (sigma(0.3 rad) ~ 0.08
-    Nm/rad) and the link swings at ~1 rad/s, which no law can keep within rho_q(0) = 0.1 rad
-    until the stiffness is raised; the share within spec is printed."""
+    link falls for 2 s (and swings), the stiffness motor goes to its stop (theta_k = 0.3 rad,
+    sigma ~ 0.08 Nm/rad: no link voltage can move the link), then vsj-ppc starts with the
+    envelope set (activation_entry: staged). It enters stiffness first: the link motor at
+    exactly 0 V while theta_k is brought into the set's range [2.1, 2.3] rad (4.34 s at the
+    envelope's 0.8 rad/s), then the law is activated from the measured outputs (both errors
+    0, theta_kd(0) in the range) and keeps the outputs within the specified funnels. The
+    bound: >= 80 % of the law's first 3 s within spec, room for one stall-induced break and
+    its recovery (~0.34 s each, docs/performance.md); lockstep and the batch hold 100 %
+    (tests/test_activation_entry.py, scripts/staged_entry.py), the unstaged blend 3-6 %."""
     mon = watcher.monitor
     procs = [_start(tmp_path, 'sim', _sim_cmd('realtime', RT_RATE, RT_VLIM))]
     try:
         assert watcher.spin_until(lambda: len(mon.states) >= 50, 60.0), 'no simulator'
         t_first = mon.states[0][0]
         assert watcher.spin_until(lambda: mon.states[-1][0] - t_first >= 2.0, 30.0)
-        q_fallen = mon.states[-1][1][0]
+        q_fallen, theta_k_fallen = mon.states[-1][1][0], mon.states[-1][1][4]
         procs.append(_start(tmp_path, 'ppc', _ppc_cmd(ENVELOPE_SET, RT_VLIM, False)))
-        assert watcher.spin_until(lambda: len(mon.signals) >= 3 * RT_RATE, 90.0), \
+        assert watcher.spin_until(lambda: len(mon.signals) >= 3 * RT_RATE, 120.0), \
             'controller did not run'
-        entries = lambda: int(mon.diag_of('PPC').get('activation_entries', 0))  # noqa: E731
-        assert watcher.spin_until(lambda: entries() >= 1, 5.0)
+        diag = lambda key: int(mon.diag_of('PPC').get(key, 0))  # noqa: E731
+        assert watcher.spin_until(lambda: diag('activation_entries') >= 1, 5.0)
         rows = mon.signal_array()
-        states_q = [s[1][0] for s in mon.states]
         u = np.array([c[1:] for c in mon.commands])
+        stages = diag('entry_stages')
     finally:
         stop(procs)
-    assert q_fallen < 1.0 - 0.3, q_fallen                       # it did fall: 3 rho_q(0) off
+    assert q_fallen < 1.0 - 0.3 and theta_k_fallen < 0.4, (q_fallen, theta_k_fallen)
+    assert stages >= 1
+    # The stage: the link motor at exactly 0 V for (about) its 4.34 s of commands.
+    lead = int(np.argmax(u[:, 0] != 0.0))
+    assert lead >= 0.5 * 4.34 * RT_RATE, lead
+    assert np.all(np.isfinite(u)) and np.max(np.abs(u)) <= RT_VLIM
     first = rows[0]
     assert first[IDX['t']] == 0.0
     assert first[IDX['e_q']] == pytest.approx(0.0, abs=1e-9)
     assert first[IDX['e_theta_k']] == pytest.approx(0.0, abs=1e-9)
-    # From where it was (still swinging): q_d(0) is the q of a state the simulator sent.
-    assert min(abs(q - first[IDX['q_d']]) for q in states_q) < 1e-12
-    assert abs(first[IDX['q_d']] - 1.0) > 0.3
-    assert first[IDX['theta_k_d']] < 2.1 - 0.5                  # from the stiffness motor's stop
+    assert 2.1 <= first[IDX['theta_k_d']] <= 2.3
     assert np.all(np.isfinite(rows))
-    assert np.all(np.isfinite(u)) and np.max(np.abs(u)) <= RT_VLIM
-    spec = _within_spec_after_entry(rows)
-    print(f'fallen start (real time): q {q_fallen:.3f} rad after 2 s, entries {entries()}, '
-          f'within spec {100 * spec["outputs_within_spec_fraction"]:.2f} %, excursions '
+    spec = _within_spec_after_entry(rows[:int(3 * RT_RATE)])
+    print(f'fallen start (real time): q {q_fallen:.3f} rad, theta_k {theta_k_fallen:.3f} rad '
+          f'after 2 s; stages {stages}, link motor at 0 V for {lead} commands; within spec '
+          f'{100 * spec["outputs_within_spec_fraction"]:.2f} % of the first 3 s, excursions '
           f'{spec["output_excursions"]}, violations {rows[-1, IDX["violations_total"]]:.0f}')
+    assert spec['outputs_within_spec_fraction'] >= 0.8

@@ -9,7 +9,7 @@ import pytest
 
 from vsj_ppc_ros.law import PPC, PPCParams
 from vsj_ppc_ros.reference import Trajectory
-from vsj_ppc_ros.supervisor import LAW, REPEAT, SILENT, ZERO, Supervisor
+from vsj_ppc_ros.supervisor import ENTRY as ENTRY_STEP, LAW, REPEAT, SILENT, ZERO, Supervisor, stage_duration
 
 MS = 1_000_000                       # [ns]
 X_IN = (1.0, 0.0, 1.0, 0.1, 2.15, 0.1)   # inside every configured funnel (test_law.py)
@@ -201,3 +201,63 @@ def test_first_activation_stamp_is_kept_through_re_arms():
     sup.on_state(T0 + 201 * MS, X_IN, T0 + 201 * MS)                  # fresh: re-armed here
     assert sup.stats['activations'] == 2 and sup.t0_stamp_ns == T0 + 201 * MS
     assert sup.first_t0_ns == T0
+
+
+STAGE = ((2.1, 2.3), 0.8, 6.0)         # theta_k range [rad], rate [rad/s], accel [rad/s^2]
+X_SLACK = (0.3, 0.0, 0.32, 0.0, 0.3, 0.0)     # theta_k on its lower stop (a fallen joint)
+
+
+def test_stage_duration_is_bound_by_the_slope_or_the_curvature_of_the_smoothstep():
+    # 15/8 * 1.85 / 0.8 = 4.3359 s; the curvature 10/sqrt(3) * 1.85 / T^2 <= 6: T >= 1.334 s.
+    assert stage_duration(1.85, 0.8, 6.0) == pytest.approx(15 / 8 * 1.85 / 0.8, rel=1e-15)
+    assert stage_duration(-1.85, 100.0, 6.0) == pytest.approx(
+        math.sqrt(10 / math.sqrt(3) * 1.85 / 6.0), rel=1e-15)
+    assert stage_duration(0.0, 0.8, 6.0) == 0.05
+
+
+def test_staged_entry_brings_theta_k_in_with_zero_link_volts_then_activates_from_there():
+    """theta_k = 0.3 rad is outside [2.1, 2.3]: ENTRY steps (u_m exactly 0, u_k the stiffness
+    chain's) over 15/8 * 1.85 / 0.8 s, the law not active, theta_kd of the stage the
+    smoothstep from 0.3 to 2.15 rad; at the first state after it, the law is activated (with
+    the entry blend: e_q(t0) = 0) and a start-on-receipt reference starts there."""
+    sup = make(entry_blend=ENTRY, entry_stage=STAGE)
+    step = sup.on_state(T0, X_SLACK, T0)
+    assert step.action == ENTRY_STEP and step.u[0] == 0.0
+    assert not sup.active and sup.ever_active and sup.stats['entry_stages'] == 1
+    assert 'staged entry (auto)' in step.notes[0][1] and 'over 4.336 s' in step.notes[0][1]
+    duration = 15 / 8 * 1.85 / 0.8
+    stage = sup.stage
+    assert stage.t_end - stage.t0 == pytest.approx(duration, rel=1e-15)
+    assert stage.reference(stage.t0 + duration / 2) == pytest.approx((0.3, 1.225), abs=1e-12)
+    n = int(math.ceil(duration * 1000))
+    u_k = []
+    for k in range(1, n):                                     # 1 ms states, still in the stage
+        step = sup.on_state(T0 + k * MS, X_SLACK, T0 + k * MS)
+        assert step.action == ENTRY_STEP and step.u[0] == 0.0
+        u_k.append(step.u[1])
+    assert max(u_k) > 1.0                    # theta_kd rises above the held theta_k: stiffen
+    x_in = (0.3, 0.0, 0.32, 0.0, 2.15, 0.0)
+    step = sup.on_state(T0 + n * MS, x_in, T0 + n * MS)
+    assert step.action == LAW and sup.active and sup.stage is None
+    assert kinds(step) == ['activated'] and 'after the staged entry' in step.notes[0][1]
+    assert sup.stats['activations'] == 1 and sup.stats['activation_entries'] == 1
+    assert sup.ctl.snapshot.e_q == pytest.approx(0.0, abs=1e-15)
+    assert sup.trajectory.start_s == sup.t == sup.ctl.t0       # the reference starts here
+    assert sup.first_t0_ns == T0 + n * MS
+
+
+def test_staged_entry_is_skipped_inside_the_range_and_restarts_after_a_stale_state():
+    near = (1.05, 0.0, 1.05, 0.0, 2.15, 0.0)
+    sup = make(entry_blend=ENTRY, entry_stage=STAGE)
+    assert sup.on_state(T0, near, T0).action == LAW and sup.stats['entry_stages'] == 0
+    sup = make(entry_blend=ENTRY, entry_stage=STAGE)
+    assert sup.on_state(T0, X_SLACK, T0).action == ENTRY_STEP
+    step = sup.on_state(T0 + MS, X_SLACK, T0 + MS + 150 * MS)          # stale: 0 V
+    assert step.action == ZERO and sup.stage is None and sup.rearm_pending
+    step = sup.on_state(T0 + 200 * MS, X_SLACK, T0 + 200 * MS)         # the stage again
+    assert step.action == ZERO                                         # (a forward jump first)
+    step = sup.on_state(T0 + 201 * MS, X_SLACK, T0 + 201 * MS)
+    assert step.action == ENTRY_STEP and sup.stats['entry_stages'] == 2
+    sup.deactivate()
+    assert sup.stage is None
+    assert sup.on_state(T0 + 202 * MS, X_SLACK, T0 + 202 * MS).action == ZERO

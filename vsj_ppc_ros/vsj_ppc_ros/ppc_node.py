@@ -17,6 +17,9 @@ nothing here imports the plant).
   and by ~/activate (std_srvs/Trigger, from the latest state: bumpless re-activation);
   ~/deactivate. Before the first activation no command is published (a lockstep simulator
   holds its initial state, so scenario time 0 is activation); deactivated after that, 0 V.
+  `activation_entry` blend / staged: an activation far from the reference enters it from
+  the measured outputs; staged first brings a theta_k outside the envelope's range into it
+  with the link motor at 0 V (the supervisor's ENTRY steps: commands, no law signals).
 * Staleness: a state whose stamp is older than `state_timeout` on the node clock (when the
   stamps are on that clock: use_sim_time, or a real-time simulator), whose stamp goes
   backwards, or whose stamp jumps forward by more than `state_timeout` over the previous
@@ -35,7 +38,7 @@ nothing here imports the plant).
   contract.reference_joint_names(N) (each joint's theta_kd in rad or Nm/rad, each judged
   against its own envelope `joint_<i>.reference_envelope.*` and reference_theta_k_limits), 2N voltages out, the signals of
   joint i on /vsj/ppc/signals_i (today's labels), one activation and supervision for all.
-  Refused for N >= 2: activation_entry blend (at configure), and a new reference while the
+  Refused for N >= 2: activation_entry blend or staged (at configure), and a new reference while the
   law runs (rejected as `switch_while_active`: the blend of a reference switch is one
   joint's).
 """
@@ -64,7 +67,7 @@ from vsj_ppc_ros.envelope import PREFIX as ENV_PREFIX, Envelope
 from vsj_ppc_ros.intake import ReferenceIntake, bound_gil_wait
 from vsj_ppc_ros.reference import (JointsTrajectory, Trajectory, TrajectoryError,
                                    joint_outputs, outputs_from_joints)
-from vsj_ppc_ros.supervisor import (LAW, ON_CLOCK_WINDOW_S, ZERO, Supervisor,
+from vsj_ppc_ros.supervisor import (ENTRY, LAW, ON_CLOCK_WINDOW_S, ZERO, Supervisor,
                                     activation_notes)
 
 PPC_PARAM_SPECS = schema.PPC_SPECS
@@ -107,7 +110,8 @@ def _cross_check(values):
     n = values.get('joints', 1)
     if n > 1 and values['activation_entry'] != 'off':
         return (f'parameter activation_entry = {values["activation_entry"]!r} refused with '
-                f'joints = {n}: the entry blend is one joint\'s; allowed off for joints >= 2')
+                f'joints = {n}: the entry blend and stage are one joint\'s; allowed off for '
+                'joints >= 2')
     lo, hi = values['reference_theta_k_limits']
     delta, n = values['stiffness_map.Delta'], values['stiffness_map.n']
     bound = delta / n
@@ -187,14 +191,22 @@ class VsjPpcNode(ManagedNode):
     def _new_supervisor(self):
         return Supervisor(_make_law(self._params.values),
                           self._params['state_timeout'], self._params['auto_activate'],
-                          self._entry_blend())
+                          self._entry_blend(), self._entry_stage())
 
     def _entry_blend(self):
         """The supervisor's entry_blend from activation_entry and the blend parameters."""
-        if self._params['activation_entry'] != 'blend':
+        if self._params['activation_entry'] not in ('blend', 'staged'):
             return None
         return (self._params['reference_blend_margin'],
                 tuple(self._params['reference_blend_rate']))
+
+    def _entry_stage(self):
+        """The supervisor's entry_stage (activation_entry: staged): the envelope's stiffness
+        range and its theta_kd rate and acceleration bounds."""
+        if self._params['activation_entry'] != 'staged':
+            return None
+        env = Envelope.from_params(self._params.values)
+        return env.theta_k_range, env.dtheta_k_max, env.ddtheta_k_max
 
     # --- read-only views for tests and tools ---------------------------------------------
     @property
@@ -225,8 +237,11 @@ class VsjPpcNode(ManagedNode):
             self._sup.state_timeout = changed['state_timeout']
         if 'auto_activate' in changed:
             self._sup.auto_activate = changed['auto_activate']
-        if {'activation_entry', 'reference_blend_margin', 'reference_blend_rate'} & set(changed):
+        if ({'activation_entry', 'reference_blend_margin', 'reference_blend_rate'}
+                | {ENV_PREFIX + b for b in ('theta_k_range', 'dtheta_k_max', 'ddtheta_k_max')}
+                ) & set(changed):
             self._sup.entry_blend = self._entry_blend()
+            self._sup.entry_stage = self._entry_stage()
         if 'diagnostics_period' in changed:
             self._diag_timer.timer_period_ns = int(changed['diagnostics_period'] * 1e9)
 
@@ -462,6 +477,8 @@ class VsjPpcNode(ManagedNode):
                 pub.publish(msg)
         elif step.action == ZERO:
             self._send(self._zero)
+        elif step.action == ENTRY:          # the stiffness stage: no law signals yet
+            self._send(step.u)
         for kind, text in step.notes:
             self._log_note(kind, text)
         if step.action != LAW:

@@ -106,6 +106,7 @@ def smoothstep5(s):
 
 
 SMOOTHSTEP5_MAX_SLOPE = 15.0 / 8.0
+SMOOTHSTEP5_MAX_CURVATURE = 10.0 / math.sqrt(3.0)   # largest |S''|, at s = (3 - sqrt 3) / 6
 
 
 def smoothstep5_derivatives(s):

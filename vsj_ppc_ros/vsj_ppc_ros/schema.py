@@ -31,8 +31,8 @@ OUTPUT_FUNNEL_MODES = ('configured', 'neutral')
 ON_VIOLATION_MODES = ('continue', 'zero_output', 'rearm', 'recover')
 # theta_i of the integral extension at activation (law module docstring, Integral extension).
 THETA_R_INTEGRAL_INITS = ('zero', 'bumpless')
-# How an activation far from the reference starts (Supervisor.entry_blend).
-ACTIVATION_ENTRIES = ('off', 'blend')
+# How an activation far from the reference starts (Supervisor.entry_blend, entry_stage).
+ACTIVATION_ENTRIES = ('off', 'blend', 'staged')
 WIDEN_MARGIN = 0.1          # |e(t0)/rho(0)| = 1 - widen_margin after widening (law docstring)
 VIOLATION_MARGIN = 1e-3     # clamp of x inside its band, fraction of the band width
 
@@ -140,7 +140,11 @@ NODE_SPECS = (JOINTS_SPEC,) + STIFFNESS_MAP_SPECS + (
               'or discontinuous state) whose output errors would be outside '
               'reference_blend_margin of the configured output '
               'funnels enters the reference by a C2 blend from the measured outputs at most '
-              'reference_blend_rate fast; off: the funnels start at the errors as they are',
+              'reference_blend_rate fast; staged: as blend, and an activation with theta_k '
+              'outside reference_envelope.theta_k_range (a fallen joint) first brings '
+              'theta_k into it (the stiffness chain alone, link motor at 0 V, within '
+              'reference_envelope.dtheta_k_max and ddtheta_k_max), then blends; off: the '
+              'funnels start at the errors as they are',
               choices=ACTIVATION_ENTRIES),
     ParamSpec('reference_theta_k_limits', [THETA_K_MIN, THETA_K_MAX], 'theta_k_d must lie '
               'in [min, max] (the actuator hard stops; limits 11-12)', 'rad', lo=0.0,

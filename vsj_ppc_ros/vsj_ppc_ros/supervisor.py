@@ -15,28 +15,42 @@ Per state, `on_state(stamp_ns, x, now_ns, sim_time)`:
   that clock: sim time, or within an hour of it) -> ZERO once ever active, the law stops and
   re-arms from the next fresh state; otherwise a 'start on receipt' reference is anchored at
   this stamp, a pending re-arm and the automatic first activation happen, and the answer is
-  LAW (the law's voltages), ZERO (deactivated after an activation) or SILENT (never
-  activated: a lockstep simulator then holds its initial state).
+  LAW (the law's voltages), ZERO (deactivated after an activation), ENTRY (the stiffness
+  stage of a staged entry, below) or SILENT (never activated: a lockstep simulator then
+  holds its initial state).
+
+Staged entry (`entry_stage`, activation_entry: staged): an activation whose measured theta_k
+is outside the stiffness range the gains are for (a fallen joint: the reaction torque of
+eq (10) took theta_k to its stop, where sigma(theta_k) of eq (9) is ~0.08 Nm/rad against
+~170 at 2.15 rad, and no link voltage moves the link) first brings the stiffness in: the
+law's stiffness chain (theta_k, v_k; eqs 18-19) follows a quintic smoothstep from the
+measured theta_k to the reference's theta_kd, clipped into the range, within the rate and
+acceleration bounds given, with the link motor at 0 V (its damping B_theta slows the swing
+through the stiffening spring). When the ramp ends the law is activated from the measured
+outputs as by the entry blend; its funnels start there, and a reference that started on
+receipt starts again there (scenario time 0 is the law's activation, as in lockstep).
 
 Every decision comes with `notes`: (kind, text) pairs for the node to log (throttled there).
 """
+import dataclasses
 import math
 from typing import NamedTuple
 
 import numpy as np
 
+from vsj_ppc_ros.profiles import SMOOTHSTEP5_MAX_CURVATURE, SMOOTHSTEP5_MAX_SLOPE, smoothstep5
 from vsj_ppc_ros.reference import Blended, blend_duration
 
-REPEAT, LAW, ZERO, SILENT = 'repeat', 'law', 'zero', 'silent'
+REPEAT, LAW, ZERO, SILENT, ENTRY = 'repeat', 'law', 'zero', 'silent', 'entry'
 EPOCH_NS = 10 ** 12          # [ns] granularity of the controller's time origin (1000 s)
 ON_CLOCK_WINDOW_S = 3600.0   # [s] stamps within this of the node clock are on that clock
 JUMP_PERIODS = 10.0          # a forward gap must exceed this many state periods to be a jump
 
 
 class Step(NamedTuple):
-    """The answer to one state: action (LAW | ZERO | SILENT | REPEAT), the voltages
-    (u_m, u_k) [V] to send for LAW (2N of them, joint 1 first, for a law of N joints; ZERO
-    means 0 V on every motor), and notes [(kind, text)] to log."""
+    """The answer to one state: action (LAW | ZERO | SILENT | REPEAT | ENTRY), the voltages
+    (u_m, u_k) [V] to send for LAW and ENTRY (2N of them, joint 1 first, for a law of N
+    joints; ZERO means 0 V on every motor), and notes [(kind, text)] to log."""
 
     action: str
     u: tuple = (0.0, 0.0)
@@ -56,6 +70,51 @@ def activation_notes(activation):
     return notes
 
 
+def stage_duration(offset, rate, accel, minimum_s=0.05):
+    """Time [s] of a quintic smoothstep over `offset` [rad] whose slope stays within `rate`
+    [rad/s] and its second derivative within `accel` [rad/s^2]."""
+    o = abs(float(offset))
+    return max(minimum_s, SMOOTHSTEP5_MAX_SLOPE * o / rate,
+               math.sqrt(SMOOTHSTEP5_MAX_CURVATURE * o / accel))
+
+
+class StiffnessStage:
+    """The first stage of a staged entry (module docstring): from t0 [s], theta_kd goes from
+    the measured theta_k to `target` [rad] over `duration` [s] (quintic smoothstep), the law's
+    stiffness chain follows it (`ctl`, a law.PPC of its own with on_violation 'continue',
+    activated here from x), and the link motor gets 0 V."""
+
+    def __init__(self, ctl, x, t0, target, duration, on_receipt=False):
+        self.ctl = ctl
+        self.t0 = float(t0)
+        # The reference started on receipt at t0: it starts again when the law takes over.
+        self.on_receipt = bool(on_receipt)
+        self.q_hold = float(x[0])            # q_d of the unused link chain [rad]
+        self.theta_k0 = float(x[4])
+        self.target = float(target)
+        self.duration = float(duration)
+        ctl.activate(x, self.reference(self.t0), self.t0)
+
+    @property
+    def t_end(self):
+        return self.t0 + self.duration
+
+    def reference(self, t):
+        """(q_d, theta_kd) [rad] at t [s]."""
+        w = smoothstep5((float(t) - self.t0) / self.duration)
+        return (self.q_hold, self.theta_k0 + (self.target - self.theta_k0) * w)
+
+    def voltages(self, x, t):
+        """(0 V on the link motor, the stiffness chain's u_k [V]) for state x at t [s]."""
+        return (0.0, float(self.ctl.update(x, self.reference(t), t)[1]))
+
+    @property
+    def violations(self):
+        """Steps on which the stiffness chain (theta_k, v_k) left a funnel."""
+        v = self.ctl.violations
+        return int(v['theta_k']) + int(v['v_k'])
+
+
 class Supervisor:
     """Owns the law's activation life cycle and the state bookkeeping of one controller.
 
@@ -64,7 +123,8 @@ class Supervisor:
     `start_s` attribute (nan = start on receipt). Counters are in `stats`.
     """
 
-    def __init__(self, ctl, state_timeout, auto_activate=True, entry_blend=None):
+    def __init__(self, ctl, state_timeout, auto_activate=True, entry_blend=None,
+                 entry_stage=None):
         self.ctl = ctl
         self.state_timeout = float(state_timeout)
         self.auto_activate = bool(auto_activate)
@@ -72,6 +132,10 @@ class Supervisor:
         # `margin` of the configured output funnels enters the reference by a blend from the
         # measured outputs at most `rate` fast (activation_entry: blend); None: no entry blend.
         self.entry_blend = entry_blend
+        # ((lo, hi) [rad], rate [rad/s], accel [rad/s^2]): an activation with the measured
+        # theta_k outside [lo, hi] is staged, stiffness first (module docstring); None: never.
+        self.entry_stage = entry_stage
+        self.stage = None              # the StiffnessStage under way, or None
         self.trajectory = None
         self.x = None                  # latest valid state (6 floats)
         self.t = None                  # its stamp [s] on the controller's time axis (time_of)
@@ -88,7 +152,8 @@ class Supervisor:
         self._clock_note_given = False
         self.stats = {'states': 0, 'activations': 0, 'stale_states': 0, 'stamp_backwards': 0,
                       'stamp_jumps': 0, 'repeated_stamps': 0, 'references': 0,
-                      'references_blended': 0, 'activation_entries': 0}
+                      'references_blended': 0, 'activation_entries': 0,
+                      'entry_stages': 0, 'entry_stage_violations': 0}
 
     # --- what the node reports (the law is reached through here only) ----------------------
     @property
@@ -191,12 +256,18 @@ class Supervisor:
         return self.x is not None and not self.answered
 
     # --- activation ------------------------------------------------------------------------
-    def activate(self, reason):
-        """Activate the law from the latest state: (ok, message, report or None)."""
+    def activate(self, reason, stage=True):
+        """Activate the law from the latest state: (ok, message, report or None). With
+        `entry_stage` and `stage`, an activation outside its stiffness range starts the
+        staged entry instead (report None)."""
         if self.x is None or self.trajectory is None:
             return False, 'cannot activate: need a state and a reference first', None
         if self._pending_ctl is not None:
             self.ctl, self._pending_ctl = self._pending_ctl, None
+        if stage and self.stage is None and self._stage_needed():
+            staged = self._start_stage(reason)
+            if staged is not None:
+                return staged
         trajectory, entry = self._entry(self.trajectory)
         try:
             report = self.ctl.activate(self.x, trajectory.sample(self.t), self.t)
@@ -236,12 +307,54 @@ class Supervisor:
                 + ', '.join(f'{loop}: e/rho_0 would be {ratio:.3g}' for loop, ratio in ratios)
                 + f') by a blend over {duration:.3f} s')
 
+    def _stage_needed(self):
+        if self.entry_stage is None or self.ctl.vectorized:
+            return False
+        (lo, hi), _, _ = self.entry_stage
+        theta_k = float(self.x[4])
+        return math.isfinite(theta_k) and not lo <= theta_k <= hi
+
+    def _start_stage(self, reason):
+        """Begin a staged entry from the latest state: (ok, message, None), or None when the
+        stiffness chain cannot be activated there (the activation then goes on unstaged)."""
+        (lo, hi), rate, accel = self.entry_stage
+        theta_k = float(self.x[4])
+        target = min(max(float(self.trajectory.sample(self.t)[1]), lo), hi)
+        if not math.isfinite(target):
+            return None
+        duration = stage_duration(target - theta_k, rate, accel)
+        ctl = type(self.ctl)(dataclasses.replace(self.ctl.params, on_violation='continue'))
+        try:
+            self.stage = StiffnessStage(ctl, self.x, self.t, target, duration,
+                                        on_receipt=self.trajectory.start_s == self.t)
+        except ValueError:                 # law.FunnelInitError of the stiffness stage
+            return None
+        self.ever_active = True
+        self.rearm_pending = False
+        self.stats['entry_stages'] += 1
+        return (True, f'staged entry ({reason}) at {self.stamp_of(self.t) * 1e-9:.4f} s '
+                f'(stamp): theta_k = {theta_k:.4g} rad is outside [{lo:g}, {hi:g}] rad, the '
+                f'stiffness the gains are for: stiffness first, theta_kd {theta_k:.4g} -> '
+                f'{target:.4g} rad over {duration:.3f} s (at most {rate:g} rad/s, {accel:g} '
+                'rad/s^2) with the link motor at 0 V, then the law from the measured outputs',
+                None)
+
+    def _end_stage(self):
+        """The stiffness stage is over (or abandoned): its violations are counted."""
+        if self.stage is not None:
+            self.stats['entry_stage_violations'] += self.stage.violations
+            self.stage = None
+
     def deactivate(self):
         """Deactivated by request: 0 V at every state, no automatic re-arm."""
+        self._end_stage()
         self.ctl.deactivate()
         self.rearm_pending = False
 
     def _stop_and_rearm(self):
+        if self.stage is not None:         # a stale state mid-stage: the stage starts again
+            self._end_stage()
+            self.rearm_pending = True
         if self.ctl.active:
             self.ctl.deactivate()
             self.rearm_pending = True
@@ -335,6 +448,15 @@ class Supervisor:
         if activation is not None:
             notes.extend(activation_notes(activation))
             traj = self.trajectory            # an entry blend replaced it
+        if self.stage is not None:
+            if self.t < self.stage.t_end:
+                self.answered = True
+                return Step(ENTRY, self.stage.voltages(self.x, self.t), tuple(notes))
+            if self.stage.on_receipt:       # scenario time 0 is the law's activation
+                traj.start_s = self.t
+            self._end_stage()
+            notes.extend(activation_notes(self.activate('after the staged entry', stage=False)))
+            traj = self.trajectory
         if not self.ctl.active:
             if not self.ever_active:
                 return Step(SILENT, notes=tuple(notes))
