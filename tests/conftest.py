@@ -31,12 +31,13 @@ def pytest_report_header(config):
 
 
 def pytest_terminal_summary(terminalreporter, exitstatus, config):
-    # Every node this run started is gone by now: what the domain still has is another
-    # process's (a run that shared the domain, or a leaked node process).
+    # Every node a passing test started is gone by now: what the domain still has is another
+    # run's (which shared the domain) or one a test leaked (a failure before its cleanup).
     others = nodes_on_domain(int(os.environ['ROS_DOMAIN_ID']), 1.0)
     if others:
         terminalreporter.section('ROS domain shared')
         terminalreporter.write_line(
-            f'ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]} has nodes this run did not leave '
-            f'running: {", ".join(ns.rstrip("/") + "/" + n for ns, n in others)}. Results '
-            'that count states or stamps may have seen theirs.')
+            f'ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]} still has nodes at the end: '
+            f'{", ".join(ns.rstrip("/") + "/" + n for ns, n in others)}: another run on this '
+            'domain (results that count states or stamps may have seen its messages), or '
+            'nodes a failed test left behind.')

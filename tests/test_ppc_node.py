@@ -600,3 +600,20 @@ def test_the_envelope_and_the_blend_change_together_atomically():
             Parameter('reference_blend_rate', value=[0.2, 0.5])])
         assert res.successful, res.reason
         assert ppc._params['reference_envelope.dq_max'] == 0.2
+
+
+def test_a_second_publisher_of_joint_states_is_reported():
+    """Two publishers on /vsj/joint_states (a second simulator, or another run on this
+    domain): the controller's diagnostics go to WARN naming the count, and it logs it."""
+    with ppc_and_plant() as (executor, ppc, plant):
+        assert spin_until(executor, lambda: plant.ppc_diag()[1].get('state_publishers') == '1',
+                          5.0)
+        assert plant.ppc_diag()[0].level == DiagnosticStatus.OK
+        other = Node('other_simulator', context=plant.context)
+        other.create_publisher(JointState, contract.TOPIC_JOINT_STATES, qos.STATE_QOS)
+        executor.add_node(other)
+        assert spin_until(executor, lambda: plant.ppc_diag()[1].get('state_publishers') == '2',
+                          5.0)
+        status = plant.ppc_diag()[0]
+        assert status.level == DiagnosticStatus.WARN
+        assert status.message == '2 publishers on /vsj/joint_states'

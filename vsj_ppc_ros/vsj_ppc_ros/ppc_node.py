@@ -43,6 +43,7 @@ nothing here imports the plant).
   joint's).
 """
 import math
+import os
 import sys
 import time
 
@@ -549,8 +550,20 @@ class VsjPpcNode(ManagedNode):
         sup = self._sup
         total = sup.total_violations
         stats = self.stats
+        # More than one simulator on the state topic (a second one, or another run on this
+        # ROS_DOMAIN_ID): their states interleave, stamps go back and forth, the law re-arms.
+        publishers = (self.count_publishers(self._state_sub.topic_name)
+                      if self._state_sub is not None else 1)
+        if publishers > 1 and self._throttle('state_publishers'):
+            self.get_logger().warning(
+                f'{publishers} publishers on {self._state_sub.topic_name}: states of more than '
+                f'one simulator reach this controller (ROS_DOMAIN_ID '
+                f'{os.environ.get("ROS_DOMAIN_ID", "0")})')
         if sup.activation_failed:
             level, text = DiagnosticStatus.ERROR, 'activation refused: ' + sup.activation_failed
+        elif publishers > 1:
+            level, text = DiagnosticStatus.WARN, (f'{publishers} publishers on '
+                                                  f'{self._state_sub.topic_name}')
         elif total:
             level, text = DiagnosticStatus.WARN, f'{total} funnel violations'
         elif (self._rejected_states or self._rejected_refs or stats['stale_states']
@@ -574,7 +587,7 @@ class VsjPpcNode(ManagedNode):
                   'widened': str(sup.report.widened) if sup.report else '',
                   'neutral': str(sup.report.neutral) if sup.report else '',
                   'have_reference': sup.trajectory is not None,
-                  'have_state': sup.x is not None}
+                  'have_state': sup.x is not None, 'state_publishers': publishers}
         values.update({f'violations_{k}': int(np.sum(v)) for k, v in sup.violations.items()})
         if self._n > 1:                     # per joint and loop: violations_<loop>_<i>
             values['joints'] = self._n
