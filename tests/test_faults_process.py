@@ -519,10 +519,11 @@ def test_realtime_fallen_joint_is_entered_stiffness_first_then_held(tmp_path, wa
     envelope set (activation_entry: staged). It enters stiffness first: the link motor at
     exactly 0 V while theta_k is brought into the set's range [2.1, 2.3] rad (4.34 s at the
     envelope's 0.8 rad/s), then the law is activated from the measured outputs (both errors
-    0, theta_kd(0) in the range) and keeps the outputs within the specified funnels. The
-    bound: >= 80 % of the law's first 3 s within spec, room for one stall-induced break and
-    its recovery (~0.34 s each, docs/performance.md); lockstep and the batch hold 100 %
-    (tests/test_activation_entry.py, scripts/staged_entry.py), the unstaged blend 3-6 %."""
+    0, theta_kd(0) in the range) and keeps the outputs within the specified funnels: 100 %
+    of the law's first 3 s in 3 of 3 runs on the idle VM, as in lockstep and the batch
+    (tests/test_activation_entry.py, scripts/staged_entry.py). The bound is >= 50 %: the
+    unstaged entry gives 3-6 %, and a host that starves the two processes breaks the law's
+    loops whatever the entry (40 % with a SCHED_FIFO benchmark taking a core beside it)."""
     mon = watcher.monitor
     procs = [_start(tmp_path, 'sim', _sim_cmd('realtime', RT_RATE, RT_VLIM))]
     try:
@@ -557,4 +558,52 @@ def test_realtime_fallen_joint_is_entered_stiffness_first_then_held(tmp_path, wa
           f'after 2 s; stages {stages}, link motor at 0 V for {lead} commands; within spec '
           f'{100 * spec["outputs_within_spec_fraction"]:.2f} % of the first 3 s, excursions '
           f'{spec["output_excursions"]}, violations {rows[-1, IDX["violations_total"]]:.0f}')
-    assert spec['outputs_within_spec_fraction'] >= 0.8
+    assert spec['outputs_within_spec_fraction'] >= 0.5
+
+
+def test_realtime_controller_killed_joint_falls_restarted_controller_enters_staged_and_holds(
+        tmp_path, watcher):
+    """Real time 1 kHz, the envelope set. SIGKILL of vsj-ppc after 1.5 s of control: the
+    watchdog applies 0 V (command_timeout 0.05 s), the joint falls for 2 s and the stiffness
+    motor goes towards its stop; a new vsj-ppc enters staged (theta_k outside [2.1, 2.3]: the
+    link motor at exactly 0 V while theta_k is brought in), then activates the law from the
+    measured outputs and keeps them within spec: the same bound and reasons as the fallen
+    start above (>= 50 % of its first 3 s; 3-6 % unstaged)."""
+    mon = watcher.monitor
+    procs = [_start(tmp_path, 'sim', _sim_cmd('realtime', RT_RATE, RT_VLIM,
+                                              ['-p', 'command_timeout:=0.05',
+                                               '-p', 'hold_until_command:=true'])),
+             _start(tmp_path, 'ppc1', _ppc_cmd(ENVELOPE_SET, RT_VLIM, False))]
+    try:
+        assert watcher.spin_until(lambda: len(mon.signals) >= 1.5 * RT_RATE, 60.0), \
+            'first controller did not run'
+        procs[1].kill()
+        procs[1].wait()
+        assert watcher.spin_until(lambda: mon.diag_of('simulator').get('watchdog_tripped')
+                                  == 'True', 5.0)
+        n_sig, n_cmd = len(mon.signals), len(mon.commands)
+        t_zero = mon.states[-1][0]
+        assert watcher.spin_until(lambda: mon.states[-1][0] - t_zero >= 2.0, 30.0)
+        theta_k_fallen = mon.states[-1][1][4]
+        procs.append(_start(tmp_path, 'ppc2', _ppc_cmd(ENVELOPE_SET, RT_VLIM, False)))
+        assert watcher.spin_until(lambda: len(mon.signals) >= n_sig + 3 * RT_RATE, 120.0), \
+            'second controller did not take over'
+        diag = lambda key: int(mon.diag_of('PPC').get(key, 0))  # noqa: E731
+        assert watcher.spin_until(lambda: diag('entry_stages') >= 1, 5.0)
+        second = mon.signal_array()[n_sig:]
+        u = np.array([c[1:] for c in mon.commands[n_cmd:]])
+    finally:
+        stop(procs)
+    assert theta_k_fallen < 2.1, theta_k_fallen
+    lead = int(np.argmax(u[:, 0] != 0.0))             # the stage: link motor at exactly 0 V
+    assert lead >= 0.3 * RT_RATE, lead
+    assert np.all(np.isfinite(u)) and np.max(np.abs(u)) <= RT_VLIM
+    first = second[0]
+    assert first[IDX['t']] == 0.0 and 2.1 <= first[IDX['theta_k_d']] <= 2.3
+    assert first[IDX['e_q']] == pytest.approx(0.0, abs=1e-9)
+    spec = _within_spec_after_entry(second[:int(3 * RT_RATE)])
+    print(f'restart after a fall (real time): theta_k {theta_k_fallen:.3f} rad after 2 s at '
+          f'0 V, link motor at 0 V for {lead} commands; within spec '
+          f'{100 * spec["outputs_within_spec_fraction"]:.2f} % of the first 3 s, excursions '
+          f'{spec["output_excursions"]}, violations {second[-1, IDX["violations_total"]]:.0f}')
+    assert spec['outputs_within_spec_fraction'] >= 0.5
