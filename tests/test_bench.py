@@ -88,3 +88,28 @@ def test_within_spec_counts_steps_and_excursions_through_a_re_arm():
     assert out['longest_output_excursion_s'] == pytest.approx(0.050)
     assert out['outputs_outside_spec_s'] == pytest.approx(0.070)
     assert out['outputs_within_spec_fraction'] == pytest.approx(1 - 70 / n)
+
+
+@pytest.mark.parametrize('observer', ['subscriber', 'record'])
+def test_an_observer_beside_the_real_time_loop_takes_its_states(observer):
+    """rt_run's observer runs in its own process through the run and is stopped cleanly
+    with the nodes: the plain subscriber counts the states it took, the recorder's bag holds
+    the joint states. The simulator publishes at 1 kHz from its start (held until the first
+    command), so at least the 3 s after activation arrive, less the VM's stalls (half)."""
+    from vsj_bringup import rt_run
+
+    res = rt_run.run(3.0, layout='two-process', observer=observer, host_probe=False)
+    res.pop('arrays')
+    assert res['activated'], res['stderr_tail']
+    obs = res['observer']
+    assert obs['kind'] == observer and obs['returncode'] == 0, res['stderr_tail']
+    taken = (obs['states'] if observer == 'subscriber'
+             else obs['bag_messages']['/vsj/joint_states'])
+    assert taken >= 1500, obs
+
+
+def test_bench_refuses_an_unknown_observer():
+    proc = subprocess.run([bin_path('vsj-bench'), '--realtime-only', '--observers', 'none,rviz'],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    assert '--observers none,rviz: each one of none, subscriber, record, live' in proc.stderr

@@ -34,10 +34,19 @@ microseconds each); they are decoded after the run. Measured (`run` returns a di
     `ratio_to_probe`: the loop's late fraction, its answer-delay p99 and its stalls (count,
     longest) over the probe's late fraction, lateness p99 and stalls; `late_target_met`:
     the loop's late fraction <= LATE_RATIO_TARGET x the probe's.
+
+With `observer`, a user's observer of the joint states runs beside the loop in its own
+process, under the normal scheduler, started before the nodes and stopped with them
+(`OBSERVERS`): `subscriber` a plain rclpy subscriber of /vsj/joint_states (reliable,
+depth 10: the rclpy default) that counts what it takes; `record` vsj-record of every
+contract topic into a bag in a temporary directory; `live` vsj-live (Foxglove WebSocket on
+127.0.0.1, any free port). Runs with and without one, interleaved, show what watching the
+loop costs it (`vsj-bench --observers`).
 """
 import json
 import os
 import subprocess
+import sys
 import tempfile
 import threading
 import time
@@ -55,6 +64,62 @@ REFERENCE_DT = 0.01          # [s] spacing of the run's reference points
 LONG_DT = 0.001              # [s] spacing of the mid-run reference's first 10 s
 LONG_SPAN = 10.0             # [s]
 LATE_RATIO_TARGET = 1.5      # the loop's late fraction at most this times the host probe's
+OBSERVERS = ('none', 'subscriber', 'record', 'live')
+
+# The plain subscriber: what a user's first script on the state topic looks like. It
+# prints how many states it took when interrupted.
+_SUBSCRIBER = '''
+import json, sys
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from sensor_msgs.msg import JointState
+rclpy.init()
+node = rclpy.create_node('vsj_plain_observer')
+count = [0]
+node.create_subscription(JointState, sys.argv[1], lambda m: count.__setitem__(0, count[0] + 1), 10)
+try:
+    rclpy.spin(node)
+except (KeyboardInterrupt, ExternalShutdownException):
+    pass
+print(json.dumps({'states': count[0]}), flush=True)
+'''
+
+
+def observer_command(kind, workdir):
+    """The command line of observer `kind` (one of OBSERVERS but 'none'), writing what it
+    writes under `workdir`."""
+    import sys
+    if kind == 'subscriber':
+        return [sys.executable, '-c', _SUBSCRIBER, contract.TOPIC_JOINT_STATES]
+    if kind == 'record':
+        return [bin_path('vsj-record'), '-o', os.path.join(workdir, 'bag')]
+    if kind == 'live':
+        return [bin_path('vsj-live'), '--host', '127.0.0.1', '--port', '0']
+    raise ValueError(f'observer {kind!r}: one of {", ".join(OBSERVERS)}')
+
+
+def _observer_result(kind, proc, workdir):
+    """What a stopped observer reports: its exit code, the states the plain subscriber
+    took, the size of the recorder's bag [bytes] and its messages per topic."""
+    out = {'kind': kind, 'returncode': proc.returncode}
+    with open(os.path.join(workdir, 'stdout'), encoding='utf-8', errors='replace') as fh:
+        text = fh.read()
+    if kind == 'subscriber':
+        try:
+            out['states'] = json.loads(text.strip().splitlines()[-1])['states']
+        except (IndexError, ValueError, KeyError):
+            out['states'] = None
+    if kind == 'record':
+        from rosbags.rosbag2 import Reader
+        bag = os.path.join(workdir, 'bag')
+        out['bag_bytes'] = sum(os.path.getsize(os.path.join(d, f))
+                               for d, _, files in os.walk(bag) for f in files)
+        try:
+            with Reader(bag) as reader:
+                out['bag_messages'] = {c.topic: c.msgcount for c in reader.connections}
+        except Exception as exc:            # noqa: BLE001 - reported, the run still counts
+            out['bag_error'] = str(exc)
+    return out
 
 
 def _commands(layout, ppc_params, rate_hz, command_timing, log, executor, rt_priority,
@@ -223,11 +288,12 @@ def _first_violations(signals, labels):
 
 def run(seconds, layout='two-process', ppc_params=None, rate_hz=1000.0,
         command_timing='arrival', long_reference_at=None, executor='events', rt_priority=0,
-        want_states=False, settle_s=3.0, host_probe=True):
+        want_states=False, settle_s=3.0, host_probe=True, observer='none'):
     """One real-time run; see the module docstring. Returns a dict (JSON-able) and, under
     the key 'arrays', the per-step arrays (not JSON-able; pop it before dumping).
     `host_probe`: measure the host's floor beside the run (`HostProbe` at `rate_hz` and
-    `rt_priority`)."""
+    `rt_priority`); `observer`: one of OBSERVERS beside the loop (its result under the key
+    'observer')."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.experimental import EventsExecutor
@@ -238,12 +304,23 @@ def run(seconds, layout='two-process', ppc_params=None, rate_hz=1000.0,
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     log = tempfile.NamedTemporaryFile(suffix='.json', delete=False).name
     errlog = tempfile.TemporaryFile()
+    if observer not in OBSERVERS:
+        raise ValueError(f'observer {observer!r}: one of {", ".join(OBSERVERS)}')
+    workdir = tempfile.TemporaryDirectory(prefix='vsj_rt_run_')
     probe = HostProbe(rate_hz, rt_priority).start() if host_probe else None
+    procs, watcher = [], None
     try:
-        procs = [subprocess.Popen(c, stdout=subprocess.DEVNULL, stderr=errlog) for c in
-                 _commands(layout, ppc_params, rate_hz, command_timing, log, executor,
-                           rt_priority)]
+        if observer != 'none':
+            with open(os.path.join(workdir.name, 'stdout'), 'wb') as out:
+                watcher = subprocess.Popen(observer_command(observer, workdir.name),
+                                           stdout=out, stderr=errlog)
+            procs.append(watcher)
+        procs += [subprocess.Popen(c, stdout=subprocess.DEVNULL, stderr=errlog) for c in
+                  _commands(layout, ppc_params, rate_hz, command_timing, log, executor,
+                            rt_priority)]
     except BaseException:
+        stop(procs)
+        workdir.cleanup()
         if probe is not None:
             probe.stop()
         raise
@@ -262,7 +339,7 @@ def run(seconds, layout='two-process', ppc_params=None, rate_hz=1000.0,
     dt = 1.0 / rate_hz
     res = {'layout': layout, 'seconds': seconds, 'rate_hz': rate_hz,
            'command_timing': command_timing, 'ppc_config': os.path.basename(ppc_params),
-           'executor': executor, 'rt_priority': rt_priority}
+           'executor': executor, 'rt_priority': rt_priority, 'observer': {'kind': observer}}
     try:
         # Wait for the controller to subscribe, publish the run's reference.
         deadline = time.monotonic() + 30.0
@@ -314,6 +391,9 @@ def run(seconds, layout='two-process', ppc_params=None, rate_hz=1000.0,
     finally:
         if os.path.exists(log):
             os.unlink(log)
+    if watcher is not None:
+        res['observer'] = _observer_result(observer, watcher, workdir.name)
+    workdir.cleanup()
     errlog.seek(0)
     res['stderr_tail'] = errlog.read().decode('utf-8', 'replace')[-2000:]
     timing = np.array([m.data for m in _decode(col.raw['timing'], Float64MultiArray)
@@ -330,7 +410,8 @@ def run(seconds, layout='two-process', ppc_params=None, rate_hz=1000.0,
     res['ppc'] = {k: diag.get(k) for k in ('references', 'reference_loop_cpu_max_us',
                                              'reference_parse_max_ms', 'violations_total',
                                              'stale_states', 'activations', 't0_s', 't0_ns')}
-    t0_s = float(diag.get('t0_s', 'nan'))
+    t0_text = diag.get('t0_s')          # 'None' (text) until the controller activated
+    t0_s = float(t0_text) if t0_text not in (None, 'None') else float('nan')
     answer = (answer_delays(signals, labels, timing, t0_s, dt)
               if len(signals) and len(timing) and np.isfinite(t0_s) else None)
     res.update(summary(signals, labels, timing, t0_s, dt, answer,
