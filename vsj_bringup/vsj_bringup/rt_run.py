@@ -88,7 +88,6 @@ print(json.dumps({'states': count[0]}), flush=True)
 def observer_command(kind, workdir):
     """The command line of observer `kind` (one of OBSERVERS but 'none'), writing what it
     writes under `workdir`."""
-    import sys
     if kind == 'subscriber':
         return [sys.executable, '-c', _SUBSCRIBER, contract.TOPIC_JOINT_STATES]
     if kind == 'record':
