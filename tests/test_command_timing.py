@@ -179,6 +179,39 @@ def test_watchdog_zero_and_saturation_and_bad_mode():
         PeriodIntegrator('soon', NS)
 
 
+def test_a_sample_inside_the_period_is_its_first_part_and_consumes_nothing():
+    """sampling: wake: the state h into the period, by hand (RK4 pieces) and by solve_ivp,
+    and the period integrated afterwards is the one integrated without the sample."""
+    pi = PeriodIntegrator('arrival', NS)
+    pi.command(S0 - 100, tuple(U_OLD))
+    x1, _ = pi.period(X0, S0 - NS, P)                  # U_OLD held from s_k
+    pi.command(S0 + 350_000, tuple(U_NEW))             # 0.35 ms into the period
+    xs, us = pi.sample(x1, S0, 200_000, P)             # before the arrival: U_OLD only
+    assert np.array_equal(xs, model.rk4_step_scalar(x1, *U_OLD, 2e-4, P))
+    assert us == tuple(U_OLD)
+    xs, us = pi.sample(x1, S0, 600_000, P)             # after it: two pieces
+    x = model.rk4_step_scalar(model.rk4_step_scalar(x1, *U_OLD, 3.5e-4, P), *U_NEW, 2.5e-4, P)
+    np.testing.assert_allclose(xs, x, rtol=0, atol=1e-15)
+    assert us == tuple(U_NEW)
+    x8, _ = pi.sample(x1, S0, 600_000, P, substeps=8)
+    np.testing.assert_allclose(x8, reference(x1, U_OLD, U_NEW, 0.35e-3, 0.6e-3), rtol=0,
+                               atol=5e-10)
+    assert pi.sample(x1, S0, 0, P)[0] is x1
+    x2, _ = pi.period(x1, S0, P)                       # the command is still queued
+    np.testing.assert_array_equal(x2, model.period_step_scalar(x1, U_OLD, U_NEW, 0.35e-3, DT))
+    # Other semantics: what the period would hold there; the watchdog's 0 V.
+    nxt = PeriodIntegrator('next_period', NS)
+    nxt.command(S0 + 100_000, tuple(U_NEW))
+    assert np.array_equal(nxt.sample(X0, S0, 500_000, P)[0],
+                          model.rk4_step_scalar(X0, 0.0, 0.0, 5e-4, P))
+    retro = PeriodIntegrator('retroactive', NS)
+    retro.command(S0 + 700_000, tuple(U_NEW))
+    assert np.array_equal(retro.sample(X0, S0, 500_000, P)[0],
+                          model.rk4_step_scalar(X0, *U_NEW, 5e-4, P))
+    xz, uz = pi.sample(x2, S0 + NS, 400_000, P, zero=True)
+    assert np.array_equal(xz, model.rk4_step_scalar(x2, 0.0, 0.0, 4e-4, P)) and uz == (0.0, 0.0)
+
+
 def test_arrival_delay_statistics():
     d = ArrivalDelays(size=3)
     for v in (1e-4, 2e-4, 3e-4, 1.5e-3):
@@ -247,3 +280,47 @@ def test_realtime_node_reports_each_commands_arrival_delay(timing):
     # a loaded machine reaches a few periods, and a tick a little early (a fraction of one).
     assert np.all(np.abs(delay - latency) < 0.1)
     assert float(values['arrival_delay_max_us']) > 0.0
+
+
+@pytest.mark.parametrize('sampling', ['grid', 'wake'])
+def test_realtime_states_are_the_plants_trajectory_at_their_stamps(sampling):
+    """Real time, 500 Hz, a constant answer (2.0, 0.5) V: once it is in force, every
+    published state is the solution of eqs (6)-(10) under that voltage at its own stamp
+    (solve_ivp from the first such state). On the grid the stamps are k dt; with `wake`
+    they are the instants the ticks woke, off the grid, and the states are sampled there."""
+    with ros_executor() as (executor, context):
+        sim = VsjSimNode(context=context, parameter_overrides=[
+            Parameter('mode', value='realtime'), Parameter('rate_hz', value=500.0),
+            Parameter('substeps', value=4), Parameter('sampling', value=sampling)])
+        ans = Answerer(context)
+        states = []
+        ans.create_subscription(JointState, contract.TOPIC_JOINT_STATES,
+                                lambda m: states.append((stamp_ns(m), list(m.position),
+                                                         list(m.velocity))), qos.STATE_QOS)
+        executor.add_node(sim)
+        executor.add_node(ans)
+        assert spin_until(executor, lambda: len(ans.timing) >= 150, 20.0)
+    # In force from the state after the second command's (the first one switched from 0 V).
+    first = ans.timing[1][0]
+    rows = [(t, np.array([p[0], v[0], p[1], v[1], p[2], v[2]]))
+            for t, p, v in states if t * 1e-9 > first + 0.01]
+    assert len(rows) >= 50
+    t_ns = np.array([r[0] for r in rows], dtype=np.int64)
+    x = np.array([r[1] for r in rows])
+    assert np.all(np.diff(t_ns) > 0)
+    t = (t_ns - t_ns[0]) * 1e-9                                        # [s] since the first
+    phase = (t_ns - t_ns[0]) % 2_000_000                               # [ns] in the 2 ms grid
+    if sampling == 'grid':
+        assert np.all(phase == 0)
+    else:
+        assert np.ptp(phase) > 0
+    sol = solve_ivp(lambda _, y: model.dynamics(0.0, y, (2.0, 0.5)), (0.0, t[-1]),
+                    x[0], method='DOP853', rtol=1e-12, atol=1e-13, t_eval=t)
+    np.testing.assert_allclose(sol.y.T, x, rtol=0, atol=1e-8)
+
+
+def test_wake_sampling_is_refused_in_lockstep():
+    with ros_executor() as (executor, context):
+        with pytest.raises(ValueError, match="sampling = 'wake' with mode = 'lockstep'"):
+            VsjSimNode(context=context, parameter_overrides=[
+                Parameter('mode', value='lockstep'), Parameter('sampling', value='wake')])

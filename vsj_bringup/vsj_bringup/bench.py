@@ -18,7 +18,8 @@ Measured in one run (JSON to stdout or --out, and a human table on stderr):
     p99 and stalls as ratios to the probe's (`--no-host-probe`: without it); with
     `--observers none,record` (any of rt_run.OBSERVERS) each run is repeated once per
     observer beside the loop, interleaved, so that what watching costs is an A/B pair
-    measured in the same hour;
+    measured in the same hour; `--samplings grid,wake` likewise for the simulator's
+    sampling (vsj_sim_ros.timing);
   * machine info.
 `--quick` shortens every part so the whole run takes under a minute. One progress line on
 stderr names the running part (`--no-progress` hides it). With --out FILE.json, beside it
@@ -27,6 +28,7 @@ against the 1 ms period, the ping-pong latencies, and the lockstep throughputs a
 time at 1 kHz; the last lines (stderr) name both.
 """
 import argparse
+import itertools
 import json
 import os
 import subprocess
@@ -36,6 +38,7 @@ import time
 import numpy as np
 
 from vsj_bringup import rt_run
+from vsj_sim_ros.timing import SAMPLINGS
 from vsj_bringup.procs import bin_path, stop
 from vsj_studies import report
 from vsj_studies.report import new_figure, print_written, progress_bar, save_figure
@@ -227,16 +230,17 @@ def sim_only(executor_kind, steps, processes):
 
 # --- real time -----------------------------------------------------------------------------------
 def realtime(executor_kind, seconds, rt_priority=0, layout='two-process', save=None,
-             command_timing='arrival', ppc_params=None, host_probe=True, observer='none'):
+             command_timing='arrival', ppc_params=None, host_probe=True, observer='none',
+             sampling='grid'):
     """1 kHz real time (vsj_bringup.rt_run): the simulator and the controller as two
     processes or composed (vsj-loop), the paper reference from this process and, half way,
     the same reference again as 10,001 points at 1 kHz (the cost of a long reference);
     `host_probe`: the host's floor beside it, `observer`: a watcher of the states beside
-    it (rt_run.run's)."""
+    it, `sampling`: the simulator's (rt_run.run's)."""
     res = rt_run.run(seconds, layout=layout, ppc_params=ppc_params or _ppc_config(),
                      command_timing=command_timing, long_reference_at=seconds / 2.0,
                      executor=executor_kind, rt_priority=rt_priority, host_probe=host_probe,
-                     observer=observer)
+                     observer=observer, sampling=sampling)
     if save:
         rt_run.save_arrays(res, save)
         res['saved'] = save
@@ -261,10 +265,11 @@ def machine_info():
 def run(quick=False, executors=('events', 'single'), realtime_seconds=None, rt_priority=0,
         layouts=('two-process', 'composed'), runs=1, realtime_only=False, save_dir=None,
         command_timing='arrival', ppc_params=None, progress=False, host_probe=True,
-        observers=('none',)):
+        observers=('none',), samplings=('grid',)):
     """Every part of the module docstring; returns the JSON dict. `progress`: one line on
     stderr naming the running part; `host_probe`: the host's floor beside each real-time
-    run; `observers`: each real-time run once per observer, in this order."""
+    run; `observers`, `samplings`: each real-time run once per observer and simulator
+    sampling, in this order."""
     n_ping = 2000 if quick else 20000
     n_lock = 3000 if quick else 30000
     rt_s = realtime_seconds or (5.0 if quick else 60.0)
@@ -272,7 +277,8 @@ def run(quick=False, executors=('events', 'single'), realtime_seconds=None, rt_p
            'lockstep': [], 'realtime': []}
     if save_dir:
         os.makedirs(save_dir, exist_ok=True)
-    parts = (0 if realtime_only else 5 * len(executors)) + len(layouts) * runs * len(observers)
+    parts = ((0 if realtime_only else 5 * len(executors))
+             + len(layouts) * runs * len(observers) * len(samplings))
     bar = progress_bar(parts, 'vsj-bench', 'part', progress)
     try:
         for kind in () if realtime_only else executors:
@@ -289,15 +295,17 @@ def run(quick=False, executors=('events', 'single'), realtime_seconds=None, rt_p
                     bar.update(1)
         for layout in layouts:
             for i in range(runs):
-                for obs in observers:
-                    beside = '' if obs == 'none' else f', {obs} beside'
+                for obs, sampling in itertools.product(observers, samplings):
+                    beside = ('' if obs == 'none' else f', {obs} beside') + (
+                        '' if sampling == 'grid' else f', sampling {sampling}')
                     bar.set_description(f'vsj-bench real time {layout} {i + 1}/{runs}, '
                                         f'{rt_s:g} s{beside}')
-                    name = layout if obs == 'none' else f'{layout}_{obs}'
+                    name = '_'.join([layout] + [v for v in (obs, sampling)
+                                                if v not in ('none', 'grid')])
                     save = os.path.join(save_dir, f'{name}_{i}.npz') if save_dir else None
                     out['realtime'].append(realtime(executors[0], rt_s, rt_priority, layout,
                                                     save, command_timing, ppc_params,
-                                                    host_probe, obs))
+                                                    host_probe, obs, sampling))
                     bar.write(_realtime_line(out['realtime'][-1]), file=sys.stderr)
                     bar.update(1)
     finally:
@@ -309,7 +317,8 @@ def _realtime_line(r):
     lat, d = r.get('latency_us') or {}, r.get('arrival_delay_us') or {}
     first = r.get('time_to_first_violation_s')
     obs = (r.get('observer') or {}).get('kind', 'none')
-    beside = '' if obs == 'none' else f', {obs} beside'
+    beside = ('' if obs == 'none' else f', {obs} beside') + (
+        '' if r.get('sampling', 'grid') == 'grid' else f", sampling {r['sampling']}")
     return (f"real time  {r['layout']:>11} {r['rate_hz']:g} Hz {r['seconds']:g} s "
             f"({r['ppc_config']}, {r['command_timing']}{beside}): periods on time "
             f"{100 * (r.get('on_time_fraction') or 0):.2f} %, latency p50/p99/max "
@@ -448,6 +457,9 @@ def main(args=None):
                         help='real-time part: comma list of ' + ', '.join(rt_run.OBSERVERS) +
                              ': each run once per observer of the states beside the loop '
                              '(default none)')
+    parser.add_argument('--samplings', default='grid',
+                        help='real-time part: comma list of the simulator\'s sampling, grid '
+                             'and/or wake: each run once per sampling (default grid)')
     parser.add_argument('--no-host-probe', dest='host_probe', action='store_false',
                         help='real-time part: without the host probe beside each run')
     parser.add_argument('--pong', action='store_true', help=argparse.SUPPRESS)
@@ -466,9 +478,12 @@ def main(args=None):
     bad = [x for x in observers if x not in rt_run.OBSERVERS] or ([] if observers else [''])
     if bad:
         parser.error(f'--observers {opts.observers}: each one of {", ".join(rt_run.OBSERVERS)}')
+    samplings = tuple(x for x in opts.samplings.split(',') if x)
+    if not samplings or any(x not in SAMPLINGS for x in samplings):
+        parser.error(f'--samplings {opts.samplings}: each one of {", ".join(SAMPLINGS)}')
     res = run(opts.quick, executors, opts.realtime_seconds, opts.rt_priority, layouts,
               opts.runs, opts.realtime_only, opts.save_dir, opts.command_timing,
-              opts.ppc_params, opts.progress, opts.host_probe, observers)
+              opts.ppc_params, opts.progress, opts.host_probe, observers, samplings)
     print(table(res), file=sys.stderr)
     text = json.dumps(res, indent=2)
     if not opts.out:

@@ -247,10 +247,14 @@ def answer_delays(signals, labels, timing, t0_s, dt_s, lookahead=50):
     commands without a step, such as 0 V ones, are skipped). The step's stamp is
     t0 + tau, the arrival stamp + delay of the timing row.
 
+    A simulator with `sampling: wake` stamps each state when its tick woke, late by
+    [0, dt) after the grid instant: the steps are `grid_steps` of those stamps, and a
+    delay is the arrival's stamp (latest state's stamp + its delay) - the step's stamp.
+
     Returns (k (S,) step index since activation, delay (S,) [s]).
     """
     i_t, i_m, i_k = (labels.index(x) for x in ('t', 'u_m', 'u_k'))
-    k = np.round(signals[:, i_t] / dt_s).astype(np.int64)
+    k, on_grid = grid_steps(signals[:, i_t], dt_s)
     delay = np.full(len(signals), np.inf)
     # Only up to the first re-arm (tau restarts there): t0_s is the first activation's.
     resets = np.flatnonzero(np.diff(signals[:, i_t]) <= 0)
@@ -265,10 +269,36 @@ def answer_delays(signals, labels, timing, t0_s, dt_s, lookahead=50):
         a, b = signals[i, i_m], signals[i, i_k]
         for jj in range(j, min(j + lookahead, len(timing))):
             if um[jj] == a and uk[jj] == b:
-                delay[i] = (k_latest[jj] - k[i]) * dt_s + timing[jj, 1]
+                delay[i] = ((k_latest[jj] - k[i]) * dt_s + timing[jj, 1] if on_grid else
+                            timing[jj, 0] + timing[jj, 1] - t0_s - signals[i, i_t])
                 j = jj + 1
                 break
     return k, delay
+
+
+def grid_steps(t_s, dt_s):
+    """Step indices on the period dt_s [s] of samples at times t_s [s] since the first
+    (t_s[0] = 0), and whether they are on the grid.
+
+    On the grid (sampling: grid), round(t / dt). Samples taken when a tick woke (sampling:
+    wake) are late by [0, dt) after their grid instants and never early: the grid's phase
+    is the one that makes their mean lateness smallest (to 1 us, over a histogram of the
+    phases t mod dt), and a sample's step is the number of grid instants since the first
+    sample's.
+    """
+    t = np.asarray(t_s, dtype=float)
+    steps = t / dt_s
+    if len(t) == 0 or np.all(np.abs(steps - np.round(steps)) < 1e-6):
+        return np.round(steps).astype(np.int64), True
+    bins = max(int(round(dt_s / 1e-6)), 1)
+    width = dt_s / bins
+    counts = np.bincount(np.minimum((np.mod(t, dt_s) / width).astype(np.int64), bins - 1),
+                         minlength=bins)
+    lateness = np.arange(bins)
+    mean_late = [np.dot(np.roll(counts, -shift), lateness) for shift in range(bins)]
+    phase = (int(np.argmin(mean_late)) - 1) * width        # one bin early: none is before it
+    k = np.floor((t - phase) / dt_s)
+    return (k - np.floor((t[0] - phase) / dt_s)).astype(np.int64), False
 
 
 def _first_violations(signals, labels):
@@ -287,12 +317,12 @@ def _first_violations(signals, labels):
 
 def run(seconds, layout='two-process', ppc_params=None, rate_hz=1000.0,
         command_timing='arrival', long_reference_at=None, executor='events', rt_priority=0,
-        want_states=False, settle_s=3.0, host_probe=True, observer='none'):
+        want_states=False, settle_s=3.0, host_probe=True, observer='none', sampling='grid'):
     """One real-time run; see the module docstring. Returns a dict (JSON-able) and, under
     the key 'arrays', the per-step arrays (not JSON-able; pop it before dumping).
     `host_probe`: measure the host's floor beside the run (`HostProbe` at `rate_hz` and
     `rt_priority`); `observer`: one of OBSERVERS beside the loop (its result under the key
-    'observer')."""
+    'observer'); `sampling`: the simulator's (grid or wake, vsj_sim_ros.timing)."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.experimental import EventsExecutor
@@ -316,7 +346,7 @@ def run(seconds, layout='two-process', ppc_params=None, rate_hz=1000.0,
             procs.append(watcher)
         procs += [subprocess.Popen(c, stdout=subprocess.DEVNULL, stderr=errlog) for c in
                   _commands(layout, ppc_params, rate_hz, command_timing, log, executor,
-                            rt_priority)]
+                            rt_priority, ('-p', f'sampling:={sampling}'))]
     except BaseException:
         stop(procs)
         workdir.cleanup()
@@ -338,7 +368,8 @@ def run(seconds, layout='two-process', ppc_params=None, rate_hz=1000.0,
     dt = 1.0 / rate_hz
     res = {'layout': layout, 'seconds': seconds, 'rate_hz': rate_hz,
            'command_timing': command_timing, 'ppc_config': os.path.basename(ppc_params),
-           'executor': executor, 'rt_priority': rt_priority, 'observer': {'kind': observer}}
+           'executor': executor, 'rt_priority': rt_priority, 'observer': {'kind': observer},
+           'sampling': sampling}
     try:
         # Wait for the controller to subscribe, publish the run's reference.
         deadline = time.monotonic() + 30.0

@@ -68,10 +68,12 @@ class SensorModel:
             return np.stack([g.standard_normal(shape[-1]) for g in self.rng])
         return self.rng.standard_normal(shape)
 
-    def measure(self, x, normal=None):
+    def measure(self, x, normal=None, h=None):
         """The published measurement of state x ((6,) or (N, 6)); advances the difference
         memory, so call it once per sample. `normal`: standard normal draws of x's shape to
-        use for the noise (the batch's per-run streams) instead of the model's own rng."""
+        use for the noise (the batch's per-run streams) instead of the model's own rng;
+        `h` [s]: the time since the previous sample when it is not dt (samples taken when a
+        driver wakes)."""
         x = np.asarray(x, dtype=float)
         if self.ideal:
             return x.copy()
@@ -87,6 +89,6 @@ class SensorModel:
         if self.velocity_source == 'difference':
             pos = y[..., POSITIONS]
             prev = pos if self._previous is None else self._previous
-            y[..., VELOCITIES] = (pos - prev) / self.dt
+            y[..., VELOCITIES] = (pos - prev) / (self.dt if h is None or h <= 0.0 else h)
             self._previous = pos.copy()
         return y

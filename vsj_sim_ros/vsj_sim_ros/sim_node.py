@@ -7,10 +7,13 @@ Modes (parameter `mode`, read-only):
             state. `command_timing` says when a command acts (vsj_sim_ros.timing): from
             the instant it arrives (`arrival`, as on hardware, the default), from the next
             period (`next_period`), or over the whole period it arrived in
-            (`retroactive`). Watchdog: no valid command for `command_timeout` -> 0 V
-            (throttled warning), until the next one. Every command's arrival delay after
-            the sampling instant of the latest state is measured (/diagnostics,
-            `timing_log`, and per command on /vsj/sim/command_timing).
+            (`retroactive`). `sampling` says when a published state is sampled: on the
+            ideal grid origin + k dt (`grid`, the default) or when the tick woke (`wake`,
+            stamped with that instant, as a driver reads its sensors in its update).
+            Watchdog: no valid command for `command_timeout` -> 0 V (throttled warning),
+            until the next one. Every command's arrival delay after the sampling instant
+            of the latest state is measured (/diagnostics, `timing_log`, and per command
+            on /vsj/sim/command_timing).
   lockstep  the protocol of docs/contract.md: publish the state of step k (stamp k dt) and
             /clock, wait; the first valid command after that publication is applied over
             [k dt, (k+1) dt), the plant is integrated, step k+1 is published. While waiting,
@@ -55,8 +58,8 @@ from vsj_msgs_py.views import (MessageError, command_from_msg, diagnostic_array,
                                joint_state_msg, ns_to_stamp)
 from vsj_sim_ros import arm, model
 from vsj_sim_ros.sensors import VELOCITY_SOURCES, SensorModel
-from vsj_sim_ros.timing import (COMMAND_TIMINGS, ArrivalDelays, LoopTiming, PeriodIntegrator,
-                                plant_step, saturated)
+from vsj_sim_ros.timing import (COMMAND_TIMINGS, SAMPLINGS, ArrivalDelays, LoopTiming,
+                                PeriodIntegrator, plant_step, saturated)
 
 
 def _model_spec(name, prefix=''):
@@ -112,6 +115,11 @@ def sim_param_specs(joints=1):
         ParamSpec('command_timing', 'arrival', 'realtime: a command acts from its arrival (as '
                   'on hardware), from the next period, or over the whole period it arrived in',
                   choices=COMMAND_TIMINGS, read_only=True),
+        ParamSpec('sampling', 'grid', 'realtime: a published state is sampled on the ideal '
+                  'grid origin + k dt (a hardware-timed bus; the timer\'s wake-up lateness '
+                  'counts into the loop\'s delay) or when the timer wakes (a driver that reads '
+                  'its sensors in its update, as ros2_control\'s read(); stamped then)',
+                  choices=SAMPLINGS, read_only=True),
         ParamSpec('publish_command_timing', True, 'realtime: publish [stamp of the latest '
                   f'state s, arrival delay s, latency after its publication s, {voltages}] '
                   'per command on /vsj/sim/command_timing', read_only=True),
@@ -174,8 +182,11 @@ def _params_from_values(values, motor=None):
 
 
 def _cross_check(values):
-    """Constraints between parameters: eq (12) limits, the arm's links (lc <= l, ...) and an
-    initial state inside the hard stops."""
+    """Constraints between parameters: eq (12) limits, the arm's links (lc <= l, ...), an
+    initial state inside the hard stops, and `sampling` in real time only."""
+    if values['mode'] == 'lockstep' and values['sampling'] != 'grid':
+        return (f"sampling = {values['sampling']!r} with mode = 'lockstep': allowed 'grid' "
+                "(lockstep samples every step on the grid; 'wake' is for realtime)")
     try:
         plant = _params_from_values(values, _motor_from_values(values).validate(
             prefix='plant.'))
@@ -216,7 +227,12 @@ class VsjSimNode(ManagedNode):
         # Run state.
         self._x = tuple(float(v) for v in self._params['initial_state'])
         self._y = self._measure()           # the published measurement of self._x
-        self._k = 0                         # step index; stamp = t_origin + k dt
+        self._k = 0                         # step index; stamp = t_origin + k dt (+ sample)
+        # sampling: wake: the published state is sampled this far into period k [ns]
+        # (0 on the grid); its measurement's previous sample, on the step grid [ns].
+        self._wake = self._params['sampling'] == 'wake'
+        self._sample_ns = 0
+        self._measured_ns = 0
         self._t_origin_ns = 0 if self._lockstep else self.get_clock().now().nanoseconds
         self._steady_origin_ns = time.monotonic_ns()   # realtime: wall time of step 0
         # Realtime catch-up: at most this many steps per tick (0.1 s of simulated time).
@@ -353,12 +369,13 @@ class VsjSimNode(ManagedNode):
         # Delay after the sampling instant of the latest published state (step k). The
         # integrator takes the arrival on the step grid (k dt + delay), so that what is
         # reported is exactly what is applied, whatever later ticks say about the phase.
-        delay_ns = now - self._steady_origin_ns - self._k * self._dt_ns
-        self._periods.command(self._k * self._dt_ns + delay_ns, u)
+        sampled_ns = self._k * self._dt_ns + self._sample_ns
+        delay_ns = now - self._steady_origin_ns - sampled_ns
+        self._periods.command(sampled_ns + delay_ns, u)
         delay_s = delay_ns * 1e-9
         self._delays.add(delay_s)
         if self._pub_timing is not None:
-            stamp_ns = self._t_origin_ns + model.step_stamp_ns(self._k, self._rate_hz)
+            stamp_ns = self._state_stamp_ns()
             self._timing_msg.data = [stamp_ns * 1e-9, delay_s,
                                      (now - self._last_pub_ns) * 1e-9, *u]
             self._pub_timing.publish(self._timing_msg)
@@ -382,6 +399,7 @@ class VsjSimNode(ManagedNode):
         self._sensor.reset()
         self._y = self._measure()
         self._k = 0
+        self._sample_ns = self._measured_ns = 0
         self._t_origin_ns = 0 if self._lockstep else self.get_clock().now().nanoseconds
         self._steady_origin_ns = time.monotonic_ns()
         self._u_applied = (0.0,) * contract.command_dim(self._n)
@@ -445,6 +463,9 @@ class VsjSimNode(ManagedNode):
         held = self._last_cmd_ns is None and self._params['hold_until_command']
         if held or not self.managed_active:
             self._k += n                         # brake engaged: time runs, the state does not
+            if self._wake:                       # the same state, sampled now
+                self._sample_ns = self._wake_offset_ns(now)
+                self._measured_ns = self._k * self._dt_ns + self._sample_ns
             self._publish_state()
             return
         for j in range(n):
@@ -462,7 +483,32 @@ class VsjSimNode(ManagedNode):
                             f'command_timeout = {self._params["command_timeout"]} s): '
                             f'applying 0 V')
                     zero = True
-            self._step(None, publish=j == n - 1, zero=zero)
+            self._step(None, publish=j == n - 1 and not self._wake, zero=zero)
+        if self._wake and self._halted_reason is None:
+            self._publish_sample(now, zero)
+
+    def _wake_offset_ns(self, now):
+        """sampling: wake: how far into period k the tick woke [ns], within [0, dt) (a tick
+        more than `_max_catchup` periods late samples at the period's end)."""
+        return min(max(now - self._steady_origin_ns - self._k * self._dt_ns, 0),
+                   self._dt_ns - 1)
+
+    def _publish_sample(self, now, zero):
+        """sampling: wake: publish the state at the instant the tick woke (now), integrated
+        from the committed state at s_k with the commands that had arrived by then."""
+        h_ns = self._wake_offset_ns(now)
+        try:
+            x, u = self._periods.sample(self._x, self._k * self._dt_ns, h_ns, self._plant,
+                                        self._params['substeps'], self._tau_ext, zero)
+        except model.NonFiniteStateError as exc:
+            self._halted_reason = f'{exc} at step {self._k}; call ~/reset'
+            self.get_logger().error(f'simulation halted: {self._halted_reason}')
+            return
+        at_ns = self._k * self._dt_ns + h_ns
+        self._y = self._measure(x, (at_ns - self._measured_ns) * 1e-9)
+        self._measured_ns, self._sample_ns = at_ns, h_ns
+        self._u_applied = u
+        self._publish_state()
 
     def _step(self, u, publish=True, zero=False):
         """One period: lockstep with the command u, real time through `_periods`."""
@@ -489,7 +535,8 @@ class VsjSimNode(ManagedNode):
         if stopped and self._n > 1:
             self._stats['hard_stop_steps'] += 1
         self._x = x
-        self._y = self._measure()
+        if not self._wake:
+            self._y = self._measure()
         self._k += 1
         if publish:
             self._publish_state()
@@ -501,16 +548,23 @@ class VsjSimNode(ManagedNode):
             self._stats['republished'] += 1
             self._publish_state()
 
-    def _measure(self):
-        """The driver's measurement of the current state (sensor model; once per step)."""
+    def _measure(self, x=None, h=None):
+        """The driver's measurement of state x (default: the current one; sensor model, once
+        per sample; h [s] since the previous sample when it is not dt)."""
+        x = self._x if x is None else x
         if self._sensor.ideal:
-            return self._x
-        return tuple(self._sensor.measure(self._rows(self._x)).ravel().tolist())
+            return x
+        return tuple(self._sensor.measure(self._rows(x), h=h).ravel().tolist())
+
+    def _state_stamp_ns(self):
+        """The stamp of the latest published state: origin + k dt, + its sample's offset."""
+        return (self._t_origin_ns + model.step_stamp_ns(self._k, self._rate_hz)
+                + self._sample_ns)
 
     def _publish_state(self):
         x = self._y
         u = self._u_applied
-        stamp_ns = self._t_origin_ns + model.step_stamp_ns(self._k, self._rate_hz)
+        stamp_ns = self._state_stamp_ns()
         effort = []
         for i, p in enumerate(self._motors):     # per joint: tau_E, tau_m, tau_k [Nm]
             q, theta, theta_k = x[6 * i], x[6 * i + 2], x[6 * i + 4]

@@ -14,6 +14,17 @@ a later window. Three semantics, one parameter:
                period, from s_k (the command is treated as if it had been there at the
                sample: exact only for a controller with zero latency).
 
+When a state is sampled (`sampling`, the other parameter):
+
+  grid         the state of step k is x(s_k), stamped s_k: a hardware-timed bus that
+               samples on the grid, read by a driver whenever it wakes (its wake-up
+               lateness counts into every command's delay after the sample).
+  wake         the state published at a tick is x(w), w the instant the tick woke, stamped
+               w: a driver that reads its sensors when it wakes, as ros2_control's read()
+               at the start of an update. The plant's trajectory is the same as on the
+               grid (the periods are integrated on the grid, with every command from its
+               arrival); only where it is sampled differs (`PeriodIntegrator.sample`).
+
 `PeriodIntegrator` does this for one joint or an arm of N (`plant_step`) on plain numbers
 (ns on the step grid: period k starts at k dt), so that it is tested with made-up times; the
 node feeds it each command's arrival as k dt + its delay after the sampling instant of
@@ -28,6 +39,7 @@ import numpy as np
 from vsj_sim_ros import arm, model
 
 COMMAND_TIMINGS = ('arrival', 'next_period', 'retroactive')
+SAMPLINGS = ('grid', 'wake')
 
 
 def plant_step(x, u, h, plant, substeps=1, tau_ext=0.0):
@@ -112,6 +124,27 @@ class PeriodIntegrator:
                         for arrival_ns, u_new in self._due(s_ns + self.dt_ns)]   # [s] into it
             x, u = model.integrate_arrivals_scalar(x, self.held, arrivals, dt, step)
             self.held = u
+        return x, saturated(u, plant)
+
+    def sample(self, x, s_ns, h_ns, plant, substeps=1, tau_ext=0.0, zero=False):
+        """The state h_ns [ns] into the period [s_ns, s_ns + dt) from x at s_ns, and the
+        voltage in force there (saturated), as `period` would integrate them; the period
+        itself is not consumed (its commands stay queued for `period`). h_ns is clipped
+        into [0, dt]: 0 returns x."""
+        h_ns = min(max(int(h_ns), 0), self.dt_ns)
+        h = h_ns * 1e-9
+
+        def step(x, u, h):
+            return plant_step(x, u, h, plant, substeps, tau_ext)
+
+        if zero or self.mode != 'arrival' or h_ns == 0:
+            u = (self._zero if zero else self.latest if self.mode == 'retroactive'
+                 else self.held)
+            return (step(x, u, h) if h_ns else x), saturated(u, plant)
+        end_ns = s_ns + h_ns
+        arrivals = [(min(max((a_ns - s_ns) * 1e-9, 0.0), h), u_new, True)
+                    for a_ns, u_new in self._queue if a_ns < end_ns]
+        x, u = model.integrate_arrivals_scalar(x, self.held, arrivals, h, step)
         return x, saturated(u, plant)
 
 
