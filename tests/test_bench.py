@@ -113,3 +113,49 @@ def test_bench_refuses_an_unknown_observer():
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
     assert '--observers none,rviz: each one of none, subscriber, record, live' in proc.stderr
+
+
+def test_answer_delays_recover_steps_and_delays_across_a_re_arm():
+    """Hand-made streams at 1 kHz from an activation at t0 = 100 s. The first run, steps
+    0-9: each step's command arrives 0.3 ms after its own state, with distinct voltages,
+    except step 4 (its row lost: not answered) and steps 6-8, held at the rails (one
+    voltage pair three times). Then the controller re-arms after skipping states 10-14:
+    0 V rows that belong to no step, and a second run whose tau restarts at grid step 15:
+    its first command arrives 0.2 ms after state 16 (1.2 ms after its own), the rest
+    0.25 ms after their own. A last row 2 s later repeats a rail pair: past the window."""
+    from vsj_bringup.rt_run import answer_delays, within_spec
+    from vsj_msgs_py.contract import PPC_SIGNAL_LABELS
+
+    labels = list(PPC_SIGNAL_LABELS)
+    dt, t0 = 1e-3, 100.0
+    grid = list(range(10)) + list(range(15, 20))
+    tau = [k * dt for k in range(10)] + [k * dt for k in range(5)]
+    volts = [(0.1 * (k + 1), 1.0) for k in range(10)] + [(-0.1 * k - 1, 2.0) for k in range(5)]
+    volts[6] = volts[7] = volts[8] = (24.0, 0.0)
+    sig = np.zeros((len(grid), len(labels)))
+    sig[:, labels.index('t')] = tau
+    sig[:, labels.index('u_m')], sig[:, labels.index('u_k')] = np.array(volts).T
+    rows = []                                   # (latest state stamp, delay, latency, u_m, u_k)
+    for i, k in enumerate(grid):
+        if k == 4:
+            continue
+        if k == 15:
+            rows += [(t0 + 11 * dt, 1e-4, 0.0, 0.0, 0.0), (t0 + 13 * dt, 1e-4, 0.0, 0.0, 0.0)]
+            rows.append((t0 + 16 * dt, 0.2e-3, 0.0, *volts[i]))
+            continue
+        rows.append((t0 + k * dt, 0.3e-3 if k < 10 else 0.25e-3, 0.0, *volts[i]))
+    rows.append((t0 + 2.0, 1e-4, 0.0, 24.0, 0.0))
+    k, d = answer_delays(sig, labels, np.array(rows), t0, dt)
+    assert k.tolist() == grid
+    want = [0.3e-3] * 10 + [1.2e-3] + [0.25e-3] * 4
+    want[4] = np.inf
+    np.testing.assert_allclose(d, want, rtol=0, atol=1e-9)
+    # The funnels are judged at those steps' times: rho_q = 0.09 exp(-400 t) + 0.01 [rad]
+    # is 0.0117 at 10 ms (run_time: the second run right after the first) and 0.0102 at
+    # 15 ms (its grid step), so e_q = 0.011 at its first step is outside only on the grid.
+    e_q = np.full(len(grid), 0.001)
+    e_q[10] = 0.011
+    sig[:, labels.index('e_q')] = e_q
+    spec = {'q': (0.1, 0.01, 400.0), 'theta_k': (0.1, 0.01, 400.0)}
+    assert within_spec(sig, labels, dt, spec)['outputs_within_spec_fraction'] == 1.0
+    assert within_spec(sig, labels, dt, spec, k=k)['output_excursions'] == 1

@@ -138,6 +138,14 @@ def _commands(layout, ppc_params, rate_hz, command_timing, log, executor, rt_pri
     raise ValueError(f'layout {layout!r}: one of {LAYOUTS}')
 
 
+def controller_subscribed(node, controller='vsj_ppc'):
+    """Whether the node named `controller` subscribes to the reference topic (as `node`
+    sees the graph): its subscription, not any subscriber's, decides when a volatile
+    reference can be published."""
+    return any(info.node_name == controller
+               for info in node.get_subscriptions_info_by_topic(contract.TOPIC_REFERENCE))
+
+
 def _reference_msg(tau_from, tau_to, stamp_ns=0, dense_s=0.0):
     """The paper reference on [tau_from, tau_to] [s] of controller time (times from start
     = tau), every LONG_DT over the first dense_s, then every REFERENCE_DT."""
@@ -235,44 +243,95 @@ def _signals_arrays(msgs):
     return np.array([m.data for m in msgs if len(m.data) == len(labels)]), labels
 
 
-def answer_delays(signals, labels, timing, t0_s, dt_s, lookahead=50):
+def answer_delays(signals, labels, timing, t0_s, dt_s, window_s=1.0):
     """Per controller step, the delay [s] after its state's sampling instant with which its
     command reached the simulator (inf: not found).
 
-    signals: (S, L) rows of /vsj/ppc/signals in order (t = tau since activation, u_m, u_k);
-    timing: (C, 5) rows of /vsj/sim/command_timing in arrival order; t0_s: the activation
-    stamp [s]. Both streams are in the controller's order (one publisher each, reliable), so
-    they are matched in order: step i takes the next timing row, within `lookahead` rows,
+    signals: (S, L) rows of /vsj/ppc/signals in order (t = tau since activation or re-arm,
+    u_m, u_k); timing: (C, 5) rows of /vsj/sim/command_timing in arrival order; t0_s: the
+    first activation's stamp [s]. Both streams are in the controller's order (one publisher
+    each, reliable), so they are matched in order: step i takes the next unmatched timing row
     that carries its voltages (exact floats: the command is the step's output; rows of
-    commands without a step, such as 0 V ones, are skipped). The step's stamp is
-    t0 + tau, the arrival stamp + delay of the timing row.
+    commands without a step, such as 0 V ones, are skipped; voltages that repeat, as at the
+    rails, only between the steps of voltages that do not). The arrival is the row's latest
+    state stamp + its delay; a match more than `window_s` after the step's state (or a
+    period before it) is not an answer (inf).
 
-    A simulator with `sampling: wake` stamps each state when its tick woke, late by
-    [0, dt) after the grid instant: the steps are `grid_steps` of those stamps, and a
-    delay is the arrival's stamp (latest state's stamp + its delay) - the step's stamp.
+    Steps are indexed on the grid since the first activation. tau restarts at each re-arm and
+    the signals do not carry the re-arm's stamp, so a re-armed segment is anchored by its
+    arrivals: its first state is placed at the latest grid instant they allow (every state
+    published before its answer arrived), and at least one period after the step before it.
+    A re-armed segment's delays are thus a lower bound, exact when one of its steps was
+    answered within its own period (the rule in a loop that keeps up; a broken loop with
+    re-arms every few steps reads somewhat better than it was). A simulator with
+    `sampling: wake` stamps each state when its tick woke, late by [0, dt) after the grid
+    instant: a segment's steps are its `grid_steps`, and a delay is the arrival - the
+    step's stamp (in a re-armed segment, whose wake-up phase is unknown, on its grid).
 
-    Returns (k (S,) step index since activation, delay (S,) [s]).
+    Returns (k (S,) step index since the first activation, delay (S,) [s]).
     """
-    i_t, i_m, i_k = (labels.index(x) for x in ('t', 'u_m', 'u_k'))
-    k, on_grid = grid_steps(signals[:, i_t], dt_s)
-    delay = np.full(len(signals), np.inf)
-    # Only up to the first re-arm (tau restarts there): t0_s is the first activation's.
-    resets = np.flatnonzero(np.diff(signals[:, i_t]) <= 0)
-    if len(resets):
-        signals, k, delay = signals[:resets[0] + 1], k[:resets[0] + 1], delay[:resets[0] + 1]
+    from bisect import bisect_left
+
+    i_m, i_k = labels.index('u_m'), labels.index('u_k')
+    tau = signals[:, labels.index('t')]
+    n = len(signals)
+    starts = np.concatenate([[0], np.flatnonzero(np.diff(tau) <= 0) + 1, [n]]).astype(int)
     # On the step grid (stamps are ~1e9 s: as floats they resolve only 0.2 us): the arrival
-    # is k_latest dt + its delay after state k_latest, the step's sample k dt.
-    um, uk = timing[:, 3], timing[:, 4]
+    # is k_latest dt + its delay after state k_latest.
     k_latest = np.round((timing[:, 0] - t0_s) / dt_s).astype(np.int64)
+    arrival = timing[:, 0] + timing[:, 1] - t0_s            # [s] since the first activation
+    rows, steps = {}, {}
+    for jj, pair in enumerate(zip(timing[:, 3].tolist(), timing[:, 4].tolist())):
+        rows.setdefault(pair, []).append(jj)
+    pairs = list(zip(signals[:, i_m].tolist(), signals[:, i_k].tolist()))
+    for i, pair in enumerate(pairs):
+        steps.setdefault(pair, []).append(i)
+    # Anchors: voltages that occur once in each stream (in order); a repeated pair (the
+    # rails, a held output) is matched only between the anchors around its step, so a
+    # missing row cannot make it take a much later one.
+    anchor = np.full(n, -1, dtype=np.int64)
+    last = -1
+    for pair, idx in steps.items():
+        if len(idx) == 1 and len(rows.get(pair, ())) == 1:
+            anchor[idx[0]] = rows[pair][0]
+    for i in np.flatnonzero(anchor >= 0):
+        if anchor[i] <= last:
+            anchor[i] = -1
+        else:
+            last = anchor[i]
+    next_row = np.full(n + 1, len(timing), dtype=np.int64)
+    for i in range(n - 1, -1, -1):
+        next_row[i] = anchor[i] if anchor[i] >= 0 else next_row[i + 1]
+    match = np.full(n, -1, dtype=np.int64)
     j = 0
-    for i in range(len(signals)):
-        a, b = signals[i, i_m], signals[i, i_k]
-        for jj in range(j, min(j + lookahead, len(timing))):
-            if um[jj] == a and uk[jj] == b:
-                delay[i] = ((k_latest[jj] - k[i]) * dt_s + timing[jj, 1] if on_grid else
-                            timing[jj, 0] + timing[jj, 1] - t0_s - signals[i, i_t])
-                j = jj + 1
-                break
+    for i, pair in enumerate(pairs):
+        if anchor[i] >= 0:
+            match[i] = j = anchor[i]
+            j += 1
+            continue
+        same = rows.get(pair, ())
+        p = bisect_left(same, j)
+        if p < len(same) and same[p] < next_row[i + 1]:
+            match[i] = j = same[p]
+            j += 1
+    k = np.zeros(n, dtype=np.int64)
+    delay = np.full(n, np.inf)
+    for s, (a, b) in enumerate(zip(starts[:-1], starts[1:])):
+        k_in, on_grid = grid_steps(tau[a:b], dt_s)
+        m = match[a:b]
+        got = m >= 0
+        base = 0
+        if s:
+            base = k[a - 1] + 1
+            if got.any():
+                base = max(base, int(np.min(k_latest[m[got]] - k_in[got])))
+        k[a:b] = base + k_in
+        stamp = tau[a:b] if s == 0 and not on_grid else (base + k_in) * dt_s
+        d = np.full(b - a, np.inf)
+        d[got] = (((k_latest[m[got]] - k[a:b][got]) * dt_s + timing[m[got], 1]) if on_grid
+                  else arrival[m[got]] - stamp[got])
+        d[(d < -dt_s) | (d > window_s)] = np.inf
+        delay[a:b] = d
     return k, delay
 
 
@@ -371,9 +430,10 @@ def run(seconds, layout='two-process', ppc_params=None, rate_hz=1000.0,
            'executor': executor, 'rt_priority': rt_priority, 'observer': {'kind': observer},
            'sampling': sampling}
     try:
-        # Wait for the controller to subscribe, publish the run's reference.
+        # Wait for the controller to subscribe (an observer may subscribe first; the
+        # reference is volatile), publish the run's reference.
         deadline = time.monotonic() + 30.0
-        while col.pub_ref.get_subscription_count() == 0 and time.monotonic() < deadline:
+        while not controller_subscribed(col.node) and time.monotonic() < deadline:
             time.sleep(0.05)
         col.pub_ref.publish(_reference_msg(0.0, seconds + settle_s + 5.0))
         res['reference_until_s'] = seconds + settle_s + 5.0
@@ -474,18 +534,21 @@ def output_spec_of(ppc_params):
             for k in contract.PPC_OUTPUT_LOOPS}
 
 
-def within_spec(signals, labels, dt_s, spec):
+def within_spec(signals, labels, dt_s, spec, k=None):
     """How the output errors of a run's controller steps kept to the specified funnels
-    `spec` (`output_spec_of`), on the time since the first activation (`run_time`: through
-    re-arms, the 0 V periods between them not counted): the share of steps with every
-    |e_i| <= rho_i(t), and the excursions (runs of steps outside): count, longest and total
-    [s] (steps x dt_s). The errors are the controller's (measured outputs)."""
+    `spec` (`output_spec_of`), on the time since the first activation: t = k dt_s with k the
+    steps' grid index (`answer_delays`' k, which places re-armed segments by their
+    arrivals), or, with k None, `run_time` (through re-arms, the 0 V periods between them
+    not counted: optimistic for a loop that re-arms often). Returns the share of steps with
+    every |e_i| <= rho_i(t), and the excursions (runs of steps outside): count, longest and
+    total [s] (steps x dt_s). The errors are the controller's (measured outputs)."""
     from vsj_ppc_ros.equations import performance
     from vsj_studies.delay_study import run_time
 
     if not len(signals):
         return {}
-    t, _ = run_time(signals[:, labels.index('t')])
+    t = (np.asarray(k, dtype=float) * dt_s if k is not None
+         else run_time(signals[:, labels.index('t')])[0])
     inside = np.ones(len(t), dtype=bool)
     for loop, (rho_0, rho_inf, lam) in spec.items():
         inside &= (np.abs(signals[:, labels.index(f'e_{loop}')])
@@ -502,8 +565,11 @@ def summary(signals, labels, timing, t0_s, dt_s, answer=None, spec=None):
     """Item-6 figures of one run from its arrays; answer: `answer_delays`' result if already
     computed (else computed here); spec: the output funnels to judge it by (`within_spec`)."""
     out = {'steps': int(len(signals))}
+    if answer is None and len(signals) and len(timing) and np.isfinite(t0_s):
+        answer = answer_delays(signals, labels, timing, t0_s, dt_s)
     if spec is not None:
-        out.update(within_spec(signals, labels, dt_s, spec))
+        out.update(within_spec(signals, labels, dt_s, spec,
+                               k=answer[0] if answer is not None else None))
     if len(timing):
         d = timing[:, 1]
         lat = timing[:, 2]
@@ -525,8 +591,6 @@ def summary(signals, labels, timing, t0_s, dt_s, answer=None, spec=None):
         out['time_to_first_violation_s'] = min(held) if held else None
         out['outputs_held'] = all(out['first_violation_s'][k] is None
                                   for k in ('q', 'theta_k'))
-        if answer is None and len(timing) and np.isfinite(t0_s):
-            answer = answer_delays(signals, labels, timing, t0_s, dt_s)
         if answer is not None:
             k, d = answer
             fin = np.isfinite(d)
