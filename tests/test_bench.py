@@ -122,15 +122,20 @@ def test_answer_delays_recover_steps_and_delays_across_a_re_arm():
     voltage pair three times). Then the controller re-arms after skipping states 10-14:
     0 V rows that belong to no step, and a second run whose tau restarts at grid step 15:
     its first command arrives 0.2 ms after state 16 (1.2 ms after its own), the rest
-    0.25 ms after their own. A last row 2 s later repeats a rail pair: past the window."""
+    0.25 ms after their own. Two more re-arms: a one-step run at grid step 21 answered
+    0.3 ms after state 23 (2.3 ms late, so alone it could be placed as late as step 23),
+    then steps 22-29 answered 0.25 ms after their own state, which places both. A last row
+    2 s later repeats a rail pair: past the window."""
     from vsj_bringup.rt_run import answer_delays, within_spec
     from vsj_msgs_py.contract import PPC_SIGNAL_LABELS
 
     labels = list(PPC_SIGNAL_LABELS)
     dt, t0 = 1e-3, 100.0
-    grid = list(range(10)) + list(range(15, 20))
-    tau = [k * dt for k in range(10)] + [k * dt for k in range(5)]
-    volts = [(0.1 * (k + 1), 1.0) for k in range(10)] + [(-0.1 * k - 1, 2.0) for k in range(5)]
+    grid = list(range(10)) + list(range(15, 20)) + [21] + list(range(22, 30))
+    tau = ([k * dt for k in range(10)] + [k * dt for k in range(5)] + [0.0]
+           + [k * dt for k in range(8)])
+    volts = ([(0.1 * (k + 1), 1.0) for k in range(10)] + [(-0.1 * k - 1, 2.0) for k in range(5)]
+             + [(3.0, 3.0)] + [(0.2 * k + 5, 4.0) for k in range(8)])
     volts[6] = volts[7] = volts[8] = (24.0, 0.0)
     sig = np.zeros((len(grid), len(labels)))
     sig[:, labels.index('t')] = tau
@@ -143,11 +148,14 @@ def test_answer_delays_recover_steps_and_delays_across_a_re_arm():
             rows += [(t0 + 11 * dt, 1e-4, 0.0, 0.0, 0.0), (t0 + 13 * dt, 1e-4, 0.0, 0.0, 0.0)]
             rows.append((t0 + 16 * dt, 0.2e-3, 0.0, *volts[i]))
             continue
+        if k == 21:
+            rows.append((t0 + 23 * dt, 0.3e-3, 0.0, *volts[i]))
+            continue
         rows.append((t0 + k * dt, 0.3e-3 if k < 10 else 0.25e-3, 0.0, *volts[i]))
     rows.append((t0 + 2.0, 1e-4, 0.0, 24.0, 0.0))
     k, d = answer_delays(sig, labels, np.array(rows), t0, dt)
     assert k.tolist() == grid
-    want = [0.3e-3] * 10 + [1.2e-3] + [0.25e-3] * 4
+    want = [0.3e-3] * 10 + [1.2e-3] + [0.25e-3] * 4 + [2.3e-3] + [0.25e-3] * 8
     want[4] = np.inf
     np.testing.assert_allclose(d, want, rtol=0, atol=1e-9)
     # The funnels are judged at those steps' times: rho_q = 0.09 exp(-400 t) + 0.01 [rad]

@@ -259,11 +259,12 @@ def answer_delays(signals, labels, timing, t0_s, dt_s, window_s=1.0):
 
     Steps are indexed on the grid since the first activation. tau restarts at each re-arm and
     the signals do not carry the re-arm's stamp, so a re-armed segment is anchored by its
-    arrivals: its first state is placed at the latest grid instant they allow (every state
-    published before its answer arrived), and at least one period after the step before it.
-    A re-armed segment's delays are thus a lower bound, exact when one of its steps was
-    answered within its own period (the rule in a loop that keeps up; a broken loop with
-    re-arms every few steps reads somewhat better than it was). A simulator with
+    arrivals: its first state is placed at the latest grid instant that its own arrivals and
+    the segments after it allow (every state published before its answer arrived, each
+    segment after the one before it). A re-armed segment's delays are thus a lower bound,
+    exact when one of its steps, or of a segment soon after it, was answered within its own
+    period (the rule in a loop that keeps up; a broken loop with re-arms every few steps
+    reads somewhat better than it was). A simulator with
     `sampling: wake` stamps each state when its tick woke, late by [0, dt) after the grid
     instant: a segment's steps are its `grid_steps`, and a delay is the arrival - the
     step's stamp (in a re-armed segment, whose wake-up phase is unknown, on its grid).
@@ -314,19 +315,33 @@ def answer_delays(signals, labels, timing, t0_s, dt_s, window_s=1.0):
         if p < len(same) and same[p] < next_row[i + 1]:
             match[i] = j = same[p]
             j += 1
+    segs = list(zip(starts[:-1].tolist(), starts[1:].tolist()))
+    k_ins = [grid_steps(tau[a:b], dt_s) for a, b in segs]
+    # Upper bound of each segment's first grid step: every state precedes its answer.
+    upper = []
+    for (a, b), (k_in, _) in zip(segs, k_ins):
+        got = match[a:b] >= 0
+        upper.append(int(np.min(k_latest[match[a:b][got]] - k_in[got])) if got.any()
+                     else None)
+    # The latest placement the bounds allow, each segment before the next (backward), then
+    # after the one before it where the bounds contradict that (forward); the first
+    # segment starts at the activation.
+    base = [0] * len(segs)
+    nxt = None
+    for s in range(len(segs) - 1, 0, -1):
+        cands = [c for c in (upper[s], nxt) if c is not None]
+        base[s] = min(cands) if cands else None
+        nxt = None if base[s] is None else base[s] - int(k_ins[s - 1][0][-1]) - 1
     k = np.zeros(n, dtype=np.int64)
     delay = np.full(n, np.inf)
-    for s, (a, b) in enumerate(zip(starts[:-1], starts[1:])):
-        k_in, on_grid = grid_steps(tau[a:b], dt_s)
+    for s, ((a, b), (k_in, on_grid)) in enumerate(zip(segs, k_ins)):
+        if s:
+            after = int(k[a - 1]) + 1
+            base[s] = after if base[s] is None else max(base[s], after)
+        k[a:b] = base[s] + k_in
         m = match[a:b]
         got = m >= 0
-        base = 0
-        if s:
-            base = k[a - 1] + 1
-            if got.any():
-                base = max(base, int(np.min(k_latest[m[got]] - k_in[got])))
-        k[a:b] = base + k_in
-        stamp = tau[a:b] if s == 0 and not on_grid else (base + k_in) * dt_s
+        stamp = tau[a:b] if s == 0 and not on_grid else k[a:b] * dt_s
         d = np.full(b - a, np.inf)
         d[got] = (((k_latest[m[got]] - k[a:b][got]) * dt_s + timing[m[got], 1]) if on_grid
                   else arrival[m[got]] - stamp[got])
