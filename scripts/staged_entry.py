@@ -8,7 +8,7 @@ fallen joint").
 
 The paper's x(0) released at 0 V for `--fallen` seconds (the link falls and swings, the
 reaction torque of eq (10) puts theta_k on its stop); then `vsj_ppc_ros.supervisor.Supervisor`
-with the config's law and `entry_stage` (the envelope's theta_k range and theta_kd bounds, as
+with the config's law and `entry_options` (the envelope's theta_k range and theta_kd bounds, as
 the node builds it) answers each state, 1 kHz, +-24 V, the paper's reference started on
 receipt, 1e-9 rad of seeded noise (10x in rad/s) on the measured state, the command applied
 `--delays` periods after its state (0: lockstep; 1: a command that arrives within the next
@@ -25,11 +25,10 @@ import numpy as np
 from vsj_bringup.rt_run import output_spec_of, within_spec
 from vsj_msgs_py.contract import PPC_SIGNAL_LABELS
 from vsj_msgs_py.spec import load_params_file
-from vsj_ppc_ros import law
-from vsj_ppc_ros.envelope import Envelope
+from vsj_ppc_ros import law, schema
 from vsj_ppc_ros.profiles import paper_reference
 from vsj_ppc_ros.reference import sampled
-from vsj_ppc_ros.supervisor import ENTRY, LAW, Supervisor
+from vsj_ppc_ros.supervisor import ENTRY, LAW, Supervisor, entry_options
 from vsj_sim_ros import model
 
 RATE = 1000.0                 # [Hz]
@@ -44,13 +43,11 @@ def fallen_state(seconds):
 
 
 def run(config, x0, delay, seed, after_s, entry='staged', reference_start=None):
-    values = load_params_file(config, 'vsj_ppc')
+    # The node's values: the schema's defaults, the file's, and the entry asked for.
+    values = {**{name: spec.default for name, spec in schema.SPECS.items()},
+              **load_params_file(config, 'vsj_ppc'), 'activation_entry': entry}
     params = law.PPCParams.from_yaml(config)
-    env = Envelope.from_params(values)
-    stage = (env.theta_k_range, env.dtheta_k_max, env.ddtheta_k_max) if entry == 'staged' else None
-    blend = (values.get('reference_blend_margin', 0.1), tuple(values['reference_blend_rate']))
-    sup = Supervisor(law.PPC(params), values.get('state_timeout', 0.1), True,
-                     blend if entry != 'off' else None, stage)
+    sup = Supervisor(law.PPC(params), values['state_timeout'], True, *entry_options(values))
     start = float('nan') if reference_start is None else -float(reference_start)
     sup.set_reference(sampled(paper_reference, 60.0, 0.01, start_s=start))
     rng = np.random.default_rng(seed)

@@ -9,7 +9,8 @@ import pytest
 
 from vsj_ppc_ros.law import PPC, PPCParams
 from vsj_ppc_ros.reference import Trajectory
-from vsj_ppc_ros.supervisor import ENTRY as ENTRY_STEP, LAW, REPEAT, SILENT, ZERO, Supervisor, stage_duration
+from vsj_ppc_ros.supervisor import (ENTRY as ENTRY_STEP, LAW, REPEAT, SILENT, ZERO, Supervisor,
+                                    entry_options, stage_duration)
 
 MS = 1_000_000                       # [ns]
 X_IN = (1.0, 0.0, 1.0, 0.1, 2.15, 0.1)   # inside every configured funnel (test_law.py)
@@ -261,3 +262,15 @@ def test_staged_entry_is_skipped_inside_the_range_and_restarts_after_a_stale_sta
     sup.deactivate()
     assert sup.stage is None
     assert sup.on_state(T0 + 202 * MS, X_SLACK, T0 + 202 * MS).action == ZERO
+
+
+@pytest.mark.parametrize('entry, want', [('off', (None, None)), ('blend', (ENTRY, None)),
+                                         ('staged', (ENTRY, STAGE))])
+def test_entry_options_from_the_parameters(entry, want):
+    """The node's parameters to the supervisor's options: the envelope set's blend margin
+    0.1 and rate (0.2, 0.2) rad/s; its stage theta_k in [2.1, 2.3] rad at <= 0.8 rad/s,
+    6 rad/s^2 (config/ppc_1khz_envelope.yaml, written out here)."""
+    values = {'activation_entry': entry, 'reference_blend_margin': 0.1,
+              'reference_blend_rate': [0.2, 0.2], 'reference_envelope.theta_k_range': [2.1, 2.3],
+              'reference_envelope.dtheta_k_max': 0.8, 'reference_envelope.ddtheta_k_max': 6.0}
+    assert entry_options(values) == want

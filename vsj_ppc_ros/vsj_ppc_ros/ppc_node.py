@@ -69,7 +69,7 @@ from vsj_ppc_ros.intake import ReferenceIntake, bound_gil_wait
 from vsj_ppc_ros.reference import (JointsTrajectory, Trajectory, TrajectoryError,
                                    joint_outputs, outputs_from_joints)
 from vsj_ppc_ros.supervisor import (ENTRY, LAW, ON_CLOCK_WINDOW_S, ZERO, Supervisor,
-                                    activation_notes)
+                                    activation_notes, entry_options)
 
 PPC_PARAM_SPECS = schema.PPC_SPECS
 # A reference up to this size [bytes] (~1,000 points) is parsed on the loop's thread in well
@@ -192,22 +192,7 @@ class VsjPpcNode(ManagedNode):
     def _new_supervisor(self):
         return Supervisor(_make_law(self._params.values),
                           self._params['state_timeout'], self._params['auto_activate'],
-                          self._entry_blend(), self._entry_stage())
-
-    def _entry_blend(self):
-        """The supervisor's entry_blend from activation_entry and the blend parameters."""
-        if self._params['activation_entry'] not in ('blend', 'staged'):
-            return None
-        return (self._params['reference_blend_margin'],
-                tuple(self._params['reference_blend_rate']))
-
-    def _entry_stage(self):
-        """The supervisor's entry_stage (activation_entry: staged): the envelope's stiffness
-        range and its theta_kd rate and acceleration bounds."""
-        if self._params['activation_entry'] != 'staged':
-            return None
-        env = Envelope.from_params(self._params.values)
-        return env.theta_k_range, env.dtheta_k_max, env.ddtheta_k_max
+                          *entry_options(self._params.values))
 
     # --- read-only views for tests and tools ---------------------------------------------
     @property
@@ -241,8 +226,7 @@ class VsjPpcNode(ManagedNode):
         if ({'activation_entry', 'reference_blend_margin', 'reference_blend_rate'}
                 | {ENV_PREFIX + b for b in ('theta_k_range', 'dtheta_k_max', 'ddtheta_k_max')}
                 ) & set(changed):
-            self._sup.entry_blend = self._entry_blend()
-            self._sup.entry_stage = self._entry_stage()
+            self._sup.entry_blend, self._sup.entry_stage = entry_options(self._params.values)
         if 'diagnostics_period' in changed:
             self._diag_timer.timer_period_ns = int(changed['diagnostics_period'] * 1e9)
 

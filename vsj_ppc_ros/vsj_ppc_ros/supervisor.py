@@ -38,6 +38,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from vsj_ppc_ros.envelope import Envelope
 from vsj_ppc_ros.profiles import SMOOTHSTEP5_MAX_CURVATURE, SMOOTHSTEP5_MAX_SLOPE, smoothstep5
 from vsj_ppc_ros.reference import Blended, blend_duration
 
@@ -68,6 +69,20 @@ def activation_notes(activation):
                       f'funnel of {", ".join(report.outputs_replaced)} (funnel_init_outputs: '
                       'neutral): the funnel the outputs are held to is not the one specified'))
     return notes
+
+
+def entry_options(values):
+    """The Supervisor's (entry_blend, entry_stage) from controller parameter values (every
+    name of schema.PPC_SPECS): `activation_entry` blend or staged gives the blend
+    (reference_blend_margin, reference_blend_rate), staged also the stage (the envelope's
+    theta_k_range, dtheta_k_max, ddtheta_k_max); None where off."""
+    entry = values['activation_entry']
+    blend = ((values['reference_blend_margin'], tuple(values['reference_blend_rate']))
+             if entry in ('blend', 'staged') else None)
+    if entry != 'staged':
+        return blend, None
+    env = Envelope.from_params(values)
+    return blend, (env.theta_k_range, env.dtheta_k_max, env.ddtheta_k_max)
 
 
 def stage_duration(offset, rate, accel, minimum_s=0.05):
