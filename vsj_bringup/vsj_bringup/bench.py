@@ -296,10 +296,8 @@ def run(quick=False, executors=('events', 'single'), realtime_seconds=None, rt_p
         for layout in layouts:
             for i in range(runs):
                 for obs, sampling in itertools.product(observers, samplings):
-                    beside = ('' if obs == 'none' else f', {obs} beside') + (
-                        '' if sampling == 'grid' else f', sampling {sampling}')
                     bar.set_description(f'vsj-bench real time {layout} {i + 1}/{runs}, '
-                                        f'{rt_s:g} s{beside}')
+                                        f'{rt_s:g} s{_beside(obs, sampling)}')
                     name = '_'.join([layout] + [v for v in (obs, sampling)
                                                 if v not in ('none', 'grid')])
                     save = os.path.join(save_dir, f'{name}_{i}.npz') if save_dir else None
@@ -313,12 +311,16 @@ def run(quick=False, executors=('events', 'single'), realtime_seconds=None, rt_p
     return out
 
 
+def _beside(observer, sampling):
+    """What a real-time run had beside the default (no observer, grid sampling), as text."""
+    return (('' if observer == 'none' else f', {observer} beside')
+            + ('' if sampling == 'grid' else f', sampling {sampling}'))
+
+
 def _realtime_line(r):
     lat, d = r.get('latency_us') or {}, r.get('arrival_delay_us') or {}
     first = r.get('time_to_first_violation_s')
-    obs = (r.get('observer') or {}).get('kind', 'none')
-    beside = ('' if obs == 'none' else f', {obs} beside') + (
-        '' if r.get('sampling', 'grid') == 'grid' else f", sampling {r['sampling']}")
+    beside = _beside((r.get('observer') or {}).get('kind', 'none'), r.get('sampling', 'grid'))
     return (f"real time  {r['layout']:>11} {r['rate_hz']:g} Hz {r['seconds']:g} s "
             f"({r['ppc_config']}, {r['command_timing']}{beside}): periods on time "
             f"{100 * (r.get('on_time_fraction') or 0):.2f} %, latency p50/p99/max "
@@ -475,8 +477,7 @@ def main(args=None):
     if bad:
         parser.error(f'--layouts {opts.layouts}: each one of {", ".join(rt_run.LAYOUTS)}')
     observers = tuple(x for x in opts.observers.split(',') if x)
-    bad = [x for x in observers if x not in rt_run.OBSERVERS] or ([] if observers else [''])
-    if bad:
+    if not observers or any(x not in rt_run.OBSERVERS for x in observers):
         parser.error(f'--observers {opts.observers}: each one of {", ".join(rt_run.OBSERVERS)}')
     samplings = tuple(x for x in opts.samplings.split(',') if x)
     if not samplings or any(x not in SAMPLINGS for x in samplings):

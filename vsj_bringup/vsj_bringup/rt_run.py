@@ -350,6 +350,13 @@ def answer_delays(signals, labels, timing, t0_s, dt_s, window_s=1.0):
     return k, delay
 
 
+def _answer(signals, labels, timing, t0_s, dt_s):
+    """`answer_delays`, or None for a run without steps, commands or an activation."""
+    if len(signals) and len(timing) and np.isfinite(t0_s):
+        return answer_delays(signals, labels, timing, t0_s, dt_s)
+    return None
+
+
 def grid_steps(t_s, dt_s):
     """Step indices on the period dt_s [s] of samples at times t_s [s] since the first
     (t_s[0] = 0), and whether they are on the grid.
@@ -517,8 +524,7 @@ def run(seconds, layout='two-process', ppc_params=None, rate_hz=1000.0,
                                              'stale_states', 'activations', 't0_s', 't0_ns')}
     t0_text = diag.get('t0_s')          # 'None' (text) until the controller activated
     t0_s = float(t0_text) if t0_text not in (None, 'None') else float('nan')
-    answer = (answer_delays(signals, labels, timing, t0_s, dt)
-              if len(signals) and len(timing) and np.isfinite(t0_s) else None)
+    answer = _answer(signals, labels, timing, t0_s, dt)
     res.update(summary(signals, labels, timing, t0_s, dt, answer,
                        spec=output_spec_of(ppc_params)))
     if probe is not None:
@@ -580,8 +586,8 @@ def summary(signals, labels, timing, t0_s, dt_s, answer=None, spec=None):
     """Item-6 figures of one run from its arrays; answer: `answer_delays`' result if already
     computed (else computed here); spec: the output funnels to judge it by (`within_spec`)."""
     out = {'steps': int(len(signals))}
-    if answer is None and len(signals) and len(timing) and np.isfinite(t0_s):
-        answer = answer_delays(signals, labels, timing, t0_s, dt_s)
+    if answer is None:
+        answer = _answer(signals, labels, timing, t0_s, dt_s)
     if spec is not None:
         out.update(within_spec(signals, labels, dt_s, spec,
                                k=answer[0] if answer is not None else None))
@@ -658,7 +664,7 @@ def save_arrays(res, path):
     labels = [str(x) for x in a['labels']]
     dt = 1.0 / res['rate_hz']
     answer = (a.pop('answer_step'), a.pop('answer_delay_s')) if 'answer_step' in a else None
-    if answer is None and len(a['signals']) and len(a['timing']) and np.isfinite(a['t0_s']):
-        answer = answer_delays(a['signals'], labels, a['timing'], a['t0_s'], dt)
+    if answer is None:
+        answer = _answer(a['signals'], labels, a['timing'], a['t0_s'], dt)
     seq = period_delays(*answer) if answer is not None else np.zeros(0)
     np.savez_compressed(path, answer_delay=seq, rate_hz=res['rate_hz'], **a)

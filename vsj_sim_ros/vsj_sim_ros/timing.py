@@ -64,6 +64,12 @@ def saturated(u, plant):
     return (min(max(u[0], -lim), lim), min(max(u[1], -lim), lim))
 
 
+def _offsets(commands, s_ns, h):
+    """(offset [s] into the interval [s_ns, s_ns + h), u, True) of commands (arrival_ns, u)
+    for model.integrate_arrivals_scalar: an arrival before the interval acts from its start."""
+    return [(min(max((a_ns - s_ns) * 1e-9, 0.0), h), u, True) for a_ns, u in commands]
+
+
 class PeriodIntegrator:
     """Integrates real-time periods of one joint (or an arm) under a `command_timing` semantics.
 
@@ -120,8 +126,7 @@ class PeriodIntegrator:
             if due:
                 self.held = due[-1][1]
         else:                                     # arrival
-            arrivals = [(min(max((arrival_ns - s_ns) * 1e-9, 0.0), dt), u_new, True)
-                        for arrival_ns, u_new in self._due(s_ns + self.dt_ns)]   # [s] into it
+            arrivals = _offsets(self._due(s_ns + self.dt_ns), s_ns, dt)
             x, u = model.integrate_arrivals_scalar(x, self.held, arrivals, dt, step)
             self.held = u
         return x, saturated(u, plant)
@@ -142,8 +147,7 @@ class PeriodIntegrator:
                  else self.held)
             return (step(x, u, h) if h_ns else x), saturated(u, plant)
         end_ns = s_ns + h_ns
-        arrivals = [(min(max((a_ns - s_ns) * 1e-9, 0.0), h), u_new, True)
-                    for a_ns, u_new in self._queue if a_ns < end_ns]
+        arrivals = _offsets([c for c in self._queue if c[0] < end_ns], s_ns, h)
         x, u = model.integrate_arrivals_scalar(x, self.held, arrivals, h, step)
         return x, saturated(u, plant)
 
