@@ -512,6 +512,20 @@ def _within_spec_after_entry(rows):
                        output_spec_of(ENVELOPE_SET))
 
 
+def _assert_entered_staged(u, rows, min_lead):
+    """A staged entry in the commands u and the law's signal rows after it: the link motor
+    at exactly 0 V for at least min_lead commands (the stage), every voltage finite within
+    the limit, the law activated from the measured outputs (t = 0, e_q = 0, theta_kd(0) in
+    the set's range [2.1, 2.3] rad). Returns (lead, within_spec of the law's first 3 s)."""
+    lead = int(np.argmax(u[:, 0] != 0.0))
+    assert lead >= min_lead, lead
+    assert np.all(np.isfinite(u)) and np.max(np.abs(u)) <= RT_VLIM
+    first = rows[0]
+    assert first[IDX['t']] == 0.0 and 2.1 <= first[IDX['theta_k_d']] <= 2.3
+    assert first[IDX['e_q']] == pytest.approx(0.0, abs=1e-9)
+    return lead, _within_spec_after_entry(rows[:int(3 * RT_RATE)])
+
+
 def test_realtime_fallen_joint_is_entered_stiffness_first_then_held(tmp_path, watcher):
     """Real time 1 kHz, 24 V, the simulator without hold (0 V until a first command): the
     link falls for 2 s (and swings), the stiffness motor goes to its stop (theta_k = 0.3 rad,
@@ -544,16 +558,9 @@ def test_realtime_fallen_joint_is_entered_stiffness_first_then_held(tmp_path, wa
     assert q_fallen < 1.0 - 0.3 and theta_k_fallen < 0.4, (q_fallen, theta_k_fallen)
     assert stages >= 1
     # The stage: the link motor at exactly 0 V for (about) its 4.34 s of commands.
-    lead = int(np.argmax(u[:, 0] != 0.0))
-    assert lead >= 0.5 * 4.34 * RT_RATE, lead
-    assert np.all(np.isfinite(u)) and np.max(np.abs(u)) <= RT_VLIM
-    first = rows[0]
-    assert first[IDX['t']] == 0.0
-    assert first[IDX['e_q']] == pytest.approx(0.0, abs=1e-9)
-    assert first[IDX['e_theta_k']] == pytest.approx(0.0, abs=1e-9)
-    assert 2.1 <= first[IDX['theta_k_d']] <= 2.3
+    lead, spec = _assert_entered_staged(u, rows, 0.5 * 4.34 * RT_RATE)
+    assert rows[0][IDX['e_theta_k']] == pytest.approx(0.0, abs=1e-9)
     assert np.all(np.isfinite(rows))
-    spec = _within_spec_after_entry(rows[:int(3 * RT_RATE)])
     print(f'fallen start (real time): q {q_fallen:.3f} rad, theta_k {theta_k_fallen:.3f} rad '
           f'after 2 s; stages {stages}, link motor at 0 V for {lead} commands; within spec '
           f'{100 * spec["outputs_within_spec_fraction"]:.2f} % of the first 3 s, excursions '
@@ -595,13 +602,7 @@ def test_realtime_controller_killed_joint_falls_restarted_controller_enters_stag
     finally:
         stop(procs)
     assert theta_k_fallen < 2.1, theta_k_fallen
-    lead = int(np.argmax(u[:, 0] != 0.0))             # the stage: link motor at exactly 0 V
-    assert lead >= 0.3 * RT_RATE, lead
-    assert np.all(np.isfinite(u)) and np.max(np.abs(u)) <= RT_VLIM
-    first = second[0]
-    assert first[IDX['t']] == 0.0 and 2.1 <= first[IDX['theta_k_d']] <= 2.3
-    assert first[IDX['e_q']] == pytest.approx(0.0, abs=1e-9)
-    spec = _within_spec_after_entry(second[:int(3 * RT_RATE)])
+    lead, spec = _assert_entered_staged(u, second, 0.3 * RT_RATE)
     print(f'restart after a fall (real time): theta_k {theta_k_fallen:.3f} rad after 2 s at '
           f'0 V, link motor at 0 V for {lead} commands; within spec '
           f'{100 * spec["outputs_within_spec_fraction"]:.2f} % of the first 3 s, excursions '
