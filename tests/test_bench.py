@@ -126,7 +126,7 @@ def test_answer_delays_recover_steps_and_delays_across_a_re_arm():
     0.3 ms after state 23 (2.3 ms late, so alone it could be placed as late as step 23),
     then steps 22-29 answered 0.25 ms after their own state, which places both. A last row
     2 s later repeats a rail pair: past the window."""
-    from vsj_bringup.rt_run import answer_delays, within_spec
+    from vsj_bringup.rt_run import answer_delays, summary, within_spec
     from vsj_msgs_py.contract import PPC_SIGNAL_LABELS
 
     labels = list(PPC_SIGNAL_LABELS)
@@ -167,3 +167,7 @@ def test_answer_delays_recover_steps_and_delays_across_a_re_arm():
     spec = {'q': (0.1, 0.01, 400.0), 'theta_k': (0.1, 0.01, 400.0)}
     assert within_spec(sig, labels, dt, spec)['outputs_within_spec_fraction'] == 1.0
     assert within_spec(sig, labels, dt, spec, k=k)['output_excursions'] == 1
+    # The first violation is timed on the same grid: 15 ms, where run_time would say 10 ms.
+    sig[10, labels.index('violated_v_theta')] = 1.0
+    first = summary(sig, labels, np.array(rows), t0, dt, spec=spec)['first_violation_s']
+    assert first['v_theta'] == pytest.approx(15 * dt) and first['q'] is None

@@ -382,16 +382,23 @@ def grid_steps(t_s, dt_s):
     return (k - np.floor((t[0] - phase) / dt_s)).astype(np.int64), False
 
 
-def _first_violations(signals, labels):
-    """Per loop, the time [s] since the first activation of its first violation (None:
-    held), through re-arms (delay_study.run_time)."""
+def _step_time(signals, labels, dt_s, k=None):
+    """The time [s] since the first activation of each controller step: k dt_s with k the
+    steps' grid index (`answer_delays`' k, which places re-armed segments by their
+    arrivals), or, with k None, `run_time` (through re-arms, the 0 V periods between them
+    not counted: optimistic for a loop that re-arms often)."""
     from vsj_studies.delay_study import run_time
 
-    t = run_time(signals[:, labels.index('t')])[0] if len(signals) else []
+    if k is not None:
+        return np.asarray(k, dtype=float) * dt_s
+    return run_time(signals[:, labels.index('t')])[0]
+
+
+def _first_violations(signals, labels, t):
+    """Per loop, the time [s] (`_step_time`) of its first violation (None: held)."""
     out = {}
     for loop in contract.PPC_LOOPS:
-        col = labels.index(f'violated_{loop}')
-        hit = np.flatnonzero(signals[:, col] > 0.5) if len(signals) else []
+        hit = np.flatnonzero(signals[:, labels.index(f'violated_{loop}')] > 0.5)
         out[loop] = float(t[hit[0]]) if len(hit) else None
     return out
 
@@ -557,19 +564,15 @@ def output_spec_of(ppc_params):
 
 def within_spec(signals, labels, dt_s, spec, k=None):
     """How the output errors of a run's controller steps kept to the specified funnels
-    `spec` (`output_spec_of`), on the time since the first activation: t = k dt_s with k the
-    steps' grid index (`answer_delays`' k, which places re-armed segments by their
-    arrivals), or, with k None, `run_time` (through re-arms, the 0 V periods between them
-    not counted: optimistic for a loop that re-arms often). Returns the share of steps with
-    every |e_i| <= rho_i(t), and the excursions (runs of steps outside): count, longest and
-    total [s] (steps x dt_s). The errors are the controller's (measured outputs)."""
+    `spec` (`output_spec_of`), on the time since the first activation (`_step_time` of k).
+    Returns the share of steps with every |e_i| <= rho_i(t), and the excursions (runs of
+    steps outside): count, longest and total [s] (steps x dt_s). The errors are the
+    controller's (measured outputs)."""
     from vsj_ppc_ros.equations import performance
-    from vsj_studies.delay_study import run_time
 
     if not len(signals):
         return {}
-    t = (np.asarray(k, dtype=float) * dt_s if k is not None
-         else run_time(signals[:, labels.index('t')])[0])
+    t = _step_time(signals, labels, dt_s, k)
     inside = np.ones(len(t), dtype=bool)
     for loop, (rho_0, rho_inf, lam) in spec.items():
         inside &= (np.abs(signals[:, labels.index(f'e_{loop}')])
@@ -607,7 +610,9 @@ def summary(signals, labels, timing, t0_s, dt_s, answer=None, spec=None):
                       for loop in contract.PPC_LOOPS}
         out['violation_steps'] = viol_steps
         out['violations_per_minute'] = sum(viol_steps.values()) / minutes
-        out['first_violation_s'] = _first_violations(signals, labels)
+        out['first_violation_s'] = _first_violations(
+            signals, labels, _step_time(signals, labels, dt_s,
+                                        answer[0] if answer is not None else None))
         held = [v for k, v in out['first_violation_s'].items() if v is not None]
         out['time_to_first_violation_s'] = min(held) if held else None
         out['outputs_held'] = all(out['first_violation_s'][k] is None
