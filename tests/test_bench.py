@@ -1,6 +1,7 @@
 """vsj-bench --quick runs on the real nodes and reports every figure of the performance issue
 (the numbers themselves are benchmarks, measured in the README, not asserted here)."""
 import json
+import math
 import subprocess
 
 import numpy as np
@@ -56,6 +57,13 @@ def test_bench_quick_reports_every_section(tmp_path):
                                              'longest_stall'}
         assert all(v is None or v >= 0.0 for v in rt['ratio_to_probe'].values())
         assert rt['late_target_met'] in (True, False)
+        # The window's seconds by CPU steal: one /proc/stat interval per second of the
+        # window and a shorter last one, each in one class.
+        by_steal = rt['late_by_steal']
+        assert [c['steal'] for c in by_steal] == ['< 1 %', '1-5 %', '>= 5 %']
+        assert abs(sum(c['seconds'] for c in by_steal) - math.ceil(probe['window_s'])) <= 1
+        assert all(c[k] is None or 0.0 <= c[k] <= 1.0 for c in by_steal
+                   for k in ('loop_late_fraction', 'probe_late_fraction'))
         assert 0.0 <= rt['outputs_within_spec_fraction'] <= 1.0
         assert rt['output_excursions'] >= 0 and rt['longest_output_excursion_s'] >= 0.0
     assert 'beside the host probe (loop | probe | ratio)' in proc.stderr

@@ -110,6 +110,52 @@ def test_the_loops_periods_are_counted_as_the_probes_ticks():
     assert rt_run.beside_probe({}, probe)['late_target_met'] is None
 
 
+def test_late_by_steal_groups_the_seconds_by_what_the_hypervisor_took():
+    # Steal 0, 0.5, 2 and 30 %: two seconds under 1 %, one in 1-5 %, one at or above 5 %.
+    # The loop's fraction of a class is weighted by its periods (1000 and 500 in the first).
+    classes = host_probe.late_by_steal([0.0, 0.005, 0.02, 0.30], [0.02, 0.08, 0.1, 0.6],
+                                       [0.0, 0.01, np.nan, 0.2], [1000, 500, 1000, 1000])
+    assert [c['steal'] for c in classes] == ['< 1 %', '1-5 %', '>= 5 %']
+    assert [c['seconds'] for c in classes] == [2, 1, 1]
+    assert classes[0]['loop_late_fraction'] == pytest.approx((20 + 40) / 1500, rel=1e-12)
+    assert classes[0]['probe_late_fraction'] == pytest.approx(5 / 1500, rel=1e-12)
+    assert classes[1]['probe_late_fraction'] is None             # no probe tick in it
+    assert classes[2] == {'steal': '>= 5 %', 'seconds': 1, 'loop_late_fraction': 0.6,
+                          'probe_late_fraction': 0.2}
+    empty = host_probe.late_by_steal([0.0], [0.1], [0.1], [1000], edges=(0.5,))
+    assert empty[1] == {'steal': '>= 50 %', 'seconds': 0, 'loop_late_fraction': None,
+                        'probe_late_fraction': None}
+
+
+def test_the_window_intervals_and_the_loop_beside_them():
+    """A probe's record and /proc/stat samples made by hand (no child process): samples at
+    10, 11, 12 and 12.5 s (time.monotonic; the system clock 1000 s ahead), 0, 10 and 4 %
+    stolen; probe ticks at 10.0005 s + k ms, late 2 ms at k 0-9, 1000-1099, 2000-2049.
+    The loop's periods k at 1010.0002 s + k ms on the system clock: 0.5 ms answers, except
+    1000-1299 (2 ms) and 2100 (skipped)."""
+    hp = host_probe.HostProbe()
+    cpu = [(0, 0, 0, 0, 0, 0, 0, 0), (500, 0, 0, 500, 0, 0, 0, 0),
+           (900, 0, 0, 1000, 0, 0, 0, 100), (1180, 0, 0, 1200, 0, 0, 0, 120)]
+    hp._samples = [(m, m + 1000.0, c) for m, c in zip((10.0, 11.0, 12.0, 12.5), cpu)]
+    late = np.zeros(2600, np.int64)
+    late[np.r_[0:10, 1000:1100, 2000:2050]] = 2_000_000
+    hp.record = {'t0_ns': 10_000_500_000, 'period_ns': 1_000_000, 'lateness_ns': late}
+    iv = hp.intervals()
+    np.testing.assert_allclose(iv['steal_fraction'], [0.0, 0.1, 0.04], rtol=1e-12)
+    np.testing.assert_allclose(iv['probe_late_fraction'], [0.01, 0.1, 0.1], rtol=1e-12)
+    assert iv['wall_s'].tolist() == [1010.0, 1011.0, 1012.0, 1012.5]
+    k = np.delete(np.arange(2500), 2100)
+    d = np.where((k >= 1000) & (k < 1300), 2.0, 0.5) * MS
+    classes = rt_run.loop_by_steal((k, d), 1010.0002, 1 * MS, iv)
+    assert [c['seconds'] for c in classes] == [1, 1, 1]
+    assert [c['loop_late_fraction'] for c in classes] == pytest.approx([0.0, 1 / 500, 0.3],
+                                                                       rel=1e-12)
+    assert [c['probe_late_fraction'] for c in classes] == pytest.approx([0.01, 0.1, 0.1],
+                                                                        rel=1e-12)
+    hp._samples = hp._samples[:1]
+    assert hp.intervals() is None                   # one sample: no interval
+
+
 def test_the_probe_module_loads_no_ros():
     code = ('import sys, vsj_bringup.host_probe; '
             'sys.exit(sorted(m for m in sys.modules if m.split(".")[0] in '
@@ -140,6 +186,26 @@ def test_one_real_second_of_the_probe():
     _assert_shape(s, 1000)
     assert s['rt_priority'] == 0 and s['rt_priority_applied'] is False
     assert len(s['loadavg_1min']) == 2
+
+
+def test_a_real_window_is_sampled_every_second():
+    hp = host_probe.HostProbe(seconds=2.5).start()
+    hp.begin()
+    try:
+        hp.wait(timeout_s=60.0)
+    finally:
+        hp.end()
+        hp.stop()
+    iv = hp.intervals()
+    # 2.5 s of ticks after begin: a sample every second and the end's, 3 intervals (one
+    # more or less if the sampler's thread wakes late or the child exits late).
+    window = iv['monotonic_s'][-1] - iv['monotonic_s'][0]
+    assert window >= 2.4
+    assert len(iv['steal_fraction']) == len(iv['probe_late_fraction'])
+    assert abs(len(iv['steal_fraction']) - math.ceil(window)) <= 1
+    assert np.all(np.diff(iv['monotonic_s']) > 0) and np.all(np.diff(iv['wall_s']) > 0)
+    assert np.all((iv['steal_fraction'] >= 0.0) & (iv['steal_fraction'] <= 1.0))
+    assert np.all((iv['probe_late_fraction'] >= 0.0) & (iv['probe_late_fraction'] <= 1.0))
 
 
 def test_the_console_script(tmp_path):

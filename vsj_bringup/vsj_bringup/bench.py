@@ -364,7 +364,21 @@ def _probe_part(r):
             f"{probe['lateness_ms']['p99']:.3f} ms | {x['answer_delay_p99']}, stalls "
             f"{loop.get('stalls', 'n/a')} | {probe['stalls']} | {x['stalls']}, longest "
             f"stall {loop.get('longest_stall_ms', nan):g} | {probe['longest_stall_ms']:g} ms | "
-            f"{x['longest_stall']}, probe > 2.5 ms {100 * probe['very_late_fraction']:.3f} %")
+            f"{x['longest_stall']}, probe > 2.5 ms {100 * probe['very_late_fraction']:.3f} %"
+            f"{_steal_part(r.get('late_by_steal'))}")
+
+
+def _steal_part(classes):
+    """The loop's and the probe's late fractions by the CPU steal of their seconds
+    (`rt_run.loop_by_steal`), as printed ('' without them)."""
+    if not classes:
+        return ''
+
+    def pc(v):
+        return 'n/a' if v is None else f'{100 * v:.1f}'
+    return ('; late > 1 ms by CPU steal (loop | probe, seconds): ' + ', '.join(
+        f"{c['steal']}: {pc(c['loop_late_fraction'])} | {pc(c['probe_late_fraction'])} % "
+        f"({c['seconds']} s)" for c in classes))
 
 
 def figure_path(out):

@@ -28,6 +28,12 @@ consecutive ticks more than 1 ms late: how many, the longest as ticks x T [ms]),
 the window the CPU steal of /proc/stat (the share of all CPUs' time the hypervisor gave to
 something else) and the 1-minute load average at both ends.
 
+Over the window the parent also samples /proc/stat every `CPU_SAMPLE_S` (a thread;
+`HostProbe.intervals`): the steal of each second beside the probe's late ticks in it, so a
+loop's lateness can be set against what the hypervisor took in the same second
+(`late_by_steal`). The sleeping probe needs a few µs per tick and is seldom the one stopped
+when the hypervisor takes a CPU; a loop that needs a third of a core per process is.
+
 ROS-free: numpy and `vsj_msgs_py.env` (which loads rclpy only inside its node helpers).
 """
 import argparse
@@ -39,6 +45,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 
 import numpy as np
@@ -46,6 +53,8 @@ import numpy as np
 from vsj_bringup.procs import stop as stop_processes
 
 LATE_S = 1e-3                # [s] a tick (a period) later than this is late
+CPU_SAMPLE_S = 1.0           # [s] interval of the window's /proc/stat samples
+STEAL_CLASSES = (0.01, 0.05)  # [fraction of all CPUs' time stolen] class edges, late_by_steal
 VERY_LATE_S = 2.5e-3         # [s] the second threshold reported
 PERCENTILES = (50, 99, 99.9)
 READY = b'ready\n'           # the child's line once its scheduling is set, before tick 0
@@ -92,6 +101,32 @@ def summary(lateness_s, period_s):
     """`late_figures` and `lateness_ms` (`lateness_percentiles_ms`) of the ticks."""
     return {**late_figures(lateness_s, period_s),
             'lateness_ms': lateness_percentiles_ms(lateness_s)}
+
+
+def late_by_steal(steal, loop_late, probe_late, counts, edges=STEAL_CLASSES):
+    """The loop's and the probe's late fractions grouped by what the hypervisor took.
+
+    Per interval i (`HostProbe.intervals`): `steal[i]` (fraction of all CPUs' time stolen),
+    `loop_late[i]` and `probe_late[i]` (late fractions of the loop's periods and of the
+    probe's ticks in it; NaN: none), `counts[i]` (the loop's periods in it: the weight).
+    Returns one dict per class of steal (< edges[0], [edges[0], edges[1]), ..., >=
+    edges[-1]): `steal` (its bounds as text), `seconds` (its intervals), the weighted
+    `loop_late_fraction` and `probe_late_fraction` (None: no interval with one)."""
+    steal, counts = np.asarray(steal, dtype=float), np.asarray(counts, dtype=float)
+    loop_late = np.asarray(loop_late, dtype=float)
+    probe_late = np.asarray(probe_late, dtype=float)
+    bounds = [0.0, *edges, np.inf]
+    out = []
+    for lo, hi in zip(bounds[:-1], bounds[1:]):
+        inside = (steal >= lo) & (steal < hi)
+        label = (f'< {100 * hi:g} %' if lo == 0 else f'>= {100 * lo:g} %' if hi == np.inf
+                 else f'{100 * lo:g}-{100 * hi:g} %')
+        row = {'steal': label, 'seconds': int(inside.sum())}
+        for key, v in (('loop_late_fraction', loop_late), ('probe_late_fraction', probe_late)):
+            ok = inside & np.isfinite(v) & (counts > 0)
+            row[key] = float(np.average(v[ok], weights=counts[ok])) if ok.any() else None
+        out.append(row)
+    return out
 
 
 def ratio(a, b):
@@ -204,6 +239,8 @@ class HostProbe:
         self.proc = None
         self.record = None
         self._marks = {}
+        self._samples = []          # (time.monotonic(), time.time(), cpu_times()) of the window
+        self._sampler = None
         self._out = None
         self._err = None
 
@@ -228,12 +265,53 @@ class HostProbe:
         return self
 
     def begin(self):
-        """Open the window: ticks from now on count."""
+        """Open the window: ticks from now on count; /proc/stat is sampled every
+        CPU_SAMPLE_S until `end`."""
         self._marks['begin'] = (time.monotonic(), cpu_times(), os.getloadavg()[0])
+        self._samples = [(self._marks['begin'][0], time.time(), self._marks['begin'][1])]
+        done = threading.Event()
+
+        def sample():
+            while not done.wait(CPU_SAMPLE_S):
+                self._samples.append((time.monotonic(), time.time(), cpu_times()))
+        thread = threading.Thread(target=sample, name='host-probe-cpu', daemon=True)
+        thread.start()
+        self._sampler = (done, thread)
 
     def end(self):
         """Close the window: ticks after now do not count."""
         self._marks['end'] = (time.monotonic(), cpu_times(), os.getloadavg()[0])
+        if self._sampler is not None:
+            done, thread = self._sampler
+            done.set()
+            thread.join(2.0)
+            self._sampler = None
+            self._samples.append((self._marks['end'][0], time.time(), self._marks['end'][1]))
+
+    def intervals(self):
+        """The window's /proc/stat intervals (CPU_SAMPLE_S each, the last one shorter), once
+        stopped: `monotonic_s` and `wall_s` (M + 1,), their edges on time.monotonic() and
+        time.time() [s]; `steal_fraction` (M,), of all CPUs' time in each; and
+        `probe_late_fraction` (M,), of the probe's ticks in each (NaN: none). None without
+        two samples, /proc/stat or the record."""
+        rows = self._samples
+        if len(rows) < 2 or any(r[2] is None for r in rows) or self.record is None:
+            return None
+        mono = np.array([r[0] for r in rows])
+        delta = np.diff(np.array([r[2] for r in rows], dtype=np.int64), axis=0)
+        total = delta.sum(axis=1)
+        steal = np.where(total > 0, delta[:, 7] / np.maximum(total, 1), np.nan)
+        rec = self.record
+        ticks = np.arange(len(rec['lateness_ns']))
+        t_tick = (int(rec['t0_ns']) + ticks * int(rec['period_ns'])) * 1e-9
+        which = np.searchsorted(mono, t_tick, side='right') - 1
+        inside = (which >= 0) & (which < len(delta))
+        late = rec['lateness_ns'][inside] * 1e-9 > LATE_S
+        n = np.bincount(which[inside], minlength=len(delta))
+        k = np.bincount(which[inside], weights=late, minlength=len(delta))
+        return {'monotonic_s': mono, 'wall_s': np.array([r[1] for r in rows]),
+                'steal_fraction': steal,
+                'probe_late_fraction': np.where(n > 0, k / np.maximum(n, 1), np.nan)}
 
     def wait(self, timeout_s=None):
         """Wait for a child started with `seconds` to finish on its own."""

@@ -33,7 +33,10 @@ microseconds each); they are decoded after the run. Measured (`run` returns a di
     complement of "periods on time" with those periods counted late.
     `ratio_to_probe`: the loop's late fraction, its answer-delay p99 and its stalls (count,
     longest) over the probe's late fraction, lateness p99 and stalls; `late_target_met`:
-    the loop's late fraction <= LATE_RATIO_TARGET x the probe's.
+    the loop's late fraction <= LATE_RATIO_TARGET x the probe's. `late_by_steal`
+    (`loop_by_steal`): both late fractions over the seconds grouped by the CPU steal the
+    probe's /proc/stat samples saw in them (`host_probe.STEAL_CLASSES`); the per-second
+    series are in the arrays (`cpu_wall_s`, `cpu_steal_fraction`, ...).
 
 With `observer`, a user's observer of the joint states runs beside the loop in its own
 process, under the normal scheduler, started before the nodes and stopped with them
@@ -53,7 +56,7 @@ import time
 
 import numpy as np
 
-from vsj_bringup.host_probe import HostProbe, late_figures, ratio
+from vsj_bringup.host_probe import LATE_S, HostProbe, late_by_steal, late_figures, ratio
 from vsj_bringup.procs import bin_path, stop
 from vsj_msgs_py import contract
 
@@ -534,10 +537,15 @@ def run(seconds, layout='two-process', ppc_params=None, rate_hz=1000.0,
     answer = _answer(signals, labels, timing, t0_s, dt)
     res.update(summary(signals, labels, timing, t0_s, dt, answer,
                        spec=output_spec_of(ppc_params)))
+    arrays = {'timing': timing, 'signals': signals, 'labels': np.array(labels)}
     if probe is not None:
         res.update(beside_probe(res, probe.summary()) if probe_error is None else
                    {'host_probe': {'error': probe_error}})
-    arrays = {'timing': timing, 'signals': signals, 'labels': np.array(labels)}
+        iv = probe.intervals() if probe_error is None else None
+        if iv is not None:
+            arrays.update({f'cpu_{k}': v for k, v in iv.items()})
+            if answer is not None:
+                res['late_by_steal'] = loop_by_steal(answer, t0_s, dt, iv)
     if answer is not None:
         arrays['answer_step'], arrays['answer_delay_s'] = answer
     if want_states:
@@ -637,6 +645,21 @@ def period_delays(k, delay_s):
     seq = np.full(int(k.max()) + 1 if len(k) else 0, np.inf)
     seq[k] = delay_s
     return seq
+
+
+def loop_by_steal(answer, t0_s, dt_s, intervals):
+    """`host_probe.late_by_steal` of a run: its periods (`period_delays` of `answer`, the
+    period k at t0_s + k dt_s on the system clock) in the probe's /proc/stat `intervals`
+    (`HostProbe.intervals`), late as `late_figures` counts them."""
+    seq = period_delays(*answer)
+    wall = intervals['wall_s']
+    which = np.searchsorted(wall, t0_s + np.arange(len(seq)) * dt_s, side='right') - 1
+    inside = (which >= 0) & (which < len(wall) - 1)
+    n = np.bincount(which[inside], minlength=len(wall) - 1)
+    late = np.bincount(which[inside], weights=seq[inside] > LATE_S, minlength=len(wall) - 1)
+    return late_by_steal(intervals['steal_fraction'], np.where(n > 0, late / np.maximum(n, 1),
+                                                               np.nan),
+                         intervals['probe_late_fraction'], n)
 
 
 def beside_probe(res, probe):
