@@ -156,6 +156,18 @@ def test_the_window_intervals_and_the_loop_beside_them():
     assert hp.intervals() is None                   # one sample: no interval
 
 
+def test_the_loop_per_interval_counts_only_the_periods_inside_the_samples():
+    """Periods at 9.9985 s + k ms (k 0..7) against intervals [10, 10.003), [10.003, 10.004),
+    [10.004, 10.0042): k 0-1 before the first sample, 2-4 in the first (one late 2 ms, one
+    never answered), 5 in the second, none in the third, 6-7 after the last."""
+    seq = np.array([5.0, 5.0, 0.5, 2.0, np.inf, 0.9, 5.0, 5.0]) * MS
+    n, late = rt_run.loop_late_per_interval(seq, 9.9985, 1 * MS, [10.0, 10.003, 10.004,
+                                                                   10.0042])
+    assert n.tolist() == [3, 1, 0]
+    assert late[:2].tolist() == pytest.approx([2 / 3, 0.0], rel=1e-12)
+    assert np.isnan(late[2])
+
+
 def test_the_probe_module_loads_no_ros():
     code = ('import sys, vsj_bringup.host_probe; '
             'sys.exit(sorted(m for m in sys.modules if m.split(".")[0] in '

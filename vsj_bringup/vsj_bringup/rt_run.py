@@ -647,19 +647,26 @@ def period_delays(k, delay_s):
     return seq
 
 
-def loop_by_steal(answer, t0_s, dt_s, intervals):
-    """`host_probe.late_by_steal` of a run: its periods (`period_delays` of `answer`, the
-    period k at t0_s + k dt_s on the system clock) in the probe's /proc/stat `intervals`
-    (`HostProbe.intervals`), late as `late_figures` counts them."""
-    seq = period_delays(*answer)
-    wall = intervals['wall_s']
+def loop_late_per_interval(seq, t0_s, dt_s, wall_s):
+    """The loop's periods and late fraction per /proc/stat interval: `seq` the answer delay
+    [s] per period (`period_delays`; period k at t0_s + k dt_s on the system clock), `wall_s`
+    the intervals' bounds (`HostProbe.intervals`, interval i = [wall_s[i], wall_s[i+1])).
+    Returns (n, late): (I,) periods in each interval and their fraction late as
+    `late_figures` counts it (NaN: none)."""
+    seq, wall = np.asarray(seq, dtype=float), np.asarray(wall_s, dtype=float)
     which = np.searchsorted(wall, t0_s + np.arange(len(seq)) * dt_s, side='right') - 1
     inside = (which >= 0) & (which < len(wall) - 1)
-    n = np.bincount(which[inside], minlength=len(wall) - 1)
-    late = np.bincount(which[inside], weights=seq[inside] > LATE_S, minlength=len(wall) - 1)
-    return late_by_steal(intervals['steal_fraction'], np.where(n > 0, late / np.maximum(n, 1),
-                                                               np.nan),
-                         intervals['probe_late_fraction'], n)
+    size = max(len(wall) - 1, 0)
+    n = np.bincount(which[inside], minlength=size)
+    late = np.bincount(which[inside], weights=seq[inside] > LATE_S, minlength=size)
+    return n, np.where(n > 0, late / np.maximum(n, 1), np.nan)
+
+
+def loop_by_steal(answer, t0_s, dt_s, intervals):
+    """`host_probe.late_by_steal` of a run: its periods (`period_delays` of `answer`) in the
+    probe's /proc/stat `intervals` (`loop_late_per_interval`)."""
+    n, late = loop_late_per_interval(period_delays(*answer), t0_s, dt_s, intervals['wall_s'])
+    return late_by_steal(intervals['steal_fraction'], late, intervals['probe_late_fraction'], n)
 
 
 def beside_probe(res, probe):
