@@ -120,6 +120,8 @@ def test_paper_gains_at_1khz_with_24v_report_the_violation_and_stay_finite():
     first = int(np.argmax(s['violations_total'] > 0))
     assert within(s['t'][first], PAPER_1KHZ_BREAK_S) and s['violated_v_theta'][first] == 1.0
     assert s['violations_total'][first] == 1.0                    # v_theta alone first
+    # Lockstep answers every state in its period: no violation came with a late state.
+    assert diag['violations_on_late_states'] == diag['violations_after_skipped_periods'] == 0
 
 
 class FakePlant(Node):

@@ -65,6 +65,31 @@ def test_stale_state_gives_zero_and_the_next_fresh_state_re_arms_there():
     assert sup.stats['activations'] == 2
 
 
+def test_a_violation_is_reported_with_the_age_and_the_elapsed_time_of_its_state():
+    """States every 1 ms answered 0.2 ms after their stamps, then (two states lost) one 3 ms
+    after the last, q 0.5 rad off (rho_q(0) = 0.1: q violated), answered 2.5 ms after its
+    stamp: on a late state and after skipped periods. The next, as far off (on_violation
+    continue: violated again) but on time, counts as neither."""
+    sup = make(timeout=0.1)
+    for k in range(3):
+        assert sup.on_state(T0 + k * MS, X_IN, T0 + k * MS + MS // 5).action == LAW
+    assert sup.violation_context is None and sup.violation_text() == ''
+    x_out = (1.5,) + X_IN[1:]
+    assert sup.on_state(T0 + 5 * MS, x_out, T0 + 5 * MS + 5 * MS // 2).action == LAW
+    assert sup.law_violations == sup.total_violations > 0
+    assert sup.violation_context == pytest.approx((2.5e-3, 3e-3, 1e-3), rel=1e-9)
+    assert sup.violation_text() == ("its state 2.50 ms old when answered, 3.00 ms after the "
+                                    "previous step's, state period 1.00 ms")
+    assert sup.stats['violations_on_late_states'] == 1
+    assert sup.stats['violations_after_skipped_periods'] == 1
+    before = sup.law_violations
+    sup.on_state(T0 + 6 * MS, x_out, T0 + 6 * MS + MS // 5)
+    assert sup.law_violations > before
+    assert sup.violation_context == pytest.approx((2e-4, 1e-3, 1e-3), rel=1e-9)
+    assert sup.stats['violations_on_late_states'] == 1
+    assert sup.stats['violations_after_skipped_periods'] == 1
+
+
 def test_stale_state_before_any_activation_is_silent_and_does_not_anchor_the_reference():
     sup = make(timeout=0.1)
     step = sup.on_state(T0, X_IN, T0 + 500 * MS)                    # queued while starting

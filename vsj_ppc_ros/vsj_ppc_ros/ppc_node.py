@@ -468,7 +468,7 @@ class VsjPpcNode(ManagedNode):
             self._log_note(kind, text)
         if step.action != LAW:
             return
-        total = self._sup.total_violations   # over the life of the law object
+        total = self._sup.law_violations     # over the life of the law object
         if total < self._violations_logged:  # a new law (changed parameters) counts afresh
             self._violations_logged = 0
         if total > self._violations_logged:
@@ -477,9 +477,11 @@ class VsjPpcNode(ManagedNode):
             joint = '' if self._n == 1 or ev is None else f'joint {ev.system + 1} '
             detail = (f'{joint}loop {ev.loop} at tau = {ev.tau:.4f} s, e/rho = {ev.ratio:.4g}'
                       if ev else '')
+            context = self._sup.violation_text()
             if self._throttle('violation'):         # logged off the loop's thread
                 self._intake.defer(self._log_warning, f'funnel violation #{total}: '
-                                   f'{detail} (on_violation={self._params["on_violation"]})')
+                                   f'{detail} (on_violation={self._params["on_violation"]})'
+                                   + (f'; {context}' if context else ''))
 
     def _log_note(self, kind, text):
         if kind in ('activated', 'clock'):
@@ -582,6 +584,8 @@ class VsjPpcNode(ManagedNode):
             joint = '' if self._n == 1 else f' joint {ev.system + 1}'
             values['last_violation'] = (f'{ev.loop}{joint} tau={ev.tau:.4f} s '
                                         f'ratio={ev.ratio:.4g}')
+            if sup.violation_context is not None:
+                values['last_violation_context'] = sup.violation_text()
         values.update({k: v for k, v in stats.items() if isinstance(v, int)})
         values['reference_loop_cpu_max_us'] = stats['reference_loop_cpu_max_s'] * 1e6
         values['reference_parse_max_ms'] = stats['reference_parse_max_s'] * 1e3

@@ -31,6 +31,14 @@ outputs as by the entry blend; its funnels start there, and a reference that sta
 receipt starts again there (scenario time 0 is the law's activation, as in lockstep).
 
 Every decision comes with `notes`: (kind, text) pairs for the node to log (throttled there).
+
+What a violation came with (`violation_context`): the state of the step at which the law
+flagged a new violation, its age when answered (node clock minus stamp; None off the node's
+clock) and the time since the state of the step before (the law's elapsed time). Against the
+state period (the smallest stamp spacing seen) it is counted in `stats` as on a late state
+(age > one period: the host, the middleware or the controller held it) or after skipped
+periods (elapsed > SKIPPED_PERIODS periods: states were lost or not answered), or neither
+(the law broke on a state answered in time).
 """
 import dataclasses
 import math
@@ -46,6 +54,7 @@ REPEAT, LAW, ZERO, SILENT, ENTRY = 'repeat', 'law', 'zero', 'silent', 'entry'
 EPOCH_NS = 10 ** 12          # [ns] granularity of the controller's time origin (1000 s)
 ON_CLOCK_WINDOW_S = 3600.0   # [s] stamps within this of the node clock are on that clock
 JUMP_PERIODS = 10.0          # a forward gap must exceed this many state periods to be a jump
+SKIPPED_PERIODS = 1.5        # a step more than this many periods after the last has skipped
 
 
 class Step(NamedTuple):
@@ -164,11 +173,16 @@ class Supervisor:
         self.rearm_pending = False
         self._pending_ctl = None       # law with changed parameters, for the next activation
         self._period_s = 0.0           # stamp spacing of the last two states [s]
+        self._min_period_s = math.inf  # smallest stamp spacing seen: the state period [s]
+        self._law_t = None             # stamp [s] of the last state the law answered
+        self.law_violations = 0        # the law's violation count after its last update
+        self.violation_context = None  # (age [s] or None, elapsed [s] or None, period [s])
         self._clock_note_given = False
         self.stats = {'states': 0, 'activations': 0, 'stale_states': 0, 'stamp_backwards': 0,
                       'stamp_jumps': 0, 'repeated_stamps': 0, 'references': 0,
                       'references_blended': 0, 'activation_entries': 0,
-                      'entry_stages': 0, 'entry_stage_violations': 0}
+                      'entry_stages': 0, 'entry_stage_violations': 0,
+                      'violations_on_late_states': 0, 'violations_after_skipped_periods': 0}
 
     # --- what the node reports (the law is reached through here only) ----------------------
     @property
@@ -403,6 +417,7 @@ class Supervisor:
         jump_s = gap_s if 0.0 < JUMP_PERIODS * self._period_s < gap_s else 0.0
         if gap_s > 0.0:
             self._period_s = gap_s
+            self._min_period_s = min(self._min_period_s, gap_s)
         self.stamp_ns = stamp_ns
         self.x, self.t = tuple(x), self.time_of(stamp_ns)
         self.answered = False
@@ -416,6 +431,31 @@ class Supervisor:
                 f'state_timeout = {self.state_timeout} s: the state stream was interrupted, '
                 f'simulator restarted?)')
         return self.step(now_ns, sim_time, enabled)
+
+    def _note_violation(self, age_s, elapsed_s):
+        """Keep what the step that broke a funnel came with, and count it (module docstring)."""
+        period = self._min_period_s if math.isfinite(self._min_period_s) else None
+        self.violation_context = (age_s, elapsed_s, period)
+        if period is None:
+            return
+        if age_s is not None and age_s > period:
+            self.stats['violations_on_late_states'] += 1
+        if elapsed_s is not None and elapsed_s > SKIPPED_PERIODS * period:
+            self.stats['violations_after_skipped_periods'] += 1
+
+    def violation_text(self):
+        """`violation_context` as the node logs it ('' without one)."""
+        if self.violation_context is None:
+            return ''
+        age_s, elapsed_s, period = self.violation_context
+        parts = []
+        if age_s is not None:
+            parts.append(f'its state {age_s * 1e3:.2f} ms old when answered')
+        if elapsed_s is not None:
+            parts.append(f'{elapsed_s * 1e3:.2f} ms after the previous step\'s')
+        if period is not None:
+            parts.append(f'state period {period * 1e3:.2f} ms')
+        return ', '.join(parts)
 
     def _discontinuity(self, kind, text):
         self.stats[kind] += 1
@@ -479,6 +519,13 @@ class Supervisor:
             return Step(ZERO, notes=tuple(notes))
         u = self.ctl.update(self.x, traj.sample(self.t), self.t)
         self.answered = True
+        elapsed_s = None if self._law_t is None else self.t - self._law_t
+        self._law_t = self.t
+        total = self.total_violations
+        if total > self.law_violations:
+            self._note_violation(age_s if sim_time or abs(age_s) < ON_CLOCK_WINDOW_S else None,
+                                 elapsed_s)
+        self.law_violations = total        # a new law object counts from 0
         # N joints (a vectorized law): (N, 2) -> [u_m_1, u_k_1, ..., u_m_N, u_k_N].
         u = tuple(u.reshape(-1).tolist()) if self.ctl.vectorized else (float(u[0]),
                                                                          float(u[1]))
