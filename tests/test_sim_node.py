@@ -243,3 +243,35 @@ def test_realtime_hold_until_command_keeps_x0_until_the_first_command(hold):
             assert any(th != X0[2] for th in moved)                 # released: integrating
         else:
             assert q[-1] < X0[0] - 1e-4                             # falling at 0 V
+
+
+def test_realtime_stamps_are_the_sampling_instants_on_the_wall_clock(monkeypatch):
+    """Ticks made by hand (time.monotonic of the node patched; nothing spins): 1 ms periods,
+    ticks 0.5 ms after the grid instants of the origin, then one 0.9 ms late and the next on
+    its phase 0.1 ms after it, which the simulator steps too. That moves the sampling
+    instants onto the ticks' phase (0.5 ms earlier). Every stamp, taken back to the steady
+    clock by the two clocks' offset at the start, is then at or before the tick that
+    published it, and still on a 1-ms grid from there: the state is never stamped after it
+    was published."""
+    from vsj_sim_ros import sim_node
+    now = [0]
+    monkeypatch.setattr(sim_node.time, 'monotonic_ns', lambda: now[0])
+    with ros_executor() as (executor, context):
+        sim = make_sim(context, mode='realtime', rate_hz=1000.0)
+        executor.add_node(sim)                         # for the teardown: never spun
+        offset = sim._t_origin_ns - sim._steady_origin_ns      # wall - steady [ns]
+        origin = sim._steady_origin_ns
+        ticks = [origin + k * MS_NS + MS_NS // 2 for k in range(1, 6)]
+        ticks += [origin + 7 * MS_NS + 4 * MS_NS // 10, origin + 7 * MS_NS + MS_NS // 2]
+        stamps = []
+        for t in ticks:
+            now[0] = t
+            sim._on_tick()
+            stamps.append(sim._js_msg.header.stamp.sec * 10 ** 9
+                          + sim._js_msg.header.stamp.nanosec - offset)
+        assert all(s <= t for s, t in zip(stamps, ticks))
+        assert stamps[-1] == ticks[-1]                 # the stepped-too tick: on its phase
+        assert stamps[-1] - stamps[-2] == MS_NS // 2   # state 8 on the grid 0.5 ms earlier
+
+
+MS_NS = 1_000_000

@@ -233,8 +233,10 @@ class VsjSimNode(ManagedNode):
         self._wake = self._params['sampling'] == 'wake'
         self._sample_ns = 0
         self._measured_ns = 0
-        self._t_origin_ns = 0 if self._lockstep else self.get_clock().now().nanoseconds
-        self._steady_origin_ns = time.monotonic_ns()   # realtime: wall time of step 0
+        # Realtime: step 0's instant on the steady and on the wall clock, set with the step
+        # timer (its phase); the stamps are origin + k dt on the wall clock. Lockstep: 0.
+        self._t_origin_ns = 0
+        self._steady_origin_ns = time.monotonic_ns()
         # Realtime catch-up: at most this many steps per tick (0.1 s of simulated time).
         self._max_catchup = max(1, int(self._rate_hz * 0.1))
         self._u_applied = (0.0,) * contract.command_dim(n)   # saturated, over the last step [V]
@@ -292,6 +294,8 @@ class VsjSimNode(ManagedNode):
                                                       clock=self._steady)
         else:
             self._step_timer = self.create_timer(self._dt, self._on_tick, clock=self._steady)
+            self._steady_origin_ns = time.monotonic_ns()
+            self._t_origin_ns = self.get_clock().now().nanoseconds
         self._publish_state()
         joints = '' if n == 1 else f'joints={n} '
         self.get_logger().info(
@@ -400,8 +404,11 @@ class VsjSimNode(ManagedNode):
         self._y = self._measure()
         self._k = 0
         self._sample_ns = self._measured_ns = 0
-        self._t_origin_ns = 0 if self._lockstep else self.get_clock().now().nanoseconds
-        self._steady_origin_ns = time.monotonic_ns()
+        if not self._lockstep:              # whole periods on: the timer keeps its phase
+            now = time.monotonic_ns()
+            self._steady_origin_ns += (now - self._steady_origin_ns) // self._dt_ns * self._dt_ns
+            self._t_origin_ns = self.get_clock().now().nanoseconds - (now -
+                                                                      self._steady_origin_ns)
         self._u_applied = (0.0,) * contract.command_dim(self._n)
         self._periods.reset()
         self._halted_reason = None
@@ -454,7 +461,10 @@ class VsjSimNode(ManagedNode):
         now = time.monotonic_ns()
         # The sampling instants s_k = origin + k dt follow the timer's phase: the earliest
         # tick seen (a tick is never early, only late by its jitter).
-        self._steady_origin_ns = min(self._steady_origin_ns, now - (self._k + 1) * self._dt_ns)
+        origin = min(self._steady_origin_ns, now - (self._k + 1) * self._dt_ns)
+        # The stamps' wall-clock origin moves with it: a stamp is its sampling instant.
+        self._t_origin_ns -= self._steady_origin_ns - origin
+        self._steady_origin_ns = origin
         due = int((now - self._steady_origin_ns) * 1e-9 * self._rate_hz)
         n = min(max(due - self._k, 1), self._max_catchup)
         self._stats['caught_up_steps'] += n - 1
