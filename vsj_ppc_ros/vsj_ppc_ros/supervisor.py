@@ -35,11 +35,12 @@ Every decision comes with `notes`: (kind, text) pairs for the node to log (throt
 What a violation came with (`violation_context`): the state of the step at which the law
 flagged a new violation, its age when answered (node clock minus stamp; None off the node's
 clock) and the time since the state of the step before (the law's elapsed time). Against the
-state period (the smallest stamp spacing seen) it is counted in `stats` as on a late state
+state period (the median stamp spacing of the last PERIOD_WINDOW states) it is counted in `stats` as on a late state
 (age > one period: the host, the middleware or the controller held it) or after skipped
 periods (elapsed > SKIPPED_PERIODS periods: states were lost or not answered), or neither
 (the law broke on a state answered in time).
 """
+import collections
 import dataclasses
 import math
 from typing import NamedTuple
@@ -55,6 +56,7 @@ EPOCH_NS = 10 ** 12          # [ns] granularity of the controller's time origin 
 ON_CLOCK_WINDOW_S = 3600.0   # [s] stamps within this of the node clock are on that clock
 JUMP_PERIODS = 10.0          # a forward gap must exceed this many state periods to be a jump
 SKIPPED_PERIODS = 1.5        # a step more than this many periods after the last has skipped
+PERIOD_WINDOW = 64           # stamp spacings kept for the state period (their median)
 
 
 class Step(NamedTuple):
@@ -173,7 +175,7 @@ class Supervisor:
         self.rearm_pending = False
         self._pending_ctl = None       # law with changed parameters, for the next activation
         self._period_s = 0.0           # stamp spacing of the last two states [s]
-        self._min_period_s = math.inf  # smallest stamp spacing seen: the state period [s]
+        self._gaps = collections.deque(maxlen=PERIOD_WINDOW)   # stamp spacings [s]
         self._law_t = None             # stamp [s] of the last state the law answered
         self.law_violations = 0        # the law's violation count after its last update
         self.violation_context = None  # (age [s] or None, elapsed [s] or None, period [s])
@@ -417,7 +419,7 @@ class Supervisor:
         jump_s = gap_s if 0.0 < JUMP_PERIODS * self._period_s < gap_s else 0.0
         if gap_s > 0.0:
             self._period_s = gap_s
-            self._min_period_s = min(self._min_period_s, gap_s)
+            self._gaps.append(gap_s)
         self.stamp_ns = stamp_ns
         self.x, self.t = tuple(x), self.time_of(stamp_ns)
         self.answered = False
@@ -434,7 +436,7 @@ class Supervisor:
 
     def _note_violation(self, age_s, elapsed_s):
         """Keep what the step that broke a funnel came with, and count it (module docstring)."""
-        period = self._min_period_s if math.isfinite(self._min_period_s) else None
+        period = float(np.median(self._gaps)) if self._gaps else None
         self.violation_context = (age_s, elapsed_s, period)
         if period is None:
             return

@@ -294,8 +294,10 @@ class VsjSimNode(ManagedNode):
                                                       clock=self._steady)
         else:
             self._step_timer = self.create_timer(self._dt, self._on_tick, clock=self._steady)
-            self._steady_origin_ns = time.monotonic_ns()
-            self._t_origin_ns = self.get_clock().now().nanoseconds
+            now = time.monotonic_ns()       # the timer's phase: its next call less a period
+            self._steady_origin_ns = now + self._step_timer.time_until_next_call() - self._dt_ns
+            self._t_origin_ns = self.get_clock().now().nanoseconds - (now -
+                                                                      self._steady_origin_ns)
         self._publish_state()
         joints = '' if n == 1 else f'joints={n} '
         self.get_logger().info(
