@@ -3,6 +3,7 @@ import math
 
 import numpy as np
 import pytest
+import rclpy
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64
 
@@ -185,6 +186,12 @@ def test_invalid_start_parameters_are_refused_with_a_clear_message():
                                   ('rate_hz', -5.0, 'rate_hz')):
             with pytest.raises(ValueError, match=text.replace('.', r'\.').replace('|', r'\|')):
                 make_sim(context, **{name: value})
+        # A refused start leaves no node behind in the graph.
+        probe = rclpy.create_node('refusal_probe', context=context)
+        try:
+            assert 'vsj_sim' not in probe.get_node_names()
+        finally:
+            probe.destroy_node()
 
 
 def test_disturbance_torque_enters_the_link_equation():

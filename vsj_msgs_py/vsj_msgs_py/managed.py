@@ -34,11 +34,15 @@ class ManagedNode(LifecycleNode):
         depends on a start-up value (vsj_msgs_py.params.start_value)."""
         super().__init__(node_name, **kwargs)
         self.managed_active = False
-        if callable(param_specs):
-            param_specs = param_specs(self)
-        if param_specs is not None:
-            self._throttle = Throttle(WARN_PERIOD_S)
-            self._params = ParamSet(self, param_specs, cross_check, self._on_params_changed)
+        try:
+            if callable(param_specs):
+                param_specs = param_specs(self)
+            if param_specs is not None:
+                self._throttle = Throttle(WARN_PERIOD_S)
+                self._params = ParamSet(self, param_specs, cross_check, self._on_params_changed)
+        except ValueError:
+            ManagedNode.destroy_node(self)  # a refused start leaves no node in the graph
+            raise
 
     def _LifecycleNodeMixin__change_state(self, transition_id):
         # A transition that does not exist from the current state (e.g. activate while
