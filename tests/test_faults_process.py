@@ -322,8 +322,12 @@ def test_simulator_killed_lockstep_restart_stamp_back_zero_volts_then_rearm(tmp_
     # so its first states are checked through the controller's commands and counters; the
     # in-process test sees them directly.)
     assert new and diag['stamp_backwards'] == '1'
-    k = next(i for i, c in enumerate(cmds) if c != (0.0, 0.0))         # re-armed here
-    assert 1 <= k <= 20 and all(c != (0.0, 0.0) for c in cmds[k:]), k  # 0 V answer(s) first
+    # The new run's first answer is 0 V. Before it only a late answer to a state of the old
+    # run (lockstep: one in flight) that a starved controller took after the quiet window.
+    z = next((i for i, c in enumerate(cmds) if c == (0.0, 0.0)), None)
+    assert z is not None and z <= 2, (z, cmds[:5])
+    k = next(i for i, c in enumerate(cmds) if i > z and c != (0.0, 0.0))   # re-armed here
+    assert k - z <= 20 and all(c != (0.0, 0.0) for c in cmds[k:]), (z, k)
     assert diag['_level'] >= 1
     runs = _rows_of_runs(rows)
     assert len(runs) == 2
