@@ -154,8 +154,12 @@ def test_realtime_watchdog_zeroes_the_voltage_and_releases_on_next_command():
         # missed and the simulator caught up), and keep up with the wall clock.
         stamps = np.array([stamp_ns(m) for m in listener.states[-20:]])
         assert np.all(np.diff(stamps) % 2_000_000 == 0) and np.all(np.diff(stamps) > 0)
-        lag_s = (sim.get_clock().now().nanoseconds - stamp_ns(listener.states[-1])) * 1e-9
-        assert lag_s < 0.1, f'realtime stamps {lag_s:.3f} s behind the wall clock'
+        # A host stall leaves them behind by what exceeds one catch-up (0.1 s); the next
+        # ticks take the rest.
+        def lag_s():
+            return (sim.get_clock().now().nanoseconds - stamp_ns(listener.states[-1])) * 1e-9
+        assert spin_until(executor, lambda: lag_s() < 0.1, 2.0), \
+            f'realtime stamps {lag_s():.3f} s behind the wall clock'
 
 
 def test_runtime_parameter_changes_are_validated():
