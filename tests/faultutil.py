@@ -165,8 +165,8 @@ class ReferencePublisher(Node):
         self.sent = 0
 
     def poll(self):
-        gids = {bytes(i.endpoint_gid) for i in
-                self.get_subscriptions_info_by_topic(contract.TOPIC_REFERENCE)}
+        infos = qos.matched_readers(self, self.pub)    # None until matched with every one
+        gids = {bytes(i.endpoint_gid) for i in infos or ()}
         if gids - self._served:
             self._served |= gids
             self.pub.publish(self.msg)

@@ -39,6 +39,17 @@ def _start(tmp_path, name, args):
                             stderr=subprocess.STDOUT)
 
 
+def _why(tmp_path, watcher, name, lines=12):
+    """What a controller process `name` that did not run left: the latest controller
+    diagnostics this process holds, the references sent, and the end of its log."""
+    diag = watcher.monitor.diag_of('PPC')
+    keys = ('active', 'have_state', 'have_reference', 'states', 'stale_states', 'entry_stages',
+            'activation_entries', 'references')
+    log = (tmp_path / f'{name}.log').read_text(errors='replace').splitlines()[-lines:]
+    return (f'{name}: diagnostics {({k: diag[k] for k in keys if k in diag})}, references '
+            f'sent {watcher.reference.sent}; its log ends:\n' + '\n'.join(log))
+
+
 def _sim_cmd(mode, rate, vlim, extra=()):
     return ['vsj-sim', '--ros-args', '--params-file', f'{CONFIG}/compact_vsa.yaml',
             '-p', f'mode:={mode}', '-p', f'rate_hz:={rate}', '-p', f'voltage_limit:={vlim}',
@@ -140,7 +151,7 @@ def test_controller_killed_lockstep_simulator_holds_new_controller_activates_and
         assert watcher.spin_until(lambda: mon.states, 60.0), 'simulator not discovered'
         procs.append(_start(tmp_path, 'ppc1', _ppc_cmd(ppc_file, vlim, True)))
         assert watcher.spin_until(lambda: mon.signals and mon.signals[-1][IDX['t']] >= 0.3,
-                                  120.0), 'first controller did not run'
+                                  120.0), _why(tmp_path, watcher, 'ppc1')
         procs[1].kill()
         procs[1].wait()
         n_sig = len(mon.signals)
@@ -159,7 +170,7 @@ def test_controller_killed_lockstep_simulator_holds_new_controller_activates_and
         procs.append(_start(tmp_path, 'ppc2', _ppc_cmd(ppc_file, vlim, True,
                                                        ['-p', 'on_violation:=rearm'])))
         assert watcher.spin_until(lambda: len(mon.signals) > n_sig + 1.5 * rate, 120.0), \
-            'second controller did not take over'
+            _why(tmp_path, watcher, 'ppc2')
         rows = mon.signal_array()
         u = np.array([c[1:] for c in mon.commands])
     finally:
@@ -220,7 +231,7 @@ def test_controller_killed_realtime_watchdog_keeps_the_plant_safe_and_a_new_one_
         # The monitor discovers the simulator on its own: wait for its states too.
         assert watcher.spin_until(lambda: len(mon.signals) >= RT_RATE and
                                   len(mon.states) >= 0.5 * RT_RATE, 60.0), \
-            'first controller did not run'
+            _why(tmp_path, watcher, 'ppc1')
         t_kill, t_kill_ros = time.monotonic(), time.time()   # the stamps' clock (ROS time)
         procs[1].kill()
         procs[1].wait()
@@ -257,7 +268,7 @@ def test_controller_killed_realtime_watchdog_keeps_the_plant_safe_and_a_new_one_
         procs.append(_start(tmp_path, 'ppc2', _ppc_cmd(ppc_file, RT_VLIM, False,
                                                        ['-p', 'on_violation:=rearm'])))
         assert watcher.spin_until(lambda: len(mon.signals) > n_sig + 500, 60.0), \
-            'second controller did not take over'
+            _why(tmp_path, watcher, 'ppc2')
         assert watcher.spin_until(lambda: mon.diag_of('simulator').get('watchdog_tripped')
                                   == 'False', 5.0)
         watcher.spin_until(lambda: False, 2.0)
@@ -551,7 +562,7 @@ def test_realtime_fallen_joint_is_entered_stiffness_first_then_held(tmp_path, wa
         q_fallen, theta_k_fallen = mon.states[-1][1][0], mon.states[-1][1][4]
         procs.append(_start(tmp_path, 'ppc', _ppc_cmd(ENVELOPE_SET, RT_VLIM, False)))
         assert watcher.spin_until(lambda: len(mon.signals) >= 3 * RT_RATE, 120.0), \
-            'controller did not run'
+            _why(tmp_path, watcher, 'ppc')
         diag = lambda key: int(mon.diag_of('PPC').get(key, 0))  # noqa: E731
         assert watcher.spin_until(lambda: diag('activation_entries') >= 1, 5.0)
         rows = mon.signal_array()
@@ -587,7 +598,7 @@ def test_realtime_controller_killed_joint_falls_restarted_controller_enters_stag
              _start(tmp_path, 'ppc1', _ppc_cmd(ENVELOPE_SET, RT_VLIM, False))]
     try:
         assert watcher.spin_until(lambda: len(mon.signals) >= 1.5 * RT_RATE, 60.0), \
-            'first controller did not run'
+            _why(tmp_path, watcher, 'ppc1')
         procs[1].kill()
         procs[1].wait()
         assert watcher.spin_until(lambda: mon.diag_of('simulator').get('watchdog_tripped')
@@ -598,7 +609,7 @@ def test_realtime_controller_killed_joint_falls_restarted_controller_enters_stag
         theta_k_fallen = mon.states[-1][1][4]
         procs.append(_start(tmp_path, 'ppc2', _ppc_cmd(ENVELOPE_SET, RT_VLIM, False)))
         assert watcher.spin_until(lambda: len(mon.signals) >= n_sig + 3 * RT_RATE, 120.0), \
-            'second controller did not take over'
+            _why(tmp_path, watcher, 'ppc2')
         diag = lambda key: int(mon.diag_of('PPC').get(key, 0))  # noqa: E731
         assert watcher.spin_until(lambda: diag('entry_stages') >= 1, 5.0)
         second = mon.signal_array()[n_sig:]

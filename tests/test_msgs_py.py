@@ -1,17 +1,22 @@
 """The wire contract in code: names, orders, converters both ways, QoS, bag typestore."""
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
+from trajectory_msgs.msg import JointTrajectory
 
 from vsj_msgs_py import bag, contract, qos
 from vsj_msgs_py.views import (MessageError, VoltageCommand, VsjState, command_from_msg,
                                command_msg, joint_state_msg, joint_state_to_arrays,
                                signals_from_msg, signals_msg, voltages_msg)
+
+from rosutil import ros_executor, spin_until
 
 X = (1.0, 0.1, 1.03, -0.2, 2.2, 0.3)
 EFF = (4.2, 1.5, -0.3)
@@ -112,6 +117,55 @@ def test_qos_state_and_command_are_reliable_depth_one():
         assert profile.durability == DurabilityPolicy.VOLATILE
     # Any default rclpy publisher (reliable, volatile, depth 10) matches the reference QoS.
     assert qos.REFERENCE_QOS.durability == DurabilityPolicy.VOLATILE
+
+
+def _endpoint(durability):
+    return SimpleNamespace(qos_profile=SimpleNamespace(durability=durability), node_name='n')
+
+
+def test_matched_readers_waits_until_the_publisher_is_matched_with_every_shown_reader():
+    volatile, latched = DurabilityPolicy.VOLATILE, DurabilityPolicy.TRANSIENT_LOCAL
+    shown, matched = [], [0]
+    node = SimpleNamespace(get_subscriptions_info_by_topic=lambda topic: list(shown))
+    pub = SimpleNamespace(topic_name='/vsj/reference', qos_profile=qos.REFERENCE_QOS,
+                          get_subscription_count=lambda: matched[0])
+    assert qos.matched_readers(node, pub) == []
+    shown.append(_endpoint(volatile))          # in the graph, not yet matched
+    assert qos.matched_readers(node, pub) is None
+    matched[0] = 1
+    assert qos.matched_readers(node, pub) == shown
+    shown.append(_endpoint(latched))           # cannot match a volatile publisher
+    assert qos.matched_readers(node, pub) == shown
+    shown.append(_endpoint(volatile))
+    assert qos.matched_readers(node, pub) is None
+
+
+def test_a_message_published_once_matched_readers_shows_a_new_subscription_arrives():
+    """Across two participants (two Contexts): each of 5 new subscriptions gets the one
+    message published when matched_readers first shows it."""
+    with ros_executor() as (pub_exec, pub_ctx), ros_executor() as (sub_exec, sub_ctx):
+        pub_node = Node('matched_pub', context=pub_ctx)
+        sub_node = Node('matched_sub', context=sub_ctx)
+        pub_exec.add_node(pub_node)
+        sub_exec.add_node(sub_node)
+        pub = pub_node.create_publisher(JointTrajectory, '/vsj_test/matched', qos.REFERENCE_QOS)
+        for k in range(5):
+            got = []
+            sub = sub_node.create_subscription(JointTrajectory, '/vsj_test/matched',
+                                               got.append, qos.REFERENCE_QOS)
+            gids = {bytes(i.endpoint_gid) for i in
+                    sub_node.get_subscriptions_info_by_topic('/vsj_test/matched')}
+
+            def shown():
+                sub_exec.spin_once(timeout_sec=0.0)
+                readers = qos.matched_readers(pub_node, pub)
+                return readers is not None and gids <= {bytes(i.endpoint_gid) for i in readers}
+
+            assert spin_until(pub_exec, shown, 10.0), k
+            pub.publish(JointTrajectory(joint_names=[f'round_{k}']))
+            assert spin_until(sub_exec, lambda: got, 10.0), k
+            assert list(got[0].joint_names) == [f'round_{k}']
+            sub_node.destroy_subscription(sub)
 
 
 def test_stiffness_map_and_exact_inverse():

@@ -239,6 +239,11 @@ def test_file_profile_refuses_a_missing_or_bad_file_naming_parameter_and_value(
             VsjReferenceNode(context=context, parameter_overrides=[
                 Parameter('profile', value='file')] + [Parameter(k, value=v)
                                                        for k, v in values.items()])
+        probe = Node('refusal_probe', context=context)
+        try:
+            assert 'vsj_reference' not in probe.get_node_names()
+        finally:
+            probe.destroy_node()
     text = str(err.value)
     assert fragment in text
     name = 'units' if 'units' in override else 'file'

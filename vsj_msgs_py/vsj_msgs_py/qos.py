@@ -15,6 +15,8 @@ Command timing: as the signals (one message per command, for recorders).
 `TOPIC_QOS` maps each contract topic to its profile; `contract_publisher` and
 `contract_subscription` create a node's endpoints on a contract topic with it (a per-joint
 topic of N joints, /vsj/stiffness_i, with the profile of its one-joint topic).
+`matched_readers` tells a publisher of a one-shot volatile message (the reference) when the
+subscriptions the graph shows can receive it.
 """
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -66,3 +68,22 @@ def contract_subscription(node, msg_type, topic, callback, joint=None, **kwargs)
     (TOPIC_QOS); `joint` as for `contract_publisher`; `kwargs` are passed on (e.g. raw=True)."""
     return node.create_subscription(msg_type, _name(topic, joint), callback, TOPIC_QOS[topic],
                                     **kwargs)
+
+
+def matched_readers(node, publisher):
+    """The subscriptions to `publisher`'s topic that the graph shows (a list of
+    TopicEndpointInfo), once `publisher` is matched with every one of them that can match;
+    None before.
+
+    The graph shows a new subscription before the publisher is matched with it (by 0.1-0.3
+    ms on an idle 2-core VM, longer on a loaded host), and a volatile message published in
+    between can miss it. A subscription asking for transient_local durability never matches
+    a volatile publisher and is not waited for.
+    """
+    infos = node.get_subscriptions_info_by_topic(publisher.topic_name)
+    volatile = publisher.qos_profile.durability != DurabilityPolicy.TRANSIENT_LOCAL
+    can_match = [i for i in infos
+                 if not (volatile and i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL)]
+    if publisher.get_subscription_count() < len(can_match):
+        return None
+    return infos

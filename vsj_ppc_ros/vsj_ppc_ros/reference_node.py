@@ -164,8 +164,12 @@ class VsjReferenceNode(Node):
 
     def __init__(self, node_name='vsj_reference', **kwargs):
         super().__init__(node_name, **kwargs)
-        self._params = ParamSet(self, REFERENCE_PARAM_SPECS)
-        self._msg = build_message(self._params.values)
+        try:
+            self._params = ParamSet(self, REFERENCE_PARAM_SPECS)
+            self._msg = build_message(self._params.values)
+        except ValueError:
+            self.destroy_node()         # a refused start leaves no node in the graph
+            raise
         self._pub = self.create_publisher(JointTrajectory, contract.TOPIC_REFERENCE,
                                           qos.REFERENCE_QOS)
         self.published = False
@@ -175,8 +179,9 @@ class VsjReferenceNode(Node):
         wanted = self._params['wait_for_node']
         if not wanted:
             return self._pub.get_subscription_count() > 0
-        infos = self.get_subscriptions_info_by_topic(self._pub.topic_name)
-        return any(info.node_name == wanted for info in infos)
+        # The node's subscription in the graph, and this publisher matched with it.
+        infos = qos.matched_readers(self, self._pub)
+        return infos is not None and any(info.node_name == wanted for info in infos)
 
     def _publish_when_matched(self):
         if self.published or not self._controller_matched():
