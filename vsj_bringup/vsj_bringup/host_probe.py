@@ -103,6 +103,21 @@ def summary(lateness_s, period_s):
             'lateness_ms': lateness_percentiles_ms(lateness_s)}
 
 
+def late_per_interval(times_s, late, edges_s):
+    """Events per interval and the fraction of them late: `times_s` (K,) when each event
+    happened, `late` (K,) whether it was late, `edges_s` (M + 1,) the intervals' bounds on
+    the same clock (interval i = [edges_s[i], edges_s[i+1])). Returns (n, fraction), each
+    (M,): events in each interval and their fraction late (NaN: none)."""
+    edges = np.asarray(edges_s, dtype=float)
+    size = max(len(edges) - 1, 0)
+    which = np.searchsorted(edges, np.asarray(times_s, dtype=float), side='right') - 1
+    inside = (which >= 0) & (which < size)
+    n = np.bincount(which[inside], minlength=size)
+    k = np.bincount(which[inside], weights=np.asarray(late, dtype=bool)[inside],
+                    minlength=size)
+    return n, np.where(n > 0, k / np.maximum(n, 1), np.nan)
+
+
 def late_by_steal(steal, loop_late, probe_late, counts, edges=STEAL_CLASSES):
     """The loop's and the probe's late fractions grouped by what the hypervisor took.
 
@@ -304,14 +319,9 @@ class HostProbe:
         rec = self.record
         ticks = np.arange(len(rec['lateness_ns']))
         t_tick = (int(rec['t0_ns']) + ticks * int(rec['period_ns'])) * 1e-9
-        which = np.searchsorted(mono, t_tick, side='right') - 1
-        inside = (which >= 0) & (which < len(delta))
-        late = rec['lateness_ns'][inside] * 1e-9 > LATE_S
-        n = np.bincount(which[inside], minlength=len(delta))
-        k = np.bincount(which[inside], weights=late, minlength=len(delta))
+        _, late = late_per_interval(t_tick, rec['lateness_ns'] * 1e-9 > LATE_S, mono)
         return {'monotonic_s': mono, 'wall_s': np.array([r[1] for r in rows]),
-                'steal_fraction': steal,
-                'probe_late_fraction': np.where(n > 0, k / np.maximum(n, 1), np.nan)}
+                'steal_fraction': steal, 'probe_late_fraction': late}
 
     def wait(self, timeout_s=None):
         """Wait for a child started with `seconds` to finish on its own."""

@@ -56,7 +56,8 @@ import time
 
 import numpy as np
 
-from vsj_bringup.host_probe import LATE_S, HostProbe, late_by_steal, late_figures, ratio
+from vsj_bringup.host_probe import (LATE_S, HostProbe, late_by_steal, late_figures,
+                                    late_per_interval, ratio)
 from vsj_bringup.procs import bin_path, stop
 from vsj_msgs_py import contract
 
@@ -655,13 +656,8 @@ def loop_late_per_interval(seq, t0_s, dt_s, wall_s):
     the intervals' bounds (`HostProbe.intervals`, interval i = [wall_s[i], wall_s[i+1])).
     Returns (n, late): (I,) periods in each interval and their fraction late as
     `late_figures` counts it (NaN: none)."""
-    seq, wall = np.asarray(seq, dtype=float), np.asarray(wall_s, dtype=float)
-    which = np.searchsorted(wall, t0_s + np.arange(len(seq)) * dt_s, side='right') - 1
-    inside = (which >= 0) & (which < len(wall) - 1)
-    size = max(len(wall) - 1, 0)
-    n = np.bincount(which[inside], minlength=size)
-    late = np.bincount(which[inside], weights=seq[inside] > LATE_S, minlength=size)
-    return n, np.where(n > 0, late / np.maximum(n, 1), np.nan)
+    seq = np.asarray(seq, dtype=float)
+    return late_per_interval(t0_s + np.arange(len(seq)) * dt_s, seq > LATE_S, wall_s)
 
 
 def loop_by_steal(answer, t0_s, dt_s, intervals):
