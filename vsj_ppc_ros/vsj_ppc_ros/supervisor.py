@@ -35,10 +35,10 @@ Every decision comes with `notes`: (kind, text) pairs for the node to log (throt
 What a violation came with (`violation_context`): the state of the step at which the law
 flagged a new violation, its age when answered (node clock minus stamp; None off the node's
 clock) and the time since the state of the step before (the law's elapsed time). Against the
-state period (the median stamp spacing of the last PERIOD_WINDOW states) it is counted in `stats` as on a late state
-(age > one period: the host, the middleware or the controller held it) or after skipped
-periods (elapsed > SKIPPED_PERIODS periods: states were lost or not answered), or neither
-(the law broke on a state answered in time).
+state period (the median stamp spacing of the last PERIOD_WINDOW states) it is counted in
+`stats` as on a late state (age > one period: the host, the middleware or the controller
+held it) or after skipped periods (elapsed > SKIPPED_PERIODS periods: states were lost or
+not answered), or neither (the law broke on a state answered in time).
 """
 import collections
 import dataclasses
@@ -174,7 +174,6 @@ class Supervisor:
         self.activation_failed = None  # message of the last refused activation
         self.rearm_pending = False
         self._pending_ctl = None       # law with changed parameters, for the next activation
-        self._period_s = 0.0           # stamp spacing of the last two states [s]
         self._gaps = collections.deque(maxlen=PERIOD_WINDOW)   # stamp spacings [s]
         self._law_t = None             # stamp [s] of the last state the law answered
         self.law_violations = 0        # the law's violation count after its last update
@@ -416,9 +415,9 @@ class Supervisor:
         self.stats['states'] += 1
         last = self.stamp_ns
         gap_s = 0.0 if last is None else (stamp_ns - last) * 1e-9
-        jump_s = gap_s if 0.0 < JUMP_PERIODS * self._period_s < gap_s else 0.0
+        period_s = self._gaps[-1] if self._gaps else 0.0    # the last two states' spacing
+        jump_s = gap_s if 0.0 < JUMP_PERIODS * period_s < gap_s else 0.0
         if gap_s > 0.0:
-            self._period_s = gap_s
             self._gaps.append(gap_s)
         self.stamp_ns = stamp_ns
         self.x, self.t = tuple(x), self.time_of(stamp_ns)
@@ -475,7 +474,8 @@ class Supervisor:
             return Step(ZERO)
         notes = []
         age_s = (now_ns - self.stamp_ns) * 1e-9
-        if not (sim_time or abs(age_s) < ON_CLOCK_WINDOW_S):
+        on_clock = sim_time or abs(age_s) < ON_CLOCK_WINDOW_S
+        if not on_clock:
             if not self._clock_note_given:
                 self._clock_note_given = True
                 notes.append(('clock', "state stamps are not on this node's clock (a lockstep "
@@ -525,8 +525,7 @@ class Supervisor:
         self._law_t = self.t
         total = self.total_violations
         if total > self.law_violations:
-            self._note_violation(age_s if sim_time or abs(age_s) < ON_CLOCK_WINDOW_S else None,
-                                 elapsed_s)
+            self._note_violation(age_s if on_clock else None, elapsed_s)
         self.law_violations = total        # a new law object counts from 0
         # N joints (a vectorized law): (N, 2) -> [u_m_1, u_k_1, ..., u_m_N, u_k_N].
         u = tuple(u.reshape(-1).tolist()) if self.ctl.vectorized else (float(u[0]),
