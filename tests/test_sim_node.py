@@ -285,4 +285,31 @@ def test_realtime_stamps_are_the_sampling_instants_on_the_wall_clock(monkeypatch
         assert stamps[-1] - stamps[-2] == MS_NS // 2   # state 8 on the grid 0.5 ms earlier
 
 
+def test_realtime_reset_keeps_the_sampling_grid_phase(monkeypatch):
+    """Ticks made by hand as above, each 0.2 ms after its grid instant, then a ~/reset 0.5 ms
+    into a period. The next tick's state (step 1 of the new run) is stamped at the next
+    instant of the same grid: the reset restarts the step count, not the grid."""
+    from std_srvs.srv import Trigger
+
+    from vsj_sim_ros import sim_node
+    now = [0]
+    monkeypatch.setattr(sim_node.time, 'monotonic_ns', lambda: now[0])
+    with ros_executor() as (executor, context):
+        sim = make_sim(context, mode='realtime', rate_hz=1000.0)
+        executor.add_node(sim)                         # for the teardown: never spun
+        origin = sim._steady_origin_ns
+        for k in range(1, 4):
+            now[0] = origin + k * MS_NS + MS_NS // 5
+            sim._on_tick()
+        assert sim._k == 3 and sim._steady_origin_ns == origin
+        now[0] = origin + 3 * MS_NS + MS_NS // 2
+        sim._on_reset(None, Trigger.Response())
+        assert sim._k == 0 and sim._steady_origin_ns == origin + 3 * MS_NS
+        offset = sim._t_origin_ns - sim._steady_origin_ns      # wall - steady [ns]
+        now[0] = origin + 4 * MS_NS + MS_NS // 5       # the next tick, on the timer's phase
+        sim._on_tick()
+        assert sim._k == 1
+        assert stamp_ns(sim._js_msg) - offset == origin + 4 * MS_NS
+
+
 MS_NS = 1_000_000

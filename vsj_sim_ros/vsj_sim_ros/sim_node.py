@@ -295,9 +295,8 @@ class VsjSimNode(ManagedNode):
         else:
             self._step_timer = self.create_timer(self._dt, self._on_tick, clock=self._steady)
             now = time.monotonic_ns()       # the timer's phase: its next call less a period
-            self._steady_origin_ns = now + self._step_timer.time_until_next_call() - self._dt_ns
-            self._t_origin_ns = self.get_clock().now().nanoseconds - (now -
-                                                                      self._steady_origin_ns)
+            self._set_grid_origin(now, now + self._step_timer.time_until_next_call()
+                                  - self._dt_ns)
         self._publish_state()
         joints = '' if n == 1 else f'joints={n} '
         self.get_logger().info(
@@ -400,6 +399,12 @@ class VsjSimNode(ManagedNode):
             tau[joint - 1] = msg.data
             self._tau_ext = self._tau_links = tuple(tau)
 
+    def _set_grid_origin(self, now, origin_ns):
+        """Real time: the sampling grid starts at `origin_ns` on time.monotonic_ns() (read as
+        `now`), and the stamps at the same instant on the node's clock."""
+        self._steady_origin_ns = origin_ns
+        self._t_origin_ns = self.get_clock().now().nanoseconds - (now - origin_ns)
+
     def _on_reset(self, request, response):
         self._x = tuple(float(v) for v in self._params['initial_state'])
         self._sensor.reset()
@@ -408,9 +413,8 @@ class VsjSimNode(ManagedNode):
         self._sample_ns = self._measured_ns = 0
         if not self._lockstep:              # whole periods on: the timer keeps its phase
             now = time.monotonic_ns()
-            self._steady_origin_ns += (now - self._steady_origin_ns) // self._dt_ns * self._dt_ns
-            self._t_origin_ns = self.get_clock().now().nanoseconds - (now -
-                                                                      self._steady_origin_ns)
+            self._set_grid_origin(now, self._steady_origin_ns + (now - self._steady_origin_ns)
+                                  // self._dt_ns * self._dt_ns)
         self._u_applied = (0.0,) * contract.command_dim(self._n)
         self._periods.reset()
         self._halted_reason = None
