@@ -579,11 +579,15 @@ def within_spec(signals, labels, dt_s, spec, k=None):
     Returns the share of steps with every |e_i| <= rho_i(t), and the excursions (runs of
     steps outside): count, longest and total [s] (steps x dt_s). The errors are the
     controller's (measured outputs)."""
-    from vsj_ppc_ros.equations import performance
-
     if not len(signals):
         return {}
-    t = _step_time(signals, labels, dt_s, k)
+    return _within_spec(signals, labels, dt_s, spec, _step_time(signals, labels, dt_s, k))
+
+
+def _within_spec(signals, labels, dt_s, spec, t):
+    """`within_spec` of steps at the times t [s] since the first activation."""
+    from vsj_ppc_ros.equations import performance
+
     inside = np.ones(len(t), dtype=bool)
     for loop, (rho_0, rho_inf, lam) in spec.items():
         inside &= (np.abs(signals[:, labels.index(f'e_{loop}')])
@@ -602,9 +606,10 @@ def summary(signals, labels, timing, t0_s, dt_s, answer=None, spec=None):
     out = {'steps': int(len(signals))}
     if answer is None:
         answer = _answer(signals, labels, timing, t0_s, dt_s)
-    if spec is not None:
-        out.update(within_spec(signals, labels, dt_s, spec,
-                               k=answer[0] if answer is not None else None))
+    t = (_step_time(signals, labels, dt_s, answer[0] if answer is not None else None)
+         if len(signals) else None)
+    if spec is not None and t is not None:
+        out.update(_within_spec(signals, labels, dt_s, spec, t))
     if len(timing):
         d = timing[:, 1]
         lat = timing[:, 2]
@@ -621,9 +626,7 @@ def summary(signals, labels, timing, t0_s, dt_s, answer=None, spec=None):
                       for loop in contract.PPC_LOOPS}
         out['violation_steps'] = viol_steps
         out['violations_per_minute'] = sum(viol_steps.values()) / minutes
-        out['first_violation_s'] = _first_violations(
-            signals, labels, _step_time(signals, labels, dt_s,
-                                        answer[0] if answer is not None else None))
+        out['first_violation_s'] = _first_violations(signals, labels, t)
         held = [v for k, v in out['first_violation_s'].items() if v is not None]
         out['time_to_first_violation_s'] = min(held) if held else None
         out['outputs_held'] = all(out['first_violation_s'][k] is None
