@@ -156,6 +156,8 @@ class ReferencePublisher(Node):
     """Publishes a reference to every new controller subscription (by endpoint GID), so a
     restarted controller gets it too (the reference topic is volatile)."""
 
+    POLL_S = 0.02       # [s] between graph reads (polled between spins: 3 kHz of messages)
+
     def __init__(self, context, msg, name='fault_reference'):
         super().__init__(name, context=context)
         self.msg = msg
@@ -163,8 +165,13 @@ class ReferencePublisher(Node):
                                          qos.REFERENCE_QOS)
         self._served = set()
         self.sent = 0
+        self._next_poll = 0.0
 
     def poll(self):
+        now = time.monotonic()
+        if now < self._next_poll:           # the graph is read at most every POLL_S
+            return self.sent
+        self._next_poll = now + self.POLL_S
         infos = qos.matched_readers(self, self.pub)    # None until matched with every one
         gids = {bytes(i.endpoint_gid) for i in infos or ()}
         if gids - self._served:
