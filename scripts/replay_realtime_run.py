@@ -67,11 +67,7 @@ def loop_replay(z, params, dt, seconds):
     """(2): the batch with the run's answer delays; max |x - recorded| over its states."""
     seq = z['answer_delay']
     steps = min(len(seq), int(round(seconds / dt)))
-    traj = rt_run.node_reference(float(z['reference_until_s']))
-
-    def reference(t):                    # the node's trajectory, sampled as the node does
-        t = np.atleast_1d(t)
-        return tuple(np.array(v) for v in zip(*(traj.sample(ti) for ti in t)))
+    reference = rt_run.node_reference_sampler(float(z['reference_until_s']))
 
     res = batch.simulate(params, model.TABLE_I, reference, rate_hz=1.0 / dt,
                          duration=steps * dt, command_delay=seq[None, :steps], n=1,

@@ -178,6 +178,18 @@ def node_reference(until_s):
     return Trajectory(0.0, times, *outputs_from_joints(names, pos, vel))
 
 
+def node_reference_sampler(until_s):
+    """`node_reference(until_s)` as a batch reference: t (S,) [s] -> (q_d, theta_kd, ...)
+    arrays, each point sampled as the node samples it."""
+    traj = node_reference(until_s)
+
+    def reference(t):
+        t = np.atleast_1d(t)
+        return tuple(np.array(v) for v in zip(*(traj.sample(ti) for ti in t)))
+
+    return reference
+
+
 class _Collector:
     """Raw subscriptions and the reference publisher, spun on a thread of this process."""
 
