@@ -33,6 +33,8 @@ from rosutil import ros_executor, spin_until
 from vsj_bringup.faults import DisturbancePulse
 from vsj_msgs_py import contract, qos
 from vsj_msgs_py.views import joint_state_msg, trajectory_msg
+from vsj_ppc_ros.equations import performance
+from vsj_ppc_ros.law import PPCParams
 from vsj_ppc_ros.ppc_node import VsjPpcNode
 from vsj_sim_ros import model
 from vsj_sim_ros.sim_node import VsjSimNode
@@ -672,8 +674,8 @@ def test_torque_pulse_50ms_the_funnels_hold_up_to_a_threshold_then_v_theta_break
 
 # (on_violation, torque [Nm], seconds): 20 Nm for 50 ms breaks v_theta 0.3 ms into the
 # pulse; continue then loses the outputs, zero_output latches 0 V, rearm brings them back
-# into the spec (64 re-arms here, 72 offline; |e_q| <= 0.0052 rad over the last 0.2 s of
-# 2 s). 100 Nm is too much for the re-armed law with 24 V: it keeps re-arming and the link
+# into the spec (64 re-arms here, 72 offline; |e_q| 0.0052-0.0074 rad over the last 0.2 s
+# of 2 s, within Table II's 0.0100 rad). 100 Nm is too much for the re-armed law with 24 V: it keeps re-arming and the link
 # is lost (|e_q| 12.5 rad at 1.5 s, here and offline), finite throughout.
 PULSE_ACTIONS = [('continue', 20.0, 0.8), ('zero_output', 20.0, 0.8), ('rearm', 20.0, 2.0),
                  ('rearm', 100.0, 1.5)]
@@ -705,7 +707,15 @@ def test_torque_pulse_50ms_violation_is_reported_with_the_on_violation_action(
         assert 50 <= lp.ppc.controller.rearms <= 90                 # 64 here, 72 offline
         assert not lp.ppc.controller.latched
         assert max_abs_ratio(tail)['q'] < 1.0 and max_abs_ratio(tail)['theta_k'] < 1.0
-        assert e_tail[0] == pytest.approx(0.0052, abs=0.0005) and e_tail[1] <= 0.001
+        # Back within the specified output funnels (Table II, eq 2 from the activation; at
+        # the run's end: q 0.0100 rad, theta_k 0.0100 rad). The |e_q| the re-armed funnels
+        # leave depends on when the last of the ~64 re-arms came: 0.0052-0.0074 rad in eight
+        # runs, here and in CI.
+        spec = PPCParams.paper().loops
+        assert e_tail[0] <= performance(seconds, spec['q'].rho_0, spec['q'].rho_inf,
+                                        spec['q'].l)
+        assert e_tail[1] <= performance(seconds, spec['theta_k'].rho_0,
+                                        spec['theta_k'].rho_inf, spec['theta_k'].l)
     elif on_violation == 'rearm':                                   # too much for 24 V
         assert lp.ppc.controller.rearms > 1000 and not lp.ppc.controller.latched
         assert e_tail[0] > 1.0
