@@ -46,8 +46,7 @@ def variants(base, margins):
 def replay(z, params, spec, seconds, seeds, noise):
     """Within-spec figures of one variant on the run `z`'s delays against the output funnels
     `spec`: one run per noise seed (Gaussian noise of std `noise` [rad] on the measured
-    positions), each as rt_run.within_spec's dict plus `violation_steps` (flagged
-    loop-steps)."""
+    positions), each as rt_run.within_spec's dict."""
     dt = 1.0 / float(z['rate_hz'])
     seq = z['answer_delay']
     steps = min(len(seq), int(round(seconds / dt)))
@@ -63,9 +62,7 @@ def replay(z, params, spec, seconds, seeds, noise):
         rows = np.zeros((steps, len(LABELS)))
         rows[:, LABELS.index('e_q')] = res.trace['e_q'][:steps, i]
         rows[:, LABELS.index('e_theta_k')] = res.trace['e_theta_k'][:steps, i]
-        m = rt_run.within_spec(rows, LABELS, dt, spec, k=np.arange(steps))
-        m['violation_steps'] = int(sum(int(v[i]) for v in res.violations.values()))
-        out.append(m)
+        out.append(rt_run.within_spec(rows, LABELS, dt, spec, k=np.arange(steps)))
     return out
 
 

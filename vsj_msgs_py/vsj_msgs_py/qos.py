@@ -75,9 +75,9 @@ def matched_readers(node, publisher):
     TopicEndpointInfo), once `publisher` is matched with every one of them that can match;
     None before.
 
-    The graph shows a new subscription before the publisher is matched with it (by 0.1-0.3
-    ms on an idle 2-core VM, longer on a loaded host), and a volatile message published in
-    between can miss it. A subscription asking for transient_local durability never matches
+    The graph shows a new subscription before the publisher is matched with it (by 0.13-0.48
+    ms on an idle 2-core VM, up to 334 ms with both cores busy), and a volatile message
+    published in between can miss it (here it came late, 1.6-2.4 s, in 7 of 16 trials). A subscription asking for transient_local durability never matches
     a volatile publisher and is not waited for.
     """
     infos = node.get_subscriptions_info_by_topic(publisher.topic_name)
