@@ -51,6 +51,15 @@ def spin_future(executor, future: Future, timeout_s=10.0):
     return future.done()
 
 
+def node_names(context):
+    """Names of the nodes the graph of `context` shows (read by a short-lived probe node)."""
+    probe = Node('graph_probe', context=context)
+    try:
+        return probe.get_node_names()
+    finally:
+        probe.destroy_node()
+
+
 class SimListener(Node):
     """Collects a simulator's states, stiffness, clock, diagnostics and command timing;
     publishes raw commands and disturbance torques. For `joints` N >= 2 the per-joint topics:

@@ -7,7 +7,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from trajectory_msgs.msg import JointTrajectory
 
-from rosutil import ros_executor, spin_until
+from rosutil import node_names, ros_executor, spin_until
 from vsj_msgs_py import contract, qos
 from vsj_msgs_py.views import trajectory_from_msg
 from vsj_ppc_ros import profiles
@@ -239,11 +239,7 @@ def test_file_profile_refuses_a_missing_or_bad_file_naming_parameter_and_value(
             VsjReferenceNode(context=context, parameter_overrides=[
                 Parameter('profile', value='file')] + [Parameter(k, value=v)
                                                        for k, v in values.items()])
-        probe = Node('refusal_probe', context=context)
-        try:
-            assert 'vsj_reference' not in probe.get_node_names()
-        finally:
-            probe.destroy_node()
+        assert 'vsj_reference' not in node_names(context)   # a refused start leaves no node
     text = str(err.value)
     assert fragment in text
     name = 'units' if 'units' in override else 'file'

@@ -3,12 +3,12 @@ import math
 
 import numpy as np
 import pytest
-import rclpy
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64
 
 from rosutil import SimListener as Listener
-from rosutil import drive_simulator_process, ros_executor, spin_future, spin_until
+from rosutil import (drive_simulator_process, node_names, ros_executor, spin_future,
+                     spin_until)
 from vsj_msgs_py.views import stamp_ns
 from vsj_sim_ros import model
 from vsj_sim_ros.driver import LockstepDriver
@@ -190,12 +190,7 @@ def test_invalid_start_parameters_are_refused_with_a_clear_message():
                                   ('rate_hz', -5.0, 'rate_hz')):
             with pytest.raises(ValueError, match=text.replace('.', r'\.').replace('|', r'\|')):
                 make_sim(context, **{name: value})
-        # A refused start leaves no node behind in the graph.
-        probe = rclpy.create_node('refusal_probe', context=context)
-        try:
-            assert 'vsj_sim' not in probe.get_node_names()
-        finally:
-            probe.destroy_node()
+        assert 'vsj_sim' not in node_names(context)   # a refused start leaves no node
 
 
 def test_disturbance_torque_enters_the_link_equation():
