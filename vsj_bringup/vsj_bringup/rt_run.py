@@ -71,20 +71,24 @@ LATE_RATIO_TARGET = 1.5      # the loop's late fraction at most this times the h
 OBSERVERS = ('none', 'subscriber', 'record', 'live')
 
 # The plain subscriber: what a user's first script on the state topic looks like. It
-# prints how many states it took when interrupted.
+# prints how many states it took when interrupted. SIGINT only sets a flag: rclpy's own
+# handler raises KeyboardInterrupt wherever the main thread is, and inside take_message
+# (C++ calling back into Python) that surfaces as "RuntimeError: Unable to convert call
+# argument '0' to Python object", exit code 1 (6 of 100 stops against 0 of 100 with the flag,
+# scripts/sigint_race.py: a 5-kHz topic, both cores busy). vsj_msgs_py.env does the same.
 _SUBSCRIBER = '''
-import json, sys
+import json, signal, sys
 import rclpy
-from rclpy.executors import ExternalShutdownException
+from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
-rclpy.init()
+stop = []
+signal.signal(signal.SIGINT, lambda signum, frame: stop.append(signum))
+rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
 node = rclpy.create_node('vsj_plain_observer')
 count = [0]
 node.create_subscription(JointState, sys.argv[1], lambda m: count.__setitem__(0, count[0] + 1), 10)
-try:
-    rclpy.spin(node)
-except (KeyboardInterrupt, ExternalShutdownException):
-    pass
+while rclpy.ok() and not stop:
+    rclpy.spin_once(node, timeout_sec=0.1)
 print(json.dumps({'states': count[0]}), flush=True)
 '''
 
