@@ -96,6 +96,7 @@ class Monitor(Node):
         self.states, self.commands, self.signals, self.logs = [], [], [], []
         self.diag, self.diag_history = {}, []
         self.malformed_states = 0
+        self.republishes = 0           # lockstep states seen again (same stamp)
         self._last_stamp = None
         self.create_subscription(JointState, state_topic, self._on_state, DEEP)
         self.create_subscription(Float64MultiArray, command_topic, self._on_command, DEEP)
@@ -109,7 +110,8 @@ class Monitor(Node):
     def _on_state(self, msg):
         stamp = stamp_ns(msg)
         if stamp == self._last_stamp:
-            return                                     # lockstep republish
+            self.republishes += 1                      # lockstep republish
+            return
         try:
             x, effort = joint_state_to_arrays(msg)
         except MessageError:

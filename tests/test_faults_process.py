@@ -154,11 +154,13 @@ def test_controller_killed_lockstep_simulator_holds_new_controller_activates_and
                                   120.0), _why(tmp_path, watcher, 'ppc1')
         procs[1].kill()
         procs[1].wait()
-        n_sig = len(mon.signals)
-        # The states the simulator sent before the kill may still be queued for this process
-        # (10 kHz of states, commands and signals): wait until none has come for 0.3 s.
-        assert watcher.spin_until_quiet(lambda: len(mon.states), 0.3, 30.0), \
-            'states still arriving 30 s after the controller was killed'
+        n_sig, n_rep = len(mon.signals), mon.republishes
+        # The states the simulator stepped before the kill may still be queued for this
+        # process (10 kHz of states, commands and signals; on a loaded host > 0.3 s after
+        # the last one came). Its first republish, half a second without a command, comes
+        # after all of them (one writer, in order).
+        assert watcher.spin_until(lambda: mon.republishes > n_rep, 30.0), \
+            'no republished state 30 s after the controller was killed'
         k_kill = len(mon.states)
         stamp_kill = mon.states[-1][0]
         # Safe: 1.2 s without a controller, no step taken (republished state only).
