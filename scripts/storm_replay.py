@@ -14,8 +14,10 @@ once per variant: `on_violation` continue, rearm and recover, and recover with e
 Each variant runs once per noise seed (`--seeds`, Gaussian noise of std `--noise` rad on the
 measured positions). Per variant, the mean and range over the seeds: share of steps with
 both output errors within the specified funnels rho(t) of the config (`rt_run.within_spec`
-on the law's errors), the excursions (count, longest); the recorded run's own figures (its
-controller's signals) above.
+on the law's errors), the excursions (count, longest), and the share of the steps outside
+that are in excursions with a command hold > 10 ms (the longest stall the real-time issue
+asks to ride through: the time between two command arrivals) in the 0.5 s before their start;
+the recorded run's own figures (its controller's signals, its holds > 10 ms) above.
 """
 import argparse
 import dataclasses
@@ -29,6 +31,7 @@ from vsj_sim_ros import model
 from vsj_studies import batch
 
 LABELS = list(contract.PPC_SIGNAL_LABELS)
+HOLD_BOUND_S = 0.010     # [s] the stall the real-time issue asks to ride through
 
 
 def variants(base, margins):
@@ -62,7 +65,11 @@ def replay(z, params, spec, seconds, seeds, noise):
         rows = np.zeros((steps, len(LABELS)))
         rows[:, LABELS.index('e_q')] = res.trace['e_q'][:steps, i]
         rows[:, LABELS.index('e_theta_k')] = res.trace['e_theta_k'][:steps, i]
-        out.append(rt_run.within_spec(rows, LABELS, dt, spec, k=np.arange(steps)))
+        k = np.arange(steps)
+        m = rt_run.within_spec(rows, LABELS, dt, spec, k=k)
+        m['after_long_hold'] = rt_run.outside_after_long_holds(
+            ~rt_run.inside_spec(rows, LABELS, dt, spec, k=k), seq[:steps], dt, HOLD_BOUND_S)
+        out.append(m)
     return out
 
 
@@ -87,22 +94,26 @@ def main(args=None):
     print(f'# {a.config}: recorded answer delays replayed, nominal plant, 1 kHz, +-24 V, '
           f'{a.seeds} noise seeds (std {a.noise:g} rad on q, theta, theta_k): mean (min-max)')
     print(f'{"run":28s} {"variant":28s} {"within spec [%]":>24s} {"excursions":>16s} '
-          f'{"longest [s]":>20s}')
+          f'{"longest [s]":>20s} {"outside after hold > 10 ms [%]":>32s}')
     with batch.using_engine('kernel'):
         for path in a.runs:
             z = dict(np.load(path))
             sig, labels = z['signals'], [str(v) for v in z['labels']]
             own = rt_run.summary(sig, labels, z['timing'], float(z['t0_s']),
                                  1.0 / float(z['rate_hz']), spec=spec_of)
+            _, length = rt_run.command_holds(z['answer_delay'], 1.0 / float(z['rate_hz']))
             print(f'{path[-28:]:28s} {"recorded run (its signals)":28s} '
                   f'{100 * own["outputs_within_spec_fraction"]:24.3f} '
-                  f'{own["output_excursions"]:16d} {own["longest_output_excursion_s"]:20.3f}')
+                  f'{own["output_excursions"]:16d} {own["longest_output_excursion_s"]:20.3f}'
+                  f'   holds > 10 ms: {int((length > HOLD_BOUND_S).sum())}, longest '
+                  f'{1e3 * length.max():.1f} ms')
             for name, params in variants(base, margins):
                 ms = replay(z, params, spec_of, a.seconds, a.seeds, a.noise)
                 share = spread([100 * m['outputs_within_spec_fraction'] for m in ms], '{:.3f}')
                 print(f'{"":28s} {name:28s} {share:>24s} '
                       f'{spread([m["output_excursions"] for m in ms], "{:.0f}"):>16s} '
-                      f'{spread([m["longest_output_excursion_s"] for m in ms], "{:.3f}"):>20s}',
+                      f'{spread([m["longest_output_excursion_s"] for m in ms], "{:.3f}"):>20s} '
+                      f'{spread([100 * m["after_long_hold"] for m in ms], "{:.1f}"):>32s}',
                       flush=True)
 
 

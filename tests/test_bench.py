@@ -98,6 +98,28 @@ def test_within_spec_counts_steps_and_excursions_through_a_re_arm():
     assert out['outputs_within_spec_fraction'] == pytest.approx(1 - 70 / n)
 
 
+def test_time_outside_spec_is_split_by_the_command_hold_before_it():
+    """Hand-made, 1 kHz, every state answered 0.5 ms after k T except steps 100-119 (never
+    answered: one command held 99.5 -> 120.5 ms, 21 ms) and 500-504 (held 6 ms). Outside
+    the spec: steps 110-114 (during the long hold), 130-139 (9.5 ms after it), 900-909 (only
+    the 6-ms hold in the 0.5 s before) and 2000-2029 (no hold). Beyond 10 ms: 15 of 55."""
+    from vsj_bringup.rt_run import command_holds, outside_after_long_holds
+
+    n = 3000
+    seq = np.full(n, 0.0005)
+    seq[100:120] = seq[500:505] = np.inf
+    start, length = command_holds(seq, 1e-3)
+    assert len(length) == n - 25 - 1
+    assert sorted(length)[-2:] == pytest.approx([0.006, 0.021])
+    assert start[np.argmax(length)] == pytest.approx(0.0995)
+    assert np.median(length) == pytest.approx(1e-3)
+    outside = np.zeros(n, dtype=bool)
+    outside[110:115] = outside[130:140] = outside[900:910] = outside[2000:2030] = True
+    assert outside_after_long_holds(outside, seq, 1e-3, 0.010) == pytest.approx(15 / 55)
+    assert outside_after_long_holds(outside, seq, 1e-3, 0.005) == pytest.approx(25 / 55)
+    assert math.isnan(outside_after_long_holds(np.zeros(n, dtype=bool), seq, 1e-3, 0.010))
+
+
 @pytest.mark.parametrize('observer', ['subscriber', 'record'])
 def test_an_observer_beside_the_real_time_loop_takes_its_states(observer):
     """rt_run's observer runs in its own process through the run and is stopped cleanly

@@ -9,6 +9,7 @@ from std_msgs.msg import Float64
 from rosutil import SimListener as Listener
 from rosutil import (drive_simulator_process, node_names, ros_executor, spin_future,
                      spin_until)
+from vsj_msgs_py import qos
 from vsj_msgs_py.views import stamp_ns
 from vsj_sim_ros import model
 from vsj_sim_ros.driver import LockstepDriver
@@ -242,11 +243,14 @@ def test_realtime_hold_until_command_keeps_x0_until_the_first_command(hold):
         q = np.array([m.position[0] for m in listener.states])
         if hold:
             assert np.all(q == X0[0]) and listener.states[-1].velocity[0] == 0.0
-            listener.send([3.5, 0.8])
+            # Sent once the simulator's subscription is matched (a command sent before can
+            # come seconds late), then released: integrating.
+            assert spin_until(executor, lambda: qos.matched_readers(listener, listener.cmd_pub),
+                              10.0)
             k = len(listener.states)
-            assert spin_until(executor, lambda: len(listener.states) >= k + 30, 10.0)
-            moved = [m.position[2] for m in listener.states[k:]]
-            assert any(th != X0[2] for th in moved)                 # released: integrating
+            listener.send([3.5, 0.8])
+            assert spin_until(executor, lambda: any(m.position[2] != X0[2]
+                                                    for m in listener.states[k:]), 10.0)
         else:
             assert q[-1] < X0[0] - 1e-4                             # falling at 0 V
 

@@ -600,14 +600,26 @@ def within_spec(signals, labels, dt_s, spec, k=None):
     return _within_spec(signals, labels, dt_s, spec, _step_time(signals, labels, dt_s, k))
 
 
-def _within_spec(signals, labels, dt_s, spec, t):
-    """`within_spec` of steps at the times t [s] since the first activation."""
+def inside_spec(signals, labels, dt_s, spec, k=None):
+    """Per step, whether every output error is within its specified funnel (`within_spec`'s
+    steps, as a (n,) bool array)."""
+    return _inside(signals, labels, spec, _step_time(signals, labels, dt_s, k))
+
+
+def _inside(signals, labels, spec, t):
+    """Per step at the times t [s] since the first activation: every |e_i| <= rho_i(t)."""
     from vsj_ppc_ros.equations import performance
 
     inside = np.ones(len(t), dtype=bool)
     for loop, (rho_0, rho_inf, lam) in spec.items():
         inside &= (np.abs(signals[:, labels.index(f'e_{loop}')])
                    <= performance(t, rho_0, rho_inf, lam))
+    return inside
+
+
+def _within_spec(signals, labels, dt_s, spec, t):
+    """`within_spec` of steps at the times t [s] since the first activation."""
+    inside = _inside(signals, labels, spec, t)
     edges = np.diff(np.concatenate(([0], (~inside).astype(int), [0])))
     lengths = np.flatnonzero(edges == -1) - np.flatnonzero(edges == 1)
     return {'outputs_within_spec_fraction': float(inside.mean()),
@@ -658,6 +670,36 @@ def summary(signals, labels, timing, t0_s, dt_s, answer=None, spec=None):
                                           for p in (50, 99, 99.9)}
                 out['answer_delay_us']['max'] = float(d[fin].max() * 1e6)
     return out
+
+
+def command_holds(seq, dt_s):
+    """The plant's command holds of a delay sequence `seq` [s] per period (`period_delays`;
+    inf: never answered): (start, length) [s] of the times between consecutive command
+    arrivals k dt_s + seq[k]."""
+    seq = np.asarray(seq, dtype=float)
+    fin = np.isfinite(seq)
+    arrivals = np.sort(np.flatnonzero(fin) * dt_s + seq[fin])
+    return arrivals[:-1], np.diff(arrivals)
+
+
+def outside_after_long_holds(outside, seq, dt_s, bound_s, lookback_s=0.5):
+    """The share of the steps `outside` (bool per period) that are in excursions (runs of
+    steps outside) with a command hold (`command_holds` of `seq`) longer than `bound_s` [s]
+    ending at most `lookback_s` [s] before the excursion's first step or later, and starting
+    before it. NaN when no step is outside."""
+    start, length = command_holds(seq, dt_s)
+    end = start + length
+    edges = np.diff(np.concatenate(([0], np.asarray(outside).astype(int), [0])))
+    first, last = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    if not len(first):
+        return float('nan')
+    steps = 0
+    for a, b in zip(first, last):
+        ts = a * dt_s
+        lo, hi = np.searchsorted(end, ts - lookback_s), np.searchsorted(start, ts, 'right')
+        if hi > lo and length[lo:hi].max() > bound_s:
+            steps += b - a
+    return steps / int(np.sum(outside))
 
 
 def period_delays(k, delay_s):

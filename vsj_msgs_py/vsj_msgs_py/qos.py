@@ -77,8 +77,9 @@ def matched_readers(node, publisher):
 
     The graph shows a new subscription before the publisher is matched with it (by 0.13-0.48
     ms on an idle 2-core VM, up to 334 ms with both cores busy), and a volatile message
-    published in between can miss it (here it came late, 1.6-2.4 s, in 7 of 16 trials). A subscription asking for transient_local durability never matches
-    a volatile publisher and is not waited for.
+    published in between can miss it (here it came late, 1.6-2.4 s, in 7 of 16 trials). A
+    subscription asking for transient_local durability never matches a volatile publisher
+    and is not waited for.
     """
     infos = node.get_subscriptions_info_by_topic(publisher.topic_name)
     volatile = publisher.qos_profile.durability != DurabilityPolicy.TRANSIENT_LOCAL
