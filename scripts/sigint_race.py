@@ -20,7 +20,7 @@ import subprocess
 import sys
 import time
 
-from vsj_bringup.rt_run import _SUBSCRIBER
+from vsj_bringup.rt_run import PLAIN_SUBSCRIBER
 
 _RCLPY = '''
 import json, sys
@@ -89,7 +89,7 @@ def main(args=None):
                 for _ in range(opts.busy)]
     try:
         for form in opts.forms.split(','):
-            script = {'rclpy': _RCLPY, 'flag': _SUBSCRIBER}[form]
+            script = {'rclpy': _RCLPY, 'flag': PLAIN_SUBSCRIBER}[form]
             clean, take, other = stops(script, opts.stops)
             print(f'{form}: {clean} of {opts.stops} stops exited 0, {take} raised out of '
                   f'take_message, {other} other', flush=True)

@@ -76,7 +76,7 @@ OBSERVERS = ('none', 'subscriber', 'record', 'live')
 # (C++ calling back into Python) that surfaces as "RuntimeError: Unable to convert call
 # argument '0' to Python object", exit code 1 (6 of 100 stops against 0 of 100 with the flag,
 # scripts/sigint_race.py: a 5-kHz topic, both cores busy). vsj_msgs_py.env does the same.
-_SUBSCRIBER = '''
+PLAIN_SUBSCRIBER = '''
 import json, signal, sys
 import rclpy
 from rclpy.signals import SignalHandlerOptions
@@ -97,7 +97,7 @@ def observer_command(kind, workdir):
     """The command line of observer `kind` (one of OBSERVERS but 'none'), writing what it
     writes under `workdir`."""
     if kind == 'subscriber':
-        return [sys.executable, '-c', _SUBSCRIBER, contract.TOPIC_JOINT_STATES]
+        return [sys.executable, '-c', PLAIN_SUBSCRIBER, contract.TOPIC_JOINT_STATES]
     if kind == 'record':
         return [bin_path('vsj-record'), '-o', os.path.join(workdir, 'bag')]
     if kind == 'live':
