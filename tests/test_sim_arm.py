@@ -198,7 +198,9 @@ def test_realtime_two_joints_hold_brake_equilibrium_watchdog_and_command_timing(
                                                                         listener):
         assert spin_until(executor, lambda: len(listener.states) >= 20, 5.0)
         held = listener.states[-1]
-        assert stamp_ns(held) - stamp_ns(listener.states[0]) >= 19 * 2_000_000   # time runs
+        # Time runs: 19 periods, less the sampling grid's move onto an earlier tick's phase
+        # (docs/sim.md; 0.81 ms once in a fresh-clone CI run), taken as under a period.
+        assert stamp_ns(held) - stamp_ns(listener.states[0]) >= 18 * 2_000_000
         assert list(held.position) == X_EQ[0::2].tolist()        # the brake: x(0) exactly
         k0 = len(listener.states)
         assert spin_until(executor, lambda: listener.send(U_EQ) or

@@ -239,7 +239,9 @@ def test_realtime_hold_until_command_keeps_x0_until_the_first_command(hold):
         executor.add_node(listener)
         assert spin_until(executor, lambda: len(listener.states) >= 60, 10.0)
         stamps = [stamp_ns(m) for m in listener.states]
-        assert stamps[-1] - stamps[0] >= 59 * 2_000_000             # time runs
+        # Time runs: 59 periods, less the sampling grid's move onto an earlier tick's phase
+        # (docs/sim.md; 0.81 ms once in a fresh-clone CI run), taken as under a period.
+        assert stamps[-1] - stamps[0] >= 58 * 2_000_000
         q = np.array([m.position[0] for m in listener.states])
         if hold:
             assert np.all(q == X0[0]) and listener.states[-1].velocity[0] == 0.0
@@ -282,6 +284,10 @@ def test_realtime_stamps_are_the_sampling_instants_on_the_wall_clock(monkeypatch
         assert all(s <= t for s, t in zip(stamps, ticks))
         assert stamps[-1] == ticks[-1]                 # the stepped-too tick: on its phase
         assert stamps[-1] - stamps[-2] == MS_NS // 2   # state 8 on the grid 0.5 ms earlier
+        # Reported: one move of the grid, by 0.5 ms (the last tick, 7.5 ms, came at the
+        # instant 8 ms of the old origin, no earlier tick before the old one's).
+        assert sim.stats['grid_moves'] == 1
+        assert sim.stats['grid_moved_us'] == pytest.approx(500.0, abs=1e-9)
 
 
 def test_realtime_reset_keeps_the_sampling_grid_phase(monkeypatch):

@@ -254,7 +254,7 @@ class VsjSimNode(ManagedNode):
         self._timing_msg = Float64MultiArray()
         self._stats = {'commands_accepted': 0, 'watchdog_trips': 0, 'hard_stop_steps': 0,
                        'republished': 0, 'disturbances_rejected': 0, 'caught_up_steps': 0,
-                       'commands_while_inactive': 0}
+                       'commands_while_inactive': 0, 'grid_moves': 0, 'grid_moved_us': 0.0}
         # Per joint (N >= 2): hard-stop steps of each joint; `hard_stop_steps` counts the
         # steps with any joint on a stop.
         self._stop_keys = tuple(f'hard_stop_steps{contract.joint_suffix(i, n)}'
@@ -468,6 +468,9 @@ class VsjSimNode(ManagedNode):
         # The sampling instants s_k = origin + k dt follow the timer's phase: the earliest
         # tick seen (a tick is never early, only late by its jitter).
         origin = min(self._steady_origin_ns, now - (self._k + 1) * self._dt_ns)
+        if origin < self._steady_origin_ns:         # reported: a tick came early after all
+            self._stats['grid_moves'] += 1
+            self._stats['grid_moved_us'] += (self._steady_origin_ns - origin) * 1e-3
         # The stamps' wall-clock origin moves with it: a stamp is its sampling instant.
         self._t_origin_ns -= self._steady_origin_ns - origin
         self._steady_origin_ns = origin
