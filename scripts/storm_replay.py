@@ -13,10 +13,11 @@ once per variant: `on_violation` continue, rearm and recover, and recover with e
 `widen_margin` set to each of `--margins` (a re-armed loop starts at |e/rho| = 1 - margin).
 Each variant runs once per noise seed (`--seeds`, Gaussian noise of std `--noise` rad on the
 measured positions). Per variant, the mean and range over the seeds: share of steps with
-both output errors within the specified funnels rho(t) of the config (`rt_run.within_spec`
-on the law's errors), the excursions (count, longest), and the share of the steps outside
-that are in excursions with a command hold > 10 ms (the longest stall the real-time issue
-asks to ride through: the time between two command arrivals) in the 0.5 s before their start;
+both output errors within the specified funnels rho(t) of the config (`rt_run.inside_spec`
+and `spec_figures` on the law's errors), the excursions (count, longest), and the share of
+the steps outside that are in excursions with a command hold > 10 ms (the longest stall the
+real-time issue asks to ride through: the time between two command arrivals) in the 0.5 s
+before their start;
 the recorded run's own figures (its controller's signals, its holds > 10 ms) above.
 """
 import argparse
@@ -65,10 +66,10 @@ def replay(z, params, spec, seconds, seeds, noise):
         rows = np.zeros((steps, len(LABELS)))
         rows[:, LABELS.index('e_q')] = res.trace['e_q'][:steps, i]
         rows[:, LABELS.index('e_theta_k')] = res.trace['e_theta_k'][:steps, i]
-        k = np.arange(steps)
-        m = rt_run.within_spec(rows, LABELS, dt, spec, k=k)
-        m['after_long_hold'] = rt_run.outside_after_long_holds(
-            ~rt_run.inside_spec(rows, LABELS, dt, spec, k=k), seq[:steps], dt, HOLD_BOUND_S)
+        inside = rt_run.inside_spec(rows, LABELS, dt, spec, k=np.arange(steps))
+        m = rt_run.spec_figures(inside, dt)
+        m['after_long_hold'] = rt_run.outside_after_long_holds(~inside, seq[:steps], dt,
+                                                               HOLD_BOUND_S)
         out.append(m)
     return out
 

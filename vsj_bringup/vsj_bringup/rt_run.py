@@ -617,11 +617,23 @@ def _inside(signals, labels, spec, t):
     return inside
 
 
+def _runs(mask):
+    """(first, end) step indices of the runs of True in the bool array `mask` (end: one past
+    the run's last step)."""
+    edges = np.diff(np.concatenate(([0], np.asarray(mask).astype(int), [0])))
+    return np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+
+
 def _within_spec(signals, labels, dt_s, spec, t):
     """`within_spec` of steps at the times t [s] since the first activation."""
-    inside = _inside(signals, labels, spec, t)
-    edges = np.diff(np.concatenate(([0], (~inside).astype(int), [0])))
-    lengths = np.flatnonzero(edges == -1) - np.flatnonzero(edges == 1)
+    return spec_figures(_inside(signals, labels, spec, t), dt_s)
+
+
+def spec_figures(inside, dt_s):
+    """`within_spec`'s figures from its per-step mask `inside` (`inside_spec`), steps dt_s
+    [s] apart."""
+    first, end = _runs(~inside)
+    lengths = end - first
     return {'outputs_within_spec_fraction': float(inside.mean()),
             'output_excursions': int(len(lengths)),
             'longest_output_excursion_s': float(lengths.max() * dt_s) if len(lengths) else 0.0,
@@ -688,15 +700,14 @@ def outside_after_long_holds(outside, seq, dt_s, bound_s, lookback_s=0.5):
     ending at most `lookback_s` [s] before the excursion's first step or later, and starting
     before it. NaN when no step is outside."""
     start, length = command_holds(seq, dt_s)
-    end = start + length
-    edges = np.diff(np.concatenate(([0], np.asarray(outside).astype(int), [0])))
-    first, last = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    hold_end = start + length
+    first, last = _runs(outside)
     if not len(first):
         return float('nan')
     steps = 0
     for a, b in zip(first, last):
         ts = a * dt_s
-        lo, hi = np.searchsorted(end, ts - lookback_s), np.searchsorted(start, ts, 'right')
+        lo, hi = np.searchsorted(hold_end, ts - lookback_s), np.searchsorted(start, ts, 'right')
         if hi > lo and length[lo:hi].max() > bound_s:
             steps += b - a
     return steps / int(np.sum(outside))

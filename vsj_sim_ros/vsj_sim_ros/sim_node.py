@@ -467,13 +467,13 @@ class VsjSimNode(ManagedNode):
         now = time.monotonic_ns()
         # The sampling instants s_k = origin + k dt follow the timer's phase: the earliest
         # tick seen (a tick is never early, only late by its jitter).
-        origin = min(self._steady_origin_ns, now - (self._k + 1) * self._dt_ns)
-        if origin < self._steady_origin_ns:         # reported: a tick came early after all
+        moved_ns = max(0, self._steady_origin_ns - (now - (self._k + 1) * self._dt_ns))
+        if moved_ns:                                 # reported: a tick came early after all
             self._stats['grid_moves'] += 1
-            self._stats['grid_moved_us'] += (self._steady_origin_ns - origin) * 1e-3
-        # The stamps' wall-clock origin moves with it: a stamp is its sampling instant.
-        self._t_origin_ns -= self._steady_origin_ns - origin
-        self._steady_origin_ns = origin
+            self._stats['grid_moved_us'] += moved_ns * 1e-3
+            # The stamps' wall-clock origin moves with it: a stamp is its sampling instant.
+            self._t_origin_ns -= moved_ns
+            self._steady_origin_ns -= moved_ns
         due = int((now - self._steady_origin_ns) * 1e-9 * self._rate_hz)
         n = min(max(due - self._k, 1), self._max_catchup)
         self._stats['caught_up_steps'] += n - 1
