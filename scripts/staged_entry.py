@@ -23,16 +23,14 @@ import argparse
 import numpy as np
 
 from vsj_bringup.rt_run import output_spec_of, within_spec
+from vsj_bringup.supervised import SupervisedLoop
 from vsj_msgs_py.contract import PPC_SIGNAL_LABELS
-from vsj_msgs_py.spec import load_params_file
-from vsj_ppc_ros import law, schema
 from vsj_ppc_ros.profiles import paper_reference
 from vsj_ppc_ros.reference import sampled
-from vsj_ppc_ros.supervisor import ENTRY, LAW, Supervisor, entry_options
+from vsj_ppc_ros.supervisor import ENTRY, LAW
 from vsj_sim_ros import model
 
 RATE = 1000.0                 # [Hz]
-DT_NS = int(1e9 / RATE)
 
 
 def fallen_state(seconds):
@@ -43,32 +41,20 @@ def fallen_state(seconds):
 
 
 def run(config, x0, delay, seed, after_s, entry='staged', reference_start=None):
-    # The node's values: the schema's defaults, the file's, and the entry asked for.
-    values = {**{name: spec.default for name, spec in schema.SPECS.items()},
-              **load_params_file(config, 'vsj_ppc'), 'activation_entry': entry}
-    params = law.PPCParams.from_yaml(config)
-    sup = Supervisor(law.PPC(params), values['state_timeout'], True, *entry_options(values))
     start = float('nan') if reference_start is None else -float(reference_start)
-    sup.set_reference(sampled(paper_reference, 60.0, 0.01, start_s=start))
-    rng = np.random.default_rng(seed)
-    noise = np.array([1, 10, 1, 10, 1, 10]) * 1e-9
-    x, pending = tuple(x0), [(0.0, 0.0)] * delay
-    rows, stage_steps, k = [], 0, 0
-    while True:
-        y = np.asarray(x) + noise * rng.standard_normal(6)
-        step = sup.on_state(k * DT_NS, y, 0, sim_time=False)
+    lp = SupervisedLoop(config, x0, sampled(paper_reference, 60.0, 0.01, start_s=start),
+                        rate_hz=RATE, delay=delay, noise=1e-9, seed=seed,
+                        activation_entry=entry)
+    sup = lp.sup
+    rows, stage_steps = [], 0
+    while lp.k <= (after_s + 30.0) * RATE:
+        step = lp.step()
         if step.action == ENTRY:
             stage_steps += 1
         elif step.action == LAW:
             rows.append(sup.signal_values())
             if len(rows) >= after_s * RATE:
                 break
-        pending.append(step.u if step.action in (LAW, ENTRY) else (0.0, 0.0))
-        u = pending.pop(0)
-        x = model.rk4_step_scalar(x, u[0], u[1], 1.0 / RATE)
-        k += 1
-        if k > (after_s + 30.0) * RATE:
-            break
     rows = np.array(rows)
     spec = within_spec(rows, list(PPC_SIGNAL_LABELS), 1.0 / RATE, output_spec_of(config)) \
         if len(rows) else {}

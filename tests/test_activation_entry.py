@@ -110,3 +110,73 @@ def test_a_fallen_joint_is_entered_stiffness_first_and_every_funnel_holds_from_a
     assert 2.1 <= x_then[4] <= 2.3, x_then                   # inside the set's range
     assert rows[-1, IDX['violations_total']] == 0, 'a funnel was violated'
     assert all(abs(r) < 1.0 for r in max_abs_ratio(rows).values())
+
+
+
+PUSH = (-20.0, 2.0, 0.1)       # link torque [Nm], from [s], for [s]: 4x the 5.2 Nm of gravity
+
+
+def _push(t):
+    torque, start, width = PUSH
+    return torque if start <= t < start + width else 0.0
+
+
+@pytest.mark.parametrize('seed', [0, 1])
+@pytest.mark.parametrize('entry', ['staged', 'off'])
+def test_a_link_pushed_out_of_its_funnel_is_re_entered_from_where_it_is(entry, seed):
+    """The controller's supervisor and law on the model (vsj_bringup.supervised), the
+    envelope set, its command one period after its state, 1e-9 rad of seeded noise; the joint
+    rests on the setpoint (1, 2.15) rad and the push swings the link ~0.4 rad off it. The
+    law's recover re-arms q widened around its error (|e/rho| = 0.9); that funnel shrinks at
+    l (rho - rho_inf) ~ 3 rad/s, faster than a link at rest can follow, so without a re-entry
+    (`off`) q is violated and re-armed again every few tens of ms and the link stays off
+    the setpoint for good (the trap that lost a real-time run, docs/performance.md "The
+    trap of a re-armed output funnel"). With `staged` the supervisor re-enters the setpoint
+    from the measured outputs (the stiffness first while theta_k is outside its range): both
+    outputs are back inside the Table II funnels (rho_inf = 0.01 rad by then) for the last
+    3 s of 10."""
+    from vsj_bringup.supervised import SupervisedLoop
+    from vsj_ppc_ros.reference import Trajectory
+
+    x0, _ = gravity_equilibrium(1.0, 2.15)
+    lp = SupervisedLoop(f'{CONFIG}/ppc_1khz_envelope.yaml', x0,
+                        Trajectory(float('nan'), [0.0], [(1.0, 2.15)]), rate_hz=RATE,
+                        delay=1, noise=1e-9, seed=seed, torque=_push, activation_entry=entry)
+    late = []
+    while lp.k < 10.0 * RATE:
+        lp.step()
+        if lp.k > 7.0 * RATE:
+            late.append((lp.x[0] - 1.0, lp.x[4] - 2.15))
+    worst = np.max(np.abs(late), axis=0)
+    if entry == 'off':
+        assert lp.sup.stats['reentries'] == 0
+        assert worst[0] > 0.1, worst                       # the link is lost
+        assert lp.sup.ctl.rearms > 300                     # re-armed every ~30 ms
+        return
+    assert 1 <= lp.sup.stats['reentries'] <= 5
+    assert np.all(worst <= 0.01), worst                    # rho_q, rho_theta_k after 7 s
+
+
+def test_the_node_re_enters_a_pushed_link_and_reports_it():
+    """The same push on the nodes in lockstep (the simulator's disturbance topic): the
+    controller re-enters (its diagnostics count it) and both outputs are back inside
+    rho_inf = 0.01 rad for the last 3 s of 10."""
+    from vsj_bringup.faults import DisturbancePulse
+    from vsj_msgs_py.views import trajectory_msg
+
+    x0, _ = gravity_equilibrium(1.0, 2.15)
+    sim = {'mode': 'lockstep', 'rate_hz': RATE, 'voltage_limit': 24.0,
+           'initial_state': [float(v) for v in x0]}
+    setpoint = trajectory_msg([0.0, 60.0], [1.0, 1.0], [2.15, 2.15])
+    with loop(sim=sim, ppc=_params('staged'), reference=setpoint) as lp:
+        pulse = lp.add(DisturbancePulse(PUSH[0], PUSH[1], PUSH[2], context=lp.context))
+        lp.run_seconds(10.0)
+        assert pulse.done
+        assert lp.spin_until(lambda: int(lp.monitor.diag_of('PPC').get('reentries', 0))
+                             >= 1, 5.0)
+        stamps = np.array([s[0] for s in lp.monitor.states], dtype=float)   # [s]
+        x = np.array([s[1] for s in lp.monitor.states])
+    late = (stamps - stamps[0]) > 7.0
+    assert late.sum() > 2.9 * RATE
+    e = np.column_stack((x[late, 0] - 1.0, x[late, 4] - 2.15))
+    assert np.all(np.max(np.abs(e), axis=0) <= 0.01)

@@ -299,3 +299,38 @@ def test_entry_options_from_the_parameters(entry, want):
               'reference_blend_rate': [0.2, 0.2], 'reference_envelope.theta_k_range': [2.1, 2.3],
               'reference_envelope.dtheta_k_max': 0.8, 'reference_envelope.ddtheta_k_max': 6.0}
     assert entry_options(values) == want
+
+
+X_PUSHED = (0.3, 0.0, 1.0, 0.1, 2.15, 0.1)     # X_IN with the link 0.7 rad below q_d
+
+
+@pytest.mark.parametrize('entry', [ENTRY, None])
+def test_a_re_armed_output_funnel_is_re_entered_from_the_measured_output_alone(entry):
+    """on_violation recover: a state with e_q = -0.7 rad violates q, and the law re-arms q
+    widened around it (e/rho = -0.9, rho = 0.7/0.9) while theta_k (not violated) keeps its
+    funnel. With the entry blend the supervisor then re-enters: q_d starts at the measured
+    q = 0.3 rad (e_q = 0, q's funnel at its configured rho_0, nothing widened) and reaches
+    R_IN's q_d after 15/8 * 0.7 / 0.2 = 6.5625 s; theta_kd is R_IN's all along. The
+    activation count is unchanged. Without it (activation_entry off) the re-arm stands."""
+    sup = Supervisor(PPC(PPCParams.paper(on_violation='recover')), 0.1, entry_blend=entry)
+    sup.set_reference(setpoint())
+    sup.on_state(T0, X_IN, T0)
+    assert sup.stats['activations'] == 1 and sup.stats['activation_entries'] == 0
+    step = sup.on_state(T0 + MS, X_PUSHED, T0 + MS)
+    assert step.action == LAW and sup.ctl.violations['q'] == 1
+    assert sup.stats['activations'] == 1
+    t = sup.t
+    if entry is None:
+        assert sup.stats['reentries'] == 0 and 'reentry' not in kinds(step)
+        assert sup.report.cause == 'rearm' and sup.report.loops['q'].widened
+        assert sup.ctl.snapshot.ratio_q == pytest.approx(-0.9, abs=1e-12)
+        return
+    assert sup.stats['reentries'] == 1 and 'reentry' in kinds(step)
+    assert 'q: e/rho_0 would be -7' in dict(step.notes)['reentry']
+    assert sup.trajectory.sample(t) == pytest.approx((0.3, 2.15), abs=1e-15)
+    assert sup.ctl.snapshot.e_q == pytest.approx(0.0, abs=1e-15)
+    assert not sup.report.loops['q'].widened and sup.report.cause == 'activate'
+    assert sup.trajectory.sample(t + 6.5625) == pytest.approx(R_IN, abs=1e-12)
+    # The next state answers on the re-entered law: no second re-entry.
+    sup.on_state(T0 + 2 * MS, X_PUSHED, T0 + 2 * MS)
+    assert sup.stats['reentries'] == 1

@@ -47,6 +47,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from vsj_msgs_py.contract import PPC_OUTPUT_LOOPS as OUTPUT_LOOPS
 from vsj_ppc_ros.envelope import Envelope
 from vsj_ppc_ros.profiles import SMOOTHSTEP5_MAX_CURVATURE, SMOOTHSTEP5_MAX_SLOPE, smoothstep5
 from vsj_ppc_ros.reference import Blended, blend_duration
@@ -182,7 +183,7 @@ class Supervisor:
         self.stats = {'states': 0, 'activations': 0, 'stale_states': 0, 'stamp_backwards': 0,
                       'stamp_jumps': 0, 'repeated_stamps': 0, 'references': 0,
                       'references_blended': 0, 'activation_entries': 0,
-                      'entry_stages': 0, 'entry_stage_violations': 0,
+                      'entry_stages': 0, 'entry_stage_violations': 0, 'reentries': 0,
                       'violations_on_late_states': 0, 'violations_after_skipped_periods': 0}
 
     # --- what the node reports (the law is reached through here only) ----------------------
@@ -286,41 +287,53 @@ class Supervisor:
         return self.x is not None and not self.answered
 
     # --- activation ------------------------------------------------------------------------
-    def activate(self, reason, stage=True):
+    def activate(self, reason, stage=True, reentry=()):
         """Activate the law from the latest state: (ok, message, report or None). With
         `entry_stage` and `stage`, an activation outside its stiffness range starts the
-        staged entry instead (report None)."""
+        staged entry instead (report None). `reentry`: the output loops whose funnel the law
+        re-armed, for the re-entry of the module docstring: the reference is the one blended
+        into, if a blend is under way, and those outputs enter it by the entry blend whatever
+        their errors."""
         if self.x is None or self.trajectory is None:
             return False, 'cannot activate: need a state and a reference first', None
         if self._pending_ctl is not None:
             self.ctl, self._pending_ctl = self._pending_ctl, None
+        before = self.trajectory
+        if reentry:
+            while isinstance(self.trajectory, Blended):
+                self.trajectory = self.trajectory.new
         if stage and self.stage is None and self._stage_needed():
             staged = self._start_stage(reason)
             if staged is not None:
+                if reentry:                # the law waits for the stage, as at activation
+                    self.ctl.deactivate()
+                    self.stats['reentries'] += 1
                 return staged
-        trajectory, entry = self._entry(self.trajectory)
+        trajectory, entry = self._entry(self.trajectory, reentry or None)
         try:
             report = self.ctl.activate(self.x, trajectory.sample(self.t), self.t)
         except ValueError as exc:          # law.FunnelInitError: strict, or M = 0 and e = 0
+            self.trajectory = before
             self.activation_failed = str(exc)
             return False, f'activation ({reason}) refused: {exc}', None
         self.trajectory = trajectory
         self.activation_failed = None
         self.ever_active = True
         self.rearm_pending = False
-        self.stats['activations'] += 1
-        self.stats['activation_entries'] += bool(entry)
+        self.stats['reentries' if reentry else 'activations'] += 1
+        self.stats['activation_entries'] += bool(entry) and not reentry
         if self.first_t0_ns is None:
             self.first_t0_ns = self.stamp_of(self.t)
         return (True, f'activated ({reason}) at t0 = {self.stamp_of(self.t) * 1e-9:.4f} s '
                 f'(stamp){entry}; {report}', report)
 
-    def _entry(self, trajectory):
+    def _entry(self, trajectory, outputs=None):
         """The reference an activation follows, and a note: with `entry_blend`, a reference
         whose output errors at the latest state would be outside `margin` of the configured
         output funnels (|e/rho_0| >= 1 - margin) is entered by a `Blended` from the measured
         outputs (the errors start at 0, as a joint trajectory controller starts from the
-        current position), at most `rate` fast."""
+        current position), at most `rate` fast. `outputs` (output loop names): only these
+        are entered from the measured outputs, whatever their errors (a re-entry)."""
         if self.entry_blend is None:
             return trajectory, ''
         margin, rate = self.entry_blend
@@ -330,12 +343,28 @@ class Supervisor:
         ratios = [(loop, (float(self.x[i_x]) - float(r[k]))
                    / float(self.ctl.params.loops[loop].rho_0))
                   for k, (loop, i_x) in enumerate((('q', 0), ('theta_k', 4)))]
-        if all(abs(ratio) < 1.0 - margin for _, ratio in ratios):
-            return trajectory, ''
-        blended, duration = self._blend_from((self.x[0], self.x[4]), trajectory, rate)
+        if outputs is None:
+            if all(abs(ratio) < 1.0 - margin for _, ratio in ratios):
+                return trajectory, ''
+            outputs = OUTPUT_LOOPS
+        start = [float(self.x[0]), float(self.x[4])]
+        for k, loop in enumerate(OUTPUT_LOOPS):
+            if loop not in outputs:         # the reference as it is: no offset
+                start[k] = float(r[k])
+        blended, duration = self._blend_from(start, trajectory, rate)
         return (blended, '; entering the reference from the measured outputs ('
-                + ', '.join(f'{loop}: e/rho_0 would be {ratio:.3g}' for loop, ratio in ratios)
-                + f') by a blend over {duration:.3f} s')
+                + ', '.join(f'{loop}: e/rho_0 would be {ratio:.3g}' for loop, ratio in ratios
+                            if loop in outputs) + f') by a blend over {duration:.3f} s')
+
+    def _outputs_rearmed(self):
+        """With `entry_blend`, the output loops whose funnel the law's last update re-armed
+        (on_violation rearm or recover, at this state's time; not those 'recover' kept);
+        () otherwise, and for a law of N joints."""
+        report = self.ctl.report
+        if (self.entry_blend is None or self.ctl.vectorized or report is None
+                or report.cause != 'rearm' or report.t0 != self.t):
+            return ()
+        return tuple(lp for lp in OUTPUT_LOOPS if report.loops[lp].how != 'kept')
 
     def _stage_needed(self):
         if self.entry_stage is None or self.ctl.vectorized:
@@ -520,6 +549,19 @@ class Supervisor:
             self.answered = True
             return Step(ZERO, notes=tuple(notes))
         u = self.ctl.update(self.x, traj.sample(self.t), self.t)
+        left = self._outputs_rearmed()
+        if left:
+            # The law re-armed an output funnel at the error it left it with: enter the
+            # reference again from the measured outputs (module docstring, re-entry).
+            activation = self.activate(f're-entry: the law re-armed the output funnel of '
+                                       f'{", ".join(left)}', reentry=left)
+            notes.extend(('reentry' if kind == 'activated' else kind, text)
+                         for kind, text in activation_notes(activation))
+            if self.stage is not None:
+                self.answered = True
+                return Step(ENTRY, self.stage.voltages(self.x, self.t), tuple(notes))
+            if activation[0]:
+                u = self.ctl.update(self.x, self.trajectory.sample(self.t), self.t)
         self.answered = True
         elapsed_s = None if self._law_t is None else self.t - self._law_t
         self._law_t = self.t
