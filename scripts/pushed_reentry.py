@@ -12,7 +12,8 @@ re-arm alone, on_violation recover of the file) on the simulator's model, 1 kHz,
 command `--delays` periods after its state. Per run: the largest |e_q| [rad], the last time
 [s] an output (true state) was outside the Table II funnels rho(t) from the activation (the
 run's length: not back), the share of steps inside, the supervisor's re-entries and
-stiffness stages, the law's re-arms.
+stiffness stages, the law's re-arms; then per entry and pulse, the runs back inside both
+funnels for the last 2 s.
 """
 import argparse
 import math
@@ -27,6 +28,7 @@ from vsj_sim_ros import model
 
 SETPOINT = (1.0, 2.15)       # [rad]
 PULSE_AT = 2.0               # [s]
+BACK_S = 2.0                 # [s] inside for this long at the end: back
 
 
 def pushed(config, entry, torque, width, delay, seed, noise, seconds):
@@ -67,6 +69,7 @@ def main(args=None):
           f'{a.seconds:g} s, noise {a.noise:g} rad')
     print('entry   torque width delay seed | max|e_q| last-outside inside | re-entries '
           'stages re-arms')
+    summary = {}
     for entry in a.entries.split(','):
         for torque in (float(v) for v in a.torques.split(',')):
             for width in (float(v) for v in a.widths.split(',')):
@@ -79,6 +82,15 @@ def main(args=None):
                               f'{lp.sup.stats["reentries"]:10d} '
                               f'{lp.sup.stats["entry_stages"]:6d} {int(lp.sup.ctl.rearms):7d}',
                               flush=True)
+                        summary.setdefault((entry, torque, width), []).append(last)
+    print(f'# back: inside both funnels for the last {BACK_S:g} s (last-outside, min-max)')
+    for (entry, torque, width), lasts in summary.items():
+        lasts = np.array(lasts)
+        back = lasts <= a.seconds - BACK_S
+        when = (f' at {lasts[back].min():.2f}-{lasts[back].max():.2f} s' if back.any()
+                else '')
+        print(f'{entry:7s} {torque:+6.0f} Nm {width:4.2f} s: back in {int(back.sum())} of '
+              f'{len(lasts)}{when}')
 
 
 if __name__ == '__main__':

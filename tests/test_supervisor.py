@@ -334,3 +334,22 @@ def test_a_re_armed_output_funnel_is_re_entered_from_the_measured_output_alone(e
     # The next state answers on the re-entered law: no second re-entry.
     sup.on_state(T0 + 2 * MS, X_PUSHED, T0 + 2 * MS)
     assert sup.stats['reentries'] == 1
+
+
+def test_an_output_violation_inside_the_entry_margin_is_left_to_the_law():
+    """1 s after activation rho_q = 0.09 e^-4 + 0.01 = 0.01165 rad; e_q = 0.012 rad breaks it,
+    and the law re-arms q from its configured rho_0 = 0.1 rad (e/rho_0 = 0.12, inside
+    1 - margin = 0.9: where an activation starts without a blend): no re-entry, the law's
+    re-arm stands. At e_q = 0.095 rad (e/rho_0 = 0.95) the supervisor re-enters."""
+    for e_q, reentries in ((0.012, 0), (0.095, 1)):
+        sup = Supervisor(PPC(PPCParams.paper(on_violation='recover')), 0.1, entry_blend=ENTRY)
+        sup.set_reference(setpoint())
+        sup.on_state(T0, X_IN, T0)
+        step = sup.on_state(T0 + 1000 * MS, (1.0 + e_q,) + X_IN[1:], T0 + 1000 * MS)
+        assert step.action == LAW and sup.ctl.violations['q'] == 1
+        assert sup.stats['reentries'] == reentries
+        if reentries:
+            assert sup.report.cause == 'activate' and 'reentry' in kinds(step)
+        else:
+            assert sup.report.cause == 'rearm' and 'reentry' not in kinds(step)
+            assert sup.report.loops['q'].rho_0_used == 0.1

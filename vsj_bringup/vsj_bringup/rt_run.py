@@ -550,7 +550,8 @@ def run(seconds, layout='two-process', ppc_params=None, rate_hz=1000.0,
                                              'reference_parse_max_ms', 'violations_total',
                                              'stale_states', 'activations', 't0_s', 't0_ns',
                                              'violations_on_late_states',
-                                             'violations_after_skipped_periods')}
+                                             'violations_after_skipped_periods',
+                                             'reentries', 'entry_stages')}
     t0_text = diag.get('t0_s')          # 'None' (text) until the controller activated
     t0_s = float(t0_text) if t0_text not in (None, 'None') else float('nan')
     answer = _answer(signals, labels, timing, t0_s, dt)

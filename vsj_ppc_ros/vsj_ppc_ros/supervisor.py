@@ -30,6 +30,20 @@ through the stiffening spring). When the ramp ends the law is activated from the
 outputs as by the entry blend; its funnels start there, and a reference that started on
 receipt starts again there (scenario time 0 is the law's activation, as in lockstep).
 
+Re-entry (`entry_blend` set: activation_entry blend or staged): when the law's update
+re-armed an output funnel (on_violation rearm, or recover with that output violated), the
+funnel starts again around the error the output left it with (|e/rho| = 1 - widen_margin)
+and shrinks at l (rho - rho_inf): from a link at rest 0.7 rad off, ~3 rad/s, which the link
+cannot follow, so it is violated and re-armed every ~27 ms for good (docs/performance.md,
+"The trap of a re-armed output funnel"). The supervisor then activates the law again at
+that state, as an activation would be: the re-armed outputs whose error is outside
+1 - reference_blend_margin of their configured funnel, |e/rho_0| >= 1 - margin (the rule of
+the activation's entry blend; an error inside it restarts from the configured funnel, as
+an activation there does), enter the reference by the blend from their measured values
+(the others keep the reference as it is), the reference under a blend is replaced by the one blended into, and a theta_k outside
+the stiffness range is staged first. Counted in `stats['reentries']`, not in
+'activations'; the note's kind is 'reentry'.
+
 Every decision comes with `notes`: (kind, text) pairs for the node to log (throttled there).
 
 What a violation came with (`violation_context`): the state of the step at which the law
@@ -120,6 +134,7 @@ class StiffnessStage:
         self.theta_k0 = float(x[4])
         self.target = float(target)
         self.duration = float(duration)
+        self.reentry = False               # started by a re-entry (Supervisor.activate)
         ctl.activate(x, self.reference(self.t0), self.t0)
 
     @property
@@ -287,13 +302,14 @@ class Supervisor:
         return self.x is not None and not self.answered
 
     # --- activation ------------------------------------------------------------------------
-    def activate(self, reason, stage=True, reentry=()):
+    def activate(self, reason, stage=True, reentry=(), count=True):
         """Activate the law from the latest state: (ok, message, report or None). With
         `entry_stage` and `stage`, an activation outside its stiffness range starts the
         staged entry instead (report None). `reentry`: the output loops whose funnel the law
         re-armed, for the re-entry of the module docstring: the reference is the one blended
         into, if a blend is under way, and those outputs enter it by the entry blend whatever
-        their errors."""
+        their errors. Counted in stats 'reentries' or 'activations' (not with `count`
+        False: the end of a re-entry's stage, counted at its start)."""
         if self.x is None or self.trajectory is None:
             return False, 'cannot activate: need a state and a reference first', None
         if self._pending_ctl is not None:
@@ -307,6 +323,7 @@ class Supervisor:
             if staged is not None:
                 if reentry:                # the law waits for the stage, as at activation
                     self.ctl.deactivate()
+                    self.stage.reentry = True
                     self.stats['reentries'] += 1
                 return staged
         trajectory, entry = self._entry(self.trajectory, reentry or None)
@@ -320,8 +337,9 @@ class Supervisor:
         self.activation_failed = None
         self.ever_active = True
         self.rearm_pending = False
-        self.stats['reentries' if reentry else 'activations'] += 1
-        self.stats['activation_entries'] += bool(entry) and not reentry
+        if count:
+            self.stats['reentries' if reentry else 'activations'] += 1
+            self.stats['activation_entries'] += bool(entry) and not reentry
         if self.first_t0_ns is None:
             self.first_t0_ns = self.stamp_of(self.t)
         return (True, f'activated ({reason}) at t0 = {self.stamp_of(self.t) * 1e-9:.4f} s '
@@ -357,14 +375,17 @@ class Supervisor:
                             if loop in outputs) + f') by a blend over {duration:.3f} s')
 
     def _outputs_rearmed(self):
-        """With `entry_blend`, the output loops whose funnel the law's last update re-armed
-        (on_violation rearm or recover, at this state's time; not those 'recover' kept);
-        () otherwise, and for a law of N joints."""
+        """With `entry_blend` (margin, rate), the output loops whose funnel the law's last
+        update re-armed (on_violation rearm or recover, at this state's time; not those
+        'recover' kept) at an error an activation would blend: |e(t0)/rho_0| >= 1 - margin
+        of the configured funnel; () otherwise, and for a law of N joints."""
         report = self.ctl.report
         if (self.entry_blend is None or self.ctl.vectorized or report is None
                 or report.cause != 'rearm' or report.t0 != self.t):
             return ()
-        return tuple(lp for lp in OUTPUT_LOOPS if report.loops[lp].how != 'kept')
+        margin = self.entry_blend[0]
+        return tuple(lp for lp in OUTPUT_LOOPS if report.loops[lp].how != 'kept'
+                     and abs(float(report.loops[lp].ratio0)) >= 1.0 - margin)
 
     def _stage_needed(self):
         if self.entry_stage is None or self.ctl.vectorized:
@@ -540,8 +561,10 @@ class Supervisor:
                 return Step(ENTRY, self.stage.voltages(self.x, self.t), tuple(notes))
             if self.stage.on_receipt:       # scenario time 0 is the law's activation
                 traj.start_s = self.t
+            reentry = self.stage.reentry
             self._end_stage()
-            notes.extend(activation_notes(self.activate('after the staged entry', stage=False)))
+            notes.extend(activation_notes(self.activate('after the staged entry', stage=False,
+                                                        count=not reentry)))
             traj = self.trajectory
         if not self.ctl.active:
             if not self.ever_active:
