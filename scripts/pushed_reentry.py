@@ -2,7 +2,7 @@
 measured outputs (docs/performance.md, "The trap of a re-armed output funnel").
 
     .venv/bin/python scripts/pushed_reentry.py [--config config/ppc_1khz_envelope.yaml]
-        [--entries staged,blend,off] [--torques -10,-20,20,-40] [--widths 0.1,0.3]
+        [--entries staged,blend,off] [--torques=-10,-20,20,-40] [--widths 0.1,0.3]
         [--delays 0,1,2] [--seeds 2] [--noise 1e-9] [--seconds 12]
 
 The joint rests on the setpoint (q_d, theta_kd) = (1, 2.15) rad; from 2 s a link torque
@@ -20,9 +20,7 @@ import math
 
 import numpy as np
 
-from vsj_bringup.supervised import SupervisedLoop
-from vsj_msgs_py.contract import PPC_OUTPUT_LOOPS
-from vsj_ppc_ros.law import PPCParams
+from vsj_bringup.supervised import SupervisedLoop, inside_funnels
 from vsj_ppc_ros.reference import Trajectory
 from vsj_sim_ros import model
 
@@ -42,13 +40,8 @@ def pushed(config, entry, torque, width, delay, seed, noise, seconds):
     for k in range(steps):
         lp.step()
         e[k] = (lp.x[0] - SETPOINT[0], lp.x[4] - SETPOINT[1])
-    loops = PPCParams.from_yaml(config).loops
     t = np.arange(1, steps + 1) * lp.dt
-    inside = np.ones(steps, dtype=bool)
-    for j, name in enumerate(PPC_OUTPUT_LOOPS):
-        lpar = loops[name]
-        rho = (lpar.rho_0 - lpar.rho_inf) * np.exp(-lpar.l * t) + lpar.rho_inf   # eq (2)
-        inside &= np.abs(e[:, j]) <= rho
+    inside = inside_funnels(config, e, t)
     out = np.flatnonzero(~inside)
     last = float(t[out[-1]]) if len(out) else 0.0
     return float(np.max(np.abs(e[:, 0]))), last, float(inside.mean()), lp
