@@ -801,10 +801,12 @@ def test_message_loss_10pct_lockstep_hold_the_funnels_hold(config):
 
 def test_message_loss_10pct_realtime_drop_funnels_hold_or_the_violation_is_reported():
     """Real time 1 kHz, 10 % of states and commands simply dropped (seeded): the simulator
-    holds the last command, the controller skips the lost states; never NaN, the watchdog
-    never trips (command_timeout 0.25 s here, so that a scheduling stall of this loaded
-    machine does not count; 10 % loss would need 250 losses in a row), and the funnels hold
-    or every violation is on /diagnostics."""
+    holds the last command, the controller skips the lost states; never NaN, the loss never
+    trips the watchdog (command_timeout 0.25 s: 10 % loss would need 250 losses in a row, or
+    50 after a 0.2-s gap, p = 1e-50), and the funnels hold or every violation is on
+    /diagnostics. A trip is accepted only behind a host stall: the relay saw no command from
+    the controller for > 0.2 s (everything here is one process; a stall of 0.41 s has
+    tripped it in CI)."""
     with loop(sim={'mode': 'realtime', 'rate_hz': RT_RATE, 'voltage_limit': RT_VLIM,
                    'command_timeout': 0.25},
               ppc=RT_PPC, relay={'drop_probability': 0.1, 'seed': 5},
@@ -820,11 +822,12 @@ def test_message_loss_10pct_realtime_drop_funnels_hold_or_the_violation_is_repor
             assert lp.spin_until(lambda: int(mon.diag_of('PPC').get('violations_total', 0))
                                  > 0 and mon.diag_of('PPC')['_level'] >= 1, 5.0)
         trips = lp.sim.stats['watchdog_trips']
+        stalls = [g for g in lp.relay.long_command_gaps_s if g > 0.2]
     print(f'\nloss 10 % real time ({"tuned" if RT_TUNED else "paper"} gains): states dropped '
           f'{st["states_dropped"]}/{st["states_in"]}, commands {st["commands_dropped"]}/'
           f'{st["commands_in"]}; violations {total}; max |e/rho| {max_abs_ratio(rows)}; '
-          f'watchdog trips {trips}')
+          f'watchdog trips {trips}; command gaps > 0.2 s before the relay {stalls}')
     assert 0.07 < st['states_dropped'] / st['states_in'] < 0.13, st
     assert 0.07 < st['commands_dropped'] / st['commands_in'] < 0.13, st
-    assert trips == 0
+    assert trips <= len(stalls), (trips, lp.relay.long_command_gaps_s)
     assert np.max(np.abs(u)) <= RT_VLIM

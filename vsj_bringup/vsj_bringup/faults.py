@@ -45,6 +45,7 @@ arrives).
 import dataclasses
 import random
 import sys
+import time
 
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -72,6 +73,9 @@ RELAY_PARAM_SPECS = [
     ParamSpec('command_out', contract.TOPIC_VOLTAGE_COMMAND, 'commands to the simulator',
               read_only=True),
 ]
+
+
+LONG_GAP_S = 0.1      # [s] gaps between the controller's commands the relay keeps
 
 
 class LossyRelay(Node):
@@ -115,6 +119,11 @@ class LossyRelay(Node):
         self.create_subscription(Float64MultiArray, p['command_in'], self._on_command,
                                  qos.COMMAND_QOS)
         self._held_msg = Float64MultiArray()
+        # Wall-clock gaps [s] longer than LONG_GAP_S between two commands from the controller
+        # (before any drop): a stall upstream of the relay (the controller or the host), which
+        # a loss of p per command repeats only with probability p^(gap / period).
+        self.long_command_gaps_s = []
+        self._last_command_in = None
 
     @property
     def drop_probability(self):
@@ -145,6 +154,10 @@ class LossyRelay(Node):
 
     def _on_command(self, msg):
         self.stats['commands_in'] += 1
+        now = time.monotonic()
+        if self._last_command_in is not None and now - self._last_command_in > LONG_GAP_S:
+            self.long_command_gaps_s.append(now - self._last_command_in)
+        self._last_command_in = now
         if self.block_commands:
             self.stats['blocked_commands'] += 1
             return

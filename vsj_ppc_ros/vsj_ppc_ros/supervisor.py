@@ -40,9 +40,9 @@ that state, as an activation would be: the re-armed outputs whose error is outsi
 1 - reference_blend_margin of their configured funnel, |e/rho_0| >= 1 - margin (the rule of
 the activation's entry blend; an error inside it restarts from the configured funnel, as
 an activation there does), enter the reference by the blend from their measured values
-(the others keep the reference as it is), the reference under a blend is replaced by the one blended into, and a theta_k outside
-the stiffness range is staged first. Counted in `stats['reentries']`, not in
-'activations'; the note's kind is 'reentry'.
+(the others keep the reference as it is), the reference under a blend is replaced by the
+one blended into, and a theta_k outside the stiffness range is staged first. Counted in
+`stats['reentries']`, not in 'activations'; the note's kind is 'reentry'.
 
 Every decision comes with `notes`: (kind, text) pairs for the node to log (throttled there).
 
@@ -306,10 +306,10 @@ class Supervisor:
         """Activate the law from the latest state: (ok, message, report or None). With
         `entry_stage` and `stage`, an activation outside its stiffness range starts the
         staged entry instead (report None). `reentry`: the output loops whose funnel the law
-        re-armed, for the re-entry of the module docstring: the reference is the one blended
-        into, if a blend is under way, and those outputs enter it by the entry blend whatever
-        their errors. Counted in stats 'reentries' or 'activations' (not with `count`
-        False: the end of a re-entry's stage, counted at its start)."""
+        re-armed at an error outside the entry margin, for the re-entry of the module
+        docstring: the reference is the one blended into, if a blend is under way, and those
+        outputs enter it by the entry blend. Counted in stats 'reentries' or 'activations'
+        (not with `count` False: the end of a re-entry's stage, counted at its start)."""
         if self.x is None or self.trajectory is None:
             return False, 'cannot activate: need a state and a reference first', None
         if self._pending_ctl is not None:
@@ -572,6 +572,13 @@ class Supervisor:
             self.answered = True
             return Step(ZERO, notes=tuple(notes))
         u = self.ctl.update(self.x, traj.sample(self.t), self.t)
+        self.answered = True
+        elapsed_s = None if self._law_t is None else self.t - self._law_t
+        self._law_t = self.t
+        total = self.total_violations
+        if total > self.law_violations:
+            self._note_violation(age_s if on_clock else None, elapsed_s)
+        self.law_violations = total        # a new law object counts from 0
         left = self._outputs_rearmed()
         if left:
             # The law re-armed an output funnel at the error it left it with: enter the
@@ -581,17 +588,9 @@ class Supervisor:
             notes.extend(('reentry' if kind == 'activated' else kind, text)
                          for kind, text in activation_notes(activation))
             if self.stage is not None:
-                self.answered = True
                 return Step(ENTRY, self.stage.voltages(self.x, self.t), tuple(notes))
             if activation[0]:
                 u = self.ctl.update(self.x, self.trajectory.sample(self.t), self.t)
-        self.answered = True
-        elapsed_s = None if self._law_t is None else self.t - self._law_t
-        self._law_t = self.t
-        total = self.total_violations
-        if total > self.law_violations:
-            self._note_violation(age_s if on_clock else None, elapsed_s)
-        self.law_violations = total        # a new law object counts from 0
         # N joints (a vectorized law): (N, 2) -> [u_m_1, u_k_1, ..., u_m_N, u_k_N].
         u = tuple(u.reshape(-1).tolist()) if self.ctl.vectorized else (float(u[0]),
                                                                          float(u[1]))
