@@ -304,23 +304,34 @@ def test_entry_options_from_the_parameters(entry, want):
 X_PUSHED = (0.3, 0.0, 1.0, 0.1, 2.15, 0.1)     # X_IN with the link 0.7 rad below q_d
 
 
-@pytest.mark.parametrize('entry', [ENTRY, None])
-def test_a_re_armed_output_funnel_is_re_entered_from_the_measured_output_alone(entry):
-    """on_violation recover: a state with e_q = -0.7 rad violates q, and the law re-arms q
-    widened around it (e/rho = -0.9, rho = 0.7/0.9) while theta_k (not violated) keeps its
-    funnel. With the entry blend the supervisor then re-enters: q_d starts at the measured
-    q = 0.3 rad (e_q = 0, q's funnel at its configured rho_0, nothing widened) and reaches
-    R_IN's q_d after 15/8 * 0.7 / 0.2 = 6.5625 s; theta_kd is R_IN's all along. The
-    activation count is unchanged. Without it (activation_entry off) the re-arm stands."""
-    sup = Supervisor(PPC(PPCParams.paper(on_violation='recover')), 0.1, entry_blend=entry)
+def _pushed(x, q):
+    return (q,) + tuple(x[1:])
+
+
+def _recovering(stage):
+    # state_timeout 1 s: the stamps below jump by up to 0.7 s, which is not a restart here.
+    sup = Supervisor(PPC(PPCParams.paper(on_violation='recover')), 1.0, entry_blend=ENTRY,
+                     entry_stage=stage)
     sup.set_reference(setpoint())
     sup.on_state(T0, X_IN, T0)
     assert sup.stats['activations'] == 1 and sup.stats['activation_entries'] == 0
+    return sup
+
+
+@pytest.mark.parametrize('stage', [STAGE, None])
+def test_a_re_armed_output_funnel_is_re_entered_from_the_measured_output_alone(stage):
+    """on_violation recover: e_q = -0.7 rad violates q, and the law re-arms q widened around
+    it (e/rho = -0.9, rho(t0) = 0.7/0.9) while theta_k (not violated) keeps its funnel. With
+    the staged entry the supervisor then re-enters: q_d starts at the measured q = 0.3 rad
+    (e_q = 0, q's funnel at its configured rho_0, nothing widened) and reaches R_IN's q_d
+    after 15/8 * 0.7 / 0.2 = 6.5625 s; theta_kd is R_IN's all along; the activation count is
+    unchanged. With the blend alone (no stage) the law's re-arm stands."""
+    sup = _recovering(stage)
     step = sup.on_state(T0 + MS, X_PUSHED, T0 + MS)
     assert step.action == LAW and sup.ctl.violations['q'] == 1
     assert sup.stats['activations'] == 1
     t = sup.t
-    if entry is None:
+    if stage is None:
         assert sup.stats['reentries'] == 0 and 'reentry' not in kinds(step)
         assert sup.report.cause == 'rearm' and sup.report.loops['q'].widened
         assert sup.ctl.snapshot.ratio_q == pytest.approx(-0.9, abs=1e-12)
@@ -336,20 +347,31 @@ def test_a_re_armed_output_funnel_is_re_entered_from_the_measured_output_alone(e
     assert sup.stats['reentries'] == 1
 
 
+def test_a_re_entry_with_theta_k_outside_its_range_brings_the_stiffness_in_first():
+    """Pushed with theta_k at 2.0 rad (below the stage's [2.1, 2.3]): the re-entry is staged,
+    0 V on the link motor and the law waiting, counted once as a re-entry; at the stage's end
+    the law is activated from the measured outputs without counting an activation."""
+    sup = _recovering(STAGE)
+    x = X_PUSHED[:4] + (2.0, 0.0)
+    step = sup.on_state(T0 + MS, x, T0 + MS)
+    assert step.action == ENTRY_STEP and step.u[0] == 0.0 and not sup.active
+    assert sup.stats['reentries'] == 1 and sup.stats['entry_stages'] == 1
+    end = sup.stage.t_end
+    k = 2
+    while sup.stage is not None:
+        sup.on_state(T0 + k * MS, x, T0 + k * MS)
+        k += 1
+    assert sup.active and sup.t >= end
+    assert sup.stats['activations'] == 1 and sup.stats['reentries'] == 1
+
+
 def test_an_output_violation_inside_the_entry_margin_is_left_to_the_law():
     """1 s after activation rho_q = 0.09 e^-4 + 0.01 = 0.01165 rad; e_q = 0.012 rad breaks it,
     and the law re-arms q from its configured rho_0 = 0.1 rad (e/rho_0 = 0.12, inside
     1 - margin = 0.9: where an activation starts without a blend): no re-entry, the law's
-    re-arm stands. At e_q = 0.095 rad (e/rho_0 = 0.95) the supervisor re-enters."""
-    for e_q, reentries in ((0.012, 0), (0.095, 1)):
-        sup = Supervisor(PPC(PPCParams.paper(on_violation='recover')), 0.1, entry_blend=ENTRY)
-        sup.set_reference(setpoint())
-        sup.on_state(T0, X_IN, T0)
-        step = sup.on_state(T0 + 1000 * MS, (1.0 + e_q,) + X_IN[1:], T0 + 1000 * MS)
-        assert step.action == LAW and sup.ctl.violations['q'] == 1
-        assert sup.stats['reentries'] == reentries
-        if reentries:
-            assert sup.report.cause == 'activate' and 'reentry' in kinds(step)
-        else:
-            assert sup.report.cause == 'rearm' and 'reentry' not in kinds(step)
-            assert sup.report.loops['q'].rho_0_used == 0.1
+    re-arm stands."""
+    sup = _recovering(STAGE)
+    step = sup.on_state(T0 + 1000 * MS, _pushed(X_IN, 1.012), T0 + 1000 * MS)
+    assert step.action == LAW and sup.ctl.violations['q'] == 1
+    assert sup.report.cause == 'rearm' and sup.report.loops['q'].rho_0_used == 0.1
+    assert sup.stats['reentries'] == 0 and 'reentry' not in kinds(step)

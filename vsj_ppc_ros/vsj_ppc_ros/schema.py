@@ -143,10 +143,10 @@ NODE_SPECS = (JOINTS_SPEC,) + STIFFNESS_MAP_SPECS + (
               'reference_blend_rate fast; staged: as blend, and an activation with theta_k '
               'outside reference_envelope.theta_k_range (a fallen joint) first brings '
               'theta_k into it (the stiffness chain alone, link motor at 0 V, within '
-              'reference_envelope.dtheta_k_max and ddtheta_k_max), then blends; blend and '
-              'staged also re-enter the reference so when the law re-arms an output funnel '
-              '(on_violation rearm or recover) at an error outside that margin; off: the '
-              'funnels start at the errors as they are',
+              'reference_envelope.dtheta_k_max and ddtheta_k_max), then blends, and '
+              're-enters the reference so (stage included) when the law re-arms an output '
+              'funnel (on_violation rearm or recover) at an error outside that margin; off: '
+              'the funnels start at the errors as they are',
               choices=ACTIVATION_ENTRIES),
     ParamSpec('reference_theta_k_limits', [THETA_K_MIN, THETA_K_MAX], 'theta_k_d must lie '
               'in [min, max] (the actuator hard stops; limits 11-12)', 'rad', lo=0.0,

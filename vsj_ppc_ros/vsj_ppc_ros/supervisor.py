@@ -30,7 +30,7 @@ through the stiffening spring). When the ramp ends the law is activated from the
 outputs as by the entry blend; its funnels start there, and a reference that started on
 receipt starts again there (scenario time 0 is the law's activation, as in lockstep).
 
-Re-entry (`entry_blend` set: activation_entry blend or staged): when the law's update
+Re-entry (`entry_stage` set: activation_entry staged): when the law's update
 re-armed an output funnel (on_violation rearm, or recover with that output violated), the
 funnel starts again around the error the output left it with (|e/rho| = 1 - widen_margin)
 and shrinks at l (rho - rho_inf): from a link at rest 0.7 rad off, ~3 rad/s, which the link
@@ -375,12 +375,13 @@ class Supervisor:
                             if loop in outputs) + f') by a blend over {duration:.3f} s')
 
     def _outputs_rearmed(self):
-        """With `entry_blend` (margin, rate), the output loops whose funnel the law's last
-        update re-armed (on_violation rearm or recover, at this state's time; not those
-        'recover' kept) at an error an activation would blend: |e(t0)/rho_0| >= 1 - margin
-        of the configured funnel; () otherwise, and for a law of N joints."""
+        """With the staged entry (`entry_stage`; the blend alone re-enters into a trap of its
+        own, docs/performance.md), the output loops whose funnel the law's last update
+        re-armed (on_violation rearm or recover, at this state's time; not those 'recover'
+        kept) at an error an activation would blend: |e(t0)/rho_0| >= 1 - margin of the
+        configured funnel; () otherwise, and for a law of N joints."""
         report = self.ctl.report
-        if (self.entry_blend is None or self.ctl.vectorized or report is None
+        if (self.entry_stage is None or self.ctl.vectorized or report is None
                 or report.cause != 'rearm' or report.t0 != self.t):
             return ()
         margin = self.entry_blend[0]
