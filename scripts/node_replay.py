@@ -32,7 +32,7 @@ def replay(config, z, entry, seed, noise, seconds):
     lp = SupervisedLoop(config, model.PAPER_INITIAL_STATE, traj, rate_hz=1.0 / dt,
                         noise=noise, seed=seed, delays=delays[:steps], activation_entry=entry)
     e = np.empty((steps, 2))
-    t = np.arange(steps) * dt
+    t = np.arange(1, steps + 1) * dt          # [s] the state after step k is at (k + 1) dt
     for k in range(steps):
         lp.step()
         r = traj.sample(t[k])

@@ -42,7 +42,8 @@ class SupervisedLoop:
     state held until the first command arrives (`hold_until_command`); noise: std [rad] of the
     Gaussian noise on the measured positions (10x in rad/s on the velocities), drawn from
     `seed`; torque(t) -> link torque [Nm] over the period from t [s], or None.
-    `step()` runs one period and returns the supervisor's Step; `x` is the true state.
+    `step()` runs one period and returns the supervisor's Step (None for a recorded state
+    not answered); `x` is then the true state at the period's end.
     """
 
     def __init__(self, config, x0, reference, rate_hz=1000.0, delay=0, noise=1e-9, seed=0,
