@@ -10,7 +10,7 @@ import pytest
 from vsj_ppc_ros.law import PPC, PPCParams
 from vsj_ppc_ros.reference import Trajectory
 from vsj_ppc_ros.supervisor import (ENTRY as ENTRY_STEP, LAW, REPEAT, SILENT, ZERO, Supervisor,
-                                    entry_options, stage_duration)
+                                    STAGE_SETTLE_MAX_S, entry_options, stage_duration)
 
 MS = 1_000_000                       # [ns]
 X_IN = (1.0, 0.0, 1.0, 0.1, 2.15, 0.1)   # inside every configured funnel (test_law.py)
@@ -272,6 +272,36 @@ def test_staged_entry_brings_theta_k_in_with_zero_link_volts_then_activates_from
     assert sup.first_t0_ns == T0 + n * MS
 
 
+def test_a_stage_whose_theta_k_is_behind_at_the_ramp_end_holds_until_it_is_in_range():
+    """A host stall can leave theta_k behind its ramp: at the ramp's end theta_k = 1.99 rad
+    is still below [2.1, 2.3], so the stage goes on (u_m exactly 0, theta_kd held at the
+    target 2.15 rad) until theta_k is in range; the law then activates there and says how long
+    the hold took. A theta_k that never comes in ends the stage STAGE_SETTLE_MAX_S after the
+    ramp, and the law is activated anyway."""
+    behind = (0.3, 0.0, 0.32, 0.0, 1.99, 0.0)
+    sup = make(entry_blend=ENTRY, entry_stage=STAGE)
+    sup.on_state(T0, X_SLACK, T0)
+    end_ms = int(math.ceil(sup.stage.t_end * 1000 - sup.stage.t0 * 1000))
+    for k in range(end_ms, end_ms + 300):                    # 0.3 s past the ramp, behind
+        step = sup.on_state(T0 + k * MS, behind, T0 + k * MS)
+        assert step.action == ENTRY_STEP and step.u[0] == 0.0 and not sup.active
+    assert sup.stage.reference(sup.t) == pytest.approx((0.3, 2.15), abs=1e-15)
+    x_in = (0.3, 0.0, 0.32, 0.0, 2.11, 0.0)
+    step = sup.on_state(T0 + (end_ms + 300) * MS, x_in, T0 + (end_ms + 300) * MS)
+    assert step.action == LAW and sup.active and sup.stage is None
+    assert 'theta_k in range 0.30' in step.notes[0][1], step.notes
+    assert sup.ctl.snapshot.e_theta_k == pytest.approx(0.0, abs=1e-15)
+    # Never in range: the law after STAGE_SETTLE_MAX_S, and the note says so.
+    sup = make(entry_blend=ENTRY, entry_stage=STAGE)
+    sup.on_state(T0, X_SLACK, T0)
+    k, ramp_end = 1, sup.stage.t_end
+    while sup.stage is not None:
+        step = sup.on_state(T0 + k * MS, behind, T0 + k * MS)
+        k += 1
+    assert step.action == LAW and sup.t - ramp_end == pytest.approx(STAGE_SETTLE_MAX_S, abs=2e-3)
+    assert 'still outside [2.1, 2.3] rad' in step.notes[0][1], step.notes
+
+
 def test_staged_entry_is_skipped_inside_the_range_and_restarts_after_a_stale_state():
     near = (1.05, 0.0, 1.05, 0.0, 2.15, 0.0)
     sup = make(entry_blend=ENTRY, entry_stage=STAGE)
@@ -361,7 +391,7 @@ def test_a_re_entry_with_theta_k_outside_its_range_brings_the_stiffness_in_first
     while sup.stage is not None:
         sup.on_state(T0 + k * MS, x, T0 + k * MS)
         k += 1
-    assert sup.active and sup.t >= end
+    assert sup.active and sup.t >= end + STAGE_SETTLE_MAX_S     # theta_k never came in
     assert sup.stats['activations'] == 1 and sup.stats['reentries'] == 1
 
 

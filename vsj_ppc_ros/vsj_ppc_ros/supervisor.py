@@ -26,8 +26,9 @@ eq (10) took theta_k to its stop, where sigma(theta_k) of eq (9) is ~0.08 Nm/rad
 law's stiffness chain (theta_k, v_k; eqs 18-19) follows a quintic smoothstep from the
 measured theta_k to the reference's theta_kd, clipped into the range, within the rate and
 acceleration bounds given, with the link motor at 0 V (its damping B_theta slows the swing
-through the stiffening spring). When the ramp ends the law is activated from the measured
-outputs as by the entry blend; its funnels start there, and a reference that started on
+through the stiffening spring). When the ramp has ended and the measured theta_k is in the
+range (theta_kd held at the target meanwhile, at most STAGE_SETTLE_MAX_S after the ramp) the
+law is activated from the measured outputs as by the entry blend; its funnels start there, and a reference that started on
 receipt starts again there (scenario time 0 is the law's activation, as in lockstep).
 
 Re-entry (`entry_stage` set: activation_entry staged): when the law's update
@@ -72,6 +73,10 @@ ON_CLOCK_WINDOW_S = 3600.0   # [s] stamps within this of the node clock are on t
 JUMP_PERIODS = 10.0          # a forward gap must exceed this many state periods to be a jump
 SKIPPED_PERIODS = 1.5        # a step more than this many periods after the last has skipped
 PERIOD_WINDOW = 64           # stamp spacings kept for the state period (their median)
+# [s] longest a stiffness stage holds theta_kd at its target after the ramp while the
+# measured theta_k is still outside the range (a host stall during the ramp, or the
+# simulator's watchdog at 0 V, leaves theta_k behind); then the law is activated anyway.
+STAGE_SETTLE_MAX_S = 1.0
 
 
 class Step(NamedTuple):
@@ -125,8 +130,10 @@ class StiffnessStage:
     stiffness chain follows it (`ctl`, a law.PPC of its own with on_violation 'continue',
     activated here from x), and the link motor gets 0 V."""
 
-    def __init__(self, ctl, x, t0, target, duration, on_receipt=False):
+    def __init__(self, ctl, x, t0, target, duration, on_receipt=False,
+                 theta_k_range=(-math.inf, math.inf)):
         self.ctl = ctl
+        self.theta_k_range = tuple(float(v) for v in theta_k_range)   # [rad]
         self.t0 = float(t0)
         # The reference started on receipt at t0: it starts again when the law takes over.
         self.on_receipt = bool(on_receipt)
@@ -140,6 +147,24 @@ class StiffnessStage:
     @property
     def t_end(self):
         return self.t0 + self.duration
+
+    def over(self, x, t):
+        """The stage is over at state x, t [s]: its ramp has ended and the measured theta_k
+        is in `theta_k_range`, or STAGE_SETTLE_MAX_S have passed since the ramp ended."""
+        if t < self.t_end:
+            return False
+        lo, hi = self.theta_k_range
+        return lo <= float(x[4]) <= hi or t >= self.t_end + STAGE_SETTLE_MAX_S
+
+    def settle_note(self, x, t):
+        """What the hold after the ramp took, for the activation's note ('' if nothing)."""
+        lo, hi = self.theta_k_range
+        if not lo <= float(x[4]) <= hi:
+            return (f' (theta_k = {float(x[4]):.4g} rad still outside [{lo:g}, {hi:g}] rad '
+                    f'{t - self.t_end:.3f} s after the ramp)')
+        # Up to a state period after the ramp is no hold; 10 ms is ten of them at 1 kHz.
+        return (f' (theta_k in range {t - self.t_end:.3f} s after the ramp)'
+                if t - self.t_end > 0.01 else '')
 
     def reference(self, t):
         """(q_d, theta_kd) [rad] at t [s]."""
@@ -407,7 +432,8 @@ class Supervisor:
         ctl = type(self.ctl)(dataclasses.replace(self.ctl.params, on_violation='continue'))
         try:
             self.stage = StiffnessStage(ctl, self.x, self.t, target, duration,
-                                        on_receipt=self.trajectory.start_s == self.t)
+                                        on_receipt=self.trajectory.start_s == self.t,
+                                        theta_k_range=(lo, hi))
         except ValueError:                 # law.FunnelInitError of the stiffness stage
             return None
         self.ever_active = True
@@ -557,15 +583,16 @@ class Supervisor:
             notes.extend(activation_notes(activation))
             traj = self.trajectory            # an entry blend replaced it
         if self.stage is not None:
-            if self.t < self.stage.t_end:
+            if not self.stage.over(self.x, self.t):
                 self.answered = True
                 return Step(ENTRY, self.stage.voltages(self.x, self.t), tuple(notes))
             if self.stage.on_receipt:       # scenario time 0 is the law's activation
                 traj.start_s = self.t
             reentry = self.stage.reentry
+            settled = self.stage.settle_note(self.x, self.t)
             self._end_stage()
-            notes.extend(activation_notes(self.activate('after the staged entry', stage=False,
-                                                        count=not reentry)))
+            notes.extend(activation_notes(self.activate('after the staged entry' + settled,
+                                                        stage=False, count=not reentry)))
             traj = self.trajectory
         if not self.ctl.active:
             if not self.ever_active:
