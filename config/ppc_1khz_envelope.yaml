@@ -102,8 +102,15 @@ vsj_ppc:
     # stiffness motor on its stop) first gets theta_k into it, link motor at 0 V, at most
     # dtheta_k_max fast (4.34 s from the stop); 30 of 30 fallen starts then held every funnel
     # (scripts/staged_entry.py, docs/performance.md "Starting a fallen joint").
+    # The re-entry (staged: the law re-armed an output funnel at an error outside the blend
+    # margin) blends at the envelope's own rate bounds (dq_max, dtheta_k_max; fraction 1, the
+    # default): every second
+    # of it is outside the specification. Replaying four busy runs' recorded delays
+    # (scripts/node_replay.py) 0.2 rad/s gave 74.0-82.8 % within spec, (0.5, 0.8) 84.5-88.8 %;
+    # pushes (scripts/pushed_reentry.py) came back sooner, none lost that 0.2 brought back.
     activation_entry: staged
     reference_blend_rate: [0.2, 0.2]
+    reentry_blend_fraction: 1.0
     reference_envelope:
       q_range: [0.4, 1.5]
       dq_max: 0.5

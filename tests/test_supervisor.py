@@ -319,14 +319,17 @@ def test_staged_entry_is_skipped_inside_the_range_and_restarts_after_a_stale_sta
     assert sup.on_state(T0 + 202 * MS, X_SLACK, T0 + 202 * MS).action == ZERO
 
 
-@pytest.mark.parametrize('entry, want', [('off', (None, None)), ('blend', (ENTRY, None)),
-                                         ('staged', (ENTRY, STAGE))])
+@pytest.mark.parametrize('entry, want', [('off', (None, None, None)),
+                                         ('blend', (ENTRY, None, None)),
+                                         ('staged', (ENTRY, STAGE, (0.5, 0.8)))])
 def test_entry_options_from_the_parameters(entry, want):
     """The node's parameters to the supervisor's options: the envelope set's blend margin
     0.1 and rate (0.2, 0.2) rad/s; its stage theta_k in [2.1, 2.3] rad at <= 0.8 rad/s,
-    6 rad/s^2 (config/ppc_1khz_envelope.yaml, written out here)."""
+    6 rad/s^2, its re-entry at the envelope's (dq_max, dtheta_k_max) = (0.5, 0.8) rad/s
+    (config/ppc_1khz_envelope.yaml, written out here)."""
     values = {'activation_entry': entry, 'reference_blend_margin': 0.1,
-              'reference_blend_rate': [0.2, 0.2], 'reference_envelope.theta_k_range': [2.1, 2.3],
+              'reference_blend_rate': [0.2, 0.2], 'reentry_blend_fraction': 1.0,
+              'reference_envelope.theta_k_range': [2.1, 2.3], 'reference_envelope.dq_max': 0.5,
               'reference_envelope.dtheta_k_max': 0.8, 'reference_envelope.ddtheta_k_max': 6.0}
     assert entry_options(values) == want
 
@@ -338,10 +341,10 @@ def _pushed(x, q):
     return (q,) + tuple(x[1:])
 
 
-def _recovering(stage):
+def _recovering(stage, reentry_rate=None):
     # state_timeout 1 s: the stamps below jump by up to 0.7 s, which is not a restart here.
     sup = Supervisor(PPC(PPCParams.paper(on_violation='recover')), 1.0, entry_blend=ENTRY,
-                     entry_stage=stage)
+                     entry_stage=stage, reentry_rate=reentry_rate)
     sup.set_reference(setpoint())
     sup.on_state(T0, X_IN, T0)
     assert sup.stats['activations'] == 1 and sup.stats['activation_entries'] == 0
@@ -375,6 +378,41 @@ def test_a_re_armed_output_funnel_is_re_entered_from_the_measured_output_alone(s
     # The next state answers on the re-entered law: no second re-entry.
     sup.on_state(T0 + 2 * MS, X_PUSHED, T0 + 2 * MS)
     assert sup.stats['reentries'] == 1
+
+
+def test_a_re_entry_blends_at_its_own_rate_and_an_activation_at_the_entry_rate():
+    """reentry_rate (0.5, 0.8) rad/s: the re-entry of the test above reaches R_IN's q_d
+    after 15/8 * 0.7 / 0.5 = 2.625 s (not 6.5625 s at the entry blend's 0.2); a staged
+    re-entry (theta_k = 2.0 rad) blends at that rate too when its stage ends, and so does the
+    re-arm after a stale state, while the activation of a fresh supervisor far from the
+    reference blends at the entry rate."""
+    sup = _recovering(STAGE, reentry_rate=(0.5, 0.8))
+    sup.on_state(T0 + MS, X_PUSHED, T0 + MS)
+    assert sup.stats['reentries'] == 1
+    t = sup.t
+    assert sup.trajectory.sample(t + 2.625) == pytest.approx(R_IN, abs=1e-12)
+    assert sup.trajectory.sample(t + 2.0)[0] < R_IN[0] - 1e-3         # still blending
+    # Staged: the blend after the stage, from wherever the link is then, at 0.5 rad/s.
+    sup = _recovering(STAGE, reentry_rate=(0.5, 0.8))
+    x = X_PUSHED[:4] + (2.0, 0.0)
+    sup.on_state(T0 + MS, x, T0 + MS)
+    k = 2
+    while sup.stage is not None:
+        step = sup.on_state(T0 + k * MS, X_PUSHED, T0 + k * MS)    # theta_k 2.15: in range
+        k += 1
+    assert sup.active and 'by a blend over 2.625 s' in step.notes[0][1], step.notes
+    # The re-arm after a stale state (the law was running): the re-entry's rate too.
+    sup = _recovering(STAGE, reentry_rate=(0.5, 0.8))
+    assert sup.on_state(T0 + MS, X_IN, T0 + MS + 1500 * MS).action == ZERO   # 1.5 s old
+    step = sup.on_state(T0 + 2 * MS, X_PUSHED, T0 + 2 * MS)
+    assert step.action == LAW and 're-arm after a stale' in step.notes[0][1]
+    assert 'by a blend over 2.625 s' in step.notes[0][1], step.notes
+    # An activation (not a re-entry) far from the reference: the entry rate, 0.2 rad/s.
+    sup = Supervisor(PPC(PPCParams.paper(on_violation='recover')), 1.0, entry_blend=ENTRY,
+                     entry_stage=STAGE, reentry_rate=(0.5, 0.8))
+    sup.set_reference(setpoint())
+    step = sup.on_state(T0, X_PUSHED, T0)
+    assert 'by a blend over 6.562 s' in step.notes[0][1], step.notes
 
 
 def test_a_re_entry_with_theta_k_outside_its_range_brings_the_stiffness_in_first():

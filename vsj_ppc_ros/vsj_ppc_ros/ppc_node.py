@@ -223,10 +223,13 @@ class VsjPpcNode(ManagedNode):
             self._sup.state_timeout = changed['state_timeout']
         if 'auto_activate' in changed:
             self._sup.auto_activate = changed['auto_activate']
-        if ({'activation_entry', 'reference_blend_margin', 'reference_blend_rate'}
-                | {ENV_PREFIX + b for b in ('theta_k_range', 'dtheta_k_max', 'ddtheta_k_max')}
+        if ({'activation_entry', 'reference_blend_margin', 'reference_blend_rate',
+             'reentry_blend_fraction'}
+                | {ENV_PREFIX + b for b in ('theta_k_range', 'dq_max', 'dtheta_k_max',
+                                            'ddtheta_k_max')}
                 ) & set(changed):
-            self._sup.entry_blend, self._sup.entry_stage = entry_options(self._params.values)
+            (self._sup.entry_blend, self._sup.entry_stage,
+             self._sup.reentry_rate) = entry_options(self._params.values)
         if 'diagnostics_period' in changed:
             self._diag_timer.timer_period_ns = int(changed['diagnostics_period'] * 1e9)
 

@@ -103,17 +103,20 @@ def activation_notes(activation):
 
 
 def entry_options(values):
-    """The Supervisor's (entry_blend, entry_stage) from controller parameter values (every
-    name of schema.PPC_SPECS): `activation_entry` blend or staged gives the blend
-    (reference_blend_margin, reference_blend_rate), staged also the stage (the envelope's
-    theta_k_range, dtheta_k_max, ddtheta_k_max); None where off."""
+    """The Supervisor's (entry_blend, entry_stage, reentry_rate) from controller parameter
+    values (every name of schema.PPC_SPECS): `activation_entry` blend or staged gives the
+    blend (reference_blend_margin, reference_blend_rate), staged also the stage (the
+    envelope's theta_k_range, dtheta_k_max, ddtheta_k_max) and the re-entry's blend rate
+    (reentry_blend_fraction of the envelope's dq_max, dtheta_k_max); None where off."""
     entry = values['activation_entry']
     blend = ((values['reference_blend_margin'], tuple(values['reference_blend_rate']))
              if entry in ('blend', 'staged') else None)
     if entry != 'staged':
-        return blend, None
+        return blend, None, None
     env = Envelope.from_params(values)
-    return blend, (env.theta_k_range, env.dtheta_k_max, env.ddtheta_k_max)
+    return (blend, (env.theta_k_range, env.dtheta_k_max, env.ddtheta_k_max),
+            (values['reentry_blend_fraction'] * env.dq_max,
+             values['reentry_blend_fraction'] * env.dtheta_k_max))
 
 
 def stage_duration(offset, rate, accel, minimum_s=0.05):
@@ -142,6 +145,7 @@ class StiffnessStage:
         self.target = float(target)
         self.duration = float(duration)
         self.reentry = False               # started by a re-entry (Supervisor.activate)
+        self.rejoin = False                # by a re-entry or a re-arm: its blend's rate
         ctl.activate(x, self.reference(self.t0), self.t0)
 
     @property
@@ -191,7 +195,7 @@ class Supervisor:
     """
 
     def __init__(self, ctl, state_timeout, auto_activate=True, entry_blend=None,
-                 entry_stage=None):
+                 entry_stage=None, reentry_rate=None):
         self.ctl = ctl
         self.state_timeout = float(state_timeout)
         self.auto_activate = bool(auto_activate)
@@ -202,6 +206,8 @@ class Supervisor:
         # ((lo, hi) [rad], rate [rad/s], accel [rad/s^2]): an activation with the measured
         # theta_k outside [lo, hi] is staged, stiffness first (module docstring); None: never.
         self.entry_stage = entry_stage
+        # (2,) [rad/s]: the blend rate of a re-entry (module docstring); None: entry_blend's.
+        self.reentry_rate = reentry_rate
         self.stage = None              # the StiffnessStage under way, or None
         self.trajectory = None
         self.x = None                  # latest valid state (6 floats)
@@ -327,14 +333,17 @@ class Supervisor:
         return self.x is not None and not self.answered
 
     # --- activation ------------------------------------------------------------------------
-    def activate(self, reason, stage=True, reentry=(), count=True):
+    def activate(self, reason, stage=True, reentry=(), count=True, rejoin=False):
         """Activate the law from the latest state: (ok, message, report or None). With
         `entry_stage` and `stage`, an activation outside its stiffness range starts the
         staged entry instead (report None). `reentry`: the output loops whose funnel the law
         re-armed at an error outside the entry margin, for the re-entry of the module
         docstring: the reference is the one blended into, if a blend is under way, and those
         outputs enter it by the entry blend. Counted in stats 'reentries' or 'activations'
-        (not with `count` False: the end of a re-entry's stage, counted at its start)."""
+        (not with `count` False: the end of a re-entry's stage, counted at its start).
+        `rejoin` (and every re-entry): the joint was under control a moment ago (the re-arm
+        after a stale or discontinuous state, the end of such a stage); its blend, if any,
+        runs at `reentry_rate`, not the entry blend's."""
         if self.x is None or self.trajectory is None:
             return False, 'cannot activate: need a state and a reference first', None
         if self._pending_ctl is not None:
@@ -346,12 +355,14 @@ class Supervisor:
         if stage and self.stage is None and self._stage_needed():
             staged = self._start_stage(reason)
             if staged is not None:
+                self.stage.rejoin = rejoin or bool(reentry)
                 if reentry:                # the law waits for the stage, as at activation
                     self.ctl.deactivate()
                     self.stage.reentry = True
                     self.stats['reentries'] += 1
                 return staged
-        trajectory, entry = self._entry(self.trajectory, reentry or None)
+        trajectory, entry = self._entry(self.trajectory, reentry or None,
+                                        rejoin=rejoin or bool(reentry))
         try:
             report = self.ctl.activate(self.x, trajectory.sample(self.t), self.t)
         except ValueError as exc:          # law.FunnelInitError: strict, or M = 0 and e = 0
@@ -370,16 +381,19 @@ class Supervisor:
         return (True, f'activated ({reason}) at t0 = {self.stamp_of(self.t) * 1e-9:.4f} s '
                 f'(stamp){entry}; {report}', report)
 
-    def _entry(self, trajectory, outputs=None):
+    def _entry(self, trajectory, outputs=None, rejoin=False):
         """The reference an activation follows, and a note: with `entry_blend`, a reference
         whose output errors at the latest state would be outside `margin` of the configured
         output funnels (|e/rho_0| >= 1 - margin) is entered by a `Blended` from the measured
         outputs (the errors start at 0, as a joint trajectory controller starts from the
         current position), at most `rate` fast. `outputs` (output loop names): only these
-        are entered from the measured outputs, whatever their errors (a re-entry)."""
+        are entered from the measured outputs, whatever their errors (a re-entry). `rejoin`:
+        at `reentry_rate` (if set) instead of the entry blend's rate."""
         if self.entry_blend is None:
             return trajectory, ''
         margin, rate = self.entry_blend
+        if rejoin and self.reentry_rate is not None:
+            rate = self.reentry_rate
         r = trajectory.sample(self.t)
         if not all(math.isfinite(float(v)) for v in (*r, self.x[0], self.x[4])):
             return trajectory, ''           # the law's activation refuses and says why
@@ -575,7 +589,8 @@ class Supervisor:
             traj.start_s = self.t
         activation = None
         if self.rearm_pending and traj is not None:
-            activation = self.activate('re-arm after a stale or discontinuous state')
+            activation = self.activate('re-arm after a stale or discontinuous state',
+                                       rejoin=True)
         if (self.auto_activate and not self.ever_active and not self.ctl.active
                 and self.activation_failed is None and traj is not None):
             activation = self.activate('auto')
@@ -588,11 +603,12 @@ class Supervisor:
                 return Step(ENTRY, self.stage.voltages(self.x, self.t), tuple(notes))
             if self.stage.on_receipt:       # scenario time 0 is the law's activation
                 traj.start_s = self.t
-            reentry = self.stage.reentry
+            reentry, rejoin = self.stage.reentry, self.stage.rejoin
             settled = self.stage.settle_note(self.x, self.t)
             self._end_stage()
             notes.extend(activation_notes(self.activate('after the staged entry' + settled,
-                                                        stage=False, count=not reentry)))
+                                                        stage=False, count=not reentry,
+                                                        rejoin=rejoin)))
             traj = self.trajectory
         if not self.ctl.active:
             if not self.ever_active:
