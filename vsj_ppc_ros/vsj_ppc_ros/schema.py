@@ -135,9 +135,11 @@ NODE_SPECS = (JOINTS_SPEC,) + STIFFNESS_MAP_SPECS + (
               length=2),
     ParamSpec('reentry_blend_fraction', 1.0, 'with activation_entry staged, the blend of a '
               're-entry (the law re-armed an output funnel at an error outside '
-              'reference_blend_margin) enters the reference at this fraction of the '
-              'envelope\'s rate bounds (reference_envelope.dq_max, dtheta_k_max): each of '
-              'its seconds is outside the specification', lo=0.0, hi=1.0, lo_open=True),
+              'reference_blend_margin) and of the re-arm after a stale or discontinuous '
+              'state enters the reference at this fraction of the envelope\'s rate bounds '
+              '(reference_envelope.dq_max, dtheta_k_max), not at reference_blend_rate: '
+              'each of its seconds is outside the specification', lo=0.0, hi=1.0,
+              lo_open=True),
     ParamSpec('reference_blend_margin', WIDEN_MARGIN, 'a new reference is taken at once only '
               'if it keeps each output error within |e/rho| < 1 - margin of its band, '
               'otherwise it is blended in', lo=0.0, hi=1.0, lo_open=True, hi_open=True),

@@ -28,8 +28,9 @@ measured theta_k to the reference's theta_kd, clipped into the range, within the
 acceleration bounds given, with the link motor at 0 V (its damping B_theta slows the swing
 through the stiffening spring). When the ramp has ended and the measured theta_k is in the
 range (theta_kd held at the target meanwhile, at most STAGE_SETTLE_MAX_S after the ramp) the
-law is activated from the measured outputs as by the entry blend; its funnels start there, and a reference that started on
-receipt starts again there (scenario time 0 is the law's activation, as in lockstep).
+law is activated from the measured outputs as by the entry blend; its funnels start there,
+and a reference that started on receipt starts again there (scenario time 0 is the law's
+activation, as in lockstep).
 
 Re-entry (`entry_stage` set: activation_entry staged): when the law's update
 re-armed an output funnel (on_violation rearm, or recover with that output violated), the
@@ -43,7 +44,11 @@ the activation's entry blend; an error inside it restarts from the configured fu
 an activation there does), enter the reference by the blend from their measured values
 (the others keep the reference as it is), the reference under a blend is replaced by the
 one blended into, and a theta_k outside the stiffness range is staged first. Counted in
-`stats['reentries']`, not in 'activations'; the note's kind is 'reentry'.
+`stats['reentries']`, not in 'activations'; the note's kind is 'reentry'. A re-entry's blend
+(also after its stage, and the blend of the re-arm after a stale or discontinuous state: the
+joint was under control a moment ago) runs at `reentry_rate` (reentry_blend_fraction of the
+envelope's dq_max, dtheta_k_max), not the activation's: every second of it is outside the
+specification.
 
 Every decision comes with `notes`: (kind, text) pairs for the node to log (throttled there).
 
