@@ -103,11 +103,11 @@ vsj_ppc:
     # dtheta_k_max fast (4.34 s from the stop); 30 of 30 fallen starts then held every funnel
     # (scripts/staged_entry.py, docs/performance.md "Starting a fallen joint").
     # The re-entry (staged: the law re-armed an output funnel at an error outside the blend
-    # margin) blends at the envelope's own rate bounds (dq_max, dtheta_k_max; fraction 1, the
-    # default): every second
-    # of it is outside the specification. Replaying four busy runs' recorded delays
-    # (scripts/node_replay.py) 0.2 rad/s gave 74.0-82.8 % within spec, (0.5, 0.8) 84.5-88.8 %;
-    # pushes (scripts/pushed_reentry.py) came back sooner, none lost that 0.2 brought back.
+    # margin; also the re-arm after a stale state) blends at the envelope's own rate bounds
+    # (dq_max, dtheta_k_max; fraction 1, the default): every second of it is outside the
+    # specification. Replaying four busy runs' recorded delays (scripts/node_replay.py, 2
+    # seeds) 0.2 rad/s gave 74.0-96.1 % within spec, (0.5, 0.8) 83.3-96.2 %; pushes
+    # (scripts/pushed_reentry.py) came back sooner, none lost that 0.2 brought back.
     activation_entry: staged
     reference_blend_rate: [0.2, 0.2]
     reentry_blend_fraction: 1.0

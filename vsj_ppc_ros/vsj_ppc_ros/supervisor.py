@@ -124,6 +124,12 @@ def entry_options(values):
              values['reentry_blend_fraction'] * env.dtheta_k_max))
 
 
+def theta_k_inside(x, theta_k_range):
+    """The measured theta_k of state x is within theta_k_range (lo, hi) [rad] (NaN: no)."""
+    lo, hi = theta_k_range
+    return lo <= float(x[4]) <= hi
+
+
 def stage_duration(offset, rate, accel, minimum_s=0.05):
     """Time [s] of a quintic smoothstep over `offset` [rad] whose slope stays within `rate`
     [rad/s] and its second derivative within `accel` [rad/s^2]."""
@@ -162,13 +168,12 @@ class StiffnessStage:
         is in `theta_k_range`, or STAGE_SETTLE_MAX_S have passed since the ramp ended."""
         if t < self.t_end:
             return False
-        lo, hi = self.theta_k_range
-        return lo <= float(x[4]) <= hi or t >= self.t_end + STAGE_SETTLE_MAX_S
+        return theta_k_inside(x, self.theta_k_range) or t >= self.t_end + STAGE_SETTLE_MAX_S
 
     def settle_note(self, x, t):
         """What the hold after the ramp took, for the activation's note ('' if nothing)."""
-        lo, hi = self.theta_k_range
-        if not lo <= float(x[4]) <= hi:
+        if not theta_k_inside(x, self.theta_k_range):
+            lo, hi = self.theta_k_range
             return (f' (theta_k = {float(x[4]):.4g} rad still outside [{lo:g}, {hi:g}] rad '
                     f'{t - self.t_end:.3f} s after the ramp)')
         # Up to a state period after the ramp is no hold; 10 ms is ten of them at 1 kHz.
@@ -351,6 +356,7 @@ class Supervisor:
         runs at `reentry_rate`, not the entry blend's."""
         if self.x is None or self.trajectory is None:
             return False, 'cannot activate: need a state and a reference first', None
+        rejoin = rejoin or bool(reentry)
         if self._pending_ctl is not None:
             self.ctl, self._pending_ctl = self._pending_ctl, None
         before = self.trajectory
@@ -360,14 +366,13 @@ class Supervisor:
         if stage and self.stage is None and self._stage_needed():
             staged = self._start_stage(reason)
             if staged is not None:
-                self.stage.rejoin = rejoin or bool(reentry)
+                self.stage.rejoin = rejoin
                 if reentry:                # the law waits for the stage, as at activation
                     self.ctl.deactivate()
                     self.stage.reentry = True
                     self.stats['reentries'] += 1
                 return staged
-        trajectory, entry = self._entry(self.trajectory, reentry or None,
-                                        rejoin=rejoin or bool(reentry))
+        trajectory, entry = self._entry(self.trajectory, reentry or None, rejoin=rejoin)
         try:
             report = self.ctl.activate(self.x, trajectory.sample(self.t), self.t)
         except ValueError as exc:          # law.FunnelInitError: strict, or M = 0 and e = 0
@@ -435,9 +440,8 @@ class Supervisor:
     def _stage_needed(self):
         if self.entry_stage is None or self.ctl.vectorized:
             return False
-        (lo, hi), _, _ = self.entry_stage
-        theta_k = float(self.x[4])
-        return math.isfinite(theta_k) and not lo <= theta_k <= hi
+        return math.isfinite(float(self.x[4])) and not theta_k_inside(self.x,
+                                                                       self.entry_stage[0])
 
     def _start_stage(self, reason):
         """Begin a staged entry from the latest state: (ok, message, None), or None when the
